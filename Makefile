@@ -1,0 +1,28 @@
+# Everything runs inside .venv, created on first use with python3 -m venv.
+VENV := .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.installed-stamp
+JOBS ?= 2
+
+.PHONY: demo test fuzz bench clean
+
+$(STAMP): pyproject.toml
+	test -x $(PY) || python3 -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet -e '.[test]'
+	touch $(STAMP)
+
+demo: $(STAMP)
+	$(VENV)/bin/mc-pin paper-study --seeds 4 --out out
+
+test: $(STAMP)
+	$(PY) -m pytest -q -n $(JOBS)
+
+fuzz: $(STAMP)
+	MC_PIN_FUZZ_EXAMPLES=3000 $(PY) -m pytest -q -m fuzz tests/test_fuzz.py
+
+bench: $(STAMP)
+	$(PY) scripts/bench_kinematics.py
+
+clean:
+	rm -rf $(VENV) out .pytest_cache

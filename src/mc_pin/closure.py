@@ -1,0 +1,232 @@
+"""Loop closures: the stacked residual, its exact Jacobian, and the Newton solver.
+
+A closure ties a frame on one joint (``frame1``) to a frame on another
+(``frame2``).  A ``3d`` closure makes their origins coincide; a ``6d`` closure
+makes the frames coincide.  Residuals are stacked in closure order:
+
+- 3d: R1^T (p2 - p1), the position error in frame 1 (m), from Pinocchio's
+  ``PointAnchorConstraintModel``.
+- 6d: [p12; log3(R12)] with c1Mc2 = (R12, p12) from
+  ``FrameAnchorConstraintModel``: the position of frame 2 in frame 1 (m, the
+  3d residual) and the rotation vector of frame 2 in frame 1 (rad).  Pinocchio's
+  own residual log6(c1Mc2) vanishes at the same configurations, but its linear
+  part V(theta)^-1 p12 couples rotation into position so strongly at large
+  rotation errors that Gauss-Newton stalls (the 5-bar from q = 0).  The
+  anchor's ``jacobian`` is the velocity Jacobian Ad(c1Mc2) J_c2 - J_c1, not the
+  derivative of a residual (the notes' trap); the exact derivative used here is
+  V = Ad(c1Mc2)^-1 J, then [R12 V_lin; Jlog3(R12) V_ang].
+
+One damped Gauss-Newton solver serves g (actuated coordinates fixed), g^-1
+(arm coordinates fixed) and assembly: it moves only the chosen velocity
+coordinates, steps with ``pin.integrate`` (so free-flyer and spherical joints
+work), takes minimum-norm least-squares steps (rank-deficient but consistent
+Jacobians, such as planar loops closed in 6d, are fine), backtracks along the
+step until the residual decreases, and declares convergence only when every
+residual component is below ``tol`` (1e-12 m / 1e-12 rad by default).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+import pinocchio as pin
+
+from .exceptions import ConvergenceError
+
+#: Convergence threshold on the infinity norm of the residual (m and rad).
+TOLERANCE = 1e-12
+
+
+@dataclass(frozen=True)
+class Closure:
+    """One loop closure.
+
+    Attributes:
+        name: Closure name, used in parameter names (``<name>.frame2.x``).
+        kind: ``"3d"`` (origins coincide) or ``"6d"`` (frames coincide).
+        joint1: Pinocchio joint carrying frame 1.
+        frame1_to_joint1: Placement of frame 1 in the frame of ``joint1``.
+        joint2: Pinocchio joint carrying frame 2.
+        frame2_to_joint2: Placement of frame 2 in the frame of ``joint2``.
+        link1: Name of the link (or frame) frame 1 is attached to.
+        link2: Name of the link (or frame) frame 2 is attached to.
+    """
+
+    name: str
+    kind: str
+    joint1: int
+    frame1_to_joint1: pin.SE3
+    joint2: int
+    frame2_to_joint2: pin.SE3
+    link1: str
+    link2: str
+
+    @property
+    def size(self) -> int:
+        """Number of residual rows: 3 or 6."""
+        return 3 if self.kind == "3d" else 6
+
+    def with_frame2(self, frame2_to_joint2: pin.SE3) -> Closure:
+        """A copy with another frame 2 placement."""
+        return replace(self, frame2_to_joint2=frame2_to_joint2.copy())
+
+
+class ClosureSystem:
+    """The stacked residual of a set of closures on one Pinocchio model.
+
+    Holds its own ``pin.Data``: not thread-safe, create one per thread.
+    """
+
+    def __init__(self, model: pin.Model, closures: list[Closure]) -> None:
+        self.model = model
+        self.data = model.createData()
+        self.closures = list(closures)
+        self._constraints = []
+        for closure in self.closures:
+            if closure.kind == "3d":
+                cmodel = pin.PointAnchorConstraintModel(
+                    model,
+                    closure.joint1,
+                    closure.frame1_to_joint1,
+                    closure.joint2,
+                    closure.frame2_to_joint2,
+                )
+            else:
+                cmodel = pin.FrameAnchorConstraintModel(
+                    model,
+                    closure.joint1,
+                    closure.frame1_to_joint1,
+                    closure.joint2,
+                    closure.frame2_to_joint2,
+                )
+            self._constraints.append((closure.kind, cmodel, cmodel.createData()))
+        self.size = sum(c.size for c in self.closures)
+
+    def residual(self, q: np.ndarray) -> np.ndarray:
+        """Stacked closure residual at configuration q (m, rad)."""
+        if not self.closures:
+            return np.zeros(0)
+        pin.forwardKinematics(self.model, self.data, q)
+        return self._residual()
+
+    def residual_and_jacobian(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Stacked residual and its exact derivative w.r.t. q (size x nv).
+
+        The derivative is taken along ``pin.integrate``: column k is
+        d r(integrate(q, eps e_k)) / d eps at eps = 0.
+        """
+        nv = self.model.nv
+        if not self.closures:
+            return np.zeros(0), np.zeros((0, nv))
+        pin.computeJointJacobians(self.model, self.data, q)
+        residual = self._residual()
+        rows = []
+        for kind, cmodel, cdata in self._constraints:
+            jac = cmodel.jacobian(self.model, self.data, cdata)
+            if kind == "6d":
+                c2_to_c1 = cdata.c1Mc2
+                body = c2_to_c1.inverse().action @ jac
+                jac = np.vstack([c2_to_c1.rotation @ body[:3], pin.Jlog3(c2_to_c1.rotation) @ body[3:]])
+            rows.append(jac)
+        return residual, np.vstack(rows)
+
+    def _residual(self) -> np.ndarray:
+        parts = []
+        for kind, cmodel, cdata in self._constraints:
+            cmodel.calc(self.model, self.data, cdata)
+            if kind == "3d":
+                parts.append(np.asarray(cdata.constraint_position_error).copy())
+            else:
+                c2_to_c1 = cdata.c1Mc2
+                parts.append(np.concatenate([c2_to_c1.translation, pin.log3(c2_to_c1.rotation)]))
+        return np.concatenate(parts)
+
+
+@dataclass(frozen=True)
+class Solution:
+    """A converged closure solve."""
+
+    q: np.ndarray
+    residual: np.ndarray
+    jacobian: np.ndarray
+    iterations: int
+
+
+def solve(
+    system: ClosureSystem,
+    q0: np.ndarray,
+    free: np.ndarray,
+    *,
+    tol: float = TOLERANCE,
+    max_iterations: int = 50,
+    where: str = "",
+) -> Solution:
+    """Close the loops by moving the velocity coordinates ``free`` only.
+
+    Args:
+        system: The closures.
+        q0: Initial configuration (nq); the coordinates not in ``free`` keep
+            their values.
+        free: Indices into the velocity vector (0..nv-1) that may move.
+        tol: Convergence threshold on max |residual| (m, rad).
+        max_iterations: Gauss-Newton iterations before giving up.
+        where: Where to say the failure happened (a pose, a file).
+
+    Returns:
+        The converged configuration with its residual and Jacobian.
+
+    Raises:
+        ConvergenceError: The residual did not fall below ``tol``.
+    """
+    model = system.model
+    q = np.array(q0, dtype=float)
+    residual, jacobian = system.residual_and_jacobian(q)
+    step = np.zeros(model.nv)
+    for iteration in range(max_iterations + 1):
+        error = np.max(np.abs(residual)) if residual.size else 0.0
+        if error < tol:
+            return Solution(q, residual, jacobian, iteration)
+        if iteration == max_iterations or free.size == 0:
+            break
+        direction = _least_squares_step(jacobian[:, free], residual)
+        norm = residual @ residual
+        alpha = 1.0
+        while alpha > 1e-6:
+            step[:] = 0.0
+            step[free] = alpha * direction
+            q_try = pin.integrate(model, q, step)
+            residual_try, jacobian_try = system.residual_and_jacobian(q_try)
+            if residual_try @ residual_try < (1.0 - 1e-4 * alpha) * norm:
+                break
+            alpha *= 0.5
+        else:
+            break
+        q, residual, jacobian = q_try, residual_try, jacobian_try
+    error = np.max(np.abs(residual)) if residual.size else 0.0
+    raise ConvergenceError(
+        where or "closure",
+        error,
+        iteration,
+        "the loops cannot be closed here: outside the workspace or a bad initial guess",
+    )
+
+
+def _least_squares_step(jacobian: np.ndarray, residual: np.ndarray) -> np.ndarray:
+    """Minimum-norm Gauss-Newton step -J^+ r (singular values below 1e-10 s_max dropped).
+
+    A square system is first solved by LU (3-4 times faster); that step is
+    kept only when it is not blown up by a (numerically) singular matrix:
+    |step| |J|_F <= 1e8 |r|.  Otherwise, as for consistently redundant rows
+    (planar loops closed in 6d, whose round-off singular values LU would
+    invert), the SVD pseudo-inverse gives the minimum-norm step.
+    """
+    rows, cols = jacobian.shape
+    if rows == cols:
+        try:
+            step = np.linalg.solve(jacobian, residual)
+        except np.linalg.LinAlgError:
+            step = None
+        if step is not None and np.linalg.norm(step) * np.linalg.norm(jacobian) <= 1e8 * np.linalg.norm(residual):
+            return -step
+    return -np.linalg.lstsq(jacobian, residual, rcond=1e-10)[0]

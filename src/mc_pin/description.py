@@ -1,0 +1,372 @@
+"""Read a robot description (URDF, xacro, or a Gepetto URDF + YAML folder) into a Mechanism.
+
+The file is an ordinary URDF tree plus two kinds of element other tools ignore:
+
+- ``<transmission>`` (ROS convention) marks the actuated joints, in file order;
+- ``<loop_closure name type="3d|6d">`` with ``<frame1 link xyz rpy/>`` and
+  ``<frame2 .../>`` declares a closed loop.
+
+A folder holding ``robot.urdf`` and ``robot.yaml`` in the format of Gepetto's
+example-parallel-robots (``closed_loop: [[frameA, frameB], ...]``,
+``type: ['3d'|'6d', ...]``, ``name_mot: [joint, ...]``) loads the same way.
+
+Encoder offsets are read from ``<calibration rising="OFFSET"/>`` on actuated
+joints (the convention of ROS robot_calibration): true value = reading + offset.
+
+Everything is validated before Pinocchio sees it: Pinocchio's parser silently
+ignores unknown elements and builds a wrong model for a link with two parents.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+import yaml
+from lxml import etree
+
+from .closure import Closure
+from .exceptions import (
+    ClosureTypeError,
+    MalformedXMLError,
+    MissingFileError,
+    MultipleParentsError,
+    RobotFileError,
+    UnknownFrameError,
+    UnknownJointError,
+)
+
+JOINT_TYPES = ("revolute", "continuous", "prismatic", "fixed", "floating", "planar")
+CLOSURE_TYPES = ("3d", "6d")
+
+
+@dataclass(frozen=True)
+class Description:
+    """A validated robot description, before kinematic analysis.
+
+    Attributes:
+        source: Path of the file or folder it came from (for messages).
+        urdf: The URDF text, xacro already expanded.
+        model: The Pinocchio model.
+        closures: The loop closures.
+        actuated: Names of the actuated joints, in file order.
+        offsets: Encoder offsets by actuated joint name (m or rad).
+    """
+
+    source: str
+    urdf: str
+    model: pin.Model
+    closures: list[Closure]
+    actuated: list[str]
+    offsets: dict[str, float]
+
+
+def read(path: str | Path, xacro_args: dict[str, str] | None = None) -> Description:
+    """Read and validate a robot file or folder.
+
+    Raises:
+        MissingFileError, MalformedXMLError, UnknownFrameError,
+        UnknownJointError, MultipleParentsError, ClosureTypeError.
+    """
+    path = Path(path)
+    if not path.exists():
+        raise MissingFileError(str(path), "no such file or folder")
+    sidecar = None
+    if path.is_dir():
+        urdf_path, yaml_path = path / "robot.urdf", path / "robot.yaml"
+        for needed in (urdf_path, yaml_path):
+            if not needed.is_file():
+                raise MissingFileError(str(needed), "a robot folder needs robot.urdf and robot.yaml")
+        text = _read_text(urdf_path)
+        sidecar = _read_sidecar(yaml_path)
+        source = str(urdf_path)
+    elif path.name.endswith(".xacro"):
+        text = expand_xacro(path, xacro_args or {})
+        source = str(path)
+    else:
+        text = _read_text(path)
+        source = str(path)
+    return parse(text, source, sidecar)
+
+
+def expand_xacro(path: Path, args: dict[str, str]) -> str:
+    """Expand a xacro file in-process (``xacro.process_file``; values are strings)."""
+    import xacro  # imported here: 0.1 s, only xacro files need it
+
+    mappings = {str(k): str(v) for k, v in args.items()}
+    try:
+        return xacro.process_file(str(path), mappings=mappings).toxml()
+    except Exception as error:  # xacro raises XacroException, ExpatError, OSError...
+        first = str(error).strip().splitlines()[0] if str(error).strip() else type(error).__name__
+        raise MalformedXMLError(str(path), f"xacro failed: {first}") from error
+
+
+def parse(text: str, source: str, sidecar: dict | None = None) -> Description:
+    """Validate URDF text (and an optional Gepetto sidecar) and build the model."""
+    root = _parse_xml(text, source)
+    links = _links(root, source)
+    joints = _joints(root, source, links)
+    _check_tree(links, joints, source)
+    try:
+        model = pin.buildModelFromXML(text)
+    except (RuntimeError, ValueError) as error:
+        raise MalformedXMLError(source, f"Pinocchio cannot build the model: {error}") from error
+    movable = {name for name, joint in joints.items() if joint["type"] != "fixed"}
+    if sidecar is None:
+        closures = [_xml_closure(element, model, source) for element in root.iter("loop_closure")]
+        actuated = _transmissions(root, source, joints, movable)
+    else:
+        closures, actuated = _sidecar_closures(sidecar, model, source, movable)
+    names = [c.name for c in closures]
+    for name in names:
+        if names.count(name) > 1:
+            raise MalformedXMLError(f"{source}: loop_closure '{name}'", "duplicate closure name")
+    offsets = _offsets(root, source, actuated)
+    return Description(source, text, model, closures, actuated, offsets)
+
+
+# --- XML helpers -------------------------------------------------------------
+
+
+def _read_text(path: Path) -> str:
+    try:
+        return path.read_text(encoding="utf-8")
+    except UnicodeDecodeError as error:
+        raise MalformedXMLError(str(path), f"not UTF-8 text: {error.reason}") from error
+    except OSError as error:
+        raise MissingFileError(str(path), f"cannot read: {error.strerror}") from error
+
+
+def _read_sidecar(path: Path) -> dict:
+    try:
+        data = yaml.safe_load(_read_text(path))
+    except yaml.YAMLError as error:
+        raise MalformedXMLError(str(path), f"not valid YAML: {error}".splitlines()[0]) from error
+    if not isinstance(data, dict):
+        raise MalformedXMLError(str(path), "expected a mapping with closed_loop, type and name_mot")
+    return data | {"__path__": str(path)}
+
+
+def _parse_xml(text: str, source: str) -> etree._Element:
+    parser = etree.XMLParser(remove_comments=True, resolve_entities=False, no_network=True)
+    try:
+        root = etree.fromstring(text.encode("utf-8"), parser)
+    except etree.XMLSyntaxError as error:
+        line = error.lineno if error.lineno is not None else "?"
+        raise MalformedXMLError(f"{source}:{line}", f"malformed XML: {error.msg}") from error
+    if root.tag != "robot":
+        raise MalformedXMLError(source, f"the root element is <{root.tag}>, expected <robot>")
+    return root
+
+
+def _attribute(element: etree._Element, name: str, where: str) -> str:
+    value = element.get(name)
+    if value is None or not value.strip():
+        raise MalformedXMLError(where, f"missing attribute '{name}' on <{element.tag}>")
+    return value.strip()
+
+
+def floats(text: str | None, count: int, where: str, default: tuple[float, ...] | None = None) -> np.ndarray:
+    """Parse ``count`` finite numbers separated by spaces."""
+    if text is None:
+        if default is None:
+            raise MalformedXMLError(where, f"missing {count} numbers")
+        return np.array(default, dtype=float)
+    parts = text.split()
+    try:
+        values = np.array([float(p) for p in parts], dtype=float)
+    except ValueError as error:
+        raise MalformedXMLError(where, f"not a number in '{text}'") from error
+    if values.size != count:
+        raise MalformedXMLError(where, f"expected {count} numbers, got '{text}'")
+    if not np.all(np.isfinite(values)):
+        raise MalformedXMLError(where, f"non-finite number in '{text}'")
+    return values
+
+
+def origin_placement(element: etree._Element | None, where: str) -> pin.SE3:
+    """The placement of an ``<origin xyz rpy>`` (or any element with xyz/rpy attributes)."""
+    if element is None:
+        return pin.SE3.Identity()
+    xyz = floats(element.get("xyz"), 3, f"{where} xyz", (0.0, 0.0, 0.0))
+    rpy = floats(element.get("rpy"), 3, f"{where} rpy", (0.0, 0.0, 0.0))
+    return pin.SE3(pin.rpy.rpyToMatrix(*rpy), xyz)
+
+
+def _links(root: etree._Element, source: str) -> list[str]:
+    names = []
+    for element in root.findall("link"):
+        name = _attribute(element, "name", f"{source}: <link>")
+        if name in names:
+            raise MalformedXMLError(f"{source}: link '{name}'", "duplicate link name")
+        names.append(name)
+    if not names:
+        raise MalformedXMLError(source, "no <link> element")
+    return names
+
+
+def _joints(root: etree._Element, source: str, links: list[str]) -> dict[str, dict]:
+    joints: dict[str, dict] = {}
+    for element in root.findall("joint"):
+        name = _attribute(element, "name", f"{source}: <joint>")
+        where = f"{source}: joint '{name}'"
+        if name in joints:
+            raise MalformedXMLError(where, "duplicate joint name")
+        kind = _attribute(element, "type", where)
+        if kind not in JOINT_TYPES:
+            raise MalformedXMLError(where, f"unknown joint type '{kind}'", "one of " + ", ".join(JOINT_TYPES))
+        ends = {}
+        for end in ("parent", "child"):
+            child = element.find(end)
+            if child is None:
+                raise MalformedXMLError(where, f"missing <{end}>")
+            link = _attribute(child, "link", f"{where} <{end}>")
+            if link not in links:
+                raise UnknownFrameError(where, f"{end} link '{link}' is not defined")
+            ends[end] = link
+        origin_placement(element.find("origin"), f"{where} <origin>")
+        axis = element.find("axis")
+        if axis is not None and kind in ("revolute", "continuous", "prismatic"):
+            vector = floats(axis.get("xyz"), 3, f"{where} <axis>", (1.0, 0.0, 0.0))
+            if np.linalg.norm(vector) < 1e-9:
+                raise MalformedXMLError(f"{where} <axis>", "zero axis")
+        limit = element.find("limit")
+        if limit is not None:
+            for attribute in ("lower", "upper", "effort", "velocity"):
+                if limit.get(attribute) is not None:
+                    floats(limit.get(attribute), 1, f"{where} <limit {attribute}>")
+        elif kind in ("revolute", "prismatic"):
+            raise MalformedXMLError(where, f"a {kind} joint needs a <limit>")
+        joints[name] = {"type": kind, **ends}
+    return joints
+
+
+def _check_tree(links: list[str], joints: dict[str, dict], source: str) -> None:
+    parent_joint: dict[str, str] = {}
+    for name, joint in joints.items():
+        child = joint["child"]
+        if child in parent_joint:
+            raise MultipleParentsError(
+                f"{source}: link '{child}'",
+                f"is the child of two joints, '{parent_joint[child]}' and '{name}'",
+                "a URDF is a tree: declare the extra connection as a <loop_closure>",
+            )
+        if joint["parent"] == child:
+            raise MalformedXMLError(f"{source}: joint '{name}'", "parent and child are the same link")
+        parent_joint[child] = name
+    roots = [link for link in links if link not in parent_joint]
+    if len(roots) != 1:
+        raise MalformedXMLError(source, f"expected one root link, found {len(roots)}: {', '.join(roots) or 'none'}")
+    children: dict[str, list[str]] = {}
+    for joint in joints.values():
+        children.setdefault(joint["parent"], []).append(joint["child"])
+    reached, stack = set(), [roots[0]]
+    while stack:
+        link = stack.pop()
+        reached.add(link)
+        stack.extend(children.get(link, []))
+    unreachable = [link for link in links if link not in reached]
+    if unreachable:
+        raise MalformedXMLError(f"{source}: link '{unreachable[0]}'", "not reachable from the root link (a cycle?)")
+
+
+def _frame_on_link(model: pin.Model, link: str, where: str) -> tuple[int, pin.SE3]:
+    """Joint and placement (in the joint frame) of a link's body frame, or of any named frame."""
+    if model.existFrame(link, pin.BODY):
+        frame = model.frames[model.getFrameId(link, pin.BODY)]
+    elif model.existFrame(link):
+        frame = model.frames[model.getFrameId(link)]
+    else:
+        raise UnknownFrameError(where, f"unknown link or frame '{link}'")
+    return frame.parentJoint, frame.placement.copy()
+
+
+def _xml_closure(element: etree._Element, model: pin.Model, source: str) -> Closure:
+    name = _attribute(element, "name", f"{source}: <loop_closure>")
+    where = f"{source}: loop_closure '{name}'"
+    kind = element.get("type", "").strip()
+    if kind not in CLOSURE_TYPES:
+        raise ClosureTypeError(where, f"type '{kind}' is not 3d or 6d")
+    ends = []
+    for tag in ("frame1", "frame2"):
+        frame = element.find(tag)
+        if frame is None:
+            raise MalformedXMLError(where, f"missing <{tag}>")
+        link = _attribute(frame, "link", f"{where} <{tag}>")
+        joint, link_to_joint = _frame_on_link(model, link, f"{where} <{tag}>")
+        ends.append((link, joint, link_to_joint * origin_placement(frame, f"{where} <{tag}>")))
+    (link1, joint1, frame1), (link2, joint2, frame2) = ends
+    if joint1 == joint2:
+        raise MalformedXMLError(where, "both frames are on the same body: the closure closes no loop")
+    return Closure(name, kind, joint1, frame1, joint2, frame2, link1, link2)
+
+
+def _transmissions(root: etree._Element, source: str, joints: dict[str, dict], movable: set[str]) -> list[str]:
+    actuated: list[str] = []
+    for element in root.iter("transmission"):
+        name = element.get("name", "?")
+        for joint in element.findall("joint"):
+            joint_name = _attribute(joint, "name", f"{source}: transmission '{name}' <joint>")
+            _check_actuated(joint_name, f"{source}: transmission '{name}'", joints, movable)
+            if joint_name in actuated:
+                raise MalformedXMLError(f"{source}: transmission '{name}'", f"joint '{joint_name}' is actuated twice")
+            actuated.append(joint_name)
+    return actuated
+
+
+def _check_actuated(joint: str, where: str, joints: dict[str, dict], movable: set[str]) -> None:
+    if joint not in joints:
+        raise UnknownJointError(where, f"unknown actuated joint '{joint}'")
+    if joint not in movable:
+        raise UnknownJointError(where, f"actuated joint '{joint}' is fixed")
+
+
+def _sidecar_closures(
+    sidecar: dict, model: pin.Model, source: str, movable: set[str]
+) -> tuple[list[Closure], list[str]]:
+    where = sidecar["__path__"]
+    pairs = sidecar.get("closed_loop") or []
+    kinds = sidecar.get("type") or []
+    motors = sidecar.get("name_mot") or []
+    if not isinstance(pairs, list) or not isinstance(kinds, list) or not isinstance(motors, list):
+        raise MalformedXMLError(where, "closed_loop, type and name_mot must be lists")
+    if len(kinds) != len(pairs):
+        raise MalformedXMLError(where, f"{len(pairs)} closed_loop pairs but {len(kinds)} types")
+    joints = {name: {} for name in model.names[1:]}
+    closures = []
+    for index, (pair, kind) in enumerate(zip(pairs, kinds), start=1):
+        name = f"loop{index}"
+        at = f"{where}: closed_loop[{index - 1}]"
+        if not isinstance(pair, list) or len(pair) != 2:
+            raise MalformedXMLError(at, "expected a pair of frame names")
+        if str(kind) not in CLOSURE_TYPES:
+            raise ClosureTypeError(at, f"type '{kind}' is not 3d or 6d")
+        (joint1, frame1), (joint2, frame2) = (_frame_on_link(model, str(frame), at) for frame in pair)
+        if joint1 == joint2:
+            raise MalformedXMLError(at, "both frames are on the same body: the closure closes no loop")
+        closures.append(Closure(name, str(kind), joint1, frame1, joint2, frame2, str(pair[0]), str(pair[1])))
+    for motor in motors:
+        _check_actuated(str(motor), f"{where}: name_mot", joints, movable)
+    return closures, [str(m) for m in motors]
+
+
+def _offsets(root: etree._Element, source: str, actuated: list[str]) -> dict[str, float]:
+    offsets = {}
+    for element in root.findall("joint"):
+        name = element.get("name")
+        calibration = element.find("calibration")
+        if name in actuated and calibration is not None and calibration.get("rising") is not None:
+            value = floats(calibration.get("rising"), 1, f"{source}: joint '{name}' <calibration rising>")[0]
+            offsets[name] = float(value)
+    return offsets
+
+
+def is_finite_range(lower: float, upper: float) -> bool:
+    """True when [lower, upper] is a usable joint range (finite, non-empty)."""
+    return math.isfinite(lower) and math.isfinite(upper) and upper > lower and upper - lower < 1e10
+
+
+__all__ = ["Description", "read", "parse", "expand_xacro", "RobotFileError"]
