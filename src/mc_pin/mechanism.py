@@ -140,7 +140,10 @@ class Mechanism:
             path.append(model.names[j])
             j = model.parents[j]
         self.arm = [joints[n] for n in reversed(path)]
-        self.actuated = [joints[n] for n in description.actuated]
+        if description.actuated or description.closures:
+            self.actuated = [joints[n] for n in description.actuated]
+        else:  # a serial arm without transmissions: its arm joints are the motors
+            self.actuated = list(self.arm)
         arm_names = {j.name for j in self.arm}
         act_names = {j.name for j in self.actuated}
         self.passive = [j for n, j in joints.items() if n not in arm_names and n not in act_names]
@@ -220,8 +223,14 @@ class Mechanism:
         """
         nv = self.model.nv
         if not self.closures:
-            mobility = nv
-            return mobility, len(self.arm) == len(self.actuated) and mobility == len(self.actuated)
+            free = [j.name for j in self.arm if j.idx_v not in self._act_v]
+            if free:
+                raise UnderdeterminedError(
+                    f"{self.source}: joints {', '.join(free)}",
+                    "the actuators do not determine these arm joints (no loop closure constrains them)",
+                    "add a transmission or a loop closure",
+                )
+            return len(self.arm), len(self.arm) == len(self.actuated)
         _, jacobian = self.system.residual_and_jacobian(self.q_home)
         rank_all = _rank(jacobian)
         mobility = nv - rank_all
