@@ -1,0 +1,300 @@
+"""Observation Jacobians: how the tool pose error depends on the parameter errors.
+
+One convention everywhere: the tool pose error is a twist at the tool point in
+world axes, [linear; angular] (Pinocchio's LOCAL_WORLD_ALIGNED): e =
+[p_actual - p_nominal; log3(R_actual R_nominal^T)] to first order, so
+position-only data uses the first three rows.
+
+Three of the four methods live here (the fourth, CasADi autodiff, in
+:mod:`mc_pin.autodiff`):
+
+- ``paper``: dg/dp from the Jacobians of the known inverse kinematics g^-1
+  (eqs. 8-10), dg^-1/dj_v and dg^-1/dp obtained with the arm fixed; then the
+  observation matrix of eqs. 31-33, J = [I, C, J_1..J_n, J_tool] with
+  C = (df/dj_v)(dg/da) and J_i = (df/dj_v)(dg/dj_f_i) + df/dj_f_i, the direct
+  terms built from the paper's H_i (eq. 20) for modified-DH parameters.
+  Needs arm joints that are independent coordinates.
+- ``pinocchio``: dq/dp by the implicit function theorem on the whole stacked
+  closure residual, -(dc/dq_free)^+ dc/dp over every non-actuated coordinate,
+  and the tool Jacobian by the chain rule with ``getFrameJacobian``.
+- ``finite_diff``: central differences of the tool pose through the Newton
+  solver g, on mechanisms rebuilt with ``ParameterSet.apply``.
+
+Parameter effects.  Every geometric parameter moves a placement by a twist: a
+joint placement P_j (bodies supported by joint j move by the world twist
+Ad(oMi[parent] P_j) Jr(xi) e_k, PINOCCHIO_NOTES), a closure's frame 2, the
+base (everything) or the tool frame.  A modified-DH parameter is a left twist
+in the frame before the link (the columns of H_i, eq. 20).  An encoder offset
+shifts its actuated coordinate.
+
+The actuator vector given to these functions is the encoder *reading*; the
+true actuator value is reading + offset.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+
+from .exceptions import NotIndependentError, ParameterError
+from .mechanism import Mechanism
+from .parameters import ParameterSet, mdh_placement
+
+METHODS = ("paper", "pinocchio", "autodiff", "finite_diff")
+
+#: Central-difference step (m or rad): truncation O(h^2) ~ 1e-10, round-off
+#: of the 1e-12 closure tolerance / h ~ 1e-7.
+FD_STEP = 1e-5
+
+
+def observation_jacobian(
+    mech: Mechanism,
+    params: ParameterSet,
+    a_v: np.ndarray,
+    method: str = "pinocchio",
+    delta: np.ndarray | None = None,
+    guess: np.ndarray | None = None,
+) -> np.ndarray:
+    """d(tool pose error)/d(parameter errors) at actuator readings a_v.
+
+    Args:
+        mech: The mechanism at which to linearise: ``params.apply(delta)``, or
+            the nominal one when ``delta`` is None.
+        params: The parameters (defined on the nominal mechanism).
+        a_v: Encoder readings, (m,) for one pose or (K, m) for K poses.
+        method: ``paper``, ``pinocchio``, ``autodiff`` or ``finite_diff``.
+        delta: Current parameter errors (None: zero).
+        guess: Initial configuration for the first solve of g.
+
+    Returns:
+        6 x P for one pose, 6K x P for K poses (rows [dp; dtheta] per pose).
+    """
+    if method not in METHODS:
+        raise ParameterError(method, "unknown Jacobian method", "one of " + ", ".join(METHODS))
+    delta = np.zeros(len(params)) if delta is None else np.asarray(delta, dtype=float)
+    readings = np.atleast_2d(np.asarray(a_v, dtype=float))
+    if method == "autodiff":
+        from .autodiff import observation_jacobian as autodiff_jacobian
+
+        blocks = autodiff_jacobian(mech, params, readings, delta)
+    elif method == "finite_diff":
+        blocks = _finite_diff(mech, params, readings, delta, guess)
+    else:
+        if method == "paper" and not mech.independent:
+            raise NotIndependentError(
+                mech.source, "the paper's method needs arm joints that are independent coordinates", "use method pinocchio"
+            )
+        blocks = []
+        q = guess
+        for k, reading in enumerate(readings):
+            q = mech.configuration_from_actuators(reading + mech.offsets, q, where=f"pose {k}")
+            lin = Linearization(mech, params, delta, q)
+            blocks.append(lin.paper() if method == "paper" else lin.pinocchio())
+    return np.vstack(blocks) if np.asarray(a_v).ndim == 2 else blocks[0]
+
+
+class Linearization:
+    """Everything the analytic methods need at one assembled configuration q."""
+
+    def __init__(self, mech: Mechanism, params: ParameterSet, delta: np.ndarray, q: np.ndarray) -> None:
+        self.mech, self.params, self.q = mech, params, q
+        model = mech.model
+        data = model.createData()
+        pin.computeJointJacobians(model, data, q)
+        pin.updateFramePlacements(model, data)
+        self.data = data
+        self.closure_residual, self.closure_jacobian = mech.system.residual_and_jacobian(q)
+        self.tool_jacobian = pin.getFrameJacobian(model, data, mech.tool_frame, pin.LOCAL_WORLD_ALIGNED)
+        self.tool_to_world = data.oMf[mech.tool_frame].copy()
+        self.world_twists = self._world_twists(delta)
+        self.closure_effect, self.tool_effect = self._effects()
+
+    # ----------------------------------------------------------------- methods
+
+    def pinocchio(self) -> np.ndarray:
+        """Implicit function theorem on the full closure residual (6 x P)."""
+        mech = self.mech
+        free = mech._nonact_v
+        if self.closure_jacobian.shape[0]:
+            dq_free = -np.linalg.lstsq(self.closure_jacobian[:, free], self.closure_effect, rcond=1e-10)[0]
+        else:
+            dq_free = np.zeros((free.size, len(self.params)))
+        return self.tool_effect + self.tool_jacobian[:, free] @ dq_free
+
+    def paper(self) -> np.ndarray:
+        """Eqs. 8-10 and 31-33: J = [I, C, J_1..J_n, J_tool] (6 x P)."""
+        derivatives = self.inverse_kinematics_derivatives()
+        dginv_djv = derivatives["dginv_djv"]
+        dg_da_v = np.linalg.inv(dginv_djv)  # eq. 8
+        dg_dp = -dg_da_v @ derivatives["dginv_dp"]  # eqs. 9 and 10
+        for k, p in enumerate(self.params.parameters):
+            if p.kind == "offset":
+                dg_dp[:, k] = dg_da_v[:, p.index]  # a_v columns: eq. 8
+        df_djv = self.tool_jacobian[:, self.mech._arm_v]
+        columns = np.zeros((6, len(self.params)))
+        for k, p in enumerate(self.params.parameters):
+            if p.group in ("a_v", "a_f"):  # C = (df/dj_v)(dg/da)
+                columns[:, k] = df_djv @ dg_dp[:, k]
+            elif p.group == "j_f":  # J_i = (df/dj_v)(dg/dj_f_i) + df/dj_f_i
+                columns[:, k] = df_djv @ dg_dp[:, k] + self.tool_effect[:, k]
+            else:  # base (I at the world origin) and tool (^{-1}_n J)
+                columns[:, k] = self.tool_effect[:, k]
+        return columns
+
+    def inverse_kinematics_derivatives(self) -> dict[str, np.ndarray]:
+        """dg^-1/dj_v (m x n) and dg^-1/dp (m x P, the a_f and j_f columns; 0 for offsets).
+
+        With the arm coordinates fixed, the leg coordinates follow from the
+        closures: dq_legs = -(dc/dq_legs)^+ (dc/dq_arm dj_v + dc/dp dp); the
+        actuator rows of that are g^-1's derivatives.
+        """
+        mech = self.mech
+        nonarm = mech._nonarm_v
+        dq = -np.linalg.lstsq(self.closure_jacobian[:, nonarm], self.closure_effect, rcond=1e-10)[0]
+        dginv_dp = np.zeros((mech.n_actuated, len(self.params)))
+        for row in range(mech.n_actuated):
+            if mech._act_in_nonarm[row] >= 0:
+                dginv_dp[row] = dq[mech._act_in_nonarm[row]]
+        for k, p in enumerate(self.params.parameters):
+            if p.kind == "offset":
+                dginv_dp[:, k] = 0.0
+        return {"dginv_djv": mech.inverse_jacobian(self.closure_jacobian), "dginv_dp": dginv_dp}
+
+    # ------------------------------------------------------ parameter effects
+
+    def _world_twists(self, delta: np.ndarray) -> np.ndarray:
+        """World twist (at the world origin, [v; w]) moved by a unit change of each parameter."""
+        mech, params, data, model = self.mech, self.params, self.data, self.mech.model
+        owners = params.errors_by_owner(delta)
+        twists = np.zeros((6, len(params)))
+        for k, p in enumerate(params.parameters):
+            if p.kind == "offset":
+                continue
+            if p.kind == "dh":
+                values = params.dh_frames[p.index].values + owners[("dh", p.index)]
+                # The frame before the link, from the actual placement (a base
+                # error left-multiplies the placements of the root's joints).
+                before_link = (
+                    data.oMi[model.parents[p.index]] * model.jointPlacements[p.index] * mdh_placement(*values).inverse()
+                )
+                twists[:, k] = before_link.action @ dh_error_twists(*values)[:, p.axis]
+                continue
+            xi = owners[(p.kind, p.index)]
+            if p.kind == "joint":
+                placement = data.oMi[model.parents[p.index]] * model.jointPlacements[p.index]
+            elif p.kind == "frame2":
+                closure = mech.closures[p.index]
+                placement = data.oMi[closure.joint2] * closure.frame2_to_joint2
+            elif p.kind == "base":
+                placement = pin.exp6(xi)
+            else:  # tool
+                placement = data.oMf[mech.tool_frame]
+            twists[:, k] = placement.action @ pin.Jexp6(pin.Motion(xi))[:, p.axis]
+        return twists
+
+    def _moves(self, p, joint: int, end: str) -> bool:
+        """Does parameter p move a point on ``joint`` (the closure end or tool)?"""
+        if p.kind == "joint" or p.kind == "dh":
+            return p.index in self.mech.model.supports[joint].tolist()
+        if p.kind == "base":
+            return True
+        return end == p.kind
+
+    def _effects(self) -> tuple[np.ndarray, np.ndarray]:
+        """Direct (legs and arm held) change of the closure residual and of the tool pose."""
+        mech, data, params = self.mech, self.data, self.params
+        n = len(params)
+        closure_effect = np.zeros((mech.system.size, n))
+        row = 0
+        for index, closure in enumerate(mech.closures):
+            frame1_to_world = data.oMi[closure.joint1] * closure.frame1_to_joint1
+            frame2_to_world = data.oMi[closure.joint2] * closure.frame2_to_joint2
+            if closure.kind == "3d":
+                rotation_t = frame1_to_world.rotation.T
+                map1 = rotation_t @ _point_map(frame1_to_world.translation)
+                map2 = rotation_t @ _point_map(frame2_to_world.translation)
+            else:
+                c1_to_c2 = frame1_to_world.inverse() * frame2_to_world
+                body = np.zeros((6, 6))
+                body[:3, :3] = c1_to_c2.rotation
+                body[3:, 3:] = pin.Jlog3(c1_to_c2.rotation)
+                map1 = map2 = body @ frame2_to_world.inverse().action
+            rows = slice(row, row + closure.size)
+            for k, p in enumerate(params.parameters):
+                if p.kind == "offset":
+                    closure_effect[rows, k] = self.closure_jacobian[rows, mech._act_v[p.index]]
+                    continue
+                s1 = self._moves(p, closure.joint1, "frame1")
+                s2 = self._moves(p, closure.joint2, "frame2") and (p.kind != "frame2" or p.index == index)
+                if s1 or s2:
+                    closure_effect[rows, k] = (s2 * map2 - s1 * map1) @ self.world_twists[:, k]
+            row += closure.size
+        tool_effect = np.zeros((6, n))
+        tool_joint = mech.model.frames[mech.tool_frame].parentJoint
+        at_tool = tool_point_map(self.tool_to_world.translation)
+        for k, p in enumerate(params.parameters):
+            if p.kind == "offset":
+                tool_effect[:, k] = self.tool_jacobian[:, mech._act_v[p.index]]
+            elif self._moves(p, tool_joint, "tool"):
+                tool_effect[:, k] = at_tool @ self.world_twists[:, k]
+        return closure_effect, tool_effect
+
+
+def dh_error_twists(alpha: float, a: float, theta: float, d: float) -> np.ndarray:
+    """The paper's H_i (eq. 20), columns reordered to (alpha, a, theta, d).
+
+    Left twists [dx dy dz; deltax deltay deltaz] in the frame before the link
+    (frame i-1) produced by unit errors of alpha_{i-1}, a_{i-1}, theta_i, d_i.
+    """
+    sa, ca = np.sin(alpha), np.cos(alpha)
+    h = np.zeros((6, 4))
+    h[3, 0] = 1.0  # alpha: rotation about x_{i-1}
+    h[0, 1] = 1.0  # a: translation along x_{i-1}
+    h[1:3, 2] = [-a * ca, -a * sa]  # theta: rotation about z_i through (a, 0, 0)
+    h[4:6, 2] = [-sa, ca]
+    h[1:3, 3] = [-sa, ca]  # d: translation along z_i
+    return h
+
+
+def tool_point_map(point: np.ndarray) -> np.ndarray:
+    """[I, -skew(p); 0, I]: a world twist at the origin seen at point p (6 x 6)."""
+    out = np.eye(6)
+    out[:3, 3:] = -pin.skew(point)
+    return out
+
+
+def _point_map(point: np.ndarray) -> np.ndarray:
+    """Velocity of a point p under a world twist [v; w]: [I, -skew(p)] (3 x 6)."""
+    return tool_point_map(point)[:3]
+
+
+def pose_error(actual: pin.SE3, reference: pin.SE3) -> np.ndarray:
+    """[p_a - p_r; log3(R_a R_r^T)]: the tool pose error at the tool point, world axes (m, rad)."""
+    return np.concatenate([actual.translation - reference.translation, pin.log3(actual.rotation @ reference.rotation.T)])
+
+
+def _finite_diff(
+    mech: Mechanism, params: ParameterSet, readings: np.ndarray, delta: np.ndarray, guess: np.ndarray | None
+) -> list[np.ndarray]:
+    """Central differences of the tool pose through g (6 x P per pose)."""
+    base_q = []
+    q = guess
+    for k, reading in enumerate(readings):
+        q = mech.configuration_from_actuators(reading + mech.offsets, q, where=f"pose {k}")
+        base_q.append(q)
+    blocks = [np.zeros((6, len(params))) for _ in readings]
+    for k in range(len(params)):
+        step = np.zeros(len(params))
+        step[k] = FD_STEP
+        poses = []
+        for sign in (1.0, -1.0):
+            perturbed = params.apply(delta + sign * step)
+            poses.append(
+                [
+                    perturbed.tool_pose_at(perturbed.configuration_from_actuators(r + perturbed.offsets, q0, where=f"pose {i}"))
+                    for i, (r, q0) in enumerate(zip(readings, base_q))
+                ]
+            )
+        for i in range(len(readings)):
+            blocks[i][:, k] = pose_error(poses[0][i], poses[1][i]) / (2 * FD_STEP)
+    return blocks

@@ -1,0 +1,309 @@
+"""Named geometric parameters of a mechanism, and applying their errors.
+
+Kinds and names (DESIGN.md):
+
+- ``<joint>.x .y .z .rx .ry .rz`` (kind ``joint``): 6D error of a joint
+  placement, right-multiplied: P <- P exp6([x y z; rx ry rz]) (m, rad).
+- ``<joint>.alpha .a .theta .d`` (kind ``dh``): Craig modified-DH values of an
+  arm joint whose URDF origin is exactly Rx(alpha) Tx(a) Rz(theta) Tz(d) with
+  its axis along +z (paper eqs. 15-20).  P = F Rx(alpha) Tx(a) Rz(theta) Tz(d),
+  F the fixed joints before it.  Nominal values are the DH values.
+- ``<joint>.offset`` (kind ``offset``): encoder offset of an actuated joint,
+  true value = reading + offset.  Nominal value: the file's
+  ``<calibration rising>`` (0 when absent).
+- ``<closure>.frame2.x .y .z`` (and ``.rx .ry .rz`` for 6d closures, kind
+  ``frame2``): the distal attachment, right-multiplied on frame 2.
+- ``base.*`` (world to root) and ``tool.*`` (tool frame on its link), 6D,
+  right-multiplied; ``base`` moves every joint attached to the root and every
+  closure frame on the root.
+
+The paper's groups (eq. 34): ``a_v`` (offsets), ``a_f`` (leg parameters: every
+non-arm joint and every closure frame), ``j_f`` (arm joint parameters),
+``base``, ``tool``.  Values of 6D kinds are error coordinates, nominal 0.
+"""
+
+from __future__ import annotations
+
+import fnmatch
+from dataclasses import dataclass
+from functools import cached_property
+from typing import Literal
+
+import numpy as np
+import pinocchio as pin
+from lxml import etree
+
+from .description import origin_placement
+from .exceptions import ParameterError
+from .mechanism import Mechanism
+
+Kind = Literal["joint", "dh", "offset", "frame2", "base", "tool"]
+AXES_6D = ("x", "y", "z", "rx", "ry", "rz")
+AXES_DH = ("alpha", "a", "theta", "d")
+
+#: Nominal manufacturing tolerances (standard deviations) by unit, DESIGN.md:
+#: lengths 0.1 mm, angles 0.1 deg (encoder offsets: 0.1 mm or 0.1 deg).
+TOLERANCE = {"m": 1e-4, "rad": np.deg2rad(0.1)}
+
+
+@dataclass(frozen=True)
+class Parameter:
+    """One named geometric parameter.
+
+    Attributes:
+        name: ``<owner>.<axis>``.
+        kind: See the module docstring.
+        index: Joint id (joint, dh), actuator index (offset), closure index
+            (frame2), 0 (base, tool).
+        axis: 0-5 for 6D kinds (x y z rx ry rz), 0-3 for dh (alpha a theta d).
+        unit: ``"m"`` or ``"rad"``.
+        group: The paper's group: ``a_v``, ``a_f``, ``j_f``, ``base``, ``tool``.
+    """
+
+    name: str
+    kind: Kind
+    index: int
+    axis: int
+    unit: str
+    group: str
+
+
+@dataclass(frozen=True)
+class DHFrame:
+    """A joint placement written as F Rx(alpha) Tx(a) Rz(theta) Tz(d)."""
+
+    prefix: pin.SE3
+    values: np.ndarray  # alpha, a, theta, d (rad, m, rad, m)
+
+
+def mdh_placement(alpha: float, a: float, theta: float, d: float) -> pin.SE3:
+    """Craig's modified-DH link transform Rx(alpha) Tx(a) Rz(theta) Tz(d)."""
+    ca, sa, ct, st = np.cos(alpha), np.sin(alpha), np.cos(theta), np.sin(theta)
+    rotation = np.array([[ct, -st, 0.0], [ca * st, ca * ct, -sa], [sa * st, sa * ct, ca]])
+    return pin.SE3(rotation, np.array([a, -d * sa, d * ca]))
+
+
+def decompose_mdh(origin: pin.SE3, tol: float = 1e-9) -> np.ndarray | None:
+    """(alpha, a, theta, d) when ``origin`` is exactly Rx(alpha) Tx(a) Rz(theta) Tz(d), else None."""
+    rotation, p = origin.rotation, origin.translation
+    if abs(rotation[0, 2]) > tol:
+        return None
+    alpha = np.arctan2(-rotation[1, 2], rotation[2, 2])
+    theta = np.arctan2(-rotation[0, 1], rotation[0, 0])
+    d = -p[1] * np.sin(alpha) + p[2] * np.cos(alpha)
+    values = np.array([alpha, p[0], theta, d])
+    if not (mdh_placement(*values).homogeneous - origin.homogeneous).__abs__().max() < tol:
+        return None
+    return values
+
+
+def all_parameters(mech: Mechanism, dh: bool = True) -> list[Parameter]:
+    """Every parameter of a mechanism, in the paper's order (eq. 34).
+
+    base, a_v (offsets), a_f (leg joints, closure frames), j_f (arm joints:
+    modified DH where the URDF origin decomposes and ``dh``, else 6D), tool.
+    """
+    arm_ids = {j.id for j in mech.arm}
+    params = [Parameter(f"base.{a}", "base", 0, k, _unit6(k), "base") for k, a in enumerate(AXES_6D)]
+    params += [Parameter(f"{j.name}.offset", "offset", k, 0, _joint_unit(mech, j.id), "a_v") for k, j in enumerate(mech.actuated)]
+    dh_frames = _dh_frames(mech) if dh else {}
+    for joint in mech.joints.values():
+        if joint.id in arm_ids:
+            continue
+        params += [Parameter(f"{joint.name}.{a}", "joint", joint.id, k, _unit6(k), "a_f") for k, a in enumerate(AXES_6D)]
+    for index, closure in enumerate(mech.closures):
+        axes = AXES_6D if closure.kind == "6d" else AXES_6D[:3]
+        params += [Parameter(f"{closure.name}.frame2.{a}", "frame2", index, k, _unit6(k), "a_f") for k, a in enumerate(axes)]
+    for joint in mech.arm:
+        if joint.id in dh_frames:
+            params += [
+                Parameter(f"{joint.name}.{a}", "dh", joint.id, k, "rad" if k in (0, 2) else "m", "j_f")
+                for k, a in enumerate(AXES_DH)
+            ]
+        else:
+            params += [Parameter(f"{joint.name}.{a}", "joint", joint.id, k, _unit6(k), "j_f") for k, a in enumerate(AXES_6D)]
+    params += [Parameter(f"tool.{a}", "tool", 0, k, _unit6(k), "tool") for k, a in enumerate(AXES_6D)]
+    return params
+
+
+class ParameterSet:
+    """An ordered set of parameters over a nominal mechanism.
+
+    The nominal mechanism is never mutated: :meth:`apply` builds a new one.
+    """
+
+    def __init__(self, mech: Mechanism, parameters: list[Parameter] | None = None) -> None:
+        self.mech = mech
+        self._all = all_parameters(mech)
+        self.parameters = list(self._all if parameters is None else parameters)
+        names = self.names
+        if len(set(names)) != len(names):
+            raise ParameterError("parameters", "duplicate parameter names")
+
+    # -------------------------------------------------------------- selection
+
+    @classmethod
+    def from_names(cls, mech: Mechanism, names: list[str]) -> ParameterSet:
+        """Parameters by exact name, in the given order."""
+        full = {p.name: p for p in all_parameters(mech)}
+        for name in names:
+            if name not in full:
+                if name.endswith((".alpha", ".a", ".theta", ".d")) and name.rsplit(".", 1)[0] in mech.joints:
+                    raise ParameterError(
+                        name, "joint has no modified-DH form", "its URDF origin is not Rx(alpha) Tx(a) Rz(theta) Tz(d) with a +z axis"
+                    )
+                raise ParameterError(name, "unknown parameter", "see mc-pin jacobians or ParameterSet(mech).names")
+        return cls(mech, [full[n] for n in names])
+
+    def select(self, *patterns: str) -> ParameterSet:
+        """The parameters whose names match any glob (``"leg*.offset"``, ``"arm*"``), in set order.
+
+        A pattern without a dot also matches every parameter of that owner
+        (``"arm*"`` selects ``arm_theta1.alpha``...).
+        """
+        chosen = []
+        for pattern in patterns:
+            matched = [p for p in self.parameters if fnmatch.fnmatchcase(p.name, pattern) or fnmatch.fnmatchcase(p.name, pattern + ".*")]
+            if not matched:
+                raise ParameterError(pattern, "matches no parameter", "names look like leg1_u1.x, arm_l.alpha, leg1.frame2.z, base.x")
+            chosen += [p for p in matched if p not in chosen]
+        order = {p.name: k for k, p in enumerate(self.parameters)}
+        return ParameterSet(self.mech, sorted(chosen, key=lambda p: order[p.name]))
+
+    def subset(self, indices) -> ParameterSet:
+        """The parameters at the given positions."""
+        return ParameterSet(self.mech, [self.parameters[int(k)] for k in indices])
+
+    # ------------------------------------------------------------- accessors
+
+    def __len__(self) -> int:
+        return len(self.parameters)
+
+    @property
+    def names(self) -> list[str]:
+        return [p.name for p in self.parameters]
+
+    @property
+    def units(self) -> list[str]:
+        return [p.unit for p in self.parameters]
+
+    @property
+    def groups(self) -> list[str]:
+        return [p.group for p in self.parameters]
+
+    @property
+    def tolerances(self) -> np.ndarray:
+        """DESIGN.md's manufacturing standard deviations: 0.1 mm, 0.1 deg."""
+        return np.array([TOLERANCE[p.unit] for p in self.parameters])
+
+    @cached_property
+    def dh_frames(self) -> dict[int, DHFrame]:
+        return _dh_frames(self.mech)
+
+    @property
+    def nominal(self) -> np.ndarray:
+        """Nominal values: DH values, file offsets, 0 for 6D error coordinates."""
+        values = np.zeros(len(self))
+        for k, p in enumerate(self.parameters):
+            if p.kind == "dh":
+                values[k] = self.dh_frames[p.index].values[p.axis]
+            elif p.kind == "offset":
+                values[k] = self.mech.offsets[p.index]
+        return values
+
+    # ---------------------------------------------------------------- apply
+
+    def errors_by_owner(self, delta: np.ndarray) -> dict[tuple[str, int], np.ndarray]:
+        """Group the errors by what they perturb: (kind, index) -> 6 or 4 values."""
+        delta = self._check(delta)
+        owners: dict[tuple[str, int], np.ndarray] = {}
+        for p, value in zip(self.parameters, delta):
+            key = (p.kind, p.index if p.kind not in ("base", "tool") else 0)
+            if p.kind == "offset":
+                owners.setdefault(key, np.zeros(1))[0] += value
+            else:
+                owners.setdefault(key, np.zeros(4 if p.kind == "dh" else 6))[p.axis] += value
+        return owners
+
+    def apply(self, delta: np.ndarray) -> Mechanism:
+        """A new mechanism with the parameter errors ``delta`` (m, rad) applied.
+
+        DH errors add to the DH values; 6D errors right-multiply exp6(delta);
+        offsets add.  The nominal mechanism is not modified.
+        """
+        nominal = self.mech
+        model = pin.Model(nominal.model)
+        closures = list(nominal.closures)
+        offsets = nominal.offsets.copy()
+        owners = self.errors_by_owner(delta)
+        for (kind, index), values in owners.items():
+            if kind == "dh":
+                frame = self.dh_frames[index]
+                model.jointPlacements[index] = frame.prefix * mdh_placement(*(frame.values + values))
+        for (kind, index), values in owners.items():
+            if kind == "joint":
+                model.jointPlacements[index] = model.jointPlacements[index] * pin.exp6(values)
+            elif kind == "offset":
+                offsets[index] += values[0]
+            elif kind == "frame2":
+                closures[index] = closures[index].with_frame2(closures[index].frame2_to_joint2 * pin.exp6(values))
+            elif kind == "tool":
+                frame = model.frames[nominal.tool_frame]
+                frame.placement = frame.placement * pin.exp6(values)
+                model.frames[nominal.tool_frame] = frame
+            elif kind == "base":
+                world_to_root = pin.exp6(values)
+                for j in range(1, model.njoints):
+                    if model.parents[j] == 0:
+                        model.jointPlacements[j] = world_to_root * model.jointPlacements[j]
+                for k, closure in enumerate(closures):
+                    if closure.joint1 == 0:
+                        closure = _replace_frame1(closure, world_to_root * closure.frame1_to_joint1)
+                    if closure.joint2 == 0:
+                        closure = closure.with_frame2(world_to_root * closure.frame2_to_joint2)
+                    closures[k] = closure
+        return nominal.derived(model, closures, offsets)
+
+    def _check(self, delta: np.ndarray) -> np.ndarray:
+        delta = np.asarray(delta, dtype=float).reshape(-1)
+        if delta.size != len(self):
+            raise ParameterError("delta", f"expected {len(self)} values, got {delta.size}")
+        if not np.all(np.isfinite(delta)):
+            raise ParameterError("delta", "parameter errors must be finite")
+        return delta
+
+
+def _replace_frame1(closure, frame1_to_joint1: pin.SE3):
+    from dataclasses import replace
+
+    return replace(closure, frame1_to_joint1=frame1_to_joint1.copy())
+
+
+def _unit6(axis: int) -> str:
+    return "m" if axis < 3 else "rad"
+
+
+def _joint_unit(mech: Mechanism, joint_id: int) -> str:
+    return "m" if mech.model.joints[joint_id].shortname().startswith("JointModelP") else "rad"
+
+
+def _dh_frames(mech: Mechanism) -> dict[int, DHFrame]:
+    """Modified-DH form of every arm joint whose URDF origin decomposes, with a +z axis."""
+    root = etree.fromstring(mech.description.urdf.encode("utf-8"))
+    elements = {e.get("name"): e for e in root.findall("joint")}
+    frames = {}
+    for joint in mech.arm:
+        element = elements.get(joint.name)
+        if element is None:
+            continue
+        axis = element.find("axis")
+        direction = np.array([float(v) for v in axis.get("xyz").split()]) if axis is not None and axis.get("xyz") else np.array([1.0, 0, 0])
+        if not np.allclose(direction / np.linalg.norm(direction), [0, 0, 1], atol=1e-12):
+            continue
+        origin = origin_placement(element.find("origin"), joint.name)
+        values = decompose_mdh(origin)
+        if values is None:
+            continue
+        prefix = mech.model.jointPlacements[joint.id] * origin.inverse()
+        frames[joint.id] = DHFrame(prefix, values)
+    return frames
