@@ -36,7 +36,7 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
-from .exceptions import NotIndependentError, ParameterError
+from .exceptions import McPinError, NotIndependentError, ParameterError
 from .mechanism import Mechanism
 from .parameters import ParameterSet, mdh_placement
 
@@ -192,19 +192,12 @@ class Linearization:
             twists[:, k] = placement.action @ pin.Jexp6(pin.Motion(xi))[:, p.axis]
         return twists
 
-    def _moves(self, p, joint: int, end: str) -> bool:
-        """Does parameter p move a point on ``joint`` (the closure end or tool)?"""
-        if p.kind == "joint" or p.kind == "dh":
-            return p.index in self.mech.model.supports[joint].tolist()
-        if p.kind == "base":
-            return True
-        return end == p.kind
-
     def _effects(self) -> tuple[np.ndarray, np.ndarray]:
         """Direct (legs and arm held) change of the closure residual and of the tool pose."""
         mech, data, params = self.mech, self.data, self.params
-        n = len(params)
-        closure_effect = np.zeros((mech.system.size, n))
+        twists = self.world_twists
+        offsets = [(k, mech._act_v[p.index]) for k, p in enumerate(params.parameters) if p.kind == "offset"]
+        closure_effect = np.zeros((mech.system.size, len(params)))
         row = 0
         for index, closure in enumerate(mech.closures):
             frame1_to_world = data.oMi[closure.joint1] * closure.frame1_to_joint1
@@ -219,24 +212,18 @@ class Linearization:
                 body[:3, :3] = c1_to_c2.rotation
                 body[3:, 3:] = pin.Jlog3(c1_to_c2.rotation)
                 map1 = map2 = body @ frame2_to_world.inverse().action
+            moves1 = params.moves_body(closure.joint1)
+            moves2 = params.moves_body(closure.joint2) | params.kind_mask("frame2", index)
             rows = slice(row, row + closure.size)
-            for k, p in enumerate(params.parameters):
-                if p.kind == "offset":
-                    closure_effect[rows, k] = self.closure_jacobian[rows, mech._act_v[p.index]]
-                    continue
-                s1 = self._moves(p, closure.joint1, "frame1")
-                s2 = self._moves(p, closure.joint2, "frame2") and (p.kind != "frame2" or p.index == index)
-                if s1 or s2:
-                    closure_effect[rows, k] = (s2 * map2 - s1 * map1) @ self.world_twists[:, k]
+            closure_effect[rows] = map2 @ (twists * moves2) - map1 @ (twists * moves1)
+            for k, v in offsets:
+                closure_effect[rows, k] = self.closure_jacobian[rows, v]
             row += closure.size
-        tool_effect = np.zeros((6, n))
         tool_joint = mech.model.frames[mech.tool_frame].parentJoint
-        at_tool = tool_point_map(self.tool_to_world.translation)
-        for k, p in enumerate(params.parameters):
-            if p.kind == "offset":
-                tool_effect[:, k] = self.tool_jacobian[:, mech._act_v[p.index]]
-            elif self._moves(p, tool_joint, "tool"):
-                tool_effect[:, k] = at_tool @ self.world_twists[:, k]
+        moves_tool = params.moves_body(tool_joint) | params.kind_mask("tool")
+        tool_effect = tool_point_map(self.tool_to_world.translation) @ (twists * moves_tool)
+        for k, v in offsets:
+            tool_effect[:, k] = self.tool_jacobian[:, v]
         return closure_effect, tool_effect
 
 
@@ -298,3 +285,38 @@ def _finite_diff(
         for i in range(len(readings)):
             blocks[i][:, k] = pose_error(poses[0][i], poses[1][i]) / (2 * FD_STEP)
     return blocks
+
+
+def closable(params: ParameterSet, q: np.ndarray | None = None, tol: float = 1e-9) -> tuple[ParameterSet, list[str]]:
+    """The parameters whose errors the loops can absorb, and the names of the others.
+
+    A loop whose closure rows are consistently redundant (a planar loop closed
+    in 6d) cannot be assembled once an error moves it out of its plane: the
+    error's effect on the closure residual has a component outside the range
+    of the closure Jacobian.  Such parameters are left out of calibration (a
+    real linkage absorbs them in joint play); they would make g undefined.
+    """
+    mech = params.mech
+    lin = Linearization(mech, params, np.zeros(len(params)), mech.q_home if q is None else q)
+    jacobian = lin.closure_jacobian
+    if not jacobian.shape[0]:
+        return params, []
+    u, s, _ = np.linalg.svd(jacobian, full_matrices=False)
+    basis = u[:, s > s[0] * 1e-10]
+    effect = lin.closure_effect
+    outside = np.linalg.norm(effect - basis @ (basis.T @ effect), axis=0)
+    bad = outside > tol * (1.0 + np.linalg.norm(effect, axis=0))
+    if basis.shape[1] < jacobian.shape[0] or jacobian.shape[1] - basis.shape[1] > mech.mobility:
+        # Redundant rows or idle passive motions: an error can also change
+        # their structure (a closure frame moved off its revolute axis turns
+        # the idle pair into a swinging link).  Check each parameter by
+        # rebuilding the mechanism with a small error.
+        for k in np.flatnonzero(~bad):
+            step = np.zeros(len(params))
+            step[k] = 1e-4  # the size of a real manufacturing error
+            try:
+                params.apply(step)
+            except McPinError:
+                bad[k] = True
+    keep = [k for k in range(len(params)) if not bad[k]]
+    return params.subset(keep), [params.names[k] for k in range(len(params)) if bad[k]]

@@ -196,6 +196,24 @@ class ParameterSet:
         """DESIGN.md's manufacturing standard deviations: 0.1 mm, 0.1 deg."""
         return np.array([TOLERANCE[p.unit] for p in self.parameters])
 
+    def moves_body(self, joint: int) -> np.ndarray:
+        """Mask of the parameters whose error moves the bodies carried by ``joint``.
+
+        Joint and DH errors of the joints supporting it, and the base errors.
+        (Closure-frame, tool and offset errors move no body.)
+        """
+        cache = self.__dict__.setdefault("_moves_body", {})
+        if joint not in cache:
+            support = set(self.mech.model.supports[joint])
+            cache[joint] = np.array(
+                [(p.kind in ("joint", "dh") and p.index in support) or p.kind == "base" for p in self.parameters]
+            )
+        return cache[joint]
+
+    def kind_mask(self, kind: str, index: int | None = None) -> np.ndarray:
+        """Mask of the parameters of a kind (and owner index)."""
+        return np.array([p.kind == kind and (index is None or p.index == index) for p in self.parameters])
+
     @cached_property
     def dh_frames(self) -> dict[int, DHFrame]:
         return _dh_frames(self.mech)
