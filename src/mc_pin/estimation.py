@@ -1,0 +1,253 @@
+"""Estimating parameter errors from measured tool poses.
+
+Residual of pose k: e_k = pose_error(f(g(a_k + offsets)), T_k^M) at the tool
+point in world axes (rows 1-3 position, 4-6 rotation; position-only data keeps
+rows 1-3), each row divided by its measurement SD.
+
+- ``linear``: the paper's one-shot estimate (section 5.1), the pseudo-inverse
+  of the observation matrix at the nominal model: dx = -J^+ e(0).
+- ``lm`` (default): iterated nonlinear least squares
+  (``scipy.optimize.least_squares``, trust-region reflective) with the
+  analytic Jacobian of :mod:`mc_pin.derivatives`; g is re-solved at every
+  pose on every evaluation, warm-started from the last solution; optional
+  robust loss (``soft_l1``, ``huber``) whose scale is 3 measurement SDs.
+
+Only the identifiable subset (:mod:`mc_pin.identification`) is estimated; the
+other requested parameters stay at their nominal values.  Standard deviations
+come from the covariance s^2 (J^T W J)^-1 with s^2 the weighted residual
+variance (RSS / (rows - parameters)).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.optimize
+
+from .derivatives import Linearization, pose_error
+from .exceptions import EstimationError, KinematicsError
+from .identification import Identification, check_rank, identify
+from .measurements import Measurements, check_enough
+from .mechanism import Mechanism
+from .parameters import ParameterSet
+
+#: Default measurement standard deviations when the data file has none:
+#: 0.1 mm and 0.01 deg (DESIGN.md, row 2 of the paper's study).
+DEFAULT_SD_POS = 1e-4
+DEFAULT_SD_ROT = np.deg2rad(0.01)
+#: Robust losses treat residuals beyond this many SDs as outliers.
+ROBUST_SCALE = 3.0
+
+
+class Problem:
+    """The calibration problem: a mechanism, parameters and one data set."""
+
+    def __init__(
+        self,
+        nominal: Mechanism,
+        params: ParameterSet,
+        data: Measurements,
+        sd_pos: float = DEFAULT_SD_POS,
+        sd_rot: float = DEFAULT_SD_ROT,
+    ) -> None:
+        self.nominal, self.params, self.data = nominal, params, data
+        self.rows = data.rows_per_pose
+        self.measured = data.tool_poses()
+        pos = data.sd_pos if data.sd_pos is not None else np.full(len(data), sd_pos)
+        rot = data.sd_rot if data.sd_rot is not None else np.full(len(data), sd_rot)
+        per_pose = np.column_stack([pos, pos, pos, rot, rot, rot])[:, : self.rows]
+        self.row_sd = per_pose.reshape(-1)
+        self._guesses: list[np.ndarray | None] = [None] * len(data)
+
+    def evaluate(self, params: ParameterSet, delta: np.ndarray, jacobian: bool = True):
+        """Mechanism, weighted residual, weighted Jacobian (or None) and position errors (K x 3)."""
+        mech = params.apply(delta) if len(params) else self.nominal
+        residual = np.empty(len(self.data) * self.rows)
+        matrix = np.empty((residual.size, len(params))) if jacobian else None
+        positions = np.empty((len(self.data), 3))
+        for k, (reading, measured) in enumerate(zip(self.data.readings, self.measured)):
+            where = f"{self.data.source}: pose {self.data.pose_ids[k]}"
+            try:
+                q = mech.configuration_from_actuators(reading + mech.offsets, self._guesses[k], where=where)
+            except KinematicsError as error:
+                raise EstimationError(where, f"the model cannot reach this pose: {error.what}", "check the data or the model") from error
+            self._guesses[k] = q
+            error = pose_error(mech.tool_pose_at(q), measured)
+            rows = slice(k * self.rows, (k + 1) * self.rows)
+            residual[rows] = error[: self.rows]
+            positions[k] = error[:3]
+            if jacobian:
+                matrix[rows] = Linearization(mech, params, delta, q).pinocchio()[: self.rows]
+        residual /= self.row_sd
+        if jacobian:
+            matrix /= self.row_sd[:, None]
+        return mech, residual, matrix, positions
+
+
+@dataclass
+class Estimate:
+    """A calibration result.
+
+    Attributes:
+        params: The estimated (identifiable) parameters.
+        values: Their estimated errors (m, rad).
+        sd: Their standard deviations.
+        covariance: Covariance of ``values``.
+        identification: The identifiability analysis of the requested set.
+        mechanism: The calibrated mechanism.
+        rms_position_before, rms_position_after: RMS of the position residual (m).
+        rms_rotation_before, rms_rotation_after: RMS of the rotation residual (rad), or None.
+        method, loss: What was run.
+        converged, iterations, message, last_step: Solver report.
+    """
+
+    params: ParameterSet
+    values: np.ndarray
+    sd: np.ndarray
+    covariance: np.ndarray = field(repr=False)
+    identification: Identification = field(repr=False)
+    mechanism: Mechanism = field(repr=False)
+    rms_position_before: float = 0.0
+    rms_position_after: float = 0.0
+    rms_rotation_before: float | None = None
+    rms_rotation_after: float | None = None
+    method: str = "lm"
+    loss: str = "linear"
+    converged: bool = True
+    iterations: int = 0
+    message: str = ""
+    last_step: float = 0.0
+
+    def predicted_position_sd(self, readings: np.ndarray) -> np.ndarray:
+        """Predicted SD (m, RMS over x, y, z summed: sqrt(trace)) of the calibrated tool position.
+
+        ``readings``: encoder readings (K x m) of the poses to predict at.
+        """
+        mech = self.mechanism
+        out = []
+        q = None
+        for reading in np.atleast_2d(readings):
+            q = mech.configuration_from_actuators(reading + mech.offsets, q)
+            jac = Linearization(mech, self.params, self.values, q).pinocchio()[:3]
+            out.append(np.sqrt(max(np.trace(jac @ self.covariance @ jac.T), 0.0)))
+        return np.array(out)
+
+    def report(self) -> dict:
+        """The REPORT.json content."""
+        return {
+            "method": self.method,
+            "loss": self.loss,
+            "converged": self.converged,
+            "iterations": self.iterations,
+            "message": self.message,
+            **self.identification.summary(),
+            "estimates": {n: {"value": float(v), "sd": float(s)} for n, v, s in zip(self.params.names, self.values, self.sd)},
+            "rms_position_before_m": self.rms_position_before,
+            "rms_position_after_m": self.rms_position_after,
+            "rms_rotation_before_rad": self.rms_rotation_before,
+            "rms_rotation_after_rad": self.rms_rotation_after,
+        }
+
+
+def estimate(
+    nominal: Mechanism,
+    params: ParameterSet,
+    data: Measurements,
+    method: str = "lm",
+    loss: str = "linear",
+    sd_pos: float = DEFAULT_SD_POS,
+    sd_rot: float = DEFAULT_SD_ROT,
+    max_evaluations: int = 60,
+    identification: Identification | None = None,
+) -> Estimate:
+    """Calibrate: identify the identifiable subset of ``params``, then estimate it.
+
+    Raises:
+        IdentifiabilityError: the data cannot identify even the reduced set.
+        EstimationError: a pose the model cannot reach, or an unknown method.
+    """
+    if method not in ("lm", "linear"):
+        raise EstimationError(method, "unknown estimation method", "lm or linear")
+    if loss not in ("linear", "soft_l1", "huber"):
+        raise EstimationError(loss, "unknown loss", "linear, soft_l1 or huber")
+    problem = Problem(nominal, params, data, sd_pos, sd_rot)
+    zero = np.zeros(len(params))
+    _, residual0, matrix0, positions0 = problem.evaluate(params, zero)
+    if identification is None:
+        identification = identify(matrix0, params.names, len(data))
+    check_rank(identification, residual0.size, len(data))
+    check_enough(data, len(identification.kept))
+    kept = params.subset(identification.kept)
+    scales = identification.scales[identification.kept]
+    base = matrix0[:, identification.kept] * scales
+    converged, iterations, message, last_step = True, 1, "one-shot pseudo-inverse", 0.0
+    if method == "linear":
+        x = np.linalg.lstsq(base, -residual0, rcond=None)[0]
+    else:
+        cache: dict[bytes, tuple] = {}
+        steps = [np.zeros(len(kept))]
+
+        def evaluate(x: np.ndarray):
+            key = x.tobytes()
+            if key not in cache:
+                cache.clear()
+                _, r, m, _ = problem.evaluate(kept, x * scales)
+                cache[key] = (r, m * scales)
+                steps.append(x.copy())
+            return cache[key]
+
+        solution = scipy.optimize.least_squares(
+            lambda x: evaluate(x)[0],
+            np.zeros(len(kept)),
+            jac=lambda x: evaluate(x)[1],
+            method="trf",
+            loss=loss,
+            f_scale=ROBUST_SCALE if loss != "linear" else 1.0,
+            xtol=1e-12,
+            ftol=1e-12,
+            gtol=1e-12,
+            max_nfev=max_evaluations,
+        )
+        x = solution.x
+        converged = solution.status > 0
+        iterations = int(solution.nfev)
+        message = str(solution.message)
+        last_step = float(np.linalg.norm((steps[-1] - steps[-2]) * scales)) if len(steps) > 1 else 0.0
+    values = x * scales
+    mech, residual, matrix, positions = problem.evaluate(kept, values)
+    covariance = _covariance(matrix, residual)
+    rot0 = _rms_rotation(residual0 * problem.row_sd, problem.rows)
+    rot1 = _rms_rotation(residual * problem.row_sd, problem.rows)
+    return Estimate(
+        kept,
+        values,
+        np.sqrt(np.clip(np.diag(covariance), 0.0, None)),
+        covariance,
+        identification,
+        mech,
+        float(np.sqrt(np.mean(np.sum(positions0**2, axis=1)))),
+        float(np.sqrt(np.mean(np.sum(positions**2, axis=1)))),
+        rot0,
+        rot1,
+        method,
+        loss,
+        converged,
+        iterations,
+        message,
+        last_step,
+    )
+
+
+def _covariance(weighted_jacobian: np.ndarray, weighted_residual: np.ndarray) -> np.ndarray:
+    """s^2 (J^T W J)^-1 with s^2 = RSS / (rows - parameters)."""
+    rows, cols = weighted_jacobian.shape
+    variance = float(weighted_residual @ weighted_residual) / max(rows - cols, 1)
+    return variance * np.linalg.pinv(weighted_jacobian.T @ weighted_jacobian)
+
+
+def _rms_rotation(raw_residual: np.ndarray, rows: int) -> float | None:
+    if rows < 6:
+        return None
+    rotation = raw_residual.reshape(-1, rows)[:, 3:]
+    return float(np.sqrt(np.mean(np.sum(rotation**2, axis=1))))

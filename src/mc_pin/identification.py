@@ -1,0 +1,164 @@
+"""Which parameters a data set can identify, and how well.
+
+Input: the stacked, noise-weighted observation matrix W J (rows: 3 or 6 per
+pose, each divided by its measurement SD; columns: the requested parameters).
+
+- Columns are scaled to unit norm (so m and rad columns compare).
+- The identifiable subset comes from QR with column pivoting of the scaled
+  matrix: a column is kept while |R_kk| > :data:`RANK_TOLERANCE` |R_00|, i.e.
+  while it adds a direction that is not (numerically) a combination of the
+  columns already kept.  Each dropped parameter gets its reason: no effect at
+  all on the tool pose, or the kept parameters it depends on (least-squares
+  coefficients of its column on the kept columns).
+- The paper's diagnostic (section 5.1): the most parallel column pairs and the
+  angles between them.
+- The condition number and the observability indices O1-O5 from the singular
+  values of the scaled matrix (not of J^T J), with L parameters and K poses:
+  O1 (Borm-Menq) = (s_1 ... s_L)^(1/L) / sqrt(K); O2 (Driels-Pathre) =
+  s_min / s_max; O3 (Nahvi) = s_min; O4 (Nahvi-Hollerbach, noise
+  amplification) = s_min^2 / s_max; O5 (Sun-Hollerbach) = 1 / sum(1 / s_i^2).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.linalg
+
+from .exceptions import IdentifiabilityError
+
+#: Relative threshold on |R_kk| of the pivoted QR of the scaled matrix.
+RANK_TOLERANCE = 1e-7
+#: A column whose norm is below this fraction of the largest has no effect.
+NO_EFFECT = 1e-10
+
+
+@dataclass
+class Identification:
+    """The outcome of the identifiability analysis.
+
+    Attributes:
+        names: All requested parameter names.
+        kept: Indices (into names) of the identifiable subset, in input order.
+        dropped: Reason per dropped parameter name.
+        parallel_pairs: (name_i, name_j, angle_deg) of the most parallel columns.
+        singular_values: Of the scaled matrix over the kept columns.
+        singular_values_all: Of the scaled matrix over all requested columns.
+        condition_number: s_max / s_min over the kept columns.
+        observability: O1..O5.
+        scales: Column scale factors (1 / column norm; 0 for no effect).
+    """
+
+    names: list[str]
+    kept: np.ndarray
+    dropped: dict[str, str]
+    parallel_pairs: list[tuple[str, str, float]]
+    singular_values: np.ndarray
+    singular_values_all: np.ndarray
+    condition_number: float
+    observability: dict[str, float]
+    scales: np.ndarray = field(repr=False)
+
+    @property
+    def kept_names(self) -> list[str]:
+        return [self.names[k] for k in self.kept]
+
+    def summary(self) -> dict:
+        return {
+            "identified": self.kept_names,
+            "dropped": self.dropped,
+            "parallel_pairs": [{"a": a, "b": b, "angle_deg": angle} for a, b, angle in self.parallel_pairs],
+            "condition_number": self.condition_number,
+            "observability": self.observability,
+            "pseudo_inverse_norm": 1.0 / float(self.singular_values[-1]) if self.singular_values.size else None,
+        }
+
+
+def observability_indices(singular_values: np.ndarray, poses: int) -> dict[str, float]:
+    """O1-O5 from the singular values of the scaled observation matrix."""
+    s = np.asarray(singular_values, dtype=float)
+    if s.size == 0 or s[-1] <= 0:
+        return {f"O{k}": 0.0 for k in range(1, 6)}
+    smin, smax = s.min(), s.max()
+    return {
+        "O1": float(np.exp(np.mean(np.log(s))) / np.sqrt(poses)),
+        "O2": float(smin / smax),
+        "O3": float(smin),
+        "O4": float(smin**2 / smax),
+        "O5": float(1.0 / np.sum(1.0 / s**2)),
+    }
+
+
+def identify(
+    weighted_jacobian: np.ndarray,
+    names: list[str],
+    poses: int,
+    tolerance: float = RANK_TOLERANCE,
+    pairs: int = 10,
+) -> Identification:
+    """Identifiable subset of the columns of W J, with reasons for the others.
+
+    Raises:
+        IdentifiabilityError: no parameter at all is identifiable.
+    """
+    matrix = np.asarray(weighted_jacobian, dtype=float)
+    norms = np.linalg.norm(matrix, axis=0)
+    largest = norms.max() if norms.size else 0.0
+    effective = norms > NO_EFFECT * max(largest, 1e-300)
+    scales = np.where(effective, 1.0 / np.where(effective, norms, 1.0), 0.0)
+    scaled = matrix * scales
+    dropped: dict[str, str] = {names[k]: "no effect on the measured tool pose" for k in np.flatnonzero(~effective)}
+    candidates = np.flatnonzero(effective)
+    if candidates.size == 0:
+        raise IdentifiabilityError("parameters", "no requested parameter has any effect on the measurements")
+    _, r, pivots = scipy.linalg.qr(scaled[:, candidates], mode="economic", pivoting=True)
+    diagonal = np.abs(np.diag(r))
+    rank = int(np.sum(diagonal > tolerance * diagonal[0]))
+    kept = np.sort(candidates[pivots[:rank]])
+    kept_matrix = scaled[:, kept]
+    for k in np.sort(candidates[pivots[rank:]]):
+        coefficients, *_ = np.linalg.lstsq(kept_matrix, scaled[:, k], rcond=None)
+        order = np.argsort(-np.abs(coefficients))[:3]
+        parts = ", ".join(f"{names[kept[i]]} ({coefficients[i]:+.3g})" for i in order if abs(coefficients[i]) > 1e-6)
+        dropped[names[k]] = f"depends on {parts}" if parts else "not identifiable from these poses"
+    singular_values = np.linalg.svd(kept_matrix, compute_uv=False)
+    singular_all = np.linalg.svd(scaled[:, candidates], compute_uv=False)
+    return Identification(
+        list(names),
+        kept,
+        dropped,
+        parallel_pairs(scaled, names, pairs),
+        singular_values,
+        singular_all,
+        float(singular_values[0] / singular_values[-1]),
+        observability_indices(singular_values, poses),
+        scales,
+    )
+
+
+def parallel_pairs(scaled: np.ndarray, names: list[str], count: int = 10) -> list[tuple[str, str, float]]:
+    """The ``count`` most parallel column pairs and their angles (deg): the paper's manual check."""
+    norms = np.linalg.norm(scaled, axis=0)
+    valid = np.flatnonzero(norms > 0)
+    if valid.size < 2:
+        return []
+    unit = scaled[:, valid] / norms[valid]
+    cosine = np.abs(unit.T @ unit)
+    i, j = np.triu_indices(valid.size, k=1)
+    order = np.argsort(-cosine[i, j])[:count]
+    return [
+        (names[valid[i[o]]], names[valid[j[o]]], float(np.degrees(np.arccos(min(1.0, cosine[i[o], j[o]])))))
+        for o in order
+    ]
+
+
+def check_rank(identification: Identification, rows: int, poses: int) -> None:
+    """Refuse data that cannot identify even the reduced set (too few rows)."""
+    needed = len(identification.kept)
+    if rows < needed:
+        raise IdentifiabilityError(
+            f"{poses} poses",
+            f"{rows} measurement rows cannot identify {needed} parameters (rank at most {rows})",
+            f"measure at least {int(np.ceil(needed / max(rows / max(poses, 1), 1)))} poses",
+        )

@@ -1,0 +1,216 @@
+"""Simulated calibration data: the paper's protocol (section 5.1) for any mechanism.
+
+1. An actual robot: every parameter error drawn from a zero-mean Gaussian,
+   lengths SD 0.1 mm, angles SD 0.1 deg, encoder offsets SD 0.1 mm (or 0.1 deg
+   for revolute actuators), seeded.
+2. Calibration poses: drawn in arm-joint space when the arm joints are
+   independent coordinates, otherwise in actuator space.  MultiCraft: the
+   paper's distribution (theta in [-45, -25] U [25, 45] deg, l in [0.8, 1.4] m);
+   other models: uniform within the URDF limits, or ``ranges`` where missing.
+3. The controller commands the nominal actuators a_v^N = g^-1_N(j_v) (encoder
+   readings); the actual robot reaches f_A(g_A(a_v^N + offsets_A)).  Poses the
+   actual robot cannot reach are redrawn.
+4. Measurement noise by eq. 35: T_M = [exp3(eps_r), eps_p] T_A, the error
+   applied at the world origin as the paper writes it (so rotation noise also
+   moves the measured position by eps_r x p).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+
+from .exceptions import KinematicsError, ParameterError
+from .mechanism import Mechanism
+from .multicraft import L_RANGE, THETA_MAX
+from .parameters import TOLERANCE, ParameterSet
+
+#: The paper's calibration poses exclude |theta| < 25 deg ("extreme poses").
+THETA_INNER = np.deg2rad(25.0)
+
+
+@dataclass(frozen=True)
+class Workspace:
+    """Where to draw poses: a box in arm-joint or actuator space.
+
+    Attributes:
+        space: ``"arm"`` or ``"actuators"``.
+        lower, upper: Bounds per coordinate (m or rad).
+        inner: Per coordinate, values with |x| below it are excluded (0: none).
+    """
+
+    space: str
+    lower: np.ndarray
+    upper: np.ndarray
+    inner: np.ndarray
+
+    def sample(self, rng: np.random.Generator, count: int) -> np.ndarray:
+        """``count`` uniform draws (count x n)."""
+        values = rng.uniform(self.lower, self.upper, size=(count, self.lower.size))
+        banded = self.inner > 0
+        if np.any(banded):
+            magnitude = rng.uniform(self.inner, np.maximum(np.abs(self.lower), np.abs(self.upper)), size=values.shape)
+            sign = np.where(rng.random(values.shape) < 0.5, -1.0, 1.0)
+            values = np.where(banded, sign * magnitude, values)
+        return values
+
+
+def is_multicraft(mech: Mechanism) -> bool:
+    """True for the bundled MultiCraft model (file or its expanded URDF)."""
+    names = [j.name for j in mech.arm]
+    return names[:5] == ["arm_theta1", "arm_theta2", "arm_l", "arm_theta4", "arm_theta5"]
+
+
+def workspace(mech: Mechanism, ranges: dict[str, tuple[float, float]] | None = None, calibration: bool = True) -> Workspace:
+    """The default pose distribution of a mechanism.
+
+    Args:
+        mech: The nominal mechanism.
+        ranges: Per joint name, (lower, upper) overriding or completing the limits.
+        calibration: MultiCraft only: the paper's calibration distribution
+            (extreme poses) rather than its test distribution (section 5.2).
+    """
+    ranges = dict(ranges or {})
+    joints = mech.arm if mech.independent else mech.actuated
+    known = {j.name for j in joints}
+    for name in ranges:
+        if name not in known:
+            raise ParameterError(
+                f"--range {name}", f"not an {'arm' if mech.independent else 'actuated'} joint", "one of " + ", ".join(sorted(known))
+            )
+    lower, upper, inner = [], [], []
+    for joint in joints:
+        if mech.independent and is_multicraft(mech) and joint.name not in ranges:
+            if joint.name == "arm_l":
+                bounds, band = L_RANGE, 0.0
+            elif joint.name == "arm_theta6":
+                bounds, band = (-np.pi / 2, np.pi / 2), 0.0
+            else:
+                bounds, band = (-THETA_MAX, THETA_MAX), (THETA_INNER if calibration else 0.0)
+        elif joint.name in ranges:
+            bounds, band = ranges[joint.name], 0.0
+        elif joint.has_range:
+            bounds, band = (joint.lower, joint.upper), 0.0
+        else:
+            raise ParameterError(
+                f"{mech.source}: joint '{joint.name}'", "has no limits to draw poses from", f"pass --range {joint.name}=LO:HI"
+            )
+        if not bounds[0] < bounds[1]:
+            raise ParameterError(f"--range {joint.name}", f"empty range {bounds[0]}:{bounds[1]}")
+        lower.append(bounds[0])
+        upper.append(bounds[1])
+        inner.append(band)
+    return Workspace("arm" if mech.independent else "actuators", np.array(lower), np.array(upper), np.array(inner))
+
+
+def parameter_errors(
+    params: ParameterSet,
+    rng: np.random.Generator,
+    sd_length: float = TOLERANCE["m"],
+    sd_angle: float = TOLERANCE["rad"],
+    sd_offset: float | None = None,
+    exact: tuple[str, ...] = (),
+) -> np.ndarray:
+    """Random parameter errors: Gaussian, zero mean, SD by unit; groups in ``exact`` stay 0.
+
+    Offsets of prismatic actuators use ``sd_offset`` (default ``sd_length``),
+    of revolute ones ``sd_angle``.
+    """
+    sd_offset = sd_length if sd_offset is None else sd_offset
+    sd = np.array(
+        [
+            0.0
+            if p.group in exact
+            else (sd_offset if (p.kind == "offset" and p.unit == "m") else sd_length if p.unit == "m" else sd_angle)
+            for p in params.parameters
+        ]
+    )
+    return rng.normal(0.0, 1.0, len(params)) * sd
+
+
+@dataclass
+class SimulatedData:
+    """One simulated data set.
+
+    Attributes:
+        commanded: Commanded arm joints (K x n) or None in actuator space.
+        readings: Encoder readings sent by the controller (K x m).
+        actual: Actual tool poses, noise-free.
+        measured: Measured tool poses (with noise).
+        configurations: Actual robot configurations (K x nq).
+        redrawn: Poses redrawn because the actual robot could not reach them.
+    """
+
+    commanded: np.ndarray | None
+    readings: np.ndarray
+    actual: list[pin.SE3]
+    measured: list[pin.SE3]
+    configurations: np.ndarray
+    redrawn: int
+
+
+def simulate(
+    nominal: Mechanism,
+    actual: Mechanism,
+    space: Workspace,
+    count: int,
+    rng: np.random.Generator,
+    noise_pos: float = 0.0,
+    noise_rot: float = 0.0,
+    progress=None,
+) -> SimulatedData:
+    """Commanded poses, readings and measured tool poses (section 5.1).
+
+    ``progress``, when given, is called with the number of poses done.
+    """
+    commanded, readings, actual_poses, measured, configurations = [], [], [], [], []
+    redrawn, attempts = 0, 0
+    q_nominal, q_actual = None, None
+    while len(readings) < count:
+        attempts += 1
+        if attempts > 50 * count + 100:
+            raise KinematicsError(nominal.source, f"only {len(readings)} of {count} poses could be reached", "check --range")
+        draw = space.sample(rng, 1)[0]
+        try:
+            if space.space == "arm":
+                q_nominal = nominal.configuration_from_joints(draw, q_nominal, where="simulated pose")
+                reading = nominal.actuator_values(q_nominal) - nominal.offsets
+            else:
+                reading = draw
+            q_actual = actual.configuration_from_actuators(reading + actual.offsets, q_actual, where="simulated pose")
+        except KinematicsError:
+            redrawn += 1
+            continue
+        pose = actual.tool_pose_at(q_actual)
+        noise = pin.SE3(pin.exp3(rng.normal(0.0, noise_rot, 3)), rng.normal(0.0, noise_pos, 3))
+        commanded.append(draw)
+        readings.append(reading)
+        actual_poses.append(pose)
+        measured.append(noise * pose)
+        configurations.append(q_actual)
+        if progress is not None:
+            progress(len(readings))
+    return SimulatedData(
+        np.array(commanded) if space.space == "arm" else None,
+        np.array(readings),
+        actual_poses,
+        measured,
+        np.array(configurations),
+        redrawn,
+    )
+
+
+def truth_document(nominal: Mechanism, params: ParameterSet, delta: np.ndarray, actual: Mechanism, **settings) -> dict:
+    """The ``TRUTH.json`` content: the true errors and the actual robot as URDF text."""
+    from .export import to_urdf
+
+    return {
+        "model": nominal.source,
+        "tool": nominal.tool_name,
+        "parameters": {name: float(value) for name, value in zip(params.names, delta)},
+        "settings": settings,
+        "actual_urdf": to_urdf(actual),
+    }
+
