@@ -163,33 +163,36 @@ class Linearization:
     # ------------------------------------------------------ parameter effects
 
     def _world_twists(self, delta: np.ndarray) -> np.ndarray:
-        """World twist (at the world origin, [v; w]) moved by a unit change of each parameter."""
+        """World twist (at the world origin, [v; w]) moved by a unit change of each parameter.
+
+        Computed once per owner (a joint, a closure frame, the base, the tool)
+        and spread to its parameters' columns.
+        """
         mech, params, data, model = self.mech, self.params, self.data, self.mech.model
         owners = params.errors_by_owner(delta)
         twists = np.zeros((6, len(params)))
-        for k, p in enumerate(params.parameters):
-            if p.kind == "offset":
+        for (kind, index), columns in params.owner_columns().items():
+            if kind == "offset":
                 continue
-            if p.kind == "dh":
-                values = params.dh_frames[p.index].values + owners[("dh", p.index)]
+            axes = [params.parameters[k].axis for k in columns]
+            if kind == "dh":
+                values = params.dh_frames[index].values + owners[(kind, index)]
                 # The frame before the link, from the actual placement (a base
                 # error left-multiplies the placements of the root's joints).
-                before_link = (
-                    data.oMi[model.parents[p.index]] * model.jointPlacements[p.index] * mdh_placement(*values).inverse()
-                )
-                twists[:, k] = before_link.action @ dh_error_twists(*values)[:, p.axis]
+                before_link = data.oMi[model.parents[index]] * model.jointPlacements[index] * mdh_placement(*values).inverse()
+                twists[:, columns] = before_link.action @ dh_error_twists(*values)[:, axes]
                 continue
-            xi = owners[(p.kind, p.index)]
-            if p.kind == "joint":
-                placement = data.oMi[model.parents[p.index]] * model.jointPlacements[p.index]
-            elif p.kind == "frame2":
-                closure = mech.closures[p.index]
+            xi = owners[(kind, index)]
+            if kind == "joint":
+                placement = data.oMi[model.parents[index]] * model.jointPlacements[index]
+            elif kind == "frame2":
+                closure = mech.closures[index]
                 placement = data.oMi[closure.joint2] * closure.frame2_to_joint2
-            elif p.kind == "base":
+            elif kind == "base":
                 placement = pin.exp6(xi)
             else:  # tool
                 placement = data.oMf[mech.tool_frame]
-            twists[:, k] = placement.action @ pin.Jexp6(pin.Motion(xi))[:, p.axis]
+            twists[:, columns] = placement.action @ pin.Jexp6(pin.Motion(xi))[:, axes]
         return twists
 
     def _effects(self) -> tuple[np.ndarray, np.ndarray]:

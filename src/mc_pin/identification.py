@@ -162,3 +162,46 @@ def check_rank(identification: Identification, rows: int, poses: int) -> None:
             f"{rows} measurement rows cannot identify {needed} parameters (rank at most {rows})",
             f"measure at least {int(np.ceil(needed / max(rows / max(poses, 1), 1)))} poses",
         )
+
+
+def reduce_by_angles(
+    weighted_jacobian: np.ndarray, names: list[str], poses: int, min_angle_deg: float = 4.0
+) -> Identification:
+    """The paper's manual reduction (section 5.1), automated.
+
+    While two columns of the scaled matrix are closer than ``min_angle_deg``,
+    drop the member of the most parallel pair that comes later in ``names``
+    (order the names by priority: the paper keeps the encoder offsets a_v,
+    then the most sensitive a_f, then j_f).  Exactly dependent columns (angle
+    0) go first.
+    """
+    matrix = np.asarray(weighted_jacobian, dtype=float)
+    norms = np.linalg.norm(matrix, axis=0)
+    scales = np.where(norms > 0, 1.0 / np.where(norms > 0, norms, 1.0), 0.0)
+    scaled = matrix * scales
+    kept = [k for k in range(len(names)) if norms[k] > 0]
+    dropped = {names[k]: "no effect on the measured tool pose" for k in range(len(names)) if norms[k] == 0}
+    while len(kept) > 1:
+        sub = scaled[:, kept] / np.linalg.norm(scaled[:, kept], axis=0)
+        cosine = np.abs(sub.T @ sub)
+        np.fill_diagonal(cosine, 0.0)
+        i, j = np.unravel_index(np.argmax(cosine), cosine.shape)
+        angle = float(np.degrees(np.arccos(min(1.0, cosine[i, j]))))
+        if angle >= min_angle_deg:
+            break
+        first, second = sorted((kept[i], kept[j]))
+        dropped[names[second]] = f"parallel to {names[first]} ({angle:.2f} deg)"
+        kept.remove(second)
+    kept_array = np.array(kept, dtype=int)
+    singular_values = np.linalg.svd(scaled[:, kept_array], compute_uv=False)
+    return Identification(
+        list(names),
+        kept_array,
+        dropped,
+        parallel_pairs(scaled, names),
+        singular_values,
+        np.linalg.svd(scaled, compute_uv=False),
+        float(singular_values[0] / singular_values[-1]),
+        observability_indices(singular_values, poses),
+        scales,
+    )

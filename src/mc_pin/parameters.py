@@ -210,6 +210,16 @@ class ParameterSet:
             )
         return cache[joint]
 
+    def owner_columns(self) -> dict[tuple[str, int], list[int]]:
+        """Positions of the parameters of each owner: (kind, index) -> columns."""
+        cache = self.__dict__.get("_owner_columns")
+        if cache is None:
+            cache = {}
+            for k, p in enumerate(self.parameters):
+                cache.setdefault((p.kind, p.index if p.kind not in ("base", "tool") else 0), []).append(k)
+            self.__dict__["_owner_columns"] = cache
+        return cache
+
     def kind_mask(self, kind: str, index: int | None = None) -> np.ndarray:
         """Mask of the parameters of a kind (and owner index)."""
         return np.array([p.kind == kind and (index is None or p.index == index) for p in self.parameters])
@@ -235,12 +245,11 @@ class ParameterSet:
         """Group the errors by what they perturb: (kind, index) -> 6 or 4 values."""
         delta = self._check(delta)
         owners: dict[tuple[str, int], np.ndarray] = {}
-        for p, value in zip(self.parameters, delta):
-            key = (p.kind, p.index if p.kind not in ("base", "tool") else 0)
-            if p.kind == "offset":
-                owners.setdefault(key, np.zeros(1))[0] += value
-            else:
-                owners.setdefault(key, np.zeros(4 if p.kind == "dh" else 6))[p.axis] += value
+        for key, columns in self.owner_columns().items():
+            values = np.zeros(1 if key[0] == "offset" else 4 if key[0] == "dh" else 6)
+            for k in columns:
+                values[self.parameters[k].axis] += delta[k]
+            owners[key] = values
         return owners
 
     def apply(self, delta: np.ndarray) -> Mechanism:

@@ -23,6 +23,7 @@ import numpy as np
 import pinocchio as pin
 
 from .exceptions import KinematicsError, ParameterError
+from .measurements import Measurements
 from .mechanism import Mechanism
 from .multicraft import L_RANGE, THETA_MAX
 from .parameters import TOLERANCE, ParameterSet
@@ -150,6 +151,20 @@ class SimulatedData:
     configurations: np.ndarray
     redrawn: int
 
+    def measurements(self, actuated: list[str], position_only: bool, source: str = "simulated") -> Measurements:
+        """The measured poses as a data set (what ``mc-pin simulate`` writes)."""
+        quaternions = None
+        if not position_only:
+            quaternions = np.array([np.roll(pin.Quaternion(p.rotation).normalized().coeffs(), 1) for p in self.measured])
+        return Measurements(
+            source,
+            [f"p{k:03d}" for k in range(len(self.measured))],
+            self.readings.copy(),
+            np.array([p.translation for p in self.measured]),
+            quaternions,
+            actuated=list(actuated),
+        )
+
 
 def simulate(
     nominal: Mechanism,
@@ -160,9 +175,12 @@ def simulate(
     noise_pos: float = 0.0,
     noise_rot: float = 0.0,
     progress=None,
+    draws: np.ndarray | None = None,
 ) -> SimulatedData:
     """Commanded poses, readings and measured tool poses (section 5.1).
 
+    ``draws`` (count x n, in ``space.space`` coordinates) replaces the random
+    poses, e.g. a planned pose set; an unreachable one is then left out.
     ``progress``, when given, is called with the number of poses done.
     """
     commanded, readings, actual_poses, measured, configurations = [], [], [], [], []
@@ -170,9 +188,11 @@ def simulate(
     q_nominal, q_actual = None, None
     while len(readings) < count:
         attempts += 1
+        if draws is not None and attempts > len(draws):
+            break
         if attempts > 50 * count + 100:
             raise KinematicsError(nominal.source, f"only {len(readings)} of {count} poses could be reached", "check --range")
-        draw = space.sample(rng, 1)[0]
+        draw = space.sample(rng, 1)[0] if draws is None else draws[attempts - 1]
         try:
             if space.space == "arm":
                 q_nominal = nominal.configuration_from_joints(draw, q_nominal, where="simulated pose")
@@ -188,7 +208,7 @@ def simulate(
         commanded.append(draw)
         readings.append(reading)
         actual_poses.append(pose)
-        measured.append(noise * pose)
+        measured.append(noise * pose)  # eq. 35
         configurations.append(q_actual)
         if progress is not None:
             progress(len(readings))
@@ -214,3 +234,27 @@ def truth_document(nominal: Mechanism, params: ParameterSet, delta: np.ndarray, 
         "actual_urdf": to_urdf(actual),
     }
 
+
+
+def read_truth(path, tool: str | None = None):
+    """The actual robot and true parameter errors of a ``TRUTH.json``.
+
+    Returns:
+        (actual mechanism, {parameter name: true error}).
+    """
+    import json
+    from pathlib import Path
+
+    from .description import parse
+    from .exceptions import MeasurementError, MissingFileError
+
+    path = Path(path)
+    if not path.is_file():
+        raise MissingFileError(str(path), "no such truth file")
+    try:
+        truth = json.loads(path.read_text(encoding="utf-8"))
+        text, errors = truth["actual_urdf"], truth["parameters"]
+    except (ValueError, KeyError, TypeError) as error:
+        raise MeasurementError(str(path), f"not a TRUTH.json written by mc-pin simulate: {error}") from error
+    actual = Mechanism(parse(text, f"{path}: actual_urdf"), tool or truth.get("tool", "tool"))
+    return actual, {str(k): float(v) for k, v in errors.items()}

@@ -1,0 +1,211 @@
+"""The paper's section 5 on MultiCraft (n = 5), reproduced and then beaten side by side.
+
+For each seed: an actual robot (every parameter perturbed, lengths SD 0.1 mm,
+angles SD 0.1 deg, offsets SD 0.1 mm; base and tool exact, as in the paper),
+20 test poses (theta uniform in [-45, 45] deg, l in [0.8, 1.4] m), and for each
+of the three noise rows of Table II a simulated calibration data set:
+
+1. no noise, K = 35 full poses;
+2. SD 0.1 mm and 0.01 deg (our assumption: Table II is missing), K = 35;
+3. SD 0.1 mm, positions only, K = 70.
+
+Two modes on the same data and the same test poses:
+
+- ``paper``: the paper's 30 parameters (5 encoder offsets, the 10 critical a_f
+  from the sensitivity step, the 15 j_f), the angle-based reduction of section
+  5.1, the one-shot ``linear`` estimate;
+- ``mc-pin``: every parameter, the automatic identifiable subset, ``lm``.
+
+A fourth comparison (``planned``): row 3 with K poses planned by
+:mod:`mc_pin.planning` against the K random ones of the same seed.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .derivatives import observation_jacobian
+from .estimation import Problem, estimate
+from .identification import reduce_by_angles
+from .multicraft import load_multicraft, paper_parameters
+from .parameters import ParameterSet
+from .sensitivity import sensitivity
+from .simulation import parameter_errors, simulate, workspace
+from .validation import validate
+
+#: Rows of Table II: (position SD m, rotation SD rad, poses, position only).
+ROWS = (
+    (0.0, 0.0, 35, False),
+    (1e-4, float(np.deg2rad(0.01)), 35, False),
+    (1e-4, 0.0, 70, True),
+)
+TEST_POSES = 20
+#: The paper's reduction: columns closer than this (deg) are near-dependent.
+PAPER_MIN_ANGLE = 4.0
+
+
+@dataclass(frozen=True)
+class PaperSet:
+    """The paper's 30 parameters: a_v offsets, the 10 critical a_f, the 15 j_f (priority order)."""
+
+    names: list[str]
+    critical_a_f: list[str]
+
+
+def paper_set(seed: int = 0, poses: int = 50) -> PaperSet:
+    """The paper's parameter choice, with the sensitivity step (Kugiumtzis) run on our model.
+
+    Leg parameters whose column is identical to an encoder offset (a leg's
+    own prismatic placement along the leg) are the offset itself, already in
+    a_v, so they are not counted among the critical a_f.
+    """
+    mech = load_multicraft()
+    groups = paper_parameters(mech)
+    ranking = sensitivity(ParameterSet(mech), poses, seed)
+    duplicates = {name.replace(".offset", ".z") for name in groups["a_v"].names}
+    critical = [n for n in ranking.top(len(ranking.names), "a_f") if n not in duplicates][:10]
+    return PaperSet(groups["a_v"].names + critical + groups["j_f"].names, critical)
+
+
+def run_seed(seed: int, paper: PaperSet, rows=ROWS, planned_poses: np.ndarray | None = None, keep: bool = False) -> dict:
+    """All rows and modes for one seed.
+
+    Returns ``{"rows": [...], "details": {...}}``; details (per-pose errors,
+    singular values, one calibrated mechanism) only when ``keep``.
+    """
+    nominal = load_multicraft()
+    everything = ParameterSet(nominal)
+    rng = np.random.default_rng(seed)
+    delta = parameter_errors(everything, rng, exact=("base", "tool"))
+    actual = everything.apply(delta)
+    test = workspace(nominal, calibration=False).sample(rng, TEST_POSES)
+    calibration = workspace(nominal)
+    actuated = [j.name for j in nominal.actuated]
+    paper_params = ParameterSet.from_names(nominal, paper.names)
+    results, details = [], {}
+    for index, (noise_pos, noise_rot, poses, position_only) in enumerate(rows):
+        sim = simulate(nominal, actual, calibration, poses, rng, noise_pos, noise_rot)
+        data = sim.measurements(actuated, position_only)
+        base = {"noise_pos_m": noise_pos, "noise_rot_rad": noise_rot, "poses": poses, "position_only": position_only, "seed": seed}
+        # --- paper mode: 30 parameters, angle reduction, one-shot pseudo-inverse
+        _, _, weighted, _ = Problem(nominal, paper_params, data).evaluate(paper_params, np.zeros(len(paper_params)))
+        reduction = reduce_by_angles(weighted, paper_params.names, poses, PAPER_MIN_ANGLE)
+        raw = observation_jacobian(nominal, paper_params, data.readings)[_rows(poses, position_only)]
+        paper_estimate = estimate(nominal, paper_params, data, "linear", identification=reduction)
+        paper_check = validate(nominal, paper_estimate.mechanism, actual, test)
+        results.append(
+            {
+                **base,
+                "mode": "paper",
+                **_table_row(paper_check, len(reduction.kept)),
+                "dropped": list(reduction.dropped),
+                "pinv_norm_before": _pinv_norm(raw),
+                "pinv_norm_after": _pinv_norm(raw[:, reduction.kept]),
+            }
+        )
+        # --- mc-pin mode: all parameters, automatic identifiable set, lm
+        ours = estimate(nominal, everything, data, "lm")
+        our_check = validate(nominal, ours.mechanism, actual, test)
+        predicted = float(np.sqrt(np.mean(ours.predicted_position_sd(_readings(nominal, test)) ** 2)))
+        results.append({**base, "mode": "mc-pin", **_table_row(our_check, len(ours.params)), "predicted_rms_m": predicted})
+        if keep:
+            details[index] = {
+                "paper_errors": (paper_check.before, paper_check.after),
+                "mcpin_errors": (our_check.before, our_check.after),
+                "paper_singular_values": (reduction.singular_values_all, reduction.singular_values),
+                "mcpin_singular_values": (ours.identification.singular_values_all, ours.identification.singular_values),
+                "estimate": ours,
+                "data": data,
+            }
+        if position_only and planned_poses is not None:
+            for label, draws in (("planned", planned_poses), ("random", None)):
+                chosen = sim if draws is None else simulate(nominal, actual, calibration, len(draws), rng, noise_pos, noise_rot, draws=draws)
+                chosen_data = chosen.measurements(actuated, True)
+                fit = estimate(nominal, everything, chosen_data, "lm")
+                check = validate(nominal, fit.mechanism, actual, test)
+                results.append(
+                    {
+                        **base,
+                        "poses": len(chosen_data),
+                        "mode": f"mc-pin {label} poses",
+                        **_table_row(check, len(fit.params)),
+                        "O1": fit.identification.observability["O1"],
+                        "O3": fit.identification.observability["O3"],
+                    }
+                )
+    return {"rows": results, "details": details}
+
+
+def _rows(poses: int, position_only: bool) -> np.ndarray:
+    rows = np.arange(6 * poses).reshape(poses, 6)
+    return (rows[:, :3] if position_only else rows).reshape(-1)
+
+
+def _pinv_norm(matrix: np.ndarray) -> float:
+    """Largest singular value of the pseudo-inverse (SI units): 1 / s_min."""
+    s = np.linalg.svd(matrix, compute_uv=False)
+    return float(1.0 / s[-1]) if s[-1] > 0 else float("inf")
+
+
+def _readings(nominal, program: np.ndarray) -> np.ndarray:
+    return nominal.actuators_from_joints(program).values - nominal.offsets
+
+
+def _table_row(check, identified: int) -> dict:
+    summary = check.summary()
+    return {
+        "av_before_m": summary["mean_error_before_m"],
+        "max_before_m": summary["max_error_before_m"],
+        "av_after_m": summary["mean_error_after_m"],
+        "max_after_m": summary["max_error_after_m"],
+        "reduction_percent": summary["reduction_percent"],
+        "identified": identified,
+    }
+
+
+def aggregate(rows: list[dict]) -> list[dict]:
+    """Means and standard deviations over seeds, per (row, mode)."""
+    keys = []
+    for row in rows:
+        key = (row["noise_pos_m"], row["noise_rot_rad"], row["position_only"], row["mode"])
+        if key not in keys:
+            keys.append(key)
+    out = []
+    numeric = ("av_before_m", "max_before_m", "av_after_m", "max_after_m", "reduction_percent", "identified", "predicted_rms_m", "O1", "O3", "poses")
+    for key in keys:
+        group = [r for r in rows if (r["noise_pos_m"], r["noise_rot_rad"], r["position_only"], r["mode"]) == key]
+        entry = {"noise_pos_m": key[0], "noise_rot_rad": key[1], "position_only": key[2], "mode": key[3], "seeds": len(group)}
+        for name in numeric:
+            values = [r[name] for r in group if name in r]
+            if values:
+                entry[name] = float(np.mean(values))
+                entry[name + "_sd"] = float(np.std(values))
+        entry["poses"] = int(round(entry["poses"]))
+        entry["identified"] = float(entry["identified"])
+        if key[3] == "paper":
+            dropped = [d for r in group for d in r["dropped"]]
+            entry["dropped_most_often"] = sorted(set(dropped), key=lambda d: -dropped.count(d))[:10]
+            entry["pinv_norm_before"] = float(np.median([r["pinv_norm_before"] for r in group]))
+            entry["pinv_norm_after"] = float(np.median([r["pinv_norm_after"] for r in group]))
+        out.append(entry)
+    return out
+
+
+def markdown(table: list[dict]) -> str:
+    """Table II as Markdown (mm)."""
+    lines = [
+        "| noise | K | mode | AV(dA) mm | max(dA) mm | AV(dC) mm | max(dC) mm | reduction % | identified |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in table:
+        noise = "none" if r["noise_pos_m"] == 0 and r["noise_rot_rad"] == 0 else (
+            f"{1e3 * r['noise_pos_m']:.1f} mm" + (", pos. only" if r["position_only"] else f", {np.degrees(r['noise_rot_rad']):.2f} deg")
+        )
+        lines.append(
+            f"| {noise} | {r['poses']} | {r['mode']} | {1e3 * r['av_before_m']:.4f} | {1e3 * r['max_before_m']:.4f} | "
+            f"{1e3 * r['av_after_m']:.5f} ± {1e3 * r['av_after_m_sd']:.5f} | {1e3 * r['max_after_m']:.5f} | "
+            f"{r['reduction_percent']:.3f} ± {r['reduction_percent_sd']:.3f} | {r['identified']:.1f} |"
+        )
+    return "\n".join(lines) + "\n"
