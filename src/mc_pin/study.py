@@ -28,6 +28,7 @@ import numpy as np
 
 from .derivatives import observation_jacobian
 from .estimation import Problem, estimate
+from .export import to_urdf
 from .identification import reduce_by_angles
 from .multicraft import load_multicraft, paper_parameters
 from .parameters import ParameterSet
@@ -116,8 +117,8 @@ def run_seed(seed: int, paper: PaperSet, rows=ROWS, planned_poses: np.ndarray | 
                 "mcpin_errors": (our_check.before, our_check.after),
                 "paper_singular_values": (reduction.singular_values_all, reduction.singular_values),
                 "mcpin_singular_values": (ours.identification.singular_values_all, ours.identification.singular_values),
-                "estimate": ours,
-                "data": data,
+                "calibrated_urdf": to_urdf(ours.mechanism),
+                "report": ours.report(),
             }
         if position_only and planned_poses is not None:
             for label, draws in (("planned", planned_poses), ("random", None)):

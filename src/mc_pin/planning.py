@@ -1,0 +1,136 @@
+"""Choosing calibration poses: greedy selection then DETMAX-style exchange.
+
+From M candidate poses (drawn from the calibration workspace) choose K that
+maximise an observability criterion of the stacked, scaled observation matrix
+over the identifiable parameters (identified on all candidates):
+
+- ``D`` and ``O1``: log det(A), A = sum_k J_k^T J_k the information matrix
+  (O1, Borm-Menq, is det(A)^(1/2L) / sqrt(K): for a fixed K both rank pose
+  sets alike);
+- ``O3``: the smallest singular value of the stacked matrix, sqrt(lambda_min(A)).
+
+Greedy: add the candidate that raises the criterion most (A regularised by
+1e-9 I until it has full rank).  Exchange (Mitchell's DETMAX, one pose at a
+time): swap a chosen pose for a candidate while that raises the criterion,
+for a bounded number of passes.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .derivatives import observation_jacobian
+from .exceptions import ParameterError
+from .identification import identify, observability_indices
+from .parameters import ParameterSet
+from .simulation import Workspace
+
+CRITERIA = ("O1", "O3", "D")
+
+
+class Criterion:
+    """The observability of any pose set, over fixed identifiable columns and scales.
+
+    Built from the candidate set so that planned and random pose sets are
+    compared on the same parameters and the same column scaling.
+    """
+
+    def __init__(self, params: ParameterSet, readings: np.ndarray, position_only: bool) -> None:
+        self.params, self.rows = params, 3 if position_only else 6
+        blocks = self.blocks(readings, scaled=False)
+        identification = identify(blocks.reshape(-1, len(params)), params.names, len(readings))
+        self.kept = identification.kept
+        self.scales = identification.scales[self.kept]
+
+    def blocks(self, readings: np.ndarray, scaled: bool = True) -> np.ndarray:
+        """Per pose, the (scaled, kept-column) observation rows: K x rows x L."""
+        params = self.params
+        blocks = observation_jacobian(params.mech, params, readings).reshape(len(readings), 6, len(params))[:, : self.rows]
+        return blocks[:, :, self.kept] * self.scales if scaled else blocks
+
+    def observability(self, readings: np.ndarray) -> dict[str, float]:
+        """O1-O5 of a pose set."""
+        matrix = self.blocks(readings).reshape(-1, len(self.kept))
+        return observability_indices(np.linalg.svd(matrix, compute_uv=False), len(readings))
+
+
+@dataclass
+class Plan:
+    """Chosen poses.
+
+    Attributes:
+        index: Chosen candidate indices.
+        draws: Their coordinates (arm joints or actuator values).
+        readings: Their commanded encoder readings.
+        criterion: The criterion name; ``measure`` evaluates any pose set.
+        observability: O1-O5 of the chosen set.
+    """
+
+    index: np.ndarray
+    draws: np.ndarray
+    readings: np.ndarray
+    criterion: str
+    measure: Criterion
+    observability: dict[str, float]
+
+
+def _score(information: np.ndarray, criterion: str) -> float:
+    if criterion == "O3":
+        return float(np.sqrt(max(np.linalg.eigvalsh(information)[0], 0.0)))
+    sign, logdet = np.linalg.slogdet(information)
+    return float(logdet) if sign > 0 else -np.inf
+
+
+def plan(
+    params: ParameterSet,
+    space: Workspace,
+    poses: int,
+    candidates: int = 300,
+    criterion: str = "O1",
+    rng: np.random.Generator | None = None,
+    position_only: bool = False,
+    exchange_passes: int = 2,
+    progress=None,
+) -> Plan:
+    """Choose ``poses`` of ``candidates`` random poses of ``space``."""
+    if criterion not in CRITERIA:
+        raise ParameterError(criterion, "unknown criterion", "O1, O3 or D")
+    if poses > candidates:
+        raise ParameterError("--poses", f"cannot choose {poses} of {candidates} candidates")
+    mech = params.mech
+    rng = rng or np.random.default_rng(0)
+    draws = space.sample(rng, candidates)
+    if space.space == "arm":
+        batch = mech.actuators_from_joints(draws, on_error="skip")
+        draws, readings = draws[batch.index], batch.values - mech.offsets
+    else:
+        readings = draws
+    measure = Criterion(params, readings, position_only)
+    scaled = measure.blocks(readings)
+    rows, size = scaled.shape[1], scaled.shape[2]
+    infos = np.einsum("kri,krj->kij", scaled, scaled)
+    chosen: list[int] = []
+    information = 1e-9 * np.eye(size)
+    for step in range(poses):
+        rule = "D" if len(chosen) * rows < size else criterion
+        scores = [(_score(information + infos[k], rule), k) for k in range(len(readings)) if k not in chosen]
+        best = max(scores)[1]
+        chosen.append(best)
+        information = information + infos[best]
+        if progress is not None:
+            progress(step + 1)
+    information -= 1e-9 * np.eye(size)
+    current = _score(information, criterion)
+    for _ in range(exchange_passes):
+        improved = False
+        for position, k in enumerate(list(chosen)):
+            without = information - infos[k]
+            score, candidate = max((_score(without + infos[c], criterion), c) for c in range(len(readings)) if c not in chosen)
+            if score > current + 1e-12 * max(1.0, abs(current)):
+                chosen[position], information, current, improved = candidate, without + infos[candidate], score, True
+        if not improved:
+            break
+    index = np.array(chosen, dtype=int)
+    return Plan(index, draws[index], readings[index], criterion, measure, measure.observability(readings[index]))

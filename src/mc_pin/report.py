@@ -1,0 +1,87 @@
+"""Plots (PNG, matplotlib's Agg backend: no display needed), written atomically."""
+
+from __future__ import annotations
+
+import io
+from pathlib import Path
+
+import numpy as np
+
+from .outputs import write_bytes
+
+
+def _figure(width: float = 7.0, height: float = 4.0):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt, *plt.subplots(figsize=(width, height))
+
+
+def _save(plt, fig, path: str | Path) -> Path:
+    buffer = io.BytesIO()
+    fig.tight_layout()
+    fig.savefig(buffer, format="png", dpi=120)
+    plt.close(fig)
+    return write_bytes(path, buffer.getvalue())
+
+
+def sensitivity_plot(names: list[str], values: np.ndarray, path: str | Path, count: int = 30) -> Path:
+    """Bar plot of the ``count`` most sensitive parameters (mm of tool position per tolerance)."""
+    plt, fig, ax = _figure(8.0, 4.5)
+    shown = min(count, len(names))
+    ax.bar(range(shown), 1e3 * np.asarray(values[:shown]), color="tab:blue")
+    ax.set_xticks(range(shown), names[:shown], rotation=75, fontsize=7)
+    ax.set_ylabel("RMS tool position error per tolerance (mm)")
+    ax.set_title("Sensitivity: effect of a one-SD error of each parameter")
+    return _save(plt, fig, path)
+
+
+def pose_errors_plot(errors: dict[str, tuple[np.ndarray, np.ndarray]], path: str | Path, title: str) -> Path:
+    """Per test pose, position error before and after calibration, for each mode (log scale, mm)."""
+    plt, fig, ax = _figure()
+    before = next(iter(errors.values()))[0]
+    poses = np.arange(1, before.size + 1)
+    ax.semilogy(poses, 1e3 * before, "k-o", label="uncalibrated")
+    for (mode, (_, after)), marker in zip(errors.items(), ("s", "^", "v", "d")):
+        ax.semilogy(poses, np.maximum(1e3 * after, 1e-9), f"-{marker}", label=f"calibrated, {mode}")
+    ax.set_xlabel("test pose")
+    ax.set_ylabel("position error (mm)")
+    ax.set_title(title)
+    ax.legend()
+    ax.grid(True, which="both", alpha=0.3)
+    return _save(plt, fig, path)
+
+
+def singular_values_plot(series: dict[str, np.ndarray], path: str | Path, title: str) -> Path:
+    """Singular values of the scaled observation matrix, before and after the reduction."""
+    plt, fig, ax = _figure()
+    for label, values in series.items():
+        values = np.asarray(values)
+        ax.semilogy(np.arange(1, values.size + 1), np.maximum(values, 1e-17), "-o", markersize=3, label=label)
+    ax.set_xlabel("index")
+    ax.set_ylabel("singular value (scaled columns)")
+    ax.set_title(title)
+    ax.legend()
+    ax.grid(True, which="both", alpha=0.3)
+    return _save(plt, fig, path)
+
+
+def reduction_plot(table: list[dict], path: str | Path) -> Path:
+    """Reduction of the mean position error per row and mode (%), with the spread over seeds."""
+    plt, fig, ax = _figure()
+    labels = []
+    for row in table:
+        noise = "no noise" if row["noise_pos_m"] == 0 else ("pos. only" if row["position_only"] else "0.1 mm, 0.01 deg")
+        labels.append(f"{noise}\n{row['mode']}")
+    values = [row["reduction_percent"] for row in table]
+    spread = [row.get("reduction_percent_sd", 0.0) for row in table]
+    colors = ["tab:orange" if row["mode"] == "paper" else "tab:green" for row in table]
+    ax.bar(range(len(values)), values, yerr=spread, color=colors, capsize=3)
+    ax.set_xticks(range(len(values)), labels, fontsize=7)
+    ax.axhspan(60, 90, color="grey", alpha=0.15, label="paper: 60-90 %")
+    ax.set_ylabel("reduction of mean position error (%)")
+    ax.set_ylim(0, 105)
+    ax.legend(loc="lower right")
+    return _save(plt, fig, path)
