@@ -122,5 +122,430 @@ def _actuator_ranges(mech, samples: int = 400, seed: int = 0) -> dict[str, list[
     }
 
 
+
+def _parse_ranges(items: list[str] | None) -> dict[str, tuple[float, float]]:
+    from .exceptions import ParameterError
+
+    ranges = {}
+    for item in items or []:
+        try:
+            name, bounds = item.split("=", 1)
+            lower, upper = (float(v) for v in bounds.split(":"))
+        except ValueError as error:
+            raise ParameterError(f"--range {item}", "expected JOINT=LO:HI (m or rad)") from error
+        ranges[name.strip()] = (lower, upper)
+    return ranges
+
+
+def _parameters(mech, patterns: list[str] | None):
+    """The requested parameters: globs over all parameters the loops can absorb."""
+    from .derivatives import closable
+    from .parameters import ParameterSet
+
+    params, _ = closable(ParameterSet(mech))
+    return params.select(*patterns) if patterns else params
+
+
+def _progress():
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    return Progress(
+        TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), console=console, transient=True
+    )
+
+
+@app.command()
+def jacobians(
+    model: str = ModelArg,
+    tool: Optional[str] = ToolOpt,
+    params: Optional[list[str]] = typer.Option(None, "--params", help="Parameter globs (default: all)."),
+    poses: int = typer.Option(10, "--poses", min=1, help="Random poses."),
+    seed: int = typer.Option(0, "--seed"),
+    ranges: Optional[list[str]] = typer.Option(None, "--range", help="JOINT=LO:HI where limits are missing."),
+    json: Optional[Path] = JsonOpt,
+) -> None:
+    """Observation Jacobians four ways: paper (eqs. 8-10, 31-33), pinocchio, autodiff, finite differences."""
+    import time
+
+    from .derivatives import METHODS, observation_jacobian
+    from .exceptions import NotIndependentError
+    from .simulation import reachable_poses, workspace
+
+    mech = _load(model, tool)
+    chosen = _parameters(mech, params)
+    rng = np.random.default_rng(seed)
+    _, readings = reachable_poses(mech, workspace(mech, _parse_ranges(ranges), calibration=False), rng, poses)
+    results, seconds = {}, {}
+    for method in METHODS:
+        start = time.perf_counter()
+        try:
+            results[method] = observation_jacobian(mech, chosen, readings, method)
+        except NotIndependentError:
+            results[method] = None
+        seconds[method] = (time.perf_counter() - start) / poses
+    reference = results["pinocchio"]
+    diff = {}
+    for method in ("paper", "autodiff", "finite_diff"):
+        if results[method] is None:
+            diff[method] = None
+            continue
+        blocks = zip(np.split(results[method], poses), np.split(reference, poses))
+        diff[method] = float(max(np.abs(a - b).max() / np.abs(b).max() for a, b in blocks))
+    table = Table(title=f"{mech.source}: {len(chosen)} parameters, {poses} poses")
+    for column in ("method", "max rel. diff. vs pinocchio", "time per pose (ms)", "time / pinocchio"):
+        table.add_column(column)
+    for method in METHODS:
+        rel = "reference" if method == "pinocchio" else ("n/a" if diff[method] is None else f"{diff[method]:.2e}")
+        ratio = seconds[method] / seconds["pinocchio"]
+        table.add_row(method, rel, f"{1e3 * seconds[method]:.3f}" if results[method] is not None else "n/a", f"{ratio:.1f}")
+    console.print(table)
+    _write_json(
+        json,
+        {
+            "model": mech.source,
+            "poses": poses,
+            "parameters": len(chosen),
+            "max_rel_diff": diff,
+            "seconds_per_pose": {m: (seconds[m] if results[m] is not None else None) for m in METHODS},
+        },
+    )
+
+
+@app.command()
+def simulate(
+    model: str = ModelArg,
+    out: Path = typer.Option(..., "--out", help="Measurement CSV to write."),
+    truth: Path = typer.Option(..., "--truth", help="TRUTH.json to write: true errors and the actual robot."),
+    poses: Optional[int] = typer.Option(None, "--poses", min=1, help="Poses (default 35, 70 position-only)."),
+    noise_pos: float = typer.Option(0.0, "--noise-pos", min=0.0, help="Position noise SD (m)."),
+    noise_rot: float = typer.Option(0.0, "--noise-rot", min=0.0, help="Rotation noise SD (rad)."),
+    position_only: bool = typer.Option(False, "--position-only", help="Write positions only (laser tracker)."),
+    seed: int = typer.Option(0, "--seed"),
+    ranges: Optional[list[str]] = typer.Option(None, "--range", help="JOINT=LO:HI where limits are missing."),
+    tool: Optional[str] = ToolOpt,
+    sd_length: float = typer.Option(1e-4, "--sd-length", min=0.0, help="Length error SD (m)."),
+    sd_angle: float = typer.Option(float(np.deg2rad(0.1)), "--sd-angle", min=0.0, help="Angle error SD (rad)."),
+    sd_offset: float = typer.Option(1e-4, "--sd-offset", min=0.0, help="Encoder offset SD (m; revolute actuators use --sd-angle)."),
+    exact: Optional[list[str]] = typer.Option(None, "--exact", help="Groups kept exact: base, tool, a_v, a_f, j_f."),
+) -> None:
+    """Simulate a calibration data set by the paper's protocol (section 5.1)."""
+    from .measurements import write
+    from .outputs import write_json
+    from .simulation import parameter_errors, simulate as run, truth_document, workspace
+
+    mech = _load(model, tool)
+    count = poses or (70 if position_only else 35)
+    params = _parameters(mech, None)
+    rng = np.random.default_rng(seed)
+    delta = parameter_errors(params, rng, sd_length, sd_angle, sd_offset, tuple(exact or ()))
+    actual = params.apply(delta)
+    space = workspace(mech, _parse_ranges(ranges))
+    with _progress() as progress:
+        task = progress.add_task("simulating poses", total=count)
+        data = run(mech, actual, space, count, rng, noise_pos, noise_rot, lambda done: progress.update(task, completed=done))
+    write(
+        out,
+        [f"p{k:03d}" for k in range(count)],
+        [j.name for j in mech.actuated],
+        data.readings,
+        data.measured,
+        position_only,
+        inputs=[mech.source],
+    )
+    settings = {"seed": seed, "poses": count, "noise_pos_m": noise_pos, "noise_rot_rad": noise_rot, "position_only": position_only}
+    write_json(truth, truth_document(mech, params, delta, actual, **settings), inputs=[mech.source, out])
+    console.print(f"wrote {out} ({count} poses, {data.redrawn} redrawn) and {truth}")
+
+
+@app.command()
+def calibrate(
+    model: str = typer.Argument(..., help="Robot file or folder, or a name."),
+    data: Path = typer.Argument(..., help="Measurement CSV."),
+    out: Path = typer.Option(..., "--out", help="Calibrated URDF to write."),
+    params: Optional[list[str]] = typer.Option(None, "--params", help="Parameter globs (default: all, reduced to the identifiable set)."),
+    method: str = typer.Option("lm", "--method", help="lm (iterated) or linear (the paper's one-shot)."),
+    loss: str = typer.Option("linear", "--loss", help="linear, soft_l1 or huber."),
+    report: Optional[Path] = typer.Option(None, "--report", help="REPORT.json to write."),
+    tool: Optional[str] = ToolOpt,
+    sd_pos: float = typer.Option(1e-4, "--sd-pos", min=1e-12, help="Position SD (m) when the file has no sd_pos."),
+    sd_rot: float = typer.Option(float(np.deg2rad(0.01)), "--sd-rot", min=1e-12, help="Rotation SD (rad) when the file has no sd_rot."),
+    force: bool = typer.Option(False, "--force", help="Write the calibrated file even if lm did not converge."),
+) -> None:
+    """Calibrate from measurements and write a calibrated URDF."""
+    from .estimation import estimate
+    from .exceptions import EstimationError
+    from .export import write_urdf
+    from .measurements import read
+
+    mech = _load(model, tool)
+    chosen = _parameters(mech, params)
+    measurements = read(data, [j.name for j in mech.actuated])
+    result = estimate(mech, chosen, measurements, method, loss, sd_pos, sd_rot)
+    _print_estimate(result)
+    if report is not None:
+        _write_json(report, result.report(), [mech.source, data])
+    if not result.converged and not force:
+        raise EstimationError(
+            str(data),
+            f"lm did not converge after {result.iterations} evaluations (last step {result.last_step:.3g}): {result.message}",
+            "no calibrated file written; use --force to write it anyway",
+        )
+    write_urdf(result.mechanism, out, inputs=[mech.source, data])
+    console.print(f"wrote {out}")
+
+
+def _print_estimate(result) -> None:
+    ident = result.identification
+    table = Table(title=f"{len(result.params)} identified parameters ({result.method}, loss {result.loss})")
+    for column in ("parameter", "estimate", "sd"):
+        table.add_column(column)
+    for name, value, sd in zip(result.params.names, result.values, result.sd):
+        table.add_row(name, f"{value:+.4e}", f"{sd:.2e}")
+    console.print(table)
+    if ident.dropped:
+        dropped = Table(title=f"{len(ident.dropped)} parameters not identifiable from these data")
+        dropped.add_column("parameter")
+        dropped.add_column("reason")
+        for name, reason in ident.dropped.items():
+            dropped.add_row(name, reason)
+        console.print(dropped)
+    console.print(
+        f"RMS position residual {1e3 * result.rms_position_before:.4f} mm -> {1e3 * result.rms_position_after:.6f} mm; "
+        f"condition number {ident.condition_number:.3g}; {result.iterations} evaluations, "
+        + ("converged" if result.converged else "NOT converged")
+    )
+
+
+@app.command()
+def validate(
+    model: str = typer.Argument(..., help="Nominal robot file or folder, or a name."),
+    calibrated: Path = typer.Argument(..., help="Calibrated URDF."),
+    truth: Path = typer.Option(..., "--truth", help="TRUTH.json from mc-pin simulate."),
+    poses: int = typer.Option(20, "--poses", min=1),
+    seed: int = typer.Option(1, "--seed"),
+    tool: Optional[str] = ToolOpt,
+    ranges: Optional[list[str]] = typer.Option(None, "--range", help="JOINT=LO:HI where limits are missing."),
+    json: Optional[Path] = JsonOpt,
+) -> None:
+    """The paper's test (section 5.2): position errors of the uncalibrated and calibrated controllers on fresh poses."""
+    from .simulation import reachable_poses, read_truth, workspace
+    from .validation import validate as run
+
+    mech = _load(model, tool)
+    cal = _load(str(calibrated), tool or mech.tool_name)
+    actual, _ = read_truth(truth, tool or mech.tool_name)
+    program, _ = reachable_poses(mech, workspace(mech, _parse_ranges(ranges), calibration=False, margin=0.05), np.random.default_rng(seed), poses)
+    summary = run(mech, cal, actual, program).summary()
+    table = Table(title=f"section 5.2 test on {poses} fresh poses")
+    for column in ("", "mean (mm)", "max (mm)"):
+        table.add_column(column)
+    table.add_row("uncalibrated", f"{1e3 * summary['mean_error_before_m']:.4f}", f"{1e3 * summary['max_error_before_m']:.4f}")
+    table.add_row("calibrated", f"{1e3 * summary['mean_error_after_m']:.6f}", f"{1e3 * summary['max_error_after_m']:.6f}")
+    console.print(table)
+    console.print(f"reduction {summary['reduction_percent']:.3f} %")
+    _write_json(json, summary, [calibrated, truth])
+
+@app.command()
+def compensate(
+    calibrated: str = typer.Argument(..., help="Calibrated robot file (from mc-pin calibrate), or a name."),
+    targets: Path = typer.Argument(..., help="CSV: pose, then x,y,z[,qw,qx,qy,qz] (world, m) or one column per arm joint."),
+    out: Path = typer.Option(..., "--out", help="Commands CSV to write: pose, one column per actuator, ik_residual."),
+    tool: Optional[str] = ToolOpt,
+    json: Optional[Path] = JsonOpt,
+) -> None:
+    """Actuator commands of the calibrated controller for target tool poses or arm joints (the paper's step 3)."""
+    from .compensation import compensate_file
+    from .robots import resolve
+
+    mech = _load(calibrated, tool)
+    summary = compensate_file(mech, targets, out, inputs=[resolve(calibrated).path, mech.source])
+    console.print(
+        f"wrote {out}: {summary['poses']} commands for {summary['target_kind']}, "
+        f"max f^-1 residual {summary['max_ik_residual']:.3g}"
+    )
+    if summary["unreached_poses"]:
+        shown = ", ".join(summary["unreached_poses"][:5]) + (" ..." if len(summary["unreached_poses"]) > 5 else "")
+        console.print(f"[yellow]{len(summary['unreached_poses'])} targets not reached exactly (see ik_residual): {shown}[/yellow]")
+    _write_json(json, summary, [targets, out, resolve(calibrated).path])
+
+
+
+@app.command("sensitivity")
+def sensitivity_command(
+    model: str = ModelArg,
+    tool: Optional[str] = ToolOpt,
+    poses: int = typer.Option(50, "--poses", min=1, help="Workspace poses to average over."),
+    seed: int = typer.Option(0, "--seed"),
+    top: int = typer.Option(30, "--top", min=1, help="Rows to print."),
+    plot: Optional[Path] = typer.Option(None, "--plot", help="Bar plot (PNG)."),
+    ranges: Optional[list[str]] = typer.Option(None, "--range", help="JOINT=LO:HI where limits are missing."),
+    json: Optional[Path] = JsonOpt,
+) -> None:
+    """Rank every parameter by its effect on the tool position (RMS |J column| x tolerance)."""
+    from .report import sensitivity_plot
+    from .sensitivity import sensitivity
+
+    mech = _load(model, tool)
+    ranking = sensitivity(_parameters(mech, None), poses, seed, _parse_ranges(ranges))
+    table = Table(title=f"sensitivity over {poses} poses (tolerances 0.1 mm, 0.1 deg)")
+    for column in ("rank", "parameter", "group", "RMS position error (mm)"):
+        table.add_column(column)
+    for k, row in enumerate(ranking.rows()[:top], start=1):
+        table.add_row(str(k), row["parameter"], row["group"], f"{1e3 * row['rms_position_m']:.4f}")
+    console.print(table)
+    console.print("10 critical a_f: " + ", ".join(ranking.top(10, "a_f")))
+    if plot is not None:
+        sensitivity_plot(ranking.names, ranking.values, plot)
+        console.print(f"wrote {plot}")
+    _write_json(json, {"model": mech.source, "poses": poses, "ranking": ranking.rows(), "critical_a_f": ranking.top(10, "a_f")})
+
+
+@app.command("plan")
+def plan_command(
+    model: str = ModelArg,
+    poses: int = typer.Option(..., "--poses", min=1, help="Poses to choose."),
+    candidates: int = typer.Option(300, "--candidates", min=1, help="Random candidate poses."),
+    criterion: str = typer.Option("O1", "--criterion", help="O1, O3 or D."),
+    position_only: bool = typer.Option(False, "--position-only", help="Plan for position-only measurements."),
+    out: Optional[Path] = typer.Option(None, "--out", help="POSES.csv: arm joints and commanded actuators."),
+    seed: int = typer.Option(0, "--seed"),
+    tool: Optional[str] = ToolOpt,
+    ranges: Optional[list[str]] = typer.Option(None, "--range", help="JOINT=LO:HI where limits are missing."),
+    json: Optional[Path] = JsonOpt,
+) -> None:
+    """Choose calibration poses: greedy then DETMAX exchange on an observability criterion."""
+    from .outputs import write_text
+    from .planning import plan
+    from .simulation import workspace
+
+    mech = _load(model, tool)
+    params = _parameters(mech, None)
+    space = workspace(mech, _parse_ranges(ranges))
+    rng = np.random.default_rng(seed)
+    with _progress() as progress:
+        task = progress.add_task("choosing poses", total=poses)
+        result = plan(params, space, poses, candidates, criterion, rng, position_only, progress=lambda n: progress.update(task, completed=n))
+    random = space.sample(np.random.default_rng(seed + 1), poses)
+    random_readings = mech.actuators_from_joints(random).values - mech.offsets if space.space == "arm" else random
+    random_observability = result.measure.observability(random_readings)
+    table = Table(title=f"{poses} poses of {candidates} candidates, criterion {criterion}")
+    for column in ("pose set", *result.observability):
+        table.add_column(column)
+    table.add_row("planned", *(f"{v:.3g}" for v in result.observability.values()))
+    table.add_row("random", *(f"{v:.3g}" for v in random_observability.values()))
+    console.print(table)
+    if out is not None:
+        names = [j.name for j in (mech.arm if space.space == "arm" else mech.actuated)]
+        header = ["pose"] + ([f"{n}" for n in names] if space.space == "arm" else []) + [j.name for j in mech.actuated]
+        lines = [",".join(header)]
+        for k, (draw, reading) in enumerate(zip(result.draws, result.readings)):
+            values = (list(draw) if space.space == "arm" else []) + list(reading)
+            lines.append(",".join([f"p{k:03d}"] + [f"{v:.17g}" for v in values]))
+        write_text(out, "\n".join(lines) + "\n", [mech.source])
+        console.print(f"wrote {out}")
+    _write_json(json, {"criterion": criterion, "poses": poses, "planned": result.observability, "random": random_observability})
+
+
+@app.command("paper-study")
+def paper_study(
+    seeds: int = typer.Option(20, "--seeds", min=1, help="Seeds (actual robots) to average over."),
+    json: Optional[Path] = JsonOpt,
+    plots: Optional[Path] = typer.Option(None, "--plots", help="Folder for the PNG plots."),
+    out: Optional[Path] = typer.Option(None, "--out", help="Folder for everything: table.md, table.json, plots, a calibrated URDF and its report."),
+    jobs: int = typer.Option(1, "--jobs", min=1, help="Seeds run in parallel (joblib)."),
+    dask_scheduler: Optional[str] = typer.Option(None, "--dask-scheduler", help="Run the seeds on this Dask cluster."),
+    plan_poses: bool = typer.Option(True, "--plan/--no-plan", help="Add row 3 with planned poses versus random ones."),
+) -> None:
+    """Reproduce the paper's section 5 on MultiCraft (Table II), paper mode against mc-pin mode."""
+    import time
+
+    from .outputs import write_json, write_text
+    from .planning import plan
+    from .report import pose_errors_plot, reduction_plot, singular_values_plot
+    from .study import ROWS, aggregate, markdown, paper_set, run_seed
+    from .simulation import workspace
+
+    start = time.perf_counter()
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+        plots = plots or out / "plots"
+        json = json or out / "table.json"
+    if plots is not None:
+        plots.mkdir(parents=True, exist_ok=True)
+    paper = paper_set()
+    console.print("paper mode: 5 offsets + 10 critical a_f (" + ", ".join(paper.critical_a_f) + ") + 15 j_f")
+    planned = None
+    if plan_poses:
+        from .multicraft import load_multicraft
+        from .parameters import ParameterSet
+
+        nominal = load_multicraft()
+        planned = plan(ParameterSet(nominal), workspace(nominal), ROWS[2][2], 300, "O1", np.random.default_rng(12345), True).draws
+    results = _run_seeds(run_seed, seeds, paper, planned, jobs, dask_scheduler)
+    rows = [row for result in results for row in result["rows"]]
+    table = aggregate(rows)
+    elapsed = time.perf_counter() - start
+    console.print(markdown(table))
+    for row in table:
+        if row["mode"] == "paper":
+            console.print(
+                f"paper mode, {row['poses']} poses: pinv norm {row['pinv_norm_before']:.3g} -> {row['pinv_norm_after']:.3g}; "
+                "dropped most often: " + ", ".join(row["dropped_most_often"])
+            )
+    console.print(f"{seeds} seeds in {elapsed:.1f} s")
+    document = {"rows": table, "per_seed": rows, "seeds": seeds, "seconds": elapsed, "critical_a_f": paper.critical_a_f}
+    if json is not None:
+        write_json(json, document)
+        console.print(f"wrote {json}")
+    first = results[0]["details"]
+    if plots is not None:
+        written = [reduction_plot(table, plots / "reduction.png")]
+        for index, detail in first.items():
+            label = ("row1_no_noise", "row2_noise", "row3_position_only")[index]
+            written.append(pose_errors_plot({"paper": detail["paper_errors"], "mc-pin": detail["mcpin_errors"]}, plots / f"errors_{label}.png", f"seed 0, {label.replace('_', ' ')}"))
+            written.append(
+                singular_values_plot(
+                    {
+                        "paper, 30 parameters": detail["paper_singular_values"][0],
+                        "paper, after reduction": detail["paper_singular_values"][1],
+                        "mc-pin, all parameters": detail["mcpin_singular_values"][0],
+                        "mc-pin, identifiable": detail["mcpin_singular_values"][1],
+                    },
+                    plots / f"singular_values_{label}.png",
+                    f"seed 0, {label.replace('_', ' ')}",
+                )
+            )
+        console.print("wrote " + ", ".join(str(p) for p in written))
+    if out is not None:
+        write_text(out / "table.md", markdown(table))
+        detail = first[1]
+        write_text(out / "calibrated_row2_seed0.urdf", detail["calibrated_urdf"])
+        write_json(out / "calibrated_row2_seed0_report.json", detail["report"])
+        console.print(f"wrote {out}/table.md, {out}/calibrated_row2_seed0.urdf and its report")
+
+
+def _run_seeds(function, seeds: int, paper, planned, jobs: int, scheduler: str | None) -> list[dict]:
+    """Run ``function(seed, paper, planned_poses=..., keep=seed == 0)`` over seeds with joblib, with a progress bar."""
+    from joblib import Parallel, delayed, parallel_backend
+
+    from .study import ROWS
+
+    tasks = (delayed(function)(seed, paper, ROWS, planned, seed == 0) for seed in range(seeds))
+    results = []
+    with _progress() as progress:
+        task = progress.add_task("seeds", total=seeds)
+        if scheduler is not None:
+            from distributed import Client
+
+            with Client(scheduler), parallel_backend("dask"):
+                for result in Parallel(return_as="generator")(tasks):
+                    results.append(result)
+                    progress.advance(task)
+        else:
+            for result in Parallel(n_jobs=jobs, return_as="generator")(tasks):
+                results.append(result)
+                progress.advance(task)
+    return results
+
 if __name__ == "__main__":  # pragma: no cover
     main()

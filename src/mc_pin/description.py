@@ -20,6 +20,7 @@ ignores unknown elements and builds a wrong model for a link with two parents.
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -39,6 +40,9 @@ from .exceptions import (
     UnknownJointError,
 )
 
+#: A decimal number as urdfdom reads it (no hex, underscores or non-ASCII digits).
+_NUMBER = re.compile(r"[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?|[+-]?(?:nan|inf|infinity)", re.ASCII | re.IGNORECASE)
+
 JOINT_TYPES = ("revolute", "continuous", "prismatic", "fixed", "floating", "planar")
 CLOSURE_TYPES = ("3d", "6d")
 
@@ -54,6 +58,8 @@ class Description:
         closures: The loop closures.
         actuated: Names of the actuated joints, in file order.
         offsets: Encoder offsets by actuated joint name (m or rad).
+        named_closures: True when the closures come from a Gepetto sidecar:
+            they name existing frames and have no placement of their own.
     """
 
     source: str
@@ -62,6 +68,7 @@ class Description:
     closures: list[Closure]
     actuated: list[str]
     offsets: dict[str, float]
+    named_closures: bool = False
 
 
 def read(path: str | Path, xacro_args: dict[str, str] | None = None) -> Description:
@@ -125,7 +132,7 @@ def parse(text: str, source: str, sidecar: dict | None = None) -> Description:
         if names.count(name) > 1:
             raise MalformedXMLError(f"{source}: loop_closure '{name}'", "duplicate closure name")
     offsets = _offsets(root, source, actuated)
-    return Description(source, text, model, closures, actuated, offsets)
+    return Description(source, text, model, closures, actuated, offsets, named_closures=sidecar is not None)
 
 
 # --- XML helpers -------------------------------------------------------------
@@ -135,7 +142,8 @@ def _read_text(path: Path) -> str:
     try:
         return path.read_text(encoding="utf-8")
     except UnicodeDecodeError as error:
-        raise MalformedXMLError(str(path), f"not UTF-8 text: {error.reason}") from error
+        line = error.object[: error.start].count(b"\n") + 1
+        raise MalformedXMLError(f"{path}:{line}", f"not UTF-8 text: {error.reason}") from error
     except OSError as error:
         raise MissingFileError(str(path), f"cannot read: {error.strerror}") from error
 
@@ -159,6 +167,7 @@ def _parse_xml(text: str, source: str) -> etree._Element:
         raise MalformedXMLError(f"{source}:{line}", f"malformed XML: {error.msg}") from error
     if root.tag != "robot":
         raise MalformedXMLError(source, f"the root element is <{root.tag}>, expected <robot>")
+    _attribute(root, "name", f"{source}: <robot>")
     return root
 
 
@@ -176,10 +185,9 @@ def floats(text: str | None, count: int, where: str, default: tuple[float, ...] 
             raise MalformedXMLError(where, f"missing {count} numbers")
         return np.array(default, dtype=float)
     parts = text.split()
-    try:
-        values = np.array([float(p) for p in parts], dtype=float)
-    except ValueError as error:
-        raise MalformedXMLError(where, f"not a number in '{text}'") from error
+    if not all(_NUMBER.fullmatch(p) for p in parts):
+        raise MalformedXMLError(where, f"not a number in '{text}'")
+    values = np.array([float(p) for p in parts], dtype=float)
     if values.size != count:
         raise MalformedXMLError(where, f"expected {count} numbers, got '{text}'")
     if not np.all(np.isfinite(values)):
@@ -235,11 +243,20 @@ def _joints(root: etree._Element, source: str, links: list[str]) -> dict[str, di
                 raise MalformedXMLError(f"{where} <axis>", "zero axis")
         limit = element.find("limit")
         if limit is not None:
+            for attribute in ("effort", "velocity"):  # urdfdom requires them
+                _attribute(limit, attribute, f"{where} <limit>")
             for attribute in ("lower", "upper", "effort", "velocity"):
                 if limit.get(attribute) is not None:
-                    floats(limit.get(attribute), 1, f"{where} <limit {attribute}>")
+                    value = floats(limit.get(attribute), 1, f"{where} <limit {attribute}>")[0]
+                    if attribute in ("effort", "velocity") and value < 0:
+                        raise MalformedXMLError(f"{where} <limit {attribute}>", f"negative {attribute} {value:g}")
         elif kind in ("revolute", "prismatic"):
             raise MalformedXMLError(where, f"a {kind} joint needs a <limit>")
+        for tag, attributes in (("calibration", ("rising", "falling")), ("mimic", ("multiplier", "offset"))):
+            for child in element.findall(tag):  # urdfdom refuses the whole file for a bad number here
+                for attribute in attributes:
+                    if child.get(attribute) is not None:
+                        floats(child.get(attribute), 1, f"{where} <{tag} {attribute}>")
         joints[name] = {"type": kind, **ends}
     return joints
 

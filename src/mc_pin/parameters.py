@@ -111,7 +111,9 @@ def all_parameters(mech: Mechanism, dh: bool = True) -> list[Parameter]:
         if joint.id in arm_ids:
             continue
         params += [Parameter(f"{joint.name}.{a}", "joint", joint.id, k, _unit6(k), "a_f") for k, a in enumerate(AXES_6D)]
-    for index, closure in enumerate(mech.closures):
+    # Closures of a Gepetto sidecar name existing frames (joint frames): their
+    # errors are those joints' placement errors, already listed.
+    for index, closure in enumerate([] if mech.description.named_closures else mech.closures):
         axes = AXES_6D if closure.kind == "6d" else AXES_6D[:3]
         params += [Parameter(f"{closure.name}.frame2.{a}", "frame2", index, k, _unit6(k), "a_f") for k, a in enumerate(axes)]
     for joint in mech.arm:

@@ -16,7 +16,7 @@ import numpy as np
 
 from .derivatives import observation_jacobian
 from .parameters import ParameterSet
-from .simulation import workspace
+from .simulation import reachable_poses, workspace
 
 
 @dataclass
@@ -35,12 +35,12 @@ class Sensitivity:
         return [{"parameter": n, "group": g, "rms_position_m": float(v)} for n, g, v in zip(self.names, self.groups, self.values)]
 
 
-def sensitivity(params: ParameterSet, poses: int = 50, seed: int = 0) -> Sensitivity:
+def sensitivity(
+    params: ParameterSet, poses: int = 50, seed: int = 0, ranges: dict[str, tuple[float, float]] | None = None
+) -> Sensitivity:
     """Rank ``params`` by RMS |J_pos column| x tolerance over ``poses`` random workspace poses."""
     mech = params.mech
-    space = workspace(mech, calibration=False)
-    draws = space.sample(np.random.default_rng(seed), poses)
-    readings = mech.actuators_from_joints(draws).values - mech.offsets if space.space == "arm" else draws
+    _, readings = reachable_poses(mech, workspace(mech, ranges, calibration=False), np.random.default_rng(seed), poses)
     jacobian = observation_jacobian(mech, params, readings).reshape(poses, 6, len(params))[:, :3]
     effect = np.sqrt(np.mean(np.sum(jacobian**2, axis=1), axis=0)) * params.tolerances
     order = np.argsort(-effect, kind="stable")

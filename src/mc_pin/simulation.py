@@ -64,7 +64,9 @@ def is_multicraft(mech: Mechanism) -> bool:
     return names[:5] == ["arm_theta1", "arm_theta2", "arm_l", "arm_theta4", "arm_theta5"]
 
 
-def workspace(mech: Mechanism, ranges: dict[str, tuple[float, float]] | None = None, calibration: bool = True) -> Workspace:
+def workspace(
+    mech: Mechanism, ranges: dict[str, tuple[float, float]] | None = None, calibration: bool = True, margin: float = 0.0
+) -> Workspace:
     """The default pose distribution of a mechanism.
 
     Args:
@@ -72,6 +74,9 @@ def workspace(mech: Mechanism, ranges: dict[str, tuple[float, float]] | None = N
         ranges: Per joint name, (lower, upper) overriding or completing the limits.
         calibration: MultiCraft only: the paper's calibration distribution
             (extreme poses) rather than its test distribution (section 5.2).
+        margin: Fraction of each range left out at both ends, for joint
+            limits (not MultiCraft's paper ranges): test poses of a calibrated
+            controller must stay inside the limits of the calibrated arm.
     """
     ranges = dict(ranges or {})
     joints = mech.arm if mech.independent else mech.actuated
@@ -93,7 +98,8 @@ def workspace(mech: Mechanism, ranges: dict[str, tuple[float, float]] | None = N
         elif joint.name in ranges:
             bounds, band = ranges[joint.name], 0.0
         elif joint.has_range:
-            bounds, band = (joint.lower, joint.upper), 0.0
+            shrink = margin * (joint.upper - joint.lower)
+            bounds, band = (joint.lower + shrink, joint.upper - shrink), 0.0
         else:
             raise ParameterError(
                 f"{mech.source}: joint '{joint.name}'", "has no limits to draw poses from", f"pass --range {joint.name}=LO:HI"
@@ -258,3 +264,24 @@ def read_truth(path, tool: str | None = None):
         raise MeasurementError(str(path), f"not a TRUTH.json written by mc-pin simulate: {error}") from error
     actual = Mechanism(parse(text, f"{path}: actual_urdf"), tool or truth.get("tool", "tool"))
     return actual, {str(k): float(v) for k, v in errors.items()}
+
+
+def reachable_poses(mech: Mechanism, space: Workspace, rng: np.random.Generator, count: int) -> tuple[np.ndarray, np.ndarray]:
+    """``count`` draws of ``space`` the mechanism can assemble, and their encoder readings.
+
+    Draws it cannot reach (outside the workspace, singular) are redrawn.
+    """
+    draws, readings = [], []
+    for _ in range(50):
+        batch_draws = space.sample(rng, 2 * (count - len(draws)) + 1)
+        if space.space == "arm":
+            batch = mech.actuators_from_joints(batch_draws, on_error="skip")
+        else:
+            batch = mech.joints_from_actuators(batch_draws + mech.offsets, on_error="skip")
+        for k, row in zip(batch.index, batch.configurations):
+            if len(draws) < count:
+                draws.append(batch_draws[k])
+                readings.append(mech.actuator_values(row) - mech.offsets)
+        if len(draws) == count:
+            return np.array(draws), np.array(readings)
+    raise KinematicsError(mech.source, f"only {len(draws)} of {count} random poses could be reached", "check --range")

@@ -61,7 +61,8 @@ def validate(nominal: Mechanism, calibrated: Mechanism, actual: Mechanism, progr
             q_n = nominal.configuration_from_actuators(row + nominal.offsets, where="test pose")
         targets.append(nominal.tool_pose_at(q_n))
         nominal_readings.append(nominal.actuator_values(q_n) - nominal.offsets)
-    commands, _ = commands_for_poses(calibrated, targets)
+    # The calibrated arm joints are near the nominal program's: start there.
+    commands, _ = commands_for_poses(calibrated, targets, guess=np.atleast_2d(program) if nominal.independent else None)
     for target, reading, command in zip(targets, nominal_readings, commands):
         reached, q_a = reached_position(actual, reading, q_a)
         before.append(np.linalg.norm(reached - target.translation))

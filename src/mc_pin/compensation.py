@@ -1,0 +1,473 @@
+"""Compensation, the paper's third step: commands of the calibrated controller.
+
+For a target tool pose T the calibrated controller sends the encoder readings
+
+    a_v^C = g^-1(f^-1(T, j_f^C), a_f^C, j_f^C) - offsets^C
+
+where ^C marks calibrated values: f^-1 is solved by Gauss-Newton on the
+calibrated arm (:meth:`Mechanism.joints_from_tool_pose`, least squares when the
+arm cannot reach every pose), g^-1 closes the calibrated legs with the arm
+fixed (:meth:`Mechanism.actuators_from_joints`), and the encoder offsets are
+taken off because an encoder reads true value - offset.  Each pose is
+warm-started from the previous one, as a controller following a path would.
+
+Targets may also be arm joint values (``commands_for_joints``): then only g^-1
+is needed.
+
+Target files (``read_targets``) are CSV, UTF-8, first line the header, one
+row per pose: ``pose`` (a unique id), then either ``x, y, z`` (tool position in
+the world frame, m) with optional ``qw, qx, qy, qz`` (tool orientation, unit
+quaternion, scalar first), or one column per arm joint, named after the joint
+(rad or m).  Position-only targets are solved for the position alone (the
+orientation is left to the arm).  Command files (``write_commands``) have
+``pose``, one column per actuated joint (the reading to command) and
+``ik_residual`` (the norm of the f^-1 residual, see ``commands_for_poses``;
+0 for joint targets).  An arm of fewer than 6 joints cannot reach every full
+pose: it reaches the position (to a few nm) and the orientation as closely as
+it can, and the residual says how closely.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+import re
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+
+from .exceptions import KinematicsError, MeasurementError, NotIndependentError, OutputError, WorkspaceError
+from .mechanism import LIMIT_SLACK, Mechanism
+from .outputs import check_not_input, write_text
+
+POSE = "pose"
+POSITION = ("x", "y", "z")
+QUATERNION = ("qw", "qx", "qy", "qz")
+RESIDUAL = "ik_residual"
+
+#: A residual of f^-1 below this is a reached target (m, or m and rad mixed).
+REACHED = 1e-9
+#: Largest accepted |x|, |y|, |z| (m): beyond it the file is taken to be in millimetres.
+MAX_POSITION = 50.0
+#: Largest accepted deviation of a quaternion norm from 1; smaller ones are normalised.
+QUATERNION_TOLERANCE = 1e-6
+
+_NUMBER = re.compile(r"[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?", re.ASCII)
+
+
+# ------------------------------------------------------------------- commands
+
+
+def commands_for_poses(
+    mech: Mechanism,
+    targets: Sequence[pin.SE3],
+    position_only: bool = False,
+    labels: Sequence[str] | None = None,
+    guess: np.ndarray | None = None,
+    max_residual: float | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Encoder readings to command so that the calibrated robot reaches ``targets``.
+
+    Args:
+        mech: The calibrated mechanism.
+        targets: K target ``tool_to_world`` placements (m).
+        position_only: Solve f^-1 for the tool position only.
+        labels: K names of the poses for error messages (default ``pose k``).
+        guess: Arm joints to start f^-1 from: (n,) for the first pose or
+            (K, n) for each pose.  Default: home for the first pose, then the
+            previous solution, with home as the fallback when a start does not
+            reach the target within the arm limits.  Tool positions on an arm
+            of more than 3 joints are redundant: every pose then starts from
+            home (or the given first guess; the previous solution is the
+            fallback), so that the free joints do not drift from row to row
+            and the commands do not depend on the row order.
+        max_residual: When given, a pose whose f^-1 residual exceeds it raises
+            :class:`WorkspaceError` (the target is out of reach).
+
+    Returns:
+        ``(commands, residuals)``: (K, m) readings, columns in the order of
+        ``mech.actuated``, and (K,) f^-1 residual norms as
+        :meth:`Mechanism.joints_from_tool_pose` returns them (m; for full
+        poses on an arm of fewer than 6 joints, the position error and the
+        rotation error weighted in m/rad: the position comes first).
+
+    Raises:
+        KinematicsError: a subclass naming the pose (outside the workspace,
+            singular, not converged); NotIndependentError when the arm
+            joints are not independent coordinates.
+    """
+    targets = list(targets)
+    labels = _labels(labels, len(targets))
+    _check_independent(mech)
+    first, guesses = _guesses(mech, guess, len(targets))
+    home = mech.arm_values(mech.q_home)
+    ranges = mech.arm_ranges()
+    # Tool positions leave n - 3 arm joints free: warm starts would carry the
+    # previous pose's free joints along (the commands would depend on the row
+    # order and drift to the limits), so every pose starts from the same guess.
+    redundant = position_only and mech.n_arm > 3
+    commands = np.zeros((len(targets), mech.n_actuated))
+    residuals = np.zeros(len(targets))
+    j_v, q = None, None
+    for k, (target, label) in enumerate(zip(targets, labels)):
+        if not isinstance(target, pin.SE3) or not np.all(np.isfinite(target.homogeneous)):
+            raise KinematicsError(label, "the target pose is not a finite placement")
+        if guesses is not None:
+            starts = [guesses[k], home]
+        elif j_v is None:
+            starts = [home if first is None else first]
+        elif redundant:
+            starts = [home if first is None else first, j_v]
+        else:
+            starts = [j_v, home]
+        j_v, residual = _inverse_tool_pose(mech, target, starts, position_only, ranges)
+        if max_residual is not None and not residual <= max_residual:
+            raise WorkspaceError(
+                label,
+                f"the target is out of reach: f^-1 residual {residual:.3g} (bound {max_residual:.3g})",
+                "the calibrated arm cannot reach this pose",
+            )
+        q = mech.configuration_from_joints(j_v, q, where=label)
+        commands[k] = mech.actuator_values(q) - mech.offsets
+        residuals[k] = residual
+    return commands, residuals
+
+
+def _inverse_tool_pose(
+    mech: Mechanism, target: pin.SE3, starts: list[np.ndarray], position_only: bool, ranges: np.ndarray
+) -> tuple[np.ndarray, float]:
+    """f^-1 from the first start that reaches the target within the arm limits, else the best try.
+
+    "Best" prefers a solution within the arm limits, then a reached target,
+    then the smaller residual.
+    """
+    best = None
+    for start in starts:
+        j_v, residual = mech.joints_from_tool_pose(target, start, position_only)
+        inside = bool(np.all((j_v >= ranges[:, 0] - LIMIT_SLACK) & (j_v <= ranges[:, 1] + LIMIT_SLACK)))
+        key = (not inside, residual > REACHED, residual)
+        if best is None or key < best[0]:
+            best = (key, j_v, residual)
+        if inside and residual <= REACHED:
+            break
+    return best[1], best[2]
+
+
+def commands_for_joints(mech: Mechanism, j_v: np.ndarray, labels: Sequence[str] | None = None) -> np.ndarray:
+    """Encoder readings putting the calibrated arm at ``j_v`` (K, n): g^-1 - offsets.
+
+    Returns:
+        (K, m) readings, columns in the order of ``mech.actuated``.
+
+    Raises:
+        KinematicsError: a subclass naming the pose.
+    """
+    j_v = np.asarray(j_v, dtype=float)
+    if j_v.ndim == 1:
+        j_v = j_v.reshape(1, -1)
+    if j_v.ndim != 2 or j_v.shape[1] != mech.n_arm:
+        raise KinematicsError("arm joints", f"expected (K, {mech.n_arm}) values, got shape {j_v.shape}")
+    labels = _labels(labels, len(j_v))
+    _check_independent(mech)
+    commands = np.zeros((len(j_v), mech.n_actuated))
+    q = None
+    for k, (row, label) in enumerate(zip(j_v, labels)):
+        if not np.all(np.isfinite(row)):
+            raise KinematicsError(label, "the target arm joints are not finite")
+        q = mech.configuration_from_joints(row, q, where=label)
+        commands[k] = mech.actuator_values(q) - mech.offsets
+    return commands
+
+
+def _labels(labels: Sequence[str] | None, count: int) -> list[str]:
+    if labels is None:
+        return [f"pose {k}" for k in range(count)]
+    labels = [str(label) for label in labels]
+    if len(labels) != count:
+        raise KinematicsError("labels", f"{len(labels)} labels for {count} poses")
+    return labels
+
+
+def _guesses(mech: Mechanism, guess: np.ndarray | None, count: int) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """(first guess, per-pose guesses) from the ``guess`` argument."""
+    if guess is None:
+        return None, None
+    guess = np.asarray(guess, dtype=float)
+    if guess.shape == (mech.n_arm,):
+        return guess, None
+    if guess.shape != (count, mech.n_arm):
+        raise KinematicsError("guess", f"expected ({mech.n_arm},) or ({count}, {mech.n_arm}) arm joints, got {guess.shape}")
+    return None, guess
+
+
+def _check_independent(mech: Mechanism) -> None:
+    if not mech.independent:
+        raise NotIndependentError(
+            mech.source,
+            "the loops constrain the arm joints, so actuator commands cannot be computed from arm joints",
+            "compensation needs as many actuators as arm joints",
+        )
+
+
+# --------------------------------------------------------------------- files
+
+
+@dataclass
+class Targets:
+    """Target poses or arm joints read from a CSV file.
+
+    Attributes:
+        source: The file (for messages).
+        pose_ids: Pose ids, unique, one per row.
+        rows: The file row (line) of each pose, the header being row 1.
+        poses: K target ``tool_to_world`` placements (identity rotations when
+            ``position_only``), or None for joint targets.
+        position_only: The file has x, y, z but no quaternion.
+        arm_joints: Names of the arm joints (columns of ``joints``), or empty.
+        joints: (K, n) target arm joints, or None for pose targets.
+    """
+
+    source: str
+    pose_ids: list[str]
+    rows: list[int]
+    poses: list[pin.SE3] | None = None
+    position_only: bool = False
+    arm_joints: list[str] | None = None
+    joints: np.ndarray | None = None
+
+    def __len__(self) -> int:
+        return len(self.pose_ids)
+
+    @property
+    def labels(self) -> list[str]:
+        """``file:row N, pose 'id'`` for each pose, for error messages."""
+        return [f"{self.source}:row {row}, pose '{pose}'" for row, pose in zip(self.rows, self.pose_ids)]
+
+
+def read_targets(path: str | Path, arm_joints: Sequence[str]) -> Targets:
+    """Read a target CSV (see the module docstring).
+
+    Args:
+        path: The CSV file.
+        arm_joints: Names of the arm joints, allowed as columns (all or none).
+
+    Raises:
+        MeasurementError: naming the file, and the row and column at fault.
+    """
+    path = Path(path)
+    source = str(path)
+    arm_joints = [str(name) for name in arm_joints]
+    for name in arm_joints:
+        if name in (POSE, *POSITION, *QUATERNION):
+            raise MeasurementError(f"{source}: column '{name}'", f"arm joint '{name}' has the name of a reserved column")
+    try:
+        data = path.read_bytes()
+    except OSError as error:
+        raise MeasurementError(source, f"cannot read: {error.strerror or error}") from error
+    if b"\x00" in data:
+        raise MeasurementError(source, "NUL bytes: the file is not UTF-8 text (UTF-16?)", "save it as UTF-8")
+    try:
+        text = data.decode("utf-8-sig")
+    except UnicodeDecodeError as error:
+        row = data[: error.start].count(b"\n") + 1
+        raise MeasurementError(f"{source}:row {row}", "not UTF-8 text", "save the file as UTF-8") from error
+    records = _records(text, source)
+    if not records:
+        raise MeasurementError(source, "empty file", "expected a header line and one row per pose")
+    header_row, header = records[0]
+    columns = _header(header, source, header_row, arm_joints)
+    if len(records) == 1:
+        raise MeasurementError(f"{source}:row {header_row}", "no data rows: the file has a header only")
+    joint_mode = arm_joints and arm_joints[0] in columns
+    numeric = list(arm_joints) if joint_mode else [n for n in (*POSITION, *QUATERNION) if n in columns]
+    pose_ids, rows, values, first = [], [], [], {}
+    for row, cells in records[1:]:
+        if len(cells) != len(header):
+            raise MeasurementError(f"{source}:row {row}", f"{len(cells)} cells, but the header has {len(header)} columns")
+        pose = cells[columns[POSE]].strip()
+        if not pose:
+            raise MeasurementError(f"{source}:row {row}, column '{POSE}'", "blank pose id")
+        if pose in first:
+            raise MeasurementError(f"{source}:row {row}, column '{POSE}'", f"duplicate pose id '{pose}' (first in row {first[pose]})")
+        first[pose] = row
+        numbers = [_number(cells[columns[name]], f"{source}:row {row}, column '{name}'") for name in numeric]
+        if not joint_mode:
+            for name, value in zip(POSITION, numbers):
+                if abs(value) > MAX_POSITION:
+                    raise MeasurementError(
+                        f"{source}:row {row}, column '{name}'",
+                        f"{name} = {value:.6g} looks like millimetres, positions must be in metres",
+                        "divide the positions by 1000",
+                    )
+            if len(numbers) == 7:
+                norm = math.sqrt(sum(v * v for v in numbers[3:]))
+                if abs(norm - 1.0) > QUATERNION_TOLERANCE:
+                    raise MeasurementError(
+                        f"{source}:row {row}, column 'qw'",
+                        f"quaternion (qw, qx, qy, qz) has norm {norm:.9g}, not 1 (tolerance {QUATERNION_TOLERANCE:g})",
+                    )
+        pose_ids.append(pose)
+        rows.append(row)
+        values.append(numbers)
+    table = np.array(values, dtype=float).reshape(len(rows), len(numeric))
+    if joint_mode:
+        return Targets(source, pose_ids, rows, arm_joints=list(arm_joints), joints=table)
+    poses = []
+    for line in table:
+        rotation = np.eye(3)
+        if line.size == 7:
+            w, x, y, z = line[3:] / np.linalg.norm(line[3:])
+            rotation = pin.Quaternion(w, x, y, z).toRotationMatrix()
+        poses.append(pin.SE3(rotation, line[:3].copy()))
+    return Targets(source, pose_ids, rows, poses=poses, position_only=table.shape[1] == 3)
+
+
+def _records(text: str, source: str) -> list[tuple[int, list[str]]]:
+    """Non-blank CSV records with the row (line) each starts on."""
+    records = []
+    reader = csv.reader(io.StringIO(text, newline=""), strict=True)
+    start = 1
+    while True:
+        try:
+            cells = next(reader)
+        except StopIteration:
+            break
+        except csv.Error as error:
+            raise MeasurementError(f"{source}:row {start}", f"not valid CSV: {error}") from error
+        if any(cell.strip() for cell in cells):
+            records.append((start, cells))
+        start = reader.line_num + 1
+    return records
+
+
+def _header(header: list[str], source: str, row: int, arm_joints: list[str]) -> dict[str, int]:
+    expected = f"expected {POSE}, then x, y, z [, qw, qx, qy, qz] or the arm joints {', '.join(arm_joints)}"
+    allowed = [POSE, *POSITION, *QUATERNION, *arm_joints]
+    columns: dict[str, int] = {}
+    for index, raw in enumerate(header):
+        name = raw.strip()
+        if not name:
+            raise MeasurementError(f"{source}:row {row}, column {index + 1}", "blank column name")
+        if name in columns:
+            raise MeasurementError(f"{source}: column '{name}'", f"duplicate column '{name}'")
+        if name not in allowed:
+            hint = expected
+            if len(header) == 1 and (";" in name or "\t" in name):
+                hint = "the file must be comma-separated, with '.' as the decimal point"
+            raise MeasurementError(f"{source}: column '{name}'", f"unknown column '{name}'", hint)
+        columns[name] = index
+    if POSE not in columns:
+        raise MeasurementError(f"{source}: column '{POSE}'", f"missing column '{POSE}'", expected)
+    pose_columns = [n for n in (*POSITION, *QUATERNION) if n in columns]
+    joint_columns = [n for n in arm_joints if n in columns]
+    if pose_columns and joint_columns:
+        raise MeasurementError(
+            f"{source}: column '{joint_columns[0]}'",
+            "targets are either tool poses (x, y, z...) or arm joints, not both",
+            expected,
+        )
+    required = arm_joints if joint_columns else list(POSITION)
+    for name in required:
+        if name not in columns:
+            raise MeasurementError(f"{source}: column '{name}'", f"missing column '{name}'", expected)
+    present = [n for n in QUATERNION if n in columns]
+    if present and len(present) != 4:
+        missing = [n for n in QUATERNION if n not in columns][0]
+        raise MeasurementError(
+            f"{source}: column '{missing}'",
+            f"missing column '{missing}': quaternion columns must be all four (qw, qx, qy, qz) or none",
+        )
+    return columns
+
+
+def _number(text: str, where: str) -> float:
+    """A finite decimal number (no NaN or inf, no units)."""
+    cell = text.strip()
+    if not cell:
+        raise MeasurementError(where, "blank cell")
+    if not _NUMBER.fullmatch(cell):
+        if cell.lower().lstrip("+-") in ("nan", "inf", "infinity"):
+            raise MeasurementError(where, f"'{cell}' is not a finite number")
+        shown = cell if len(cell) <= 40 else cell[:37] + "..."
+        raise MeasurementError(where, f"'{shown}' is not a number", "use '.' as the decimal point, no units")
+    value = float(cell)
+    if not math.isfinite(value):
+        raise MeasurementError(where, f"'{cell}' is out of range (not a finite number)")
+    return value
+
+
+def write_commands(
+    path: str | Path,
+    pose_ids: Sequence[str],
+    actuated: Sequence[str],
+    commands: np.ndarray,
+    residuals: np.ndarray | None = None,
+    inputs: Iterable[str | Path] = (),
+) -> Path:
+    """Write a command CSV atomically: ``pose``, one column per actuated joint, ``ik_residual``.
+
+    Numbers are written with full precision (``repr``).
+
+    Raises:
+        OutputError: ``path`` is an input, or its folder does not exist.
+    """
+    actuated = [str(name) for name in actuated]
+    for name in actuated:
+        if name in (POSE, RESIDUAL) or actuated.count(name) > 1:
+            raise OutputError(f"{path}: column '{name}'", f"actuated joint column '{name}' is reserved or repeated")
+    commands = np.asarray(commands, dtype=float).reshape(len(pose_ids), len(actuated))
+    residuals = np.zeros(len(pose_ids)) if residuals is None else np.asarray(residuals, dtype=float).reshape(-1)
+    check_not_input(path, inputs)
+    buffer = io.StringIO()
+    writer = csv.writer(buffer, lineterminator="\n")
+    writer.writerow([POSE, *actuated, RESIDUAL])
+    for pose, row, residual in zip(pose_ids, commands, residuals):
+        writer.writerow([pose, *(repr(float(v) + 0.0) for v in row), repr(float(residual) + 0.0)])
+    return write_text(path, buffer.getvalue(), inputs)
+
+
+def compensate_file(
+    mech: Mechanism, targets_path: str | Path, out: str | Path, inputs: Iterable[str | Path] = ()
+) -> dict:
+    """Read targets, compute the calibrated commands and write them; a summary for the command line.
+
+    Raises:
+        MeasurementError, KinematicsError, OutputError.
+    """
+    refused = [targets_path, *inputs]
+    check_not_input(out, refused)
+    targets = read_targets(targets_path, [j.name for j in mech.arm])
+    if targets.joints is not None:
+        commands = commands_for_joints(mech, targets.joints, targets.labels)
+        residuals = np.zeros(len(targets))
+        kind = "arm joints"
+    else:
+        commands, residuals = commands_for_poses(mech, targets.poses, targets.position_only, targets.labels)
+        kind = "tool positions" if targets.position_only else "tool poses"
+    write_commands(out, targets.pose_ids, [j.name for j in mech.actuated], commands, residuals, refused)
+    unreached = [pose for pose, residual in zip(targets.pose_ids, residuals) if residual > REACHED]
+    return {
+        "robot": mech.source,
+        "tool": mech.tool_name,
+        "targets": str(targets_path),
+        "target_kind": kind,
+        "poses": len(targets),
+        "commands": str(out),
+        "actuated_joints": [j.name for j in mech.actuated],
+        "max_ik_residual": float(residuals.max()) if len(residuals) else 0.0,
+        "unreached_poses": unreached,
+    }
+
+
+__all__ = [
+    "commands_for_poses",
+    "commands_for_joints",
+    "read_targets",
+    "write_commands",
+    "compensate_file",
+    "Targets",
+]

@@ -1,0 +1,447 @@
+"""Calibrated URDF export: the robot file with the calibrated geometry written back.
+
+A calibrated mechanism (typically ``ParameterSet(nominal).apply(delta)``) keeps
+the URDF text it was read from (``mech.description.urdf``, xacro expanded) but
+carries a modified Pinocchio model, closures and encoder offsets.  The export
+edits that text's XML tree with lxml (yourdfpy would drop the loop closures)
+and rewrites only what changed:
+
+- every joint ``<origin>``.  Pinocchio merges fixed joints: a movable joint's
+  placement is ``P_j = B_L * O_j`` with ``O_j`` its URDF origin and ``B_L`` the
+  placement of its parent link L in the last movable joint (the composition of
+  the fixed joints in between), so ``O_j = B_L^-1 * P_j``.  Fixed joints are
+  rewritten so that every link keeps its calibrated placement: the tool link
+  gets the calibrated tool frame, and links below a moved one are compensated
+  (the calibrated mechanism leaves them where they were);
+- each ``<loop_closure>``'s ``<frame1>`` and ``<frame2>``: ``frame_to_joint =
+  B_L * O``, ``O = B_L^-1 * frame_to_joint`` written as xyz/rpy;
+- each actuated joint's ``<calibration rising="OFFSET"/>`` (the convention of
+  ROS robot_calibration: true value = reading + offset), created or updated.
+
+Everything else (transmissions, limits, visuals, inertials, comments, unknown
+elements) is kept as it is.  Numbers are written with full precision
+(``repr``), so ``mc_pin.load`` of the result reproduces the calibrated
+mechanism to round-off; the export checks this itself before writing.
+
+Not representable, so refused with :class:`~mc_pin.exceptions.OutputError`: a
+changed tool placement when the tool is a joint frame, the root link or the
+child link of a movable joint (URDF has no place for it), and changed closure
+frames of a Gepetto ``robot.yaml`` model (its closure frames are links of the
+URDF, named in the YAML file, not placements).  For such a model the exported
+URDF needs the original ``robot.yaml`` next to it, renamed ``robot.urdf``.
+"""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Iterable
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+from lxml import etree
+
+from . import __version__
+from .description import origin_placement, parse
+from .exceptions import McPinError, OutputError
+from .mechanism import Mechanism
+from .outputs import check_not_input, write_text
+
+#: Largest accepted difference (homogeneous matrix entries, m or 1) between the
+#: calibrated mechanism and the model read back from the exported text.
+VERIFY_TOLERANCE = 1e-12
+
+_COMMENT_PREFIX = " Calibrated by mc-pin"
+
+
+def write_urdf(mech: Mechanism, path: str | Path, inputs: Iterable[str | Path] = ()) -> Path:
+    """Write the calibrated URDF of ``mech`` to ``path``, atomically.
+
+    Args:
+        mech: The calibrated mechanism.
+        path: Destination file.
+        inputs: Files that must not be overwritten (the robot file and the data
+            file); the mechanism's own source file is always refused too.
+
+    Raises:
+        OutputError: ``path`` is an input, or the calibration cannot be written
+            as URDF (see the module docstring).
+    """
+    refused = [*inputs, mech.source] if mech.source else list(inputs)
+    check_not_input(path, refused)  # before the work, not only after it
+    return write_text(path, to_urdf(mech), refused)
+
+
+def to_urdf(mech: Mechanism) -> str:
+    """The calibrated URDF text of ``mech`` (see the module docstring).
+
+    Raises:
+        OutputError: the calibration cannot be written as URDF.
+    """
+    text = mech.description.urdf
+    source = mech.source
+    parser = etree.XMLParser(remove_comments=False, resolve_entities=False, no_network=True)
+    try:
+        root = etree.fromstring(text.encode("utf-8"), parser)
+    except etree.XMLSyntaxError as error:  # pragma: no cover - the text was parsed on loading
+        raise OutputError(source, f"the mechanism's URDF text is not XML: {error.msg}") from error
+    try:
+        nominal = pin.buildModelFromXML(text)
+    except (RuntimeError, ValueError) as error:  # pragma: no cover - idem
+        raise OutputError(source, f"Pinocchio cannot rebuild the model from the URDF text: {error}") from error
+    calibrated = mech.model
+    _check_same_structure(nominal, calibrated, source)
+
+    joints = [e for e in root.findall("joint") if e.get("name")]
+    by_name = {e.get("name"): e for e in joints}
+    targets = _link_targets(mech, nominal, by_name)
+    _rewrite_joint_origins(root, joints, nominal, calibrated, targets)
+
+    intermediate = _serialise(root)
+    rebuilt = pin.buildModelFromXML(intermediate)
+    xml_closures = list(root.iter("loop_closure"))
+    if xml_closures:
+        _rewrite_xml_closures(mech, xml_closures, nominal, rebuilt)
+    elif mech.closures:
+        _check_named_closures(mech, rebuilt)
+    named_closures = bool(mech.closures) and not xml_closures
+    _write_offsets(mech, root, by_name, named_closures)
+    _provenance(root, source)
+    result = _serialise(root)
+    _verify(mech, result, targets, named_closures)
+    return result
+
+
+# --------------------------------------------------------------------- joints
+
+
+def _check_same_structure(nominal: pin.Model, calibrated: pin.Model, source: str) -> None:
+    if (
+        list(nominal.names) != list(calibrated.names)
+        or list(nominal.parents) != list(calibrated.parents)
+        or [f.name for f in nominal.frames] != [f.name for f in calibrated.frames]
+    ):
+        raise OutputError(
+            source,
+            "the mechanism's model does not have the joints and frames of its URDF text",
+            "export mechanisms made by ParameterSet.apply from a loaded robot",
+        )
+
+
+def _body_frame(model: pin.Model, link: str) -> int:
+    return model.getFrameId(link, pin.BODY)
+
+
+def _link_targets(mech: Mechanism, nominal: pin.Model, by_name: dict[str, etree._Element]) -> dict[str, pin.SE3]:
+    """Calibrated placement of every link in its joint frame (what the exported file must give)."""
+    calibrated = mech.model
+    targets = {}
+    for frame in calibrated.frames:
+        if frame.type == pin.BODY:
+            targets[frame.name] = frame.placement.copy()
+    tool = calibrated.frames[mech.tool_frame]
+    tool_nominal = nominal.frames[mech.tool_frame]
+    changed = not _equal(tool.placement, tool_nominal.placement)
+    parent_joint = {e.find("child").get("link"): e for e in by_name.values() if e.find("child") is not None}
+    link = None
+    if tool.type == pin.BODY:
+        owner = parent_joint.get(tool.name)
+        if owner is not None and owner.get("type") == "fixed":
+            link = tool.name
+    elif tool.type == pin.FIXED_JOINT and tool.name in by_name:
+        link = by_name[tool.name].find("child").get("link")
+    if link is not None:
+        targets[link] = tool.placement.copy()
+    elif changed:
+        raise OutputError(
+            f"{mech.source}: tool frame '{mech.tool_name}'",
+            "the calibrated tool placement cannot be written: the tool is not the child link of a fixed joint",
+            "add a tool link with a fixed joint to the robot file, or calibrate without the tool.* parameters",
+        )
+    return targets
+
+
+def _rewrite_joint_origins(
+    root: etree._Element,
+    joints: list[etree._Element],
+    nominal: pin.Model,
+    calibrated: pin.Model,
+    targets: dict[str, pin.SE3],
+) -> None:
+    """Walk the tree from the root link: O = B_parent^-1 * (joint placement or link target)."""
+    children: dict[str, list[etree._Element]] = {}
+    child_links = set()
+    for element in joints:
+        parent, child = element.find("parent"), element.find("child")
+        if parent is None or child is None:  # pragma: no cover - validated on loading
+            continue
+        children.setdefault(parent.get("link"), []).append(element)
+        child_links.add(child.get("link"))
+    roots = [link.get("name") for link in root.findall("link") if link.get("name") not in child_links]
+    placement = {name: pin.SE3.Identity() for name in roots}  # link -> placement in the rebuilt model
+    unchanged = {name: True for name in roots}  # placement equals the nominal one exactly
+    stack = list(reversed(roots))
+    while stack:
+        link = stack.pop()
+        for element in children.get(link, []):
+            name = element.get("name")
+            child = element.find("child").get("link")
+            if element.get("type") == "fixed":
+                target = targets[child]
+                keep = unchanged[link] and _equal(target, nominal.frames[_body_frame(nominal, child)].placement)
+                child_placement = target
+            else:
+                joint_id = calibrated.getJointId(name)
+                target = calibrated.jointPlacements[joint_id]
+                keep = unchanged[link] and _equal(target, nominal.jointPlacements[joint_id])
+                child_placement = pin.SE3.Identity()
+            if not keep:
+                _set_origin(element, placement[link].inverse() * target)
+            placement[child] = child_placement.copy()
+            unchanged[child] = _equal(child_placement, nominal.frames[_body_frame(nominal, child)].placement)
+            stack.append(child)
+
+
+def _set_origin(element: etree._Element, origin: pin.SE3) -> None:
+    node = element.find("origin")
+    if node is None:
+        node = _append_child(element, "origin", first=True)
+    _set_xyz_rpy(node, origin)
+
+
+def _set_xyz_rpy(node: etree._Element, placement: pin.SE3) -> None:
+    node.set("xyz", _numbers(placement.translation))
+    node.set("rpy", _numbers(pin.rpy.matrixToRpy(placement.rotation)))
+
+
+# -------------------------------------------------------------------- closures
+
+
+def _frame_on(model: pin.Model, name: str) -> int | None:
+    """The frame a closure end names: a link's body frame, else any frame of that name (as on loading)."""
+    if model.existFrame(name, pin.BODY):
+        return model.getFrameId(name, pin.BODY)
+    if model.existFrame(name):
+        return model.getFrameId(name)
+    return None
+
+
+def _rewrite_xml_closures(
+    mech: Mechanism, elements: list[etree._Element], nominal: pin.Model, rebuilt: pin.Model
+) -> None:
+    closures = {c.name: c for c in mech.closures}
+    names = [e.get("name", "").strip() for e in elements]
+    if sorted(names) != sorted(closures):
+        raise OutputError(
+            f"{mech.source}: loop closures",
+            f"the mechanism's closures ({', '.join(sorted(closures)) or 'none'}) are not the file's "
+            f"({', '.join(sorted(names)) or 'none'})",
+        )
+    for element, name in zip(elements, names):
+        closure = closures[name]
+        for tag, joint, target in (
+            ("frame1", closure.joint1, closure.frame1_to_joint1),
+            ("frame2", closure.joint2, closure.frame2_to_joint2),
+        ):
+            node = element.find(tag)
+            where = f"{mech.source}: loop_closure '{name}' <{tag}>"
+            link = (node.get("link") or "").strip()
+            frame_new, frame_nom = _frame_on(rebuilt, link), _frame_on(nominal, link)
+            if frame_new is None or rebuilt.frames[frame_new].parentJoint != joint:
+                raise OutputError(where, f"'{link}' is not on the closure's joint in the exported model")
+            old = origin_placement(node, where)
+            base_new = rebuilt.frames[frame_new].placement
+            base_nom = nominal.frames[frame_nom].placement
+            if _equal(base_new, base_nom) and _equal(target, base_nom * old):
+                continue
+            _set_xyz_rpy(node, base_new.inverse() * target)
+
+
+def _check_named_closures(mech: Mechanism, rebuilt: pin.Model) -> None:
+    """Gepetto robot.yaml closures are named frames: they must not have moved."""
+    for closure in mech.closures:
+        for tag, link, joint, target in (
+            ("frame1", closure.link1, closure.joint1, closure.frame1_to_joint1),
+            ("frame2", closure.link2, closure.joint2, closure.frame2_to_joint2),
+        ):
+            frame = _frame_on(rebuilt, link)
+            placement = rebuilt.frames[frame].placement if frame is not None else None
+            if placement is None or rebuilt.frames[frame].parentJoint != joint or _distance(placement, target) > VERIFY_TOLERANCE:
+                raise OutputError(
+                    f"{mech.source}: closure '{closure.name}' {tag} '{link}'",
+                    "the calibrated closure frame cannot be written: robot.yaml names frames, it has no placements",
+                    f"calibrate without the {closure.name}.frame2.* parameters, or declare the loop as a <loop_closure> in the URDF",
+                )
+
+
+# --------------------------------------------------------------------- offsets
+
+
+def _write_offsets(mech: Mechanism, root: etree._Element, by_name: dict[str, etree._Element], named: bool) -> None:
+    """``<calibration rising>`` on each actuated joint; a transmission where the file has none.
+
+    A serial arm without transmissions has its arm joints as motors: a
+    SimpleTransmission is added for each, so that ``mc_pin.load`` reads the
+    offsets back (it reads them on actuated joints only).
+    """
+    declared = {j.get("name") for t in root.iter("transmission") for j in t.findall("joint")}
+    for joint, offset in zip(mech.actuated, mech.offsets):
+        if not named and joint.name not in declared:
+            _add_transmission(root, joint.name)
+        element = by_name.get(joint.name)
+        if element is None:  # pragma: no cover - actuated joints come from the file
+            raise OutputError(f"{mech.source}: joint '{joint.name}'", "actuated joint not found in the URDF text")
+        node = element.find("calibration")
+        if node is None:
+            if float(offset) == 0.0:
+                continue
+            node = _append_child(element, "calibration")
+        node.set("rising", _number(offset))
+
+
+def _add_transmission(root: etree._Element, joint: str) -> None:
+    names = {t.get("name") for t in root.iter("transmission")}
+    name = f"{joint}_drive"
+    while name in names:
+        name += "_"
+    transmission = _append_child(root, "transmission")
+    transmission.set("name", name)
+    kind = _append_child(transmission, "type")
+    kind.text = "transmission_interface/SimpleTransmission"
+    node = _append_child(transmission, "joint")
+    node.set("name", joint)
+    _append_child(node, "hardwareInterface").text = "hardware_interface/PositionJointInterface"
+    actuator = _append_child(transmission, "actuator")
+    actuator.set("name", f"{joint}_motor")
+    _append_child(actuator, "mechanicalReduction").text = "1"
+
+
+# ----------------------------------------------------------------- XML helpers
+
+
+def _append_child(element: etree._Element, tag: str, first: bool = False) -> etree._Element:
+    """A new child element, indented like its siblings."""
+    node = etree.Element(tag)
+    children = [c for c in element if isinstance(c.tag, str)]
+    inner = (element.text or "") if element.text and not element.text.strip() else None
+    if not children:
+        indent = _indent_of(element)
+        element.text = "\n" + indent + "  "
+        node.tail = "\n" + indent
+        element.append(node)
+    elif first:
+        node.tail = inner if inner is not None else None
+        element.insert(0, node)
+    else:
+        last = element[-1]
+        node.tail = last.tail
+        last.tail = inner if inner is not None else last.tail
+        element.append(node)
+    return node
+
+
+def _indent_of(element: etree._Element) -> str:
+    previous = element.getprevious()
+    holder = previous.tail if previous is not None else (element.getparent().text if element.getparent() is not None else "")
+    match = re.search(r"\n([ \t]*)$", holder or "")
+    return match.group(1) if match else ""
+
+
+def _provenance(root: etree._Element, source: str) -> None:
+    """One comment at the top of <robot> saying what was rewritten (replacing an earlier one)."""
+    for node in list(root):
+        if isinstance(node, etree._Comment) and (node.text or "").startswith(_COMMENT_PREFIX):
+            root.remove(node)
+    comment = etree.Comment(
+        f"{_COMMENT_PREFIX} {__version__} from {Path(source).name if source else 'a robot file'}: joint origins, "
+        "loop closure frames and encoder offsets (calibration rising) hold the calibrated values "
+    )
+    comment.tail = root.text if root.text and not root.text.strip() else None
+    root.insert(0, comment)
+
+
+def _serialise(root: etree._Element) -> str:
+    """The document as text: the nodes around <robot> (comments) one per line, as they were written."""
+    tree = root.getroottree()
+    if tree.docinfo.internalDTD is not None or tree.docinfo.doctype:  # rare in URDF: let lxml write it all
+        return etree.tostring(tree, xml_declaration=True, encoding="UTF-8").decode("utf-8") + "\n"
+    before, after = [], []
+    node = root.getprevious()
+    while node is not None:
+        before.insert(0, node)
+        node = node.getprevious()
+    node = root.getnext()
+    while node is not None:
+        after.append(node)
+        node = node.getnext()
+    parts = ['<?xml version="1.0" encoding="utf-8"?>']
+    parts += [etree.tostring(n, encoding="unicode", with_tail=False) for n in before]
+    parts.append(etree.tostring(root, encoding="unicode", with_tail=False))
+    parts += [etree.tostring(n, encoding="unicode", with_tail=False) for n in after]
+    return "\n".join(parts) + "\n"
+
+
+def _number(value: float) -> str:
+    return repr(float(value) + 0.0)  # + 0.0: no "-0.0"
+
+
+def _numbers(values) -> str:
+    return " ".join(_number(v) for v in np.asarray(values, dtype=float).reshape(-1))
+
+
+def _equal(a: pin.SE3, b: pin.SE3) -> bool:
+    return bool(np.array_equal(a.homogeneous, b.homogeneous))
+
+
+def _distance(a: pin.SE3, b: pin.SE3) -> float:
+    return float(np.abs(a.homogeneous - b.homogeneous).max())
+
+
+# ------------------------------------------------------------------- checking
+
+
+def _verify(mech: Mechanism, text: str, targets: dict[str, pin.SE3], named_closures: bool) -> None:
+    """Read the exported text back as mc_pin.load would and compare with the calibrated mechanism."""
+    source = mech.source
+    sidecar = None
+    if named_closures:
+        sidecar = {
+            "closed_loop": [[c.link1, c.link2] for c in mech.closures],
+            "type": [c.kind for c in mech.closures],
+            "name_mot": [j.name for j in mech.actuated],
+            "__path__": source,
+        }
+    try:
+        description = parse(text, source, sidecar)
+    except McPinError as error:  # pragma: no cover - a bug of this module
+        raise OutputError(source, f"the exported URDF does not load: {error}") from error
+    model, calibrated = description.model, mech.model
+
+    def check(what: str, got: pin.SE3, expected: pin.SE3) -> None:
+        error = _distance(got, expected)
+        if not error <= VERIFY_TOLERANCE:
+            raise OutputError(
+                f"{source}: {what}",
+                f"the calibrated placement cannot be written as URDF (the exported file is {error:.3g} off)",
+                "only joint placements, the tool frame, closure frames and encoder offsets can be exported",
+            )
+
+    for j in range(1, calibrated.njoints):
+        check(f"joint '{calibrated.names[j]}'", model.jointPlacements[j], calibrated.jointPlacements[j])
+    for frame_id, frame in enumerate(calibrated.frames):
+        if frame.type == pin.BODY:
+            check(f"link '{frame.name}'", model.frames[frame_id].placement, targets[frame.name])
+    check(f"tool frame '{mech.tool_name}'", model.frames[mech.tool_frame].placement, calibrated.frames[mech.tool_frame].placement)
+    exported = {c.name: c for c in description.closures}
+    for closure in mech.closures:
+        other = exported.get(closure.name)
+        if other is None or (other.joint1, other.joint2, other.kind) != (closure.joint1, closure.joint2, closure.kind):
+            raise OutputError(f"{source}: closure '{closure.name}'", "the closure does not survive the export")
+        check(f"closure '{closure.name}' frame1", other.frame1_to_joint1, closure.frame1_to_joint1)
+        check(f"closure '{closure.name}' frame2", other.frame2_to_joint2, closure.frame2_to_joint2)
+    for joint, offset in zip(mech.actuated, mech.offsets):
+        if description.offsets.get(joint.name, 0.0) != float(offset):
+            raise OutputError(f"{source}: joint '{joint.name}'", "the encoder offset does not survive the export")
+
+
+__all__ = ["write_urdf", "to_urdf"]
