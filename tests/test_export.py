@@ -154,8 +154,12 @@ def test_five_bar_sidecar(tmp_path):
 
 
 def test_five_bar_sidecar_frame2_refused(tmp_path):
+    """Sidecar closures name frames: a moved closure frame cannot be written (and is no parameter)."""
     nominal = mc_pin.load(FIVE_BAR, tool="effector")
-    cal = ParameterSet(nominal).select("loop1.frame2.rz").apply([1e-4])
+    assert not any(".frame2." in name for name in ParameterSet(nominal).names)
+    closure = nominal.closures[0]
+    moved = closure.with_frame2(closure.frame2_to_joint2 * pin.exp6(np.array([0, 0, 0, 0, 0, 1e-4])))
+    cal = nominal.derived(pin.Model(nominal.model), [moved])
     with pytest.raises(OutputError, match="loop1"):
         to_urdf(cal)
     assert not (tmp_path / "robot.urdf").exists()

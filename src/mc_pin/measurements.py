@@ -1,0 +1,527 @@
+"""Measurement files: reading and writing the CSV of one data set.
+
+One row per measured pose, comma-separated, UTF-8 (a byte-order mark is
+accepted), first line the header.  Columns, in any order:
+
+- ``pose``: the pose id, any non-blank one-line string, unique in the file
+  (surrounding spaces are dropped);
+- one column per actuated joint, named after the joint: the encoder reading
+  a_v (m for prismatic, rad for revolute joints; true value = reading + offset);
+- ``x, y, z``: the measured tool position in the world frame (m);
+- ``qw, qx, qy, qz`` (optional, all four or none): the measured tool
+  orientation in the world frame, a unit quaternion (scalar first).  Without
+  them the data set is position-only (a laser tracker with one reflector);
+- ``sd_pos`` (m) and ``sd_rot`` (rad), optional: the standard deviation of
+  each row's position and orientation measurement (the weights).  ``sd_rot``
+  needs the quaternion columns.
+
+With ``read(..., arm_joints=[...])`` columns named after those arm joints are
+allowed too (rad or m, e.g. target poses for ``compensate``).  Any other
+column is an error, so a misspelt joint name is never silently ignored.
+
+Rows are numbered like the lines of a spreadsheet: the header is row 1.
+Every error is a :class:`~mc_pin.exceptions.MeasurementError` whose place is
+``file:row N``, ``file: column 'x'`` or ``file:row N, column 'x'``.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+import re
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+
+from .exceptions import MeasurementError
+from .outputs import write_text
+
+#: The pose id column.
+POSE = "pose"
+#: Tool position in the world frame (m).
+POSITION = ("x", "y", "z")
+#: Tool orientation in the world frame, unit quaternion, scalar first.
+QUATERNION = ("qw", "qx", "qy", "qz")
+#: Optional per-row standard deviations: position (m) and rotation (rad).
+SD_POS, SD_ROT = "sd_pos", "sd_rot"
+RESERVED = (POSE, *POSITION, *QUATERNION, SD_POS, SD_ROT)
+
+#: Largest accepted |x|, |y|, |z| (m): beyond it the file is taken to be in millimetres.
+MAX_POSITION = 50.0
+#: Largest accepted deviation of a quaternion norm from 1; smaller ones are normalised.
+QUATERNION_TOLERANCE = 1e-6
+#: Quaternions closer than this to unit norm are kept bit for bit (exact round trips).
+_UNIT_EXACT = 1e-12
+
+_NUMBER = re.compile(r"[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?", re.ASCII)
+_LINE_BREAK = re.compile(rb"\r\n|\r|\n")
+_NON_FINITE = re.compile(r"[+-]?(?:nan|inf|infinity)", re.IGNORECASE)
+
+
+@dataclass
+class Measurements:
+    """One data set of measured poses.
+
+    Attributes:
+        source: The file it was read from (for messages).
+        pose_ids: Pose ids, one per row, unique.
+        readings: (K, m) encoder readings a_v (m or rad), columns in the order
+            of ``actuated``.
+        positions: (K, 3) measured tool positions in the world frame (m).
+        quaternions: (K, 4) measured tool orientations in the world frame,
+            unit quaternions [qw, qx, qy, qz]; None for position-only data.
+        sd_pos: (K,) position standard deviations (m), or None.
+        sd_rot: (K,) rotation standard deviations (rad), or None.
+        actuated: Names of the actuated joints, the columns of ``readings``.
+        arm_joints: Names of the arm-joint columns present (see ``read``).
+        arm_values: (K, len(arm_joints)) arm joint values (m or rad), or None.
+    """
+
+    source: str
+    pose_ids: list[str]
+    readings: np.ndarray
+    positions: np.ndarray
+    quaternions: np.ndarray | None = None
+    sd_pos: np.ndarray | None = None
+    sd_rot: np.ndarray | None = None
+    actuated: list[str] = field(default_factory=list)
+    arm_joints: list[str] = field(default_factory=list)
+    arm_values: np.ndarray | None = None
+
+    @property
+    def position_only(self) -> bool:
+        """True when the data set has no orientations (3 equations per row, not 6)."""
+        return self.quaternions is None
+
+    @property
+    def rows_per_pose(self) -> int:
+        """Scalar measurements per row: 3 (position only) or 6."""
+        return 3 if self.position_only else 6
+
+    def __len__(self) -> int:
+        return len(self.pose_ids)
+
+    def tool_poses(self) -> list[pin.SE3]:
+        """The measured ``tool_to_world`` placements (m).
+
+        Position-only data has no orientation: the rotations are the identity
+        and must not be used.
+        """
+        poses = []
+        for k in range(len(self)):
+            if self.quaternions is None:
+                rotation = np.eye(3)
+            else:
+                w, x, y, z = self.quaternions[k]
+                rotation = pin.Quaternion(w, x, y, z).toRotationMatrix()
+            poses.append(pin.SE3(rotation, self.positions[k].copy()))
+        return poses
+
+    def subset(self, indices: Sequence[int] | np.ndarray) -> Measurements:
+        """The rows ``indices`` (integer positions, or a boolean mask of length K), in that order."""
+        index = np.asarray(indices)
+        if index.dtype == bool:
+            index = np.flatnonzero(index)
+        index = index.astype(int).reshape(-1)
+
+        def pick(array: np.ndarray | None) -> np.ndarray | None:
+            return None if array is None else array[index].copy()
+
+        return Measurements(
+            source=self.source,
+            pose_ids=[self.pose_ids[i] for i in index],
+            readings=self.readings[index].copy(),
+            positions=self.positions[index].copy(),
+            quaternions=pick(self.quaternions),
+            sd_pos=pick(self.sd_pos),
+            sd_rot=pick(self.sd_rot),
+            actuated=list(self.actuated),
+            arm_joints=list(self.arm_joints),
+            arm_values=pick(self.arm_values),
+        )
+
+
+# ----------------------------------------------------------------------- read
+
+
+def read(path: str | Path, actuated: Sequence[str], arm_joints: Sequence[str] = ()) -> Measurements:
+    """Read and validate a measurement CSV.
+
+    Args:
+        path: The CSV file.
+        actuated: Names of the actuated joints; each must have a column.
+        arm_joints: Names of arm joints whose columns are allowed (all present
+            or none); names already in ``actuated`` are ignored here.
+
+    Returns:
+        The measurements, readings in the order of ``actuated``.
+
+    Raises:
+        MeasurementError: naming the file, and the row and column at fault.
+    """
+    path = Path(path)
+    source = str(path)
+    actuated = [str(name) for name in actuated]
+    optional = [str(name) for name in arm_joints if str(name) not in actuated]
+    for name in actuated + optional:
+        if name in RESERVED:
+            raise MeasurementError(
+                f"{source}: column '{name}'", f"joint '{name}' has the name of a reserved column", "rename the joint"
+            )
+    for names in (actuated, optional):
+        for name in names:
+            if names.count(name) > 1:
+                raise MeasurementError(f"{source}: column '{name}'", f"joint '{name}' is listed twice")
+    try:
+        data = path.read_bytes()
+    except OSError as error:
+        raise MeasurementError(source, f"cannot read: {error.strerror or error}") from error
+    text = _decode(data, source)
+    records = _records(text, source)
+    if not records:
+        raise MeasurementError(source, "empty file", "expected a header line and one row per pose")
+    header_row, header = records[0]
+    columns = _header(header, source, header_row, actuated, optional)
+    if len(records) == 1:
+        raise MeasurementError(f"{source}:row {header_row}", "no data rows: the file has a header only")
+    has_quaternion = QUATERNION[0] in columns
+    present_arm = [name for name in optional if name in columns]
+
+    pose_ids: list[str] = []
+    first_row: dict[str, int] = {}
+    numeric = [c for c in columns if c != POSE]
+    values = {c: [] for c in numeric}
+    quaternions = []
+    for row, cells in records[1:]:
+        if len(cells) != len(header):
+            raise MeasurementError(
+                f"{source}:row {row}", f"{len(cells)} cells, but the header has {len(header)} columns"
+            )
+        cell = {name: cells[index] for name, index in columns.items()}
+        pose = cell[POSE].strip()
+        if not pose:
+            raise MeasurementError(f"{source}:row {row}, column '{POSE}'", "blank pose id")
+        if "\n" in pose or "\r" in pose:
+            raise MeasurementError(f"{source}:row {row}, column '{POSE}'", f"pose id {pose!r} has a line break")
+        if pose in first_row:
+            raise MeasurementError(
+                f"{source}:row {row}, column '{POSE}'", f"duplicate pose id '{pose}' (first in row {first_row[pose]})"
+            )
+        first_row[pose] = row
+        pose_ids.append(pose)
+        for name in numeric:
+            values[name].append(_number(cell[name], f"{source}:row {row}, column '{name}'"))
+        for name in POSITION:
+            if abs(values[name][-1]) > MAX_POSITION:
+                raise MeasurementError(
+                    f"{source}:row {row}, column '{name}'",
+                    f"{name} = {values[name][-1]:.6g} looks like millimetres, positions must be in metres",
+                    "divide the positions by 1000",
+                )
+        for name in (SD_POS, SD_ROT):
+            if name in values and not values[name][-1] > 0.0:
+                raise MeasurementError(
+                    f"{source}:row {row}, column '{name}'",
+                    f"standard deviation {values[name][-1]:.6g} is not positive",
+                )
+        if has_quaternion:
+            quaternions.append(_unit_quaternion([values[n][-1] for n in QUATERNION], f"{source}:row {row}"))
+
+    def column(names: Sequence[str], width: int) -> np.ndarray:
+        return np.array([values[n] for n in names], dtype=float).T.reshape(len(pose_ids), width)
+
+    return Measurements(
+        source=source,
+        pose_ids=pose_ids,
+        readings=column(actuated, len(actuated)),
+        positions=column(POSITION, 3),
+        quaternions=np.array(quaternions, dtype=float).reshape(-1, 4) if has_quaternion else None,
+        sd_pos=np.array(values[SD_POS], dtype=float) if SD_POS in values else None,
+        sd_rot=np.array(values[SD_ROT], dtype=float) if SD_ROT in values else None,
+        actuated=actuated,
+        arm_joints=present_arm,
+        arm_values=column(present_arm, len(present_arm)) if present_arm else None,
+    )
+
+
+def _decode(data: bytes, source: str) -> str:
+    """UTF-8 (with or without BOM) text, or an error naming the row (and column) of the first bad byte."""
+    if data.startswith((b"\xff\xfe", b"\xfe\xff")):
+        raise MeasurementError(f"{source}:row 1", "the file is UTF-16 text, not UTF-8", "save it as UTF-8 (CSV UTF-8)")
+    if b"\x00" in data:
+        row = len(_LINE_BREAK.findall(data, 0, data.index(b"\x00"))) + 1
+        raise MeasurementError(
+            f"{source}:row {row}", "NUL bytes: the file is not UTF-8 text (UTF-16?)", "save it as UTF-8 (CSV UTF-8)"
+        )
+    try:
+        return data.decode("utf-8-sig")
+    except UnicodeDecodeError as error:
+        breaks = list(_LINE_BREAK.finditer(data, 0, error.start))
+        row = len(breaks) + 1
+        place = f"{source}:row {row}"
+        try:  # name the column too: count the cells before the bad byte
+            line_start = breaks[-1].end() if breaks else 0
+            prefix = data[line_start : error.start].decode("utf-8-sig", errors="replace")
+            index = len(next(csv.reader([prefix]))) - 1 if prefix else 0
+            first_line = _LINE_BREAK.split(data, 1)[0]
+            header = next(csv.reader([first_line.decode("utf-8-sig", errors="replace")]), [])
+            if row > 1 and 0 <= index < len(header) and header[index].strip():
+                place += f", column '{header[index].strip()}'"
+            else:
+                place += f", column {index + 1}"
+        except csv.Error:
+            pass
+        raise MeasurementError(
+            place,
+            f"not UTF-8 text (byte 0x{data[error.start]:02x} at offset {error.start})",
+            "save the file as UTF-8; Latin-1 or Windows-1252 text must be converted",
+        ) from error
+
+
+def _records(text: str, source: str) -> list[tuple[int, list[str]]]:
+    """Non-blank CSV records with the row (line) number each starts on."""
+    records = []
+    reader = csv.reader(io.StringIO(text, newline=""), strict=True)
+    start = 1
+    while True:
+        try:
+            cells = next(reader)
+        except StopIteration:
+            break
+        except csv.Error as error:
+            raise MeasurementError(f"{source}:row {start}", f"not valid CSV: {error}") from error
+        if any(cell.strip() for cell in cells):
+            records.append((start, cells))
+        start = reader.line_num + 1
+    return records
+
+
+def _header(
+    header: list[str], source: str, row: int, actuated: list[str], optional: list[str]
+) -> dict[str, int]:
+    """Column name -> index, after checking for unknown, duplicate and missing columns."""
+    allowed = [POSE, *actuated, *optional, *POSITION, *QUATERNION, SD_POS, SD_ROT]
+    expected = ", ".join([POSE, *actuated, *POSITION]) + ", [qw, qx, qy, qz], [sd_pos], [sd_rot]"
+    columns: dict[str, int] = {}
+    for index, raw in enumerate(header):
+        name = raw.strip()
+        if not name:
+            raise MeasurementError(f"{source}:row {row}, column {index + 1}", "blank column name")
+        if name in columns:
+            raise MeasurementError(f"{source}: column '{name}'", f"duplicate column '{name}'")
+        if name not in allowed:
+            hint = f"expected {expected}"
+            if len(header) == 1 and (";" in name or "\t" in name):
+                hint = "the file must be comma-separated, with '.' as the decimal point"
+            raise MeasurementError(f"{source}: column '{name}'", f"unknown column '{name}'", hint)
+        columns[name] = index
+    for name in [POSE, *actuated, *POSITION]:
+        if name not in columns:
+            raise MeasurementError(f"{source}: column '{name}'", f"missing column '{name}'", f"expected {expected}")
+    present = [name for name in QUATERNION if name in columns]
+    if present and len(present) != 4:
+        missing = [name for name in QUATERNION if name not in columns]
+        raise MeasurementError(
+            f"{source}: column '{missing[0]}'",
+            f"missing column '{missing[0]}': quaternion columns must be all four (qw, qx, qy, qz) or none",
+        )
+    if SD_ROT in columns and not present:
+        raise MeasurementError(f"{source}: column '{SD_ROT}'", "sd_rot needs the quaternion columns qw, qx, qy, qz")
+    arm_present = [name for name in optional if name in columns]
+    if arm_present and len(arm_present) != len(optional):
+        missing = [name for name in optional if name not in columns]
+        raise MeasurementError(
+            f"{source}: column '{missing[0]}'", f"missing column '{missing[0]}': arm joint columns must be all or none"
+        )
+    return columns
+
+
+def _number(text: str, where: str) -> float:
+    """A finite decimal number (no hex, no underscores, no NaN or inf)."""
+    cell = text.strip()
+    if not cell:
+        raise MeasurementError(where, "blank cell")
+    if _NON_FINITE.fullmatch(cell):
+        raise MeasurementError(where, f"'{cell}' is not a finite number")
+    if not _NUMBER.fullmatch(cell):
+        shown = cell if len(cell) <= 40 else cell[:37] + "..."
+        raise MeasurementError(where, f"'{shown}' is not a number", "use '.' as the decimal point, no units")
+    value = float(cell)
+    if not math.isfinite(value):
+        raise MeasurementError(where, f"'{cell}' is out of range (not a finite number)")
+    return value
+
+
+def _unit_quaternion(q: list[float], where: str) -> list[float]:
+    norm = math.sqrt(sum(v * v for v in q))
+    if abs(norm - 1.0) > QUATERNION_TOLERANCE:
+        raise MeasurementError(
+            f"{where}, column 'qw'",
+            f"quaternion (qw, qx, qy, qz) has norm {norm:.9g}, not 1 (tolerance {QUATERNION_TOLERANCE:g})",
+        )
+    if abs(norm - 1.0) > _UNIT_EXACT:
+        q = [v / norm for v in q]
+    return q
+
+
+# --------------------------------------------------------------------- checks
+
+
+def check_enough(measurements: Measurements, n_parameters: int) -> None:
+    """Refuse a data set with fewer scalar measurements than parameters to identify.
+
+    Each row gives 3 (position only) or 6 equations.
+
+    Raises:
+        MeasurementError: ``rows * (3 or 6) < n_parameters``.
+    """
+    per_row = measurements.rows_per_pose
+    equations = len(measurements) * per_row
+    if equations < n_parameters:
+        needed = -(-int(n_parameters) // per_row)
+        raise MeasurementError(
+            measurements.source,
+            f"fewer rows than the {n_parameters} identifiable parameters need: {len(measurements)} rows x "
+            f"{per_row} = {equations} equations",
+            f"measure at least {needed} poses (several times more for a good estimate)",
+        )
+
+
+# ---------------------------------------------------------------------- write
+
+
+def write(
+    path: str | Path,
+    pose_ids: Sequence[str],
+    actuated: Sequence[str],
+    readings: np.ndarray,
+    tool_poses: Sequence[pin.SE3],
+    position_only: bool,
+    sd_pos: np.ndarray | Sequence[float] | None = None,
+    sd_rot: np.ndarray | Sequence[float] | None = None,
+    inputs: Iterable[str | Path] = (),
+    arm_joints: Sequence[str] = (),
+    arm_values: np.ndarray | None = None,
+) -> Path:
+    """Write a measurement CSV atomically, full precision (``read`` gives back the same numbers).
+
+    Args:
+        path: Destination; refused when it is one of ``inputs``.
+        pose_ids: Unique, non-blank ids without surrounding spaces.
+        actuated: Actuated joint names, the columns of ``readings``.
+        readings: (K, m) encoder readings (m or rad).
+        tool_poses: K measured ``tool_to_world`` placements (m).
+        position_only: Leave out the quaternion columns.
+        sd_pos: (K,) position standard deviations (m), or None.
+        sd_rot: (K,) rotation standard deviations (rad), or None; not with
+            ``position_only``.
+        inputs: Files that must not be overwritten.
+        arm_joints: Names of extra arm-joint columns, and ``arm_values`` (K, n).
+
+    Raises:
+        MeasurementError: values ``read`` would refuse (non-finite, millimetres...).
+        OutputError: ``path`` is an input or its folder does not exist.
+    """
+    count = len(pose_ids)
+    if len(tool_poses) != count:
+        raise MeasurementError(str(path), f"{count} pose ids but {len(tool_poses)} tool poses")
+    positions = np.array([np.asarray(p.translation, dtype=float) for p in tool_poses]).reshape(count, 3)
+    quaternions = None
+    if not position_only:
+        quaternions = np.zeros((count, 4))
+        for k, placement in enumerate(tool_poses):
+            x, y, z, w = pin.Quaternion(placement.rotation).normalized().coeffs()
+            quaternions[k] = w, x, y, z
+    return _write(
+        path, pose_ids, actuated, readings, positions, quaternions, sd_pos, sd_rot, inputs, arm_joints, arm_values
+    )
+
+
+def save(path: str | Path, measurements: Measurements, inputs: Iterable[str | Path] = ()) -> Path:
+    """Write a :class:`Measurements` bit for bit (``read(save(m))`` equals ``m``)."""
+    return _write(
+        path,
+        measurements.pose_ids,
+        measurements.actuated,
+        measurements.readings,
+        measurements.positions,
+        measurements.quaternions,
+        measurements.sd_pos,
+        measurements.sd_rot,
+        inputs,
+        measurements.arm_joints,
+        measurements.arm_values,
+    )
+
+
+def _write(
+    path: str | Path,
+    pose_ids: Sequence[str],
+    actuated: Sequence[str],
+    readings: np.ndarray,
+    positions: np.ndarray,
+    quaternions: np.ndarray | None,
+    sd_pos: np.ndarray | Sequence[float] | None,
+    sd_rot: np.ndarray | Sequence[float] | None,
+    inputs: Iterable[str | Path],
+    arm_joints: Sequence[str],
+    arm_values: np.ndarray | None,
+) -> Path:
+    source = str(path)
+    pose_ids = [str(p) for p in pose_ids]
+    actuated = [str(a) for a in actuated]
+    arm_joints = [str(a) for a in arm_joints]
+    count = len(pose_ids)
+    blocks = [np.asarray(readings, dtype=float).reshape(count, len(actuated))]
+    header = [POSE, *actuated]
+    if arm_joints:
+        blocks.append(np.asarray(arm_values, dtype=float).reshape(count, len(arm_joints)))
+        header += arm_joints
+    blocks.append(np.asarray(positions, dtype=float).reshape(count, 3))
+    header += list(POSITION)
+    if quaternions is not None:
+        blocks.append(np.asarray(quaternions, dtype=float).reshape(count, 4))
+        header += list(QUATERNION)
+    elif sd_rot is not None:
+        raise MeasurementError(f"{source}: column '{SD_ROT}'", "sd_rot needs orientations (position_only is set)")
+    for name, array in ((SD_POS, sd_pos), (SD_ROT, sd_rot)):
+        if array is not None:
+            blocks.append(np.asarray(array, dtype=float).reshape(count, 1))
+            header.append(name)
+    for name in actuated + arm_joints:
+        if name in RESERVED or (actuated + arm_joints).count(name) > 1:
+            raise MeasurementError(f"{source}: column '{name}'", f"joint column '{name}' is reserved or repeated")
+    if not count:
+        raise MeasurementError(source, "no poses to write")
+    table = np.hstack(blocks)
+    seen: set[str] = set()
+    lines = [header]
+    for k, pose in enumerate(pose_ids):
+        row = f"{source}:row {k + 2}"
+        if not pose.strip() or pose != pose.strip() or any(c in pose for c in "\r\n\x00"):
+            raise MeasurementError(
+                f"{row}, column '{POSE}'", f"pose id {pose!r} is blank, has surrounding spaces, a line break or a NUL"
+            )
+        if pose in seen:
+            raise MeasurementError(f"{row}, column '{POSE}'", f"duplicate pose id '{pose}'")
+        seen.add(pose)
+        for name, value in zip(header[1:], table[k]):
+            if not math.isfinite(value):
+                raise MeasurementError(f"{row}, column '{name}'", f"value {value} is not finite")
+            if name in POSITION and abs(value) > MAX_POSITION:
+                raise MeasurementError(f"{row}, column '{name}'", "looks like millimetres, positions must be in metres")
+            if name in (SD_POS, SD_ROT) and not value > 0.0:
+                raise MeasurementError(f"{row}, column '{name}'", f"standard deviation {value:.6g} is not positive")
+        if quaternions is not None:
+            _unit_quaternion(list(table[k, header.index("qw") - 1 : header.index("qz")]), row)
+        lines.append([pose] + [repr(float(v)) for v in table[k]])
+    buffer = io.StringIO(newline="")
+    csv.writer(buffer, lineterminator="\n").writerows(lines)
+    return write_text(path, buffer.getvalue(), inputs)
+
+
+__all__ = ["Measurements", "read", "write", "save", "check_enough", "MeasurementError"]
