@@ -411,6 +411,7 @@ def plan_command(
     seed: int = typer.Option(0, "--seed"),
     tool: Optional[str] = ToolOpt,
     ranges: Optional[list[str]] = typer.Option(None, "--range", help="JOINT=LO:HI where limits are missing."),
+    jobs: int = typer.Option(1, "--jobs", min=1, help="Candidates' Jacobians computed in parallel (joblib)."),
     json: Optional[Path] = JsonOpt,
 ) -> None:
     """Choose calibration poses: greedy then DETMAX exchange on an observability criterion."""
@@ -424,7 +425,7 @@ def plan_command(
     rng = np.random.default_rng(seed)
     with _progress() as progress:
         task = progress.add_task("choosing poses", total=poses)
-        result = plan(params, space, poses, candidates, criterion, rng, position_only, progress=lambda n: progress.update(task, completed=n))
+        result = plan(params, space, poses, candidates, criterion, rng, position_only, progress=lambda n: progress.update(task, completed=n), jobs=jobs)
     random = space.sample(np.random.default_rng(seed + 1), poses)
     random_readings = mech.actuators_from_joints(random).values - mech.offsets if space.space == "arm" else random
     random_observability = result.measure.observability(random_readings)
@@ -462,7 +463,7 @@ def paper_study(
     from .outputs import write_json, write_text
     from .planning import plan
     from .report import pose_errors_plot, reduction_plot, singular_values_plot
-    from .study import ROWS, aggregate, markdown, paper_set, run_seed
+    from .study import ROWS, aggregate, markdown, paper_set, run_seeds
     from .simulation import workspace
 
     start = time.perf_counter()
@@ -481,7 +482,9 @@ def paper_study(
 
         nominal = load_multicraft()
         planned = plan(ParameterSet(nominal), workspace(nominal), ROWS[2][2], 300, "O1", np.random.default_rng(12345), True).draws
-    results = _run_seeds(run_seed, seeds, paper, planned, jobs, dask_scheduler)
+    with _progress() as progress:
+        task = progress.add_task("seeds", total=seeds)
+        results = run_seeds(seeds, paper, planned, jobs, dask_scheduler, progress=lambda: progress.advance(task))
     rows = [row for result in results for row in result["rows"]]
     table = aggregate(rows)
     elapsed = time.perf_counter() - start
@@ -523,29 +526,6 @@ def paper_study(
         write_json(out / "calibrated_row2_seed0_report.json", detail["report"])
         console.print(f"wrote {out}/table.md, {out}/calibrated_row2_seed0.urdf and its report")
 
-
-def _run_seeds(function, seeds: int, paper, planned, jobs: int, scheduler: str | None) -> list[dict]:
-    """Run ``function(seed, paper, planned_poses=..., keep=seed == 0)`` over seeds with joblib, with a progress bar."""
-    from joblib import Parallel, delayed, parallel_backend
-
-    from .study import ROWS
-
-    tasks = (delayed(function)(seed, paper, ROWS, planned, seed == 0) for seed in range(seeds))
-    results = []
-    with _progress() as progress:
-        task = progress.add_task("seeds", total=seeds)
-        if scheduler is not None:
-            from distributed import Client
-
-            with Client(scheduler), parallel_backend("dask"):
-                for result in Parallel(return_as="generator")(tasks):
-                    results.append(result)
-                    progress.advance(task)
-        else:
-            for result in Parallel(n_jobs=jobs, return_as="generator")(tasks):
-                results.append(result)
-                progress.advance(task)
-    return results
 
 if __name__ == "__main__":  # pragma: no cover
     main()

@@ -37,8 +37,8 @@ class Criterion:
     compared on the same parameters and the same column scaling.
     """
 
-    def __init__(self, params: ParameterSet, readings: np.ndarray, position_only: bool) -> None:
-        self.params, self.rows = params, 3 if position_only else 6
+    def __init__(self, params: ParameterSet, readings: np.ndarray, position_only: bool, jobs: int = 1) -> None:
+        self.params, self.rows, self.jobs = params, 3 if position_only else 6, jobs
         blocks = self.blocks(readings, scaled=False)
         identification = identify(blocks.reshape(-1, len(params)), params.names, len(readings))
         self.kept = identification.kept
@@ -47,7 +47,15 @@ class Criterion:
     def blocks(self, readings: np.ndarray, scaled: bool = True) -> np.ndarray:
         """Per pose, the (scaled, kept-column) observation rows: K x rows x L."""
         params = self.params
-        blocks = observation_jacobian(params.mech, params, readings).reshape(len(readings), 6, len(params))[:, : self.rows]
+        if self.jobs > 1 and len(readings) > 1:
+            from joblib import Parallel, delayed
+
+            chunks = np.array_split(readings, min(self.jobs, len(readings)))
+            parts = Parallel(n_jobs=self.jobs)(delayed(observation_jacobian)(params.mech, params, c) for c in chunks)
+            jacobian = np.vstack(parts)
+        else:
+            jacobian = observation_jacobian(params.mech, params, readings)
+        blocks = jacobian.reshape(len(readings), 6, len(params))[:, : self.rows]
         return blocks[:, :, self.kept] * self.scales if scaled else blocks
 
     def observability(self, readings: np.ndarray) -> dict[str, float]:
@@ -93,8 +101,12 @@ def plan(
     position_only: bool = False,
     exchange_passes: int = 2,
     progress=None,
+    jobs: int = 1,
 ) -> Plan:
-    """Choose ``poses`` of ``candidates`` random poses of ``space``."""
+    """Choose ``poses`` of ``candidates`` random poses of ``space``.
+
+    ``jobs`` > 1 computes the candidates' Jacobians in parallel (joblib).
+    """
     if criterion not in CRITERIA:
         raise ParameterError(criterion, "unknown criterion", "O1, O3 or D")
     if poses > candidates:
@@ -107,7 +119,7 @@ def plan(
         draws, readings = draws[batch.index], batch.values - mech.offsets
     else:
         readings = draws
-    measure = Criterion(params, readings, position_only)
+    measure = Criterion(params, readings, position_only, jobs)
     scaled = measure.blocks(readings)
     rows, size = scaled.shape[1], scaled.shape[2]
     infos = np.einsum("kri,krj->kij", scaled, scaled)

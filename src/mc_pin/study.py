@@ -210,3 +210,37 @@ def markdown(table: list[dict]) -> str:
             f"{r['reduction_percent']:.3f} ± {r['reduction_percent_sd']:.3f} | {r['identified']:.1f} |"
         )
     return "\n".join(lines) + "\n"
+
+
+def run_seeds(
+    seeds: int,
+    paper: PaperSet,
+    planned: np.ndarray | None = None,
+    jobs: int = 1,
+    scheduler: str | None = None,
+    rows=ROWS,
+    progress=None,
+) -> list[dict]:
+    """:func:`run_seed` for seeds 0..seeds-1 with joblib (``jobs`` processes, or a Dask cluster).
+
+    Seed 0 keeps its details (for the plots).  ``progress()`` is called after
+    each seed.  Results come back in seed order whatever the backend.
+    """
+    from joblib import Parallel, delayed, parallel_backend
+
+    tasks = [delayed(run_seed)(seed, paper, rows, planned, seed == 0) for seed in range(seeds)]
+    results = []
+    if scheduler is not None:
+        from distributed import Client
+
+        with Client(scheduler), parallel_backend("dask"):
+            for result in Parallel(return_as="generator")(tasks):
+                results.append(result)
+                if progress is not None:
+                    progress()
+    else:
+        for result in Parallel(n_jobs=jobs, return_as="generator")(tasks):
+            results.append(result)
+            if progress is not None:
+                progress()
+    return results
