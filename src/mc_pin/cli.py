@@ -328,12 +328,14 @@ def validate(
     json: Optional[Path] = JsonOpt,
 ) -> None:
     """The paper's test (section 5.2): position errors of the uncalibrated and calibrated controllers on fresh poses."""
+    from .mechanism import Mechanism
     from .simulation import reachable_poses, read_truth, workspace
     from .validation import validate as run
 
     mech = _load(model, tool)
-    cal = _load(str(calibrated), tool or mech.tool_name)
-    actual, _ = read_truth(truth, tool or mech.tool_name)
+    # Assemble the calibrated and the actual robot on the nominal's branch.
+    cal = Mechanism(_load(str(calibrated), tool or mech.tool_name).description, mech.tool_name, q_guess=mech.q_home)
+    actual, _ = read_truth(truth, mech.tool_name, q_guess=mech.q_home)
     program, _ = reachable_poses(mech, workspace(mech, _parse_ranges(ranges), calibration=False, margin=0.05), np.random.default_rng(seed), poses)
     summary = run(mech, cal, actual, program).summary()
     table = Table(title=f"section 5.2 test on {poses} fresh poses")

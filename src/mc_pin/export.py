@@ -27,8 +27,9 @@ Not representable, so refused with :class:`~mc_pin.exceptions.OutputError`: a
 changed tool placement when the tool is a joint frame, the root link or the
 child link of a movable joint (URDF has no place for it), and changed closure
 frames of a Gepetto ``robot.yaml`` model (its closure frames are links of the
-URDF, named in the YAML file, not placements).  For such a model the exported
-URDF needs the original ``robot.yaml`` next to it, renamed ``robot.urdf``.
+URDF, named in the YAML file, not placements).  The closures and actuators of
+such a model are written into the exported URDF as ``<loop_closure>`` and
+``<transmission>`` elements, so that it loads on its own.
 """
 
 from __future__ import annotations
@@ -104,12 +105,31 @@ def to_urdf(mech: Mechanism) -> str:
         _rewrite_xml_closures(mech, xml_closures, nominal, rebuilt)
     elif mech.closures:
         _check_named_closures(mech, rebuilt)
-    named_closures = bool(mech.closures) and not xml_closures
-    _write_offsets(mech, root, by_name, named_closures)
+    if mech.closures and not xml_closures:
+        _declare_named_closures(mech, root)
+    _write_offsets(mech, root, by_name)
     _provenance(root, source)
     result = _serialise(root)
-    _verify(mech, result, targets, named_closures)
+    _verify(mech, result, targets)
     return result
+
+
+def _declare_named_closures(mech: Mechanism, root: etree._Element) -> None:
+    """Write a Gepetto sidecar's closures as ``<loop_closure>`` elements.
+
+    The exported URDF then stands alone: ``mc_pin.load`` needs no robot.yaml
+    beside it, and the transmissions written by ``_write_offsets`` replace
+    ``name_mot``.
+    """
+    for closure in mech.closures:
+        element = _append_child(root, "loop_closure")
+        element.set("name", closure.name)
+        element.set("type", closure.kind)
+        for tag, link in (("frame1", closure.link1), ("frame2", closure.link2)):
+            frame = _append_child(element, tag)
+            frame.set("link", link)
+            frame.set("xyz", "0 0 0")
+            frame.set("rpy", "0 0 0")
 
 
 # --------------------------------------------------------------------- joints
@@ -277,7 +297,7 @@ def _check_named_closures(mech: Mechanism, rebuilt: pin.Model) -> None:
 # --------------------------------------------------------------------- offsets
 
 
-def _write_offsets(mech: Mechanism, root: etree._Element, by_name: dict[str, etree._Element], named: bool) -> None:
+def _write_offsets(mech: Mechanism, root: etree._Element, by_name: dict[str, etree._Element]) -> None:
     """``<calibration rising>`` on each actuated joint; a transmission where the file has none.
 
     A serial arm without transmissions has its arm joints as motors: a
@@ -286,7 +306,7 @@ def _write_offsets(mech: Mechanism, root: etree._Element, by_name: dict[str, etr
     """
     declared = {j.get("name") for t in root.iter("transmission") for j in t.findall("joint")}
     for joint, offset in zip(mech.actuated, mech.offsets):
-        if not named and joint.name not in declared:
+        if joint.name not in declared:
             _add_transmission(root, joint.name)
         element = by_name.get(joint.name)
         if element is None:  # pragma: no cover - actuated joints come from the file
@@ -400,19 +420,11 @@ def _distance(a: pin.SE3, b: pin.SE3) -> float:
 # ------------------------------------------------------------------- checking
 
 
-def _verify(mech: Mechanism, text: str, targets: dict[str, pin.SE3], named_closures: bool) -> None:
+def _verify(mech: Mechanism, text: str, targets: dict[str, pin.SE3]) -> None:
     """Read the exported text back as mc_pin.load would and compare with the calibrated mechanism."""
     source = mech.source
-    sidecar = None
-    if named_closures:
-        sidecar = {
-            "closed_loop": [[c.link1, c.link2] for c in mech.closures],
-            "type": [c.kind for c in mech.closures],
-            "name_mot": [j.name for j in mech.actuated],
-            "__path__": source,
-        }
     try:
-        description = parse(text, source, sidecar)
+        description = parse(text, source)
     except McPinError as error:  # pragma: no cover - a bug of this module
         raise OutputError(source, f"the exported URDF does not load: {error}") from error
     model, calibrated = description.model, mech.model

@@ -203,9 +203,11 @@ def simulate(
             if space.space == "arm":
                 q_nominal = nominal.configuration_from_joints(draw, q_nominal, where="simulated pose")
                 reading = nominal.actuator_values(q_nominal) - nominal.offsets
+                # The nominal configuration keeps the actual robot on the same assembly branch.
+                q_actual = actual.configuration_from_actuators(reading + actual.offsets, q_nominal, where="simulated pose")
             else:
                 reading = draw
-            q_actual = actual.configuration_from_actuators(reading + actual.offsets, q_actual, where="simulated pose")
+                q_actual = actual.configuration_from_actuators(reading + actual.offsets, q_actual, where="simulated pose")
         except KinematicsError:
             redrawn += 1
             continue
@@ -242,8 +244,11 @@ def truth_document(nominal: Mechanism, params: ParameterSet, delta: np.ndarray, 
 
 
 
-def read_truth(path, tool: str | None = None):
+def read_truth(path, tool: str | None = None, q_guess: np.ndarray | None = None):
     """The actual robot and true parameter errors of a ``TRUTH.json``.
+
+    ``q_guess`` (the nominal robot's home configuration) picks the assembly
+    branch, so that the actual robot is assembled like the nominal one.
 
     Returns:
         (actual mechanism, {parameter name: true error}).
@@ -262,7 +267,7 @@ def read_truth(path, tool: str | None = None):
         text, errors = truth["actual_urdf"], truth["parameters"]
     except (ValueError, KeyError, TypeError) as error:
         raise MeasurementError(str(path), f"not a TRUTH.json written by mc-pin simulate: {error}") from error
-    actual = Mechanism(parse(text, f"{path}: actual_urdf"), tool or truth.get("tool", "tool"))
+    actual = Mechanism(parse(text, f"{path}: actual_urdf"), tool or truth.get("tool", "tool"), q_guess=q_guess)
     return actual, {str(k): float(v) for k, v in errors.items()}
 
 

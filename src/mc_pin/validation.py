@@ -52,20 +52,23 @@ def validate(nominal: Mechanism, calibrated: Mechanism, actual: Mechanism, progr
     nominal actuator values instead: the program pose is then f_N(g_N(a)).
     """
     before, after = [], []
-    q_a = q_c = None
-    targets, nominal_readings = [], []
+    targets, nominal_readings, configurations = [], [], []
+    q_n = None
     for row in np.atleast_2d(program):
         if nominal.independent:
-            q_n = nominal.configuration_from_joints(row, where="test pose")
+            q_n = nominal.configuration_from_joints(row, q_n, where="test pose")
         else:
-            q_n = nominal.configuration_from_actuators(row + nominal.offsets, where="test pose")
+            q_n = nominal.configuration_from_actuators(row + nominal.offsets, q_n, where="test pose")
         targets.append(nominal.tool_pose_at(q_n))
         nominal_readings.append(nominal.actuator_values(q_n) - nominal.offsets)
+        configurations.append(q_n)
     # The calibrated arm joints are near the nominal program's: start there.
-    commands, _ = commands_for_poses(calibrated, targets, guess=np.atleast_2d(program) if nominal.independent else None)
-    for target, reading, command in zip(targets, nominal_readings, commands):
-        reached, q_a = reached_position(actual, reading, q_a)
+    guess = np.array([nominal.arm_values(q) for q in configurations])
+    commands, _ = commands_for_poses(calibrated, targets, guess=guess)
+    for target, reading, command, q_n in zip(targets, nominal_readings, commands, configurations):
+        # The nominal configuration keeps the actual robot on the same assembly branch.
+        reached, _ = reached_position(actual, reading, q_n)
         before.append(np.linalg.norm(reached - target.translation))
-        reached, q_c = reached_position(actual, command, q_c)
+        reached, _ = reached_position(actual, command, q_n)
         after.append(np.linalg.norm(reached - target.translation))
     return Validation(np.array(before), np.array(after))
