@@ -329,14 +329,15 @@ def validate(
 ) -> None:
     """The paper's test (section 5.2): position errors of the uncalibrated and calibrated controllers on fresh poses."""
     from .mechanism import Mechanism
-    from .simulation import reachable_poses, read_truth, workspace
+    from .simulation import TEST_CONDITION, reachable_poses, read_truth, workspace
     from .validation import validate as run
 
     mech = _load(model, tool)
     # Assemble the calibrated and the actual robot on the nominal's branch.
     cal = Mechanism(_load(str(calibrated), tool or mech.tool_name).description, mech.tool_name, q_guess=mech.q_home)
     actual, _ = read_truth(truth, mech.tool_name, q_guess=mech.q_home)
-    program, _ = reachable_poses(mech, workspace(mech, _parse_ranges(ranges), calibration=False, margin=0.05), np.random.default_rng(seed), poses)
+    space = workspace(mech, _parse_ranges(ranges), calibration=False, margin=0.05)
+    program, _ = reachable_poses(mech, space, np.random.default_rng(seed), poses, TEST_CONDITION)
     summary = run(mech, cal, actual, program).summary()
     table = Table(title=f"section 5.2 test on {poses} fresh poses")
     for column in ("", "mean (mm)", "max (mm)"):

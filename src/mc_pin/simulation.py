@@ -271,10 +271,21 @@ def read_truth(path, tool: str | None = None, q_guess: np.ndarray | None = None)
     return actual, {str(k): float(v) for k, v in errors.items()}
 
 
-def reachable_poses(mech: Mechanism, space: Workspace, rng: np.random.Generator, count: int) -> tuple[np.ndarray, np.ndarray]:
+#: Test poses of a calibrated controller: the arm's tool Jacobian must be at
+#: most this ill-conditioned (SI units).  Near a singular arm pose a small
+#: geometric error moves the reachable set away from the target, and no
+#: controller can compensate there (UR arms and the Panda have many such poses).
+TEST_CONDITION = 100.0
+
+
+def reachable_poses(
+    mech: Mechanism, space: Workspace, rng: np.random.Generator, count: int, max_condition: float | None = None
+) -> tuple[np.ndarray, np.ndarray]:
     """``count`` draws of ``space`` the mechanism can assemble, and their encoder readings.
 
-    Draws it cannot reach (outside the workspace, singular) are redrawn.
+    Draws it cannot reach (outside the workspace, singular) are redrawn, and
+    so are those whose arm tool Jacobian has a condition number above
+    ``max_condition`` when given.
     """
     draws, readings = [], []
     for _ in range(50):
@@ -284,6 +295,10 @@ def reachable_poses(mech: Mechanism, space: Workspace, rng: np.random.Generator,
         else:
             batch = mech.joints_from_actuators(batch_draws + mech.offsets, on_error="skip")
         for k, row in zip(batch.index, batch.configurations):
+            if max_condition is not None:
+                singular = np.linalg.svd(mech.tool_jacobian_at(row)[:, [j.idx_v for j in mech.arm]], compute_uv=False)
+                if not singular[0] <= max_condition * singular[-1]:
+                    continue
             if len(draws) < count:
                 draws.append(batch_draws[k])
                 readings.append(mech.actuator_values(row) - mech.offsets)
