@@ -16,7 +16,7 @@ demo: $(STAMP)
 	$(VENV)/bin/mc-pin paper-study --seeds 4 --jobs 2 --out out
 
 test: $(STAMP)
-	$(PY) -m pytest -q -n $(JOBS)
+	OPENBLAS_NUM_THREADS=1 OMP_NUM_THREADS=1 $(PY) -m pytest -q -n $(JOBS)
 
 fuzz: $(STAMP)
 	MC_PIN_FUZZ_EXAMPLES=3000 $(PY) -m pytest -q -m fuzz tests/test_fuzz.py

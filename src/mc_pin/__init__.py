@@ -2,11 +2,21 @@
 
 from __future__ import annotations
 
-from pathlib import Path
+import os
 
-from .description import read
-from .exceptions import McPinError
-from .mechanism import Mechanism
+# mc-pin's matrices are small (at most a few hundred rows): a multi-threaded
+# BLAS only adds overhead, and on a loaded machine its spinning threads make
+# one SVD a hundred times slower (2.6 s instead of 7 ms measured here).  This
+# takes effect when mc_pin is imported before numpy (the command line, joblib
+# workers); users may still set the variables themselves.
+for _variable in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_variable, "1")
+
+from pathlib import Path  # noqa: E402
+
+from .description import read  # noqa: E402
+from .exceptions import McPinError  # noqa: E402
+from .mechanism import Mechanism  # noqa: E402
 
 __version__ = "0.1.0"
 

@@ -270,6 +270,8 @@ def calibrate(
     sd_pos: float = typer.Option(1e-4, "--sd-pos", min=1e-12, help="Position SD (m) when the file has no sd_pos."),
     sd_rot: float = typer.Option(float(np.deg2rad(0.01)), "--sd-rot", min=1e-12, help="Rotation SD (rad) when the file has no sd_rot."),
     force: bool = typer.Option(False, "--force", help="Write the calibrated file even if lm did not converge."),
+    max_evaluations: int = typer.Option(60, "--max-evaluations", min=1, help="lm evaluations before giving up."),
+    ranges: Optional[list[str]] = typer.Option(None, "--range", help="JOINT=LO:HI where limits are missing (structural check)."),
 ) -> None:
     """Calibrate from measurements and write a calibrated URDF."""
     from .estimation import estimate
@@ -280,7 +282,8 @@ def calibrate(
     mech = _load(model, tool)
     chosen = _parameters(mech, params)
     measurements = read(data, [j.name for j in mech.actuated])
-    result = estimate(mech, chosen, measurements, method, loss, sd_pos, sd_rot)
+    structural = _structural(mech, chosen, measurements.position_only, _parse_ranges(ranges))
+    result = estimate(mech, chosen, measurements, method, loss, sd_pos, sd_rot, max_evaluations, structural=structural)
     _print_estimate(result)
     if report is not None:
         _write_json(report, result.report(), [mech.source, data])
@@ -292,6 +295,24 @@ def calibrate(
         )
     write_urdf(result.mechanism, out, inputs=[mech.source, data])
     console.print(f"wrote {out}")
+
+
+def _structural(mech, params, position_only: bool, ranges, poses: int = 100):
+    """What the model identifies on many random poses, or None when it has no workspace to draw from."""
+    from .derivatives import observation_jacobian
+    from .exceptions import ParameterError
+    from .identification import identify
+    from .simulation import reachable_poses, workspace
+
+    try:
+        space = workspace(mech, ranges, calibration=False)
+    except ParameterError:
+        console.print("[yellow]no joint limits to draw poses from: the structural identifiability check is skipped (--range)[/yellow]")
+        return None
+    _, readings = reachable_poses(mech, space, np.random.default_rng(0), poses)
+    rows = 3 if position_only else 6
+    blocks = observation_jacobian(mech, params, readings).reshape(poses, 6, len(params))[:, :rows]
+    return identify(blocks.reshape(-1, len(params)), params.names, poses)
 
 
 def _print_estimate(result) -> None:

@@ -27,7 +27,7 @@ import scipy.optimize
 
 from .derivatives import Linearization, pose_error
 from .exceptions import EstimationError, KinematicsError
-from .identification import Identification, check_rank, identify
+from .identification import Identification, check_coverage, identify
 from .measurements import Measurements, check_enough
 from .mechanism import Mechanism
 from .parameters import ParameterSet
@@ -160,11 +160,19 @@ def estimate(
     sd_rot: float = DEFAULT_SD_ROT,
     max_evaluations: int = 60,
     identification: Identification | None = None,
+    structural: Identification | None = None,
 ) -> Estimate:
     """Calibrate: identify the identifiable subset of ``params``, then estimate it.
 
+    Args:
+        identification: Use this reduction instead of the automatic one.
+        structural: What the model can identify on rich data (see
+            :func:`~mc_pin.identification.check_coverage`); data that identify
+            less are refused.
+
     Raises:
         IdentifiabilityError: the data cannot identify even the reduced set.
+        MeasurementError: fewer measurement rows than parameters.
         EstimationError: a pose the model cannot reach, or an unknown method.
     """
     if method not in ("lm", "linear"):
@@ -176,8 +184,10 @@ def estimate(
     _, residual0, matrix0, positions0 = problem.evaluate(params, zero)
     if identification is None:
         identification = identify(matrix0, params.names, len(data))
-    check_rank(identification, residual0.size, len(data))
     check_enough(data, len(identification.kept))
+    if structural is not None:
+        check_enough(data, len(structural.kept))
+        check_coverage(identification, structural, len(data))
     kept = params.subset(identification.kept)
     scales = identification.scales[identification.kept]
     base = matrix0[:, identification.kept] * scales

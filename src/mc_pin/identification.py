@@ -153,15 +153,23 @@ def parallel_pairs(scaled: np.ndarray, names: list[str], count: int = 10) -> lis
     ]
 
 
-def check_rank(identification: Identification, rows: int, poses: int) -> None:
-    """Refuse data that cannot identify even the reduced set (too few rows)."""
-    needed = len(identification.kept)
-    if rows < needed:
-        raise IdentifiabilityError(
-            f"{poses} poses",
-            f"{rows} measurement rows cannot identify {needed} parameters (rank at most {rows})",
-            f"measure at least {int(np.ceil(needed / max(rows / max(poses, 1), 1)))} poses",
-        )
+def check_coverage(data: Identification, structural: Identification, poses: int) -> None:
+    """Refuse data that cannot identify what the model can (too few poses, poses all alike).
+
+    ``structural`` is the identification of the same parameters on many
+    random workspace poses: what the model can identify at all.  When these
+    data identify fewer, the parameters they cannot tell apart are named.
+    """
+    if len(data.kept) >= len(structural.kept):
+        return
+    missing = [name for name in structural.kept_names if name not in data.kept_names]
+    shown = ", ".join(missing[:6]) + (f" and {len(missing) - 6} more" if len(missing) > 6 else "")
+    raise IdentifiabilityError(
+        f"{poses} poses",
+        f"the data have rank {len(data.kept)} but the model identifies {len(structural.kept)} parameters; "
+        f"not identifiable from these poses: {shown}",
+        "measure more poses spread over the workspace, or calibrate fewer parameters (--params)",
+    )
 
 
 def reduce_by_angles(
