@@ -31,8 +31,6 @@ from __future__ import annotations
 
 import csv
 import io
-import math
-import re
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -42,21 +40,13 @@ import pinocchio as pin
 
 from .exceptions import KinematicsError, MeasurementError, NotIndependentError, OutputError, WorkspaceError
 from .mechanism import LIMIT_SLACK, Mechanism
+from .measurements import MAX_POSITION, POSE, POSITION, QUATERNION, column_index, parse_number, read_table, unit_quaternion
 from .outputs import check_not_input, write_text
 
-POSE = "pose"
-POSITION = ("x", "y", "z")
-QUATERNION = ("qw", "qx", "qy", "qz")
 RESIDUAL = "ik_residual"
 
 #: A residual of f^-1 below this is a reached target (m, or m and rad mixed).
 REACHED = 1e-9
-#: Largest accepted |x|, |y|, |z| (m): beyond it the file is taken to be in millimetres.
-MAX_POSITION = 50.0
-#: Largest accepted deviation of a quaternion norm from 1; smaller ones are normalised.
-QUATERNION_TOLERANCE = 1e-6
-
-_NUMBER = re.compile(r"[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?", re.ASCII)
 
 
 # ------------------------------------------------------------------- commands
@@ -264,28 +254,12 @@ def read_targets(path: str | Path, arm_joints: Sequence[str]) -> Targets:
     for name in arm_joints:
         if name in (POSE, *POSITION, *QUATERNION):
             raise MeasurementError(f"{source}: column '{name}'", f"arm joint '{name}' has the name of a reserved column")
-    try:
-        data = path.read_bytes()
-    except OSError as error:
-        raise MeasurementError(source, f"cannot read: {error.strerror or error}") from error
-    if b"\x00" in data:
-        raise MeasurementError(source, "NUL bytes: the file is not UTF-8 text (UTF-16?)", "save it as UTF-8")
-    try:
-        text = data.decode("utf-8-sig")
-    except UnicodeDecodeError as error:
-        row = data[: error.start].count(b"\n") + 1
-        raise MeasurementError(f"{source}:row {row}", "not UTF-8 text", "save the file as UTF-8") from error
-    records = _records(text, source)
-    if not records:
-        raise MeasurementError(source, "empty file", "expected a header line and one row per pose")
-    header_row, header = records[0]
+    header_row, header, records = read_table(path)
     columns = _header(header, source, header_row, arm_joints)
-    if len(records) == 1:
-        raise MeasurementError(f"{source}:row {header_row}", "no data rows: the file has a header only")
     joint_mode = arm_joints and arm_joints[0] in columns
     numeric = list(arm_joints) if joint_mode else [n for n in (*POSITION, *QUATERNION) if n in columns]
     pose_ids, rows, values, first = [], [], [], {}
-    for row, cells in records[1:]:
+    for row, cells in records:
         if len(cells) != len(header):
             raise MeasurementError(f"{source}:row {row}", f"{len(cells)} cells, but the header has {len(header)} columns")
         pose = cells[columns[POSE]].strip()
@@ -294,7 +268,7 @@ def read_targets(path: str | Path, arm_joints: Sequence[str]) -> Targets:
         if pose in first:
             raise MeasurementError(f"{source}:row {row}, column '{POSE}'", f"duplicate pose id '{pose}' (first in row {first[pose]})")
         first[pose] = row
-        numbers = [_number(cells[columns[name]], f"{source}:row {row}, column '{name}'") for name in numeric]
+        numbers = [parse_number(cells[columns[name]], f"{source}:row {row}, column '{name}'") for name in numeric]
         if not joint_mode:
             for name, value in zip(POSITION, numbers):
                 if abs(value) > MAX_POSITION:
@@ -304,12 +278,7 @@ def read_targets(path: str | Path, arm_joints: Sequence[str]) -> Targets:
                         "divide the positions by 1000",
                     )
             if len(numbers) == 7:
-                norm = math.sqrt(sum(v * v for v in numbers[3:]))
-                if abs(norm - 1.0) > QUATERNION_TOLERANCE:
-                    raise MeasurementError(
-                        f"{source}:row {row}, column 'qw'",
-                        f"quaternion (qw, qx, qy, qz) has norm {norm:.9g}, not 1 (tolerance {QUATERNION_TOLERANCE:g})",
-                    )
+                numbers[3:] = unit_quaternion(numbers[3:], f"{source}:row {row}")
         pose_ids.append(pose)
         rows.append(row)
         values.append(numbers)
@@ -320,46 +289,15 @@ def read_targets(path: str | Path, arm_joints: Sequence[str]) -> Targets:
     for line in table:
         rotation = np.eye(3)
         if line.size == 7:
-            w, x, y, z = line[3:] / np.linalg.norm(line[3:])
+            w, x, y, z = line[3:]
             rotation = pin.Quaternion(w, x, y, z).toRotationMatrix()
         poses.append(pin.SE3(rotation, line[:3].copy()))
     return Targets(source, pose_ids, rows, poses=poses, position_only=table.shape[1] == 3)
 
 
-def _records(text: str, source: str) -> list[tuple[int, list[str]]]:
-    """Non-blank CSV records with the row (line) each starts on."""
-    records = []
-    reader = csv.reader(io.StringIO(text, newline=""), strict=True)
-    start = 1
-    while True:
-        try:
-            cells = next(reader)
-        except StopIteration:
-            break
-        except csv.Error as error:
-            raise MeasurementError(f"{source}:row {start}", f"not valid CSV: {error}") from error
-        if any(cell.strip() for cell in cells):
-            records.append((start, cells))
-        start = reader.line_num + 1
-    return records
-
-
 def _header(header: list[str], source: str, row: int, arm_joints: list[str]) -> dict[str, int]:
     expected = f"expected {POSE}, then x, y, z [, qw, qx, qy, qz] or the arm joints {', '.join(arm_joints)}"
-    allowed = [POSE, *POSITION, *QUATERNION, *arm_joints]
-    columns: dict[str, int] = {}
-    for index, raw in enumerate(header):
-        name = raw.strip()
-        if not name:
-            raise MeasurementError(f"{source}:row {row}, column {index + 1}", "blank column name")
-        if name in columns:
-            raise MeasurementError(f"{source}: column '{name}'", f"duplicate column '{name}'")
-        if name not in allowed:
-            hint = expected
-            if len(header) == 1 and (";" in name or "\t" in name):
-                hint = "the file must be comma-separated, with '.' as the decimal point"
-            raise MeasurementError(f"{source}: column '{name}'", f"unknown column '{name}'", hint)
-        columns[name] = index
+    columns = column_index(header, source, row, [POSE, *POSITION, *QUATERNION, *arm_joints], expected)
     if POSE not in columns:
         raise MeasurementError(f"{source}: column '{POSE}'", f"missing column '{POSE}'", expected)
     pose_columns = [n for n in (*POSITION, *QUATERNION) if n in columns]
@@ -382,22 +320,6 @@ def _header(header: list[str], source: str, row: int, arm_joints: list[str]) -> 
             f"missing column '{missing}': quaternion columns must be all four (qw, qx, qy, qz) or none",
         )
     return columns
-
-
-def _number(text: str, where: str) -> float:
-    """A finite decimal number (no NaN or inf, no units)."""
-    cell = text.strip()
-    if not cell:
-        raise MeasurementError(where, "blank cell")
-    if not _NUMBER.fullmatch(cell):
-        if cell.lower().lstrip("+-") in ("nan", "inf", "infinity"):
-            raise MeasurementError(where, f"'{cell}' is not a finite number")
-        shown = cell if len(cell) <= 40 else cell[:37] + "..."
-        raise MeasurementError(where, f"'{shown}' is not a number", "use '.' as the decimal point, no units")
-    value = float(cell)
-    if not math.isfinite(value):
-        raise MeasurementError(where, f"'{cell}' is out of range (not a finite number)")
-    return value
 
 
 def write_commands(

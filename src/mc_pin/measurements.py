@@ -176,18 +176,8 @@ def read(path: str | Path, actuated: Sequence[str], arm_joints: Sequence[str] = 
         for name in names:
             if names.count(name) > 1:
                 raise MeasurementError(f"{source}: column '{name}'", f"joint '{name}' is listed twice")
-    try:
-        data = path.read_bytes()
-    except OSError as error:
-        raise MeasurementError(source, f"cannot read: {error.strerror or error}") from error
-    text = _decode(data, source)
-    records = _records(text, source)
-    if not records:
-        raise MeasurementError(source, "empty file", "expected a header line and one row per pose")
-    header_row, header = records[0]
+    header_row, header, records = read_table(path)
     columns = _header(header, source, header_row, actuated, optional)
-    if len(records) == 1:
-        raise MeasurementError(f"{source}:row {header_row}", "no data rows: the file has a header only")
     has_quaternion = QUATERNION[0] in columns
     present_arm = [name for name in optional if name in columns]
 
@@ -196,7 +186,7 @@ def read(path: str | Path, actuated: Sequence[str], arm_joints: Sequence[str] = 
     numeric = [c for c in columns if c != POSE]
     values = {c: [] for c in numeric}
     quaternions = []
-    for row, cells in records[1:]:
+    for row, cells in records:
         if len(cells) != len(header):
             raise MeasurementError(
                 f"{source}:row {row}", f"{len(cells)} cells, but the header has {len(header)} columns"
@@ -214,7 +204,7 @@ def read(path: str | Path, actuated: Sequence[str], arm_joints: Sequence[str] = 
         first_row[pose] = row
         pose_ids.append(pose)
         for name in numeric:
-            values[name].append(_number(cell[name], f"{source}:row {row}, column '{name}'"))
+            values[name].append(parse_number(cell[name], f"{source}:row {row}, column '{name}'"))
         for name in POSITION:
             if abs(values[name][-1]) > MAX_POSITION:
                 raise MeasurementError(
@@ -229,7 +219,7 @@ def read(path: str | Path, actuated: Sequence[str], arm_joints: Sequence[str] = 
                     f"standard deviation {values[name][-1]:.6g} is not positive",
                 )
         if has_quaternion:
-            quaternions.append(_unit_quaternion([values[n][-1] for n in QUATERNION], f"{source}:row {row}"))
+            quaternions.append(unit_quaternion([values[n][-1] for n in QUATERNION], f"{source}:row {row}"))
 
     def column(names: Sequence[str], width: int) -> np.ndarray:
         return np.array([values[n] for n in names], dtype=float).T.reshape(len(pose_ids), width)
@@ -248,8 +238,28 @@ def read(path: str | Path, actuated: Sequence[str], arm_joints: Sequence[str] = 
     )
 
 
-def _decode(data: bytes, source: str) -> str:
-    """UTF-8 (with or without BOM) text, or an error naming the row (and column) of the first bad byte."""
+def read_table(path: Path) -> tuple[int, list[str], list[tuple[int, list[str]]]]:
+    """The header row number, the header cells, and the (row, cells) of each data row of a CSV file.
+
+    Shared with compensation's target files.  Refuses unreadable, non-UTF-8,
+    empty and header-only files.
+    """
+    source = str(path)
+    try:
+        data = path.read_bytes()
+    except OSError as error:
+        raise MeasurementError(source, f"cannot read: {error.strerror or error}") from error
+    records = csv_records(decode_text(data, source), source)
+    if not records:
+        raise MeasurementError(source, "empty file", "expected a header line and one row per pose")
+    header_row, header = records[0]
+    if len(records) == 1:
+        raise MeasurementError(f"{source}:row {header_row}", "no data rows: the file has a header only")
+    return header_row, header, records[1:]
+
+
+def decode_text(data: bytes, source: str) -> str:
+    """(Shared with compensation's target files.)  UTF-8 (with or without BOM) text, or an error naming the row (and column) of the first bad byte."""
     if data.startswith((b"\xff\xfe", b"\xfe\xff")):
         raise MeasurementError(f"{source}:row 1", "the file is UTF-16 text, not UTF-8", "save it as UTF-8 (CSV UTF-8)")
     if b"\x00" in data:
@@ -282,7 +292,7 @@ def _decode(data: bytes, source: str) -> str:
         ) from error
 
 
-def _records(text: str, source: str) -> list[tuple[int, list[str]]]:
+def csv_records(text: str, source: str) -> list[tuple[int, list[str]]]:
     """Non-blank CSV records with the row (line) number each starts on."""
     records = []
     reader = csv.reader(io.StringIO(text, newline=""), strict=True)
@@ -300,12 +310,8 @@ def _records(text: str, source: str) -> list[tuple[int, list[str]]]:
     return records
 
 
-def _header(
-    header: list[str], source: str, row: int, actuated: list[str], optional: list[str]
-) -> dict[str, int]:
-    """Column name -> index, after checking for unknown, duplicate and missing columns."""
-    allowed = [POSE, *actuated, *optional, *POSITION, *QUATERNION, SD_POS, SD_ROT]
-    expected = ", ".join([POSE, *actuated, *POSITION]) + ", [qw, qx, qy, qz], [sd_pos], [sd_rot]"
+def column_index(header: list[str], source: str, row: int, allowed: list[str], hint: str) -> dict[str, int]:
+    """Column name -> index, refusing blank, duplicate and unknown column names (shared with compensation)."""
     columns: dict[str, int] = {}
     for index, raw in enumerate(header):
         name = raw.strip()
@@ -314,11 +320,20 @@ def _header(
         if name in columns:
             raise MeasurementError(f"{source}: column '{name}'", f"duplicate column '{name}'")
         if name not in allowed:
-            hint = f"expected {expected}"
             if len(header) == 1 and (";" in name or "\t" in name):
                 hint = "the file must be comma-separated, with '.' as the decimal point"
             raise MeasurementError(f"{source}: column '{name}'", f"unknown column '{name}'", hint)
         columns[name] = index
+    return columns
+
+
+def _header(
+    header: list[str], source: str, row: int, actuated: list[str], optional: list[str]
+) -> dict[str, int]:
+    """Column name -> index, after checking for unknown, duplicate and missing columns."""
+    allowed = [POSE, *actuated, *optional, *POSITION, *QUATERNION, SD_POS, SD_ROT]
+    expected = ", ".join([POSE, *actuated, *POSITION]) + ", [qw, qx, qy, qz], [sd_pos], [sd_rot]"
+    columns = column_index(header, source, row, allowed, f"expected {expected}")
     for name in [POSE, *actuated, *POSITION]:
         if name not in columns:
             raise MeasurementError(f"{source}: column '{name}'", f"missing column '{name}'", f"expected {expected}")
@@ -340,7 +355,7 @@ def _header(
     return columns
 
 
-def _number(text: str, where: str) -> float:
+def parse_number(text: str, where: str) -> float:
     """A finite decimal number (no hex, no underscores, no NaN or inf)."""
     cell = text.strip()
     if not cell:
@@ -356,7 +371,7 @@ def _number(text: str, where: str) -> float:
     return value
 
 
-def _unit_quaternion(q: list[float], where: str) -> list[float]:
+def unit_quaternion(q: list[float], where: str) -> list[float]:
     norm = math.sqrt(sum(v * v for v in q))
     if abs(norm - 1.0) > QUATERNION_TOLERANCE:
         raise MeasurementError(
@@ -517,7 +532,7 @@ def _write(
             if name in (SD_POS, SD_ROT) and not value > 0.0:
                 raise MeasurementError(f"{row}, column '{name}'", f"standard deviation {value:.6g} is not positive")
         if quaternions is not None:
-            _unit_quaternion(list(table[k, header.index("qw") - 1 : header.index("qz")]), row)
+            unit_quaternion(list(table[k, header.index("qw") - 1 : header.index("qz")]), row)
         lines.append([pose] + [repr(float(v)) for v in table[k]])
     buffer = io.StringIO(newline="")
     csv.writer(buffer, lineterminator="\n").writerows(lines)
