@@ -102,6 +102,27 @@ class ClosureSystem:
                 )
             self._constraints.append((closure.kind, cmodel, cmodel.createData()))
         self.size = sum(c.size for c in self.closures)
+        # The residual and Jacobian use generic copies of these constraints (the
+        # datas in self._constraints are never updated), so that one call,
+        # getConstraintsJacobian, gives every Jacobian; each copy's typed data is
+        # read through extract(), a reference into the vector (built in full
+        # first: appending would move the elements).
+        self._generic_models = pin.StdVec_ConstraintModel()
+        self._generic_datas = pin.StdVec_ConstraintData()
+        for _, cmodel, _ in self._constraints:
+            generic = pin.ConstraintModel(cmodel)
+            self._generic_models.append(generic)
+            self._generic_datas.append(generic.createData())
+        self._fast = []
+        row = 0
+        for (kind, _, _), generic, gdata in zip(self._constraints, self._generic_models, self._generic_datas):
+            size = 3 if kind == "3d" else 6
+            self._fast.append((kind, generic, gdata, gdata.extract(), row, row + size))
+            row += size
+        self._six = [(start, stop, typed) for kind, _, _, typed, start, stop in self._fast if kind == "6d"]
+        # Only 3d closures (MultiCraft): calc all, then one concatenate.
+        self._calcs = [(generic, gdata) for _, generic, gdata, _, _, _ in self._fast] if not self._six else None
+        self._errors = [typed for _, _, _, typed, _, _ in self._fast]
 
     def residual(self, q: np.ndarray) -> np.ndarray:
         """Stacked closure residual at configuration q (m, rad)."""
@@ -121,26 +142,40 @@ class ClosureSystem:
             return np.zeros(0), np.zeros((0, nv))
         pin.computeJointJacobians(self.model, self.data, q)
         residual = self._residual()
-        rows = []
-        for kind, cmodel, cdata in self._constraints:
-            jac = cmodel.jacobian(self.model, self.data, cdata)
-            if kind == "6d":
-                c2_to_c1 = cdata.c1Mc2
-                body = c2_to_c1.inverse().action @ jac
-                jac = np.vstack([c2_to_c1.rotation @ body[:3], pin.Jlog3(c2_to_c1.rotation) @ body[3:]])
-            rows.append(jac)
-        return residual, np.vstack(rows)
+        return residual, self._jacobian()
 
     def _residual(self) -> np.ndarray:
-        parts = []
-        for kind, cmodel, cdata in self._constraints:
-            cmodel.calc(self.model, self.data, cdata)
+        """Residual from the placements in ``self.data`` (after forward kinematics)."""
+        model, data = self.model, self.data
+        if self._calcs is not None:
+            for generic, gdata in self._calcs:
+                generic.calc(model, data, gdata)
+            return np.concatenate([typed.constraint_position_error for typed in self._errors])
+        out = np.empty(self.size)
+        for kind, generic, gdata, typed, start, stop in self._fast:
+            generic.calc(model, data, gdata)
             if kind == "3d":
-                parts.append(np.asarray(cdata.constraint_position_error).copy())
+                out[start:stop] = typed.constraint_position_error
             else:
-                c2_to_c1 = cdata.c1Mc2
-                parts.append(np.concatenate([c2_to_c1.translation, pin.log3(c2_to_c1.rotation)]))
-        return np.concatenate(parts)
+                c2_to_c1 = typed.c1Mc2
+                out[start : start + 3] = c2_to_c1.translation
+                out[start + 3 : stop] = pin.log3(c2_to_c1.rotation)
+        return out
+
+    def _jacobian(self) -> np.ndarray:
+        """Exact residual Jacobian; valid right after ``computeJointJacobians`` and ``_residual`` at one q."""
+        jac = pin.getConstraintsJacobian(self.model, self.data, self._generic_models, self._generic_datas)
+        for start, stop, typed in self._six:
+            c2_to_c1 = typed.c1Mc2
+            body = c2_to_c1.inverse().action @ jac[start:stop]
+            jac[start : start + 3] = c2_to_c1.rotation @ body[:3]
+            jac[start + 3 : stop] = pin.Jlog3(c2_to_c1.rotation) @ body[3:]
+        return jac
+
+    def _trial_residual(self, q: np.ndarray) -> np.ndarray:
+        """Residual at q, with the joint Jacobians computed too so ``_jacobian`` may follow."""
+        pin.computeJointJacobians(self.model, self.data, q)
+        return self._residual()
 
 
 @dataclass(frozen=True)
@@ -180,36 +215,52 @@ def solve(
         ConvergenceError: The residual did not fall below ``tol``.
     """
     model = system.model
+    integrate, trial = pin.integrate, system._trial_residual
     q = np.array(q0, dtype=float)
     residual, jacobian = system.residual_and_jacobian(q)
     step = np.zeros(model.nv)
+    size, tol2 = residual.size, tol * tol
     for iteration in range(max_iterations + 1):
-        error = np.max(np.abs(residual)) if residual.size else 0.0
-        if error < tol:
+        norm = residual @ residual if size else 0.0
+        # max |r| < tol, without computing the maximum when the 2-norm decides.
+        if norm < tol2 or (norm <= size * tol2 and abs(residual).max() < tol):
             return Solution(q, residual, jacobian, iteration)
         if iteration == max_iterations or free.size == 0:
             break
-        direction = _least_squares_step(jacobian[:, free], residual)
-        norm = residual @ residual
+        # Free columns gathered column-major: what LAPACK takes without a copy.
+        direction = _least_squares_step(jacobian.T[free].T, residual)
         alpha = 1.0
         while alpha > 1e-6:
-            step[:] = 0.0
-            step[free] = alpha * direction
-            q_try = pin.integrate(model, q, step)
-            residual_try, jacobian_try = system.residual_and_jacobian(q_try)
+            step[free] = direction if alpha == 1.0 else alpha * direction
+            q_try = integrate(model, q, step)
+            # Residual only; the Jacobian is computed once a trial is accepted.
+            residual_try = trial(q_try)
             if residual_try @ residual_try < (1.0 - 1e-4 * alpha) * norm:
                 break
             alpha *= 0.5
         else:
             break
-        q, residual, jacobian = q_try, residual_try, jacobian_try
-    error = np.max(np.abs(residual)) if residual.size else 0.0
+        q, residual, jacobian = q_try, residual_try, system._jacobian()
+    error = abs(residual).max() if residual.size else 0.0
     raise ConvergenceError(
         where or "closure",
         error,
         iteration,
         "the loops cannot be closed here: outside the workspace or a bad initial guess",
     )
+
+
+_LAPACK = None
+
+
+def lapack():
+    """``scipy.linalg.lapack``, imported on first use (0.2 s, not needed to load a robot)."""
+    global _LAPACK
+    if _LAPACK is None:
+        from scipy.linalg import lapack as module
+
+        _LAPACK = module
+    return _LAPACK
 
 
 def _least_squares_step(jacobian: np.ndarray, residual: np.ndarray) -> np.ndarray:
@@ -223,10 +274,11 @@ def _least_squares_step(jacobian: np.ndarray, residual: np.ndarray) -> np.ndarra
     """
     rows, cols = jacobian.shape
     if rows == cols:
-        try:
-            step = np.linalg.solve(jacobian, residual)
-        except np.linalg.LinAlgError:
-            step = None
-        if step is not None and np.linalg.norm(step) * np.linalg.norm(jacobian) <= 1e8 * np.linalg.norm(residual):
-            return -step
+        # LAPACK gesv directly: what np.linalg.solve calls, without its overhead.
+        _, _, step, info = (_LAPACK or lapack()).dgesv(jacobian, residual)
+        # |step| |J|_F <= 1e8 |r|, squared.
+        if info == 0:
+            entries = jacobian.ravel(order="K")  # no copy for C- or F-ordered arrays
+            if (step @ step) * (entries @ entries) <= 1e16 * (residual @ residual):
+                return -step
     return -np.linalg.lstsq(jacobian, residual, rcond=1e-10)[0]

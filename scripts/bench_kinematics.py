@@ -1,0 +1,190 @@
+#!/usr/bin/env python
+"""Benchmark of the kinematics core on MultiCraft: g, g^-1 and the Pinocchio floor.
+
+Prints the time per pose of
+
+- g^-1 (``actuators_from_joints``) and g (``joints_from_actuators``), single
+  calls from the home configuration (cold start);
+- the same through the batch API, which warm-starts each solve from the
+  previous one, on random poses and on a smooth path (consecutive poses close,
+  the case warm starts are for);
+- one ``pin.forwardKinematics`` + ``pin.computeJointJacobians`` call on the
+  same model: the floor a Python solver built on Pinocchio cannot beat.
+
+Poses: theta1, theta2, theta4, theta5 uniform in [-45, 45] deg and l uniform
+in [0.8, 1.4] m (the paper's workspace), seeded.
+
+Targets on a 2-core machine: g at most 200 us per pose, g^-1 at most 100 us.
+
+Each figure is the best of ``--repeat`` passes (the pass least disturbed by
+other processes): single calls give the median and the mean over poses,
+batches the batch time divided by the number of poses (a mean).
+
+Usage: python scripts/bench_kinematics.py [--poses 500] [--repeat 3] [--wrist-rotation] [--json FILE]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import sys
+import time
+
+import numpy as np
+import pinocchio as pin
+
+from mc_pin.multicraft import L_RANGE, THETA_MAX, load_multicraft
+
+TARGET_G_US = 200.0
+TARGET_GINV_US = 100.0
+
+
+def random_poses(count: int, wrist_rotation: bool, seed: int) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    columns = [
+        rng.uniform(-THETA_MAX, THETA_MAX, count),
+        rng.uniform(-THETA_MAX, THETA_MAX, count),
+        rng.uniform(*L_RANGE, count),
+        rng.uniform(-THETA_MAX, THETA_MAX, count),
+        rng.uniform(-THETA_MAX, THETA_MAX, count),
+    ]
+    if wrist_rotation:
+        columns.append(rng.uniform(-np.pi, np.pi, count))
+    return np.column_stack(columns)
+
+
+def smooth_path(count: int, wrist_rotation: bool) -> np.ndarray:
+    """A Lissajous path through the workspace: consecutive poses a few mrad / mm apart."""
+    t = np.linspace(0.0, 2.0 * np.pi, count)
+    amplitude = 0.9 * THETA_MAX
+    middle, half = 0.5 * (L_RANGE[0] + L_RANGE[1]), 0.45 * (L_RANGE[1] - L_RANGE[0])
+    columns = [
+        amplitude * np.sin(t),
+        amplitude * np.sin(2 * t + 0.3),
+        middle + half * np.sin(3 * t),
+        amplitude * np.sin(4 * t + 1.0),
+        amplitude * np.cos(3 * t),
+    ]
+    if wrist_rotation:
+        columns.append(0.9 * np.pi * np.sin(t))
+    return np.column_stack(columns)
+
+
+def per_call_us(function, inputs: np.ndarray, repeat: int) -> tuple[float, float]:
+    """Median and mean over inputs of the time of one call (us); the best of ``repeat`` passes.
+
+    The best pass is the one least disturbed by other processes on the machine.
+    """
+    medians, means = [], []
+    for _ in range(repeat):
+        times = []
+        for row in inputs:
+            start = time.perf_counter()
+            function(row)
+            times.append(time.perf_counter() - start)
+        medians.append(statistics.median(times))
+        means.append(statistics.fmean(times))
+    return 1e6 * min(medians), 1e6 * min(means)
+
+
+def per_pose_batch_us(function, inputs: np.ndarray, repeat: int) -> tuple[float, int]:
+    """Batch time / poses (us), the best of ``repeat`` runs, and the number of failed poses."""
+    times, failed = [], 0
+    for _ in range(repeat):
+        start = time.perf_counter()
+        result = function(inputs, on_error="skip")
+        times.append((time.perf_counter() - start) / len(inputs))
+        failed = max(failed, len(result.errors))
+    return 1e6 * min(times), failed
+
+
+def floor_us(mech, repeat: int, number: int = 2000) -> dict[str, float]:
+    model, data, q = mech.model, mech.model.createData(), mech.q_home
+    results = {}
+    for name, call in (
+        ("forwardKinematics", lambda: pin.forwardKinematics(model, data, q)),
+        ("computeJointJacobians", lambda: pin.computeJointJacobians(model, data, q)),
+        (
+            "forwardKinematics + computeJointJacobians",
+            lambda: (pin.forwardKinematics(model, data, q), pin.computeJointJacobians(model, data, q)),
+        ),
+    ):
+        best = []
+        for _ in range(repeat):
+            start = time.perf_counter()
+            for _ in range(number):
+                call()
+            best.append((time.perf_counter() - start) / number)
+        results[name] = 1e6 * min(best)
+    return results
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--poses", type=int, default=500)
+    parser.add_argument("--repeat", type=int, default=3, help="passes; the best is reported")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--wrist-rotation", action="store_true", help="n = 6 (theta6 actuated directly)")
+    parser.add_argument("--json", help="also write the figures to this JSON file")
+    args = parser.parse_args(argv)
+
+    mech = load_multicraft(wrist_rotation=args.wrist_rotation)
+    poses = random_poses(args.poses, args.wrist_rotation, args.seed)
+    path = smooth_path(args.poses, args.wrist_rotation)
+    # Actuator values of every pose by single (cold) solves, so that g gets exactly these poses.
+    actuators = np.array([mech.actuators_from_joints(row) for row in poses])
+    path_actuators = np.array([mech.actuators_from_joints(row) for row in path])
+
+    # Warm up (imports, caches).
+    for row in poses[:20]:
+        mech.actuators_from_joints(row)
+    for row in actuators[:20]:
+        mech.joints_from_actuators(row)
+
+    figures = {
+        "model": f"MultiCraft n={mech.n_arm} (nq={mech.model.nq}, {len(mech.closures)} closures)",
+        "poses": args.poses,
+        "g_inv_single_us": per_call_us(mech.actuators_from_joints, poses, args.repeat),
+        "g_single_us": per_call_us(mech.joints_from_actuators, actuators, args.repeat),
+        "g_inv_batch_random_us": per_pose_batch_us(mech.actuators_from_joints, poses, args.repeat),
+        "g_batch_random_us": per_pose_batch_us(mech.joints_from_actuators, actuators, args.repeat),
+        "g_inv_batch_path_us": per_pose_batch_us(mech.actuators_from_joints, path, args.repeat),
+        "g_batch_path_us": per_pose_batch_us(mech.joints_from_actuators, path_actuators, args.repeat),
+        "floor_us": floor_us(mech, args.repeat),
+    }
+
+    print(figures["model"], f"- {args.poses} poses, time per pose (us), best of {args.repeat} passes")
+    print("  single calls: median and mean over poses; batches (warm starts): batch time / poses")
+    rows = [
+        ("g^-1 single call (cold), median", figures["g_inv_single_us"][0], TARGET_GINV_US),
+        ("g^-1 single call (cold), mean", figures["g_inv_single_us"][1], TARGET_GINV_US),
+        ("g^-1 batch, random poses, mean", figures["g_inv_batch_random_us"], TARGET_GINV_US),
+        ("g^-1 batch, smooth path, mean", figures["g_inv_batch_path_us"], TARGET_GINV_US),
+        ("g single call (cold), median", figures["g_single_us"][0], TARGET_G_US),
+        ("g single call (cold), mean", figures["g_single_us"][1], TARGET_G_US),
+        ("g batch, random poses, mean", figures["g_batch_random_us"], TARGET_G_US),
+        ("g batch, smooth path, mean", figures["g_batch_path_us"], TARGET_G_US),
+    ]
+    for label, value, target in rows:
+        failed = ""
+        if isinstance(value, tuple):  # a batch: (time, failed poses)
+            value, count = value
+            failed = f"  ({count} poses failed)" if count else ""
+        verdict = "ok" if value <= target else "MISSED"
+        print(f"  {label:38s} {value:8.1f}   target <= {target:5.0f}  {verdict}{failed}")
+    print("floor, one call on the same model (us):")
+    for name, value in figures["floor_us"].items():
+        print(f"  {name:44s} {value:8.2f}")
+    if args.json:
+        for key in ("g_inv_single_us", "g_single_us"):
+            figures[key], figures[key.replace("_us", "_mean_us")] = figures[key]
+        for key in ("g_inv_batch_random_us", "g_batch_random_us", "g_inv_batch_path_us", "g_batch_path_us"):
+            figures[key], figures[key.replace("_us", "_failed")] = figures[key]
+        with open(args.json, "w", encoding="utf-8") as stream:
+            json.dump(figures, stream, indent=2)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,71 @@
+"""Shared fixtures and helpers of the kinematics-core tests.
+
+Robots are loaded once per test session (per xdist worker): a Mechanism keeps
+a ``pin.Data`` and caches, so tests must not change a shared one (build a new
+one with ``mc_pin.load`` for that).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import mc_pin
+from mc_pin.description import expand_xacro
+from mc_pin.mechanism import Mechanism
+from mc_pin.multicraft import XACRO, load_multicraft
+
+REPO = Path(__file__).resolve().parents[1]
+FIVEBAR = REPO / "tests" / "models" / "5bar_linkage"
+
+#: The paper's workspace (section 5): theta1,2,4,5 in [-45, 45] deg, l in [0.8, 1.4] m.
+THETA_MAX = np.radians(45.0)
+L_MIN, L_MAX = 0.8, 1.4
+
+
+def paper_poses(count: int, seed: int, wrist_rotation: bool = False) -> np.ndarray:
+    """Arm joints j_v uniform in the paper's workspace; theta6 uniform in [-pi, pi] when present."""
+    rng = np.random.default_rng(seed)
+    columns = [
+        rng.uniform(-THETA_MAX, THETA_MAX, count),
+        rng.uniform(-THETA_MAX, THETA_MAX, count),
+        rng.uniform(L_MIN, L_MAX, count),
+        rng.uniform(-THETA_MAX, THETA_MAX, count),
+        rng.uniform(-THETA_MAX, THETA_MAX, count),
+    ]
+    if wrist_rotation:
+        columns.append(rng.uniform(-np.pi, np.pi, count))
+    return np.column_stack(columns)
+
+
+def write(tmp_path: Path, text: str, name: str = "robot.urdf") -> Path:
+    """Write a robot file into tmp_path and return its path."""
+    path = tmp_path / name
+    path.write_text(text, encoding="utf-8")
+    return path
+
+
+@pytest.fixture(scope="session")
+def multicraft() -> Mechanism:
+    """MultiCraft with n = 5 (the paper's simulation). Do not modify."""
+    return load_multicraft(wrist_rotation=False)
+
+
+@pytest.fixture(scope="session")
+def multicraft6() -> Mechanism:
+    """MultiCraft with the wrist rotation theta6 (n = 6, actuated directly). Do not modify."""
+    return load_multicraft(wrist_rotation=True)
+
+
+@pytest.fixture(scope="session")
+def fivebar() -> Mechanism:
+    """The 5-bar linkage of Gepetto's example-parallel-robots (URDF + YAML folder). Do not modify."""
+    return mc_pin.load(FIVEBAR, tool="effector")
+
+
+@pytest.fixture(scope="session")
+def multicraft_urdf() -> str:
+    """The expanded URDF text of MultiCraft with n = 5, to edit into bad files."""
+    return expand_xacro(XACRO, {"wrist_rotation": "false"})

@@ -1,0 +1,268 @@
+"""Loop closures: the residual's definition, its exact Jacobian, and the Newton solver.
+
+The Jacobian is checked against central differences taken along
+``pin.integrate`` at configurations that are NOT assembled (the derivative
+must be exact everywhere, not only at closure), for 3d closures (MultiCraft),
+6d closures (the 5-bar, a free-flying body) and models with free-flyer and
+spherical joints.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+import mc_pin
+from mc_pin.closure import TOLERANCE, Closure, ClosureSystem, solve
+from mc_pin.description import parse
+from mc_pin.exceptions import ConvergenceError
+
+from conftest import write
+
+
+def fd_jacobian(system: ClosureSystem, q: np.ndarray, h: float = 1e-6) -> np.ndarray:
+    """Central differences of the residual along pin.integrate, one velocity coordinate at a time."""
+    model = system.model
+    columns = []
+    for k in range(model.nv):
+        step = np.zeros(model.nv)
+        step[k] = h
+        plus = system.residual(pin.integrate(model, q, step))
+        minus = system.residual(pin.integrate(model, q, -step))
+        columns.append((plus - minus) / (2 * h))
+    return np.column_stack(columns)
+
+
+def random_configurations(model: pin.Model, around: np.ndarray, scale: float, count: int, seed: int) -> list[np.ndarray]:
+    rng = np.random.default_rng(seed)
+    return [pin.integrate(model, around, rng.normal(0.0, scale, model.nv)) for _ in range(count)]
+
+
+def closure_points(system: ClosureSystem, q: np.ndarray) -> list[tuple[pin.SE3, pin.SE3]]:
+    """World placements of frame 1 and frame 2 of every closure, by plain forward kinematics."""
+    data = system.model.createData()
+    pin.forwardKinematics(system.model, data, q)
+    return [(data.oMi[c.joint1] * c.frame1_to_joint1, data.oMi[c.joint2] * c.frame2_to_joint2) for c in system.closures]
+
+
+def assert_jacobian_exact(system: ClosureSystem, configurations: list[np.ndarray]) -> None:
+    for q in configurations:
+        residual, jacobian = system.residual_and_jacobian(q)
+        assert np.abs(residual).max() > 1e-3  # not assembled: the derivative must hold away from closure
+        np.testing.assert_allclose(residual, system.residual(q), atol=1e-15)
+        np.testing.assert_allclose(jacobian, fd_jacobian(system, q), atol=2e-7, rtol=0)
+
+
+# --- the residual is what the module says -------------------------------------------
+
+
+def test_3d_residual_is_frame2_origin_in_frame1(multicraft) -> None:
+    system = multicraft.system
+    for q in random_configurations(multicraft.model, multicraft.q_home, 0.2, 5, seed=1):
+        expected = np.concatenate([m1.rotation.T @ (m2.translation - m1.translation) for m1, m2 in closure_points(system, q)])
+        np.testing.assert_allclose(system.residual(q), expected, atol=1e-14)
+
+
+def test_6d_residual_is_position_and_rotation_vector_of_frame2_in_frame1(fivebar) -> None:
+    system = fivebar.system
+    for q in random_configurations(fivebar.model, fivebar.q_home, 0.3, 5, seed=2):
+        (m1, m2), = closure_points(system, q)
+        relative = m1.inverse() * m2
+        expected = np.concatenate([relative.translation, pin.log3(relative.rotation)])
+        np.testing.assert_allclose(system.residual(q), expected, atol=1e-14)
+
+
+# --- the Jacobian is exact ----------------------------------------------------------
+
+
+def test_jacobian_3d_closures_multicraft(multicraft, multicraft6) -> None:
+    for seed, mech in enumerate((multicraft, multicraft6)):
+        assert_jacobian_exact(mech.system, random_configurations(mech.model, mech.q_home, 0.3, 6, seed=10 + seed))
+
+
+def test_jacobian_6d_closure_fivebar(fivebar) -> None:
+    model = fivebar.model
+    # Small and large loop errors (rotation errors up to about 2 rad), and q = 0.
+    configurations = random_configurations(model, fivebar.q_home, 0.05, 3, seed=3)
+    configurations += random_configurations(model, fivebar.q_home, 0.6, 6, seed=4)
+    configurations.append(pin.neutral(model))
+    assert_jacobian_exact(fivebar.system, configurations)
+
+
+# --- free-flyer and spherical joints ----------------------------------------------
+
+#: A platform floating freely (URDF "floating": a Pinocchio free-flyer, nq 7, nv 6)
+#: tied to the base by three U-P legs through 3d closures (spherical joints).
+THREE_UPS = """<robot name="three_ups">
+  <link name="base"/><link name="platform"/>
+  <joint name="platform_free" type="floating"><parent link="base"/><child link="platform"/>
+    <origin xyz="0 0 1.0"/></joint>
+  {legs}
+</robot>"""
+
+LEG = """
+  <link name="leg{i}_cardan"/><link name="leg{i}_cylinder"/><link name="leg{i}_rod"/>
+  <joint name="leg{i}_u1" type="revolute"><parent link="base"/><child link="leg{i}_cardan"/>
+    <origin xyz="{bx} {by} 0" rpy="0 0 {az}"/><axis xyz="0 1 0"/><limit lower="-1.5" upper="1.5" effort="1" velocity="1"/></joint>
+  <joint name="leg{i}_u2" type="revolute"><parent link="leg{i}_cardan"/><child link="leg{i}_cylinder"/>
+    <axis xyz="1 0 0"/><limit lower="-1.5" upper="1.5" effort="1" velocity="1"/></joint>
+  <joint name="leg{i}_length" type="prismatic"><parent link="leg{i}_cylinder"/><child link="leg{i}_rod"/>
+    <axis xyz="0 0 1"/><limit lower="0.2" upper="2.0" effort="1" velocity="1"/></joint>
+  <transmission name="leg{i}_drive"><joint name="leg{i}_length"/></transmission>
+  <loop_closure name="leg{i}" type="3d">
+    <frame1 link="leg{i}_rod"/><frame2 link="platform" xyz="{px} {py} 0"/>
+  </loop_closure>"""
+
+
+def three_ups_text() -> str:
+    legs = []
+    for i, azimuth in enumerate((0.0, 2 * np.pi / 3, 4 * np.pi / 3), start=1):
+        c, s = np.cos(azimuth), np.sin(azimuth)
+        legs.append(LEG.format(i=i, bx=0.5 * c, by=0.5 * s, az=azimuth, px=0.2 * c, py=0.2 * s))
+    return THREE_UPS.format(legs="".join(legs))
+
+
+@pytest.fixture(scope="module")
+def three_ups():
+    description = parse(three_ups_text(), "three_ups.urdf")
+    model = description.model
+    assert model.joints[model.getJointId("platform_free")].shortname() == "JointModelFreeFlyer"
+    assert (model.nq, model.nv) == (16, 15)
+    return ClosureSystem(model, description.closures)
+
+
+def test_jacobian_with_a_free_flyer(three_ups) -> None:
+    model = three_ups.model
+    # Random configurations with random platform attitudes (the quaternion part moves too).
+    assert_jacobian_exact(three_ups, random_configurations(model, pin.neutral(model), 0.5, 6, seed=5))
+
+
+def test_solver_moves_a_free_flyer_along_pin_integrate(three_ups) -> None:
+    """Leg lengths fixed at 1 m, the platform's 6 coordinates and the U joints free (underdetermined)."""
+    model = three_ups.model
+    lengths = [model.joints[model.getJointId(f"leg{i}_length")].idx_q for i in (1, 2, 3)]
+    q0 = pin.neutral(model)
+    q0[lengths] = 1.0
+    velocity_lengths = [model.joints[model.getJointId(f"leg{i}_length")].idx_v for i in (1, 2, 3)]
+    free = np.setdiff1d(np.arange(model.nv), velocity_lengths)
+    solution = solve(three_ups, q0, free)
+    q = solution.q
+    free_flyer = model.joints[model.getJointId("platform_free")]
+    quaternion = q[free_flyer.idx_q + 3 : free_flyer.idx_q + 7]
+    assert np.linalg.norm(quaternion) == pytest.approx(1.0, abs=1e-12)
+    assert np.abs(quaternion[:3]).max() > 1e-6 or np.abs(q[free_flyer.idx_q : free_flyer.idx_q + 3]).max() > 1e-3
+    np.testing.assert_array_equal(q[lengths], 1.0)  # fixed coordinates do not move
+    for m1, m2 in closure_points(three_ups, q):
+        assert np.linalg.norm(m1.translation - m2.translation) < 1e-11
+    assert np.abs(solution.residual).max() < TOLERANCE
+
+
+def spherical_model() -> tuple[pin.Model, list[Closure]]:
+    """A rod on a ball joint at the origin, its tip tied (3d) to the end of a revolute-prismatic arm."""
+    model = pin.Model()
+    ball = model.addJoint(0, pin.JointModelSpherical(), pin.SE3.Identity(), "ball")
+    turn = model.addJoint(0, pin.JointModelRZ(), pin.SE3(np.eye(3), np.array([0.6, 0.0, 0.0])), "turn")
+    slide = model.addJoint(turn, pin.JointModelPX(), pin.SE3.Identity(), "slide")
+    for joint in (ball, turn, slide):
+        model.appendBodyToJoint(joint, pin.Inertia.Random(), pin.SE3.Identity())
+    tip = pin.SE3(np.eye(3), np.array([0.0, 0.0, 0.5]))
+    return model, [Closure("tip", "3d", ball, tip, slide, pin.SE3.Identity(), "rod", "slider")]
+
+
+def test_jacobian_and_solver_with_a_spherical_joint() -> None:
+    model, closures = spherical_model()
+    system = ClosureSystem(model, closures)
+    assert model.joints[1].nq == 4 and model.joints[1].nv == 3
+    configurations = random_configurations(model, pin.neutral(model), 0.7, 6, seed=6)
+    configurations = [q for q in configurations if np.abs(system.residual(q)).max() > 1e-3]
+    assert_jacobian_exact(system, configurations)
+    # Ball and turn free, the slide fixed at 0.4 m: the rod tip must reach the slider
+    # (from turn = 90 deg: at turn = 0 the tip swings to a stationary point of the distance).
+    q0 = pin.neutral(model)
+    q0[model.joints[2].idx_q] = 0.5 * np.pi
+    q0[model.joints[3].idx_q] = 0.4
+    solution = solve(system, q0, np.array([0, 1, 2, 3]))
+    assert np.linalg.norm(solution.q[:4]) == pytest.approx(1.0, abs=1e-12)
+    (m1, m2), = closure_points(system, solution.q)
+    assert np.linalg.norm(m1.translation - m2.translation) < 1e-11
+    assert solution.q[model.joints[3].idx_q] == 0.4
+
+
+#: A one-joint arm whose link carries a free-flying block through a 6d closure.
+FLOATING_BLOCK = """<robot name="floating_block">
+  <link name="base"/><link name="link1"/><link name="tool"/><link name="block"/>
+  <joint name="j1" type="revolute"><parent link="base"/><child link="link1"/>
+    <axis xyz="0 0 1"/><limit lower="-1.2" upper="1.2" effort="1" velocity="1"/></joint>
+  <joint name="tool_mount" type="fixed"><parent link="link1"/><child link="tool"/><origin xyz="0.3 0 0"/></joint>
+  <joint name="block_free" type="floating"><parent link="base"/><child link="block"/></joint>
+  <transmission name="j1_drive"><joint name="j1"/></transmission>
+  <loop_closure name="grip" type="6d">
+    <frame1 link="link1" xyz="0.5 0 0.1" rpy="0.3 0 0"/><frame2 link="block"/>
+  </loop_closure>
+</robot>"""
+
+
+def test_mechanism_with_a_free_flying_passive_body(tmp_path) -> None:
+    """Assembly and g move the free-flyer (6d closure) with pin.integrate; its Jacobian is exact."""
+    mech = mc_pin.load(write(tmp_path, FLOATING_BLOCK))
+    assert [j.name for j in mech.arm] == ["j1"] and [j.name for j in mech.actuated] == ["j1"]
+    assert mech.mobility == 1 and mech.independent
+    assert_jacobian_exact(mech.system, random_configurations(mech.model, pin.neutral(mech.model), 0.6, 5, seed=7))
+    model, data = mech.model, mech.model.createData()
+    offset = pin.SE3(pin.rpy.rpyToMatrix(0.3, 0.0, 0.0), np.array([0.5, 0.0, 0.1]))
+    for angle in (-1.0, 0.0, 0.4, 1.1):
+        q = mech.configuration_from_actuators(np.array([angle]))
+        pin.forwardKinematics(model, data, q)
+        pin.updateFramePlacements(model, data)
+        block = data.oMf[model.getFrameId("block")]
+        expected = data.oMf[model.getFrameId("link1")] * offset
+        assert block.isApprox(expected, 1e-11)
+        start = mech.joints["block_free"].idx_q
+        assert np.linalg.norm(q[start + 3 : start + 7]) == pytest.approx(1.0, abs=1e-12)
+        np.testing.assert_allclose(mech.actuators_from_joints(mech.joints_from_actuators([angle])), [angle], atol=1e-12)
+
+
+# --- the solver ---------------------------------------------------------------------
+
+
+def test_solver_assembles_the_fivebar_from_neutral(fivebar) -> None:
+    """A planar loop closed in 6d: rank-deficient but consistent Jacobian, every coordinate free."""
+    system, model = fivebar.system, fivebar.model
+    _, jacobian = system.residual_and_jacobian(fivebar.q_home)
+    assert np.linalg.matrix_rank(jacobian, 1e-9) < min(jacobian.shape)
+    solution = solve(system, pin.neutral(model), np.arange(model.nv))
+    (m1, m2), = closure_points(system, solution.q)
+    assert m1.isApprox(m2, 1e-11)
+
+
+def test_solver_keeps_fixed_coordinates(multicraft) -> None:
+    mech = multicraft
+    q0 = mech.with_arm(mech.q_home, np.array([0.3, -0.2, 1.2, 0.1, 0.4]))
+    solution = solve(mech.system, q0, mech._nonarm_v)
+    np.testing.assert_array_equal(mech.arm_values(solution.q), [0.3, -0.2, 1.2, 0.1, 0.4])
+    assert np.abs(mech.system.residual(solution.q)).max() < TOLERANCE
+    np.testing.assert_allclose(solution.jacobian, mech.system.residual_and_jacobian(solution.q)[1], atol=1e-14)
+
+
+def test_convergence_error_names_residual_and_iterations(fivebar) -> None:
+    """Six loop equations and one free coordinate (mot1) from q = 0: the loop cannot close."""
+    system, model = fivebar.system, fivebar.model
+    with pytest.raises(ConvergenceError) as caught:
+        solve(system, pin.neutral(model), np.array([0]), where="test pose")
+    error = caught.value
+    assert error.residual > 1e-3
+    assert 0 <= error.iterations <= 50
+    message = str(error)
+    assert message.startswith("test pose: ")
+    assert f"residual {error.residual:.3g}" in message and f"after {error.iterations} iterations" in message
+
+
+def test_iteration_limit_is_a_convergence_error(multicraft) -> None:
+    mech = multicraft
+    q0 = mech.with_arm(mech.q_home, np.array([0.7, -0.7, 1.35, 0.7, -0.7]))
+    with pytest.raises(ConvergenceError) as caught:
+        solve(mech.system, q0, mech._nonarm_v, max_iterations=1)
+    assert caught.value.iterations == 1
+    assert caught.value.residual > TOLERANCE
+    assert solve(mech.system, q0, mech._nonarm_v).iterations > 1
