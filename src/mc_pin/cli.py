@@ -274,15 +274,21 @@ def calibrate(
     ranges: Optional[list[str]] = typer.Option(None, "--range", help="JOINT=LO:HI where limits are missing (structural check)."),
 ) -> None:
     """Calibrate from measurements and write a calibrated URDF."""
-    from .estimation import estimate
+    from .estimation import estimate, structural_identification
     from .exceptions import EstimationError
     from .export import write_urdf
     from .measurements import read
+    from .outputs import check_not_input
 
     mech = _load(model, tool)
+    for output in (out, report):
+        if output is not None:
+            check_not_input(output, [mech.source, data])
     chosen = _parameters(mech, params)
     measurements = read(data, [j.name for j in mech.actuated])
-    structural = _structural(mech, chosen, measurements.position_only, _parse_ranges(ranges))
+    structural = structural_identification(mech, chosen, measurements.position_only, _parse_ranges(ranges))
+    if structural is None:
+        console.print("[yellow]no joint limits to draw poses from: the structural identifiability check is skipped (--range)[/yellow]")
     result = estimate(mech, chosen, measurements, method, loss, sd_pos, sd_rot, max_evaluations, structural=structural)
     _print_estimate(result)
     if report is not None:
@@ -295,24 +301,6 @@ def calibrate(
         )
     write_urdf(result.mechanism, out, inputs=[mech.source, data])
     console.print(f"wrote {out}")
-
-
-def _structural(mech, params, position_only: bool, ranges, poses: int = 100):
-    """What the model identifies on many random poses, or None when it has no workspace to draw from."""
-    from .derivatives import observation_jacobian
-    from .exceptions import ParameterError
-    from .identification import identify
-    from .simulation import reachable_poses, workspace
-
-    try:
-        space = workspace(mech, ranges, calibration=False)
-    except ParameterError:
-        console.print("[yellow]no joint limits to draw poses from: the structural identifiability check is skipped (--range)[/yellow]")
-        return None
-    _, readings = reachable_poses(mech, space, np.random.default_rng(0), poses)
-    rows = 3 if position_only else 6
-    blocks = observation_jacobian(mech, params, readings).reshape(poses, 6, len(params))[:, :rows]
-    return identify(blocks.reshape(-1, len(params)), params.names, poses)
 
 
 def _print_estimate(result) -> None:

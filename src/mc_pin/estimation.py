@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.optimize
 
-from .derivatives import Linearization, pose_error
+from .derivatives import Linearization, observation_jacobian, pose_error
 from .exceptions import EstimationError, KinematicsError
 from .identification import Identification, check_coverage, identify
 from .measurements import Measurements, check_enough
@@ -38,6 +38,9 @@ DEFAULT_SD_POS = 1e-4
 DEFAULT_SD_ROT = np.deg2rad(0.01)
 #: Robust losses treat residuals beyond this many SDs as outliers.
 ROBUST_SCALE = 3.0
+#: After a robust fit, poses with a residual beyond this many SDs are left out
+#: and the fit is repeated without them (reported in ``Estimate.outliers``).
+OUTLIER_BOUND = 5.0
 
 
 class Problem:
@@ -58,10 +61,26 @@ class Problem:
         rot = data.sd_rot if data.sd_rot is not None else np.full(len(data), sd_rot)
         per_pose = np.column_stack([pos, pos, pos, rot, rot, rot])[:, : self.rows]
         self.row_sd = per_pose.reshape(-1)
+        #: 1 for rows in use, 0 for rows of poses rejected as outliers.
+        self.row_weight = np.ones(self.row_sd.size)
         self._guesses: list[np.ndarray | None] = [None] * len(data)
 
-    def evaluate(self, params: ParameterSet, delta: np.ndarray, jacobian: bool = True):
-        """Mechanism, weighted residual, weighted Jacobian (or None) and position errors (K x 3)."""
+    def evaluate(self, params: ParameterSet, delta: np.ndarray, jacobian: bool = True, trial: bool = False):
+        """Mechanism, weighted residual, weighted Jacobian (or None) and position errors (K x 3).
+
+        A ``trial`` point of the solver that the model cannot assemble (an
+        offset step beyond an actuator limit) gives an infinite residual,
+        which makes the trust region shrink, instead of an error.
+        """
+        try:
+            return self._evaluate(params, delta, jacobian)
+        except EstimationError:
+            if not trial:
+                raise
+            size = len(self.data) * self.rows
+            return None, np.full(size, np.inf), np.zeros((size, len(params))), np.full((len(self.data), 3), np.inf)
+
+    def _evaluate(self, params: ParameterSet, delta: np.ndarray, jacobian: bool):
         mech = params.apply(delta) if len(params) else self.nominal
         residual = np.empty(len(self.data) * self.rows)
         matrix = np.empty((residual.size, len(params))) if jacobian else None
@@ -79,10 +98,19 @@ class Problem:
             positions[k] = error[:3]
             if jacobian:
                 matrix[rows] = Linearization(mech, params, delta, q).pinocchio()[: self.rows]
-        residual /= self.row_sd
+        residual *= self.row_weight / self.row_sd
         if jacobian:
-            matrix /= self.row_sd[:, None]
+            matrix *= (self.row_weight / self.row_sd)[:, None]
         return mech, residual, matrix, positions
+
+    def outliers(self, residual: np.ndarray, bound: float) -> np.ndarray:
+        """Poses with a weighted residual row beyond ``bound`` SDs."""
+        return np.flatnonzero(np.abs(residual.reshape(len(self.data), self.rows)).max(axis=1) > bound)
+
+    def reject(self, poses: np.ndarray) -> None:
+        """Leave these poses out of the fit (weight 0)."""
+        for k in poses:
+            self.row_weight[k * self.rows : (k + 1) * self.rows] = 0.0
 
 
 @dataclass
@@ -100,6 +128,8 @@ class Estimate:
         rms_rotation_before, rms_rotation_after: RMS of the rotation residual (rad), or None.
         method, loss: What was run.
         converged, iterations, message, last_step: Solver report.
+        outliers: Pose ids left out after a robust fit (beyond OUTLIER_BOUND
+            SDs); the after-residuals are over the other poses.
     """
 
     params: ParameterSet
@@ -118,6 +148,7 @@ class Estimate:
     iterations: int = 0
     message: str = ""
     last_step: float = 0.0
+    outliers: list[str] = field(default_factory=list)
 
     def predicted_position_sd(self, readings: np.ndarray) -> np.ndarray:
         """Predicted SD (m, RMS over x, y, z summed: sqrt(trace)) of the calibrated tool position.
@@ -147,6 +178,7 @@ class Estimate:
             "rms_position_after_m": self.rms_position_after,
             "rms_rotation_before_rad": self.rms_rotation_before,
             "rms_rotation_after_rad": self.rms_rotation_after,
+            "outliers": self.outliers,
         }
 
 
@@ -160,7 +192,7 @@ def estimate(
     sd_rot: float = DEFAULT_SD_ROT,
     max_evaluations: int = 60,
     identification: Identification | None = None,
-    structural: Identification | None = None,
+    structural: Identification | str | None = "auto",
 ) -> Estimate:
     """Calibrate: identify the identifiable subset of ``params``, then estimate it.
 
@@ -168,7 +200,8 @@ def estimate(
         identification: Use this reduction instead of the automatic one.
         structural: What the model can identify on rich data (see
             :func:`~mc_pin.identification.check_coverage`); data that identify
-            less are refused.
+            less are refused.  ``"auto"``: :func:`structural_identification`
+            on the model's workspace; None: no check.
 
     Raises:
         IdentifiabilityError: the data cannot identify even the reduced set.
@@ -185,6 +218,8 @@ def estimate(
     if identification is None:
         identification = identify(matrix0, params.names, len(data))
     check_enough(data, len(identification.kept))
+    if isinstance(structural, str):
+        structural = structural_identification(nominal, params, data.position_only)
     if structural is not None:
         check_enough(data, len(structural.kept))
         check_coverage(identification, structural, len(data))
@@ -195,40 +230,23 @@ def estimate(
     if method == "linear":
         x = np.linalg.lstsq(base, -residual0, rcond=None)[0]
     else:
-        cache: dict[bytes, tuple] = {}
-        steps = [np.zeros(len(kept))]
-
-        def evaluate(x: np.ndarray):
-            key = x.tobytes()
-            if key not in cache:
-                cache.clear()
-                _, r, m, _ = problem.evaluate(kept, x * scales)
-                cache[key] = (r, m * scales)
-                steps.append(x.copy())
-            return cache[key]
-
-        solution = scipy.optimize.least_squares(
-            lambda x: evaluate(x)[0],
-            np.zeros(len(kept)),
-            jac=lambda x: evaluate(x)[1],
-            method="trf",
-            loss=loss,
-            f_scale=ROBUST_SCALE if loss != "linear" else 1.0,
-            xtol=1e-12,
-            ftol=1e-12,
-            gtol=1e-12,
-            max_nfev=max_evaluations,
-        )
-        x = solution.x
-        converged = solution.status > 0
-        iterations = int(solution.nfev)
-        message = str(solution.message)
-        last_step = float(np.linalg.norm((steps[-1] - steps[-2]) * scales)) if len(steps) > 1 else 0.0
+        x, converged, iterations, message, last_step = _least_squares(problem, kept, scales, np.zeros(len(kept)), loss, max_evaluations)
+        if loss != "linear":
+            # The robust loss bounds an outlier's pull but does not remove it:
+            # leave out the poses still beyond OUTLIER_BOUND SDs and refit.
+            _, residual, _, _ = problem.evaluate(kept, x * scales, jacobian=False)
+            outliers = problem.outliers(residual, OUTLIER_BOUND)
+            if outliers.size:
+                problem.reject(outliers)
+                x, converged, more, message, last_step = _least_squares(problem, kept, scales, x, "linear", max_evaluations)
+                iterations += more
     values = x * scales
     mech, residual, matrix, positions = problem.evaluate(kept, values)
-    covariance = _covariance(matrix, residual)
+    inliers = problem.row_weight.reshape(len(data), problem.rows)[:, 0] > 0
+    covariance = _covariance(matrix[problem.row_weight > 0], residual[problem.row_weight > 0])
     rot0 = _rms_rotation(residual0 * problem.row_sd, problem.rows)
-    rot1 = _rms_rotation(residual * problem.row_sd, problem.rows)
+    rot1 = _rms_rotation((residual * problem.row_sd).reshape(len(data), -1)[inliers].reshape(-1), problem.rows)
+    positions = positions[inliers]
     return Estimate(
         kept,
         values,
@@ -246,7 +264,67 @@ def estimate(
         iterations,
         message,
         last_step,
+        [data.pose_ids[k] for k in np.flatnonzero(~inliers)],
     )
+
+
+def structural_identification(
+    mech: Mechanism,
+    params: ParameterSet,
+    position_only: bool,
+    ranges: dict[str, tuple[float, float]] | None = None,
+    poses: int = 100,
+    seed: int = 0,
+) -> Identification | None:
+    """What the model identifies from ``poses`` random workspace poses: the reference for data.
+
+    None when the mechanism has joints without limits and no ``ranges``
+    (nothing to draw poses from).
+    """
+    from .exceptions import ParameterError
+    from .simulation import reachable_poses, workspace
+
+    try:
+        space = workspace(mech, ranges, calibration=False)
+    except ParameterError:
+        return None
+    _, readings = reachable_poses(mech, space, np.random.default_rng(seed), poses)
+    rows = 3 if position_only else 6
+    blocks = observation_jacobian(mech, params, readings).reshape(poses, 6, len(params))[:, :rows]
+    return identify(blocks.reshape(-1, len(params)), params.names, poses)
+
+
+def _least_squares(problem: Problem, kept: ParameterSet, scales: np.ndarray, x0: np.ndarray, loss: str, max_evaluations: int):
+    """scipy's trust-region least squares in scaled coordinates x = delta / scales.
+
+    Returns (x, converged, evaluations, message, last step norm (m, rad)).
+    """
+    cache: dict[bytes, tuple] = {}
+    steps = [x0.copy()]
+
+    def evaluate(x: np.ndarray):
+        key = x.tobytes()
+        if key not in cache:
+            cache.clear()
+            _, r, m, _ = problem.evaluate(kept, x * scales, trial=True)
+            cache[key] = (r, m * scales)
+            steps.append(x.copy())
+        return cache[key]
+
+    solution = scipy.optimize.least_squares(
+        lambda x: evaluate(x)[0],
+        x0,
+        jac=lambda x: evaluate(x)[1],
+        method="trf",
+        loss=loss,
+        f_scale=ROBUST_SCALE if loss != "linear" else 1.0,
+        xtol=1e-12,
+        ftol=1e-12,
+        gtol=1e-12,
+        max_nfev=max_evaluations,
+    )
+    last_step = float(np.linalg.norm((steps[-1] - steps[-2]) * scales)) if len(steps) > 1 else 0.0
+    return solution.x, solution.status > 0, int(solution.nfev), str(solution.message), last_step
 
 
 def _covariance(weighted_jacobian: np.ndarray, weighted_residual: np.ndarray) -> np.ndarray:
