@@ -253,6 +253,26 @@ def solve(
 _LAPACK = None
 
 
+def polish(system: ClosureSystem, q: np.ndarray, free: np.ndarray, steps: int = 2) -> np.ndarray:
+    """Gauss-Newton steps past the convergence threshold, each kept only if it lowers the residual.
+
+    ``solve`` stops as soon as the residual is below 1e-12; central
+    differences divide by a small step and want the closure to round-off.
+    """
+    model = system.model
+    residual, jacobian = system.residual_and_jacobian(q)
+    step = np.zeros(model.nv)
+    for _ in range(steps):
+        step[:] = 0.0
+        step[free] = _least_squares_step(jacobian[:, free], residual)
+        q_try = pin.integrate(model, q, step)
+        residual_try, jacobian_try = system.residual_and_jacobian(q_try)
+        if not residual_try @ residual_try < residual @ residual:
+            break
+        q, residual, jacobian = q_try, residual_try, jacobian_try
+    return q
+
+
 def lapack():
     """``scipy.linalg.lapack``, imported on first use (0.2 s, not needed to load a robot)."""
     global _LAPACK

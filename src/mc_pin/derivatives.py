@@ -36,15 +36,18 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
+from .closure import polish
 from .exceptions import McPinError, NotIndependentError, ParameterError
 from .mechanism import Mechanism
 from .parameters import ParameterSet, mdh_placement
 
 METHODS = ("paper", "pinocchio", "autodiff", "finite_diff")
 
-#: Central-difference step (m or rad): truncation O(h^2) ~ 1e-10, round-off
-#: of the 1e-12 closure tolerance / h ~ 1e-7.
-FD_STEP = 1e-5
+#: Central-difference step (m or rad).  Truncation error O(h^2 f''') matters:
+#: some columns (a wrist DH offset, 18 rad/m) curve strongly, and h = 1e-5
+#: left 4e-7 relative error; round-off stays near 1e-9 because each perturbed
+#: solve is polished to the closure's round-off.
+FD_STEP = 1e-6
 
 
 def observation_jacobian(
@@ -281,7 +284,13 @@ def _finite_diff(
             perturbed = params.apply(delta + sign * step)
             poses.append(
                 [
-                    perturbed.tool_pose_at(perturbed.configuration_from_actuators(r + perturbed.offsets, q0, where=f"pose {i}"))
+                    perturbed.tool_pose_at(
+                        polish(
+                            perturbed.system,
+                            perturbed.configuration_from_actuators(r + perturbed.offsets, q0, where=f"pose {i}"),
+                            perturbed._nonact_v,
+                        )
+                    )
                     for i, (r, q0) in enumerate(zip(readings, base_q))
                 ]
             )
