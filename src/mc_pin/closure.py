@@ -259,6 +259,8 @@ def polish(system: ClosureSystem, q: np.ndarray, free: np.ndarray, steps: int = 
     ``solve`` stops as soon as the residual is below 1e-12; central
     differences divide by a small step and want the closure to round-off.
     """
+    if not system.size:
+        return q
     model = system.model
     residual, jacobian = system.residual_and_jacobian(q)
     step = np.zeros(model.nv)
