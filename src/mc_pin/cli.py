@@ -480,11 +480,17 @@ def paper_study(
 
     start = time.perf_counter()
     if out is not None:
-        out.mkdir(parents=True, exist_ok=True)
         plots = plots or out / "plots"
         json = json or out / "table.json"
-    if plots is not None:
-        plots.mkdir(parents=True, exist_ok=True)
+    # Folders are checked now but made only once the results are in: an
+    # interrupted or failed study leaves nothing behind.
+    folders = [folder for folder in (out, plots) if folder is not None]
+    for folder in folders:
+        _check_folder(folder)
+    if json is not None and json.parent not in folders and not json.parent.is_dir():
+        from .exceptions import OutputError
+
+        raise OutputError(str(json), f"folder '{json.parent}' does not exist")
     paper = paper_set()
     console.print("paper mode: 5 offsets + 10 critical a_f (" + ", ".join(paper.critical_a_f) + ") + 15 j_f")
     planned = None
@@ -500,7 +506,7 @@ def paper_study(
     rows = [row for result in results for row in result["rows"]]
     table = aggregate(rows)
     elapsed = time.perf_counter() - start
-    console.print(markdown(table))
+    print(markdown(table))  # plain: the Markdown table must not be wrapped
     for row in table:
         if row["mode"] == "paper":
             console.print(
@@ -509,6 +515,8 @@ def paper_study(
             )
     console.print(f"{seeds} seeds in {elapsed:.1f} s")
     document = {"rows": table, "per_seed": rows, "seeds": seeds, "seconds": elapsed, "critical_a_f": paper.critical_a_f}
+    for folder in folders:
+        _make_folder(folder)
     if json is not None:
         write_json(json, document)
         console.print(f"wrote {json}")
@@ -537,6 +545,26 @@ def paper_study(
         write_text(out / "calibrated_row2_seed0.urdf", detail["calibrated_urdf"])
         write_json(out / "calibrated_row2_seed0_report.json", detail["report"])
         console.print(f"wrote {out}/table.md, {out}/calibrated_row2_seed0.urdf and its report")
+
+
+def _check_folder(folder: Path) -> None:
+    """Refuse, before any work, a folder that cannot be made: a file, or under one."""
+    from .exceptions import OutputError
+
+    existing = folder
+    while not existing.exists() and existing != existing.parent:
+        existing = existing.parent
+    if not existing.is_dir():
+        raise OutputError(str(folder), f"'{existing}' is not a folder", "choose another output folder")
+
+
+def _make_folder(folder: Path) -> None:
+    from .exceptions import OutputError
+
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as error:
+        raise OutputError(str(folder), f"cannot create the folder: {error.strerror or error}", "choose another output folder") from error
 
 
 if __name__ == "__main__":  # pragma: no cover

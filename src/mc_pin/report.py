@@ -70,11 +70,12 @@ def singular_values_plot(series: dict[str, np.ndarray], path: str | Path, title:
 
 def reduction_plot(table: list[dict], path: str | Path) -> Path:
     """Reduction of the mean position error per row and mode (%), with the spread over seeds."""
-    plt, fig, ax = _figure()
+    plt, fig, ax = _figure(9.0, 4.5)
     labels = []
     for row in table:
-        noise = "no noise" if row["noise_pos_m"] == 0 else ("pos. only" if row["position_only"] else "0.1 mm, 0.01 deg")
-        labels.append(f"{noise}\n{row['mode']}")
+        noise = "no noise" if row["noise_pos_m"] == 0 else ("pos. only" if row["position_only"] else "noise")
+        mode = row["mode"].replace(" poses", "").replace("mc-pin ", "mc-pin\n")
+        labels.append(f"{noise}\n{mode}")
     values = [row["reduction_percent"] for row in table]
     spread = [row.get("reduction_percent_sd", 0.0) for row in table]
     colors = ["tab:orange" if row["mode"] == "paper" else "tab:green" for row in table]

@@ -195,19 +195,26 @@ def aggregate(rows: list[dict]) -> list[dict]:
 
 
 def markdown(table: list[dict]) -> str:
-    """Table II as Markdown (mm)."""
+    """Table II as Markdown (mm): means over seeds, ± their standard deviation.
+
+    ``cov. RMS`` is the RMS position error the estimate's covariance predicts
+    at the test poses (mc-pin mode); O1 is the Borm-Menq index of the planned
+    and random pose sets.
+    """
     lines = [
-        "| noise | K | mode | AV(dA) mm | max(dA) mm | AV(dC) mm | max(dC) mm | reduction % | identified |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| noise | K | mode | AV(dA) mm | max(dA) mm | AV(dC) mm | max(dC) mm | reduction % | identified | cov. RMS(dC) mm | O1 |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in table:
         noise = "none" if r["noise_pos_m"] == 0 and r["noise_rot_rad"] == 0 else (
             f"{1e3 * r['noise_pos_m']:.1f} mm" + (", pos. only" if r["position_only"] else f", {np.degrees(r['noise_rot_rad']):.2f} deg")
         )
+        predicted = f"{1e3 * r['predicted_rms_m']:.5f}" if "predicted_rms_m" in r else ""
+        o1 = f"{r['O1']:.4f}" if "O1" in r else ""
         lines.append(
             f"| {noise} | {r['poses']} | {r['mode']} | {1e3 * r['av_before_m']:.4f} | {1e3 * r['max_before_m']:.4f} | "
             f"{1e3 * r['av_after_m']:.5f} ± {1e3 * r['av_after_m_sd']:.5f} | {1e3 * r['max_after_m']:.5f} | "
-            f"{r['reduction_percent']:.3f} ± {r['reduction_percent_sd']:.3f} | {r['identified']:.1f} |"
+            f"{r['reduction_percent']:.3f} ± {r['reduction_percent_sd']:.3f} | {r['identified']:.1f} | {predicted} | {o1} |"
         )
     return "\n".join(lines) + "\n"
 
@@ -233,7 +240,13 @@ def run_seeds(
     if scheduler is not None:
         from distributed import Client
 
-        with Client(scheduler), parallel_backend("dask"):
+        from .exceptions import McPinError
+
+        try:
+            client = Client(scheduler)
+        except (OSError, ValueError) as error:  # a bad address, or no scheduler there
+            raise McPinError(f"--dask-scheduler {scheduler}", f"cannot connect: {error}", "check the scheduler address") from error
+        with client, parallel_backend("dask"):
             for result in Parallel(return_as="generator")(tasks):
                 results.append(result)
                 if progress is not None:
