@@ -177,12 +177,16 @@ def jacobians(
     _, readings = reachable_poses(mech, workspace(mech, _parse_ranges(ranges), calibration=False), rng, poses)
     results, seconds = {}, {}
     for method in METHODS:
-        start = time.perf_counter()
+        blocks, times = [], []
         try:
-            results[method] = observation_jacobian(mech, chosen, readings, method)
+            for reading in readings:  # one call per pose: the median leaves out one-time set-up (CasADi build)
+                start = time.perf_counter()
+                blocks.append(observation_jacobian(mech, chosen, reading, method))
+                times.append(time.perf_counter() - start)
         except NotIndependentError:
-            results[method] = None
-        seconds[method] = (time.perf_counter() - start) / poses
+            results[method], seconds[method] = None, float("nan")
+            continue
+        results[method], seconds[method] = np.vstack(blocks), float(np.median(times))
     reference = results["pinocchio"]
     diff = {}
     for method in ("paper", "autodiff", "finite_diff"):
@@ -192,7 +196,7 @@ def jacobians(
         blocks = zip(np.split(results[method], poses), np.split(reference, poses))
         diff[method] = float(max(np.abs(a - b).max() / np.abs(b).max() for a, b in blocks))
     table = Table(title=f"{mech.source}: {len(chosen)} parameters, {poses} poses")
-    for column in ("method", "max rel. diff. vs pinocchio", "time per pose (ms)", "time / pinocchio"):
+    for column in ("method", "max rel. diff. vs pinocchio", "median time per pose (ms)", "time / pinocchio"):
         table.add_column(column)
     for method in METHODS:
         rel = "reference" if method == "pinocchio" else ("n/a" if diff[method] is None else f"{diff[method]:.2e}")
