@@ -168,34 +168,22 @@ class Linearization:
     def _world_twists(self, delta: np.ndarray) -> np.ndarray:
         """World twist (at the world origin, [v; w]) moved by a unit change of each parameter.
 
-        Computed once per owner (a joint, a closure frame, the base, the tool)
-        and spread to its parameters' columns.
+        Per owner (a joint, a closure frame, the base, the tool): the world
+        placement of the perturbed frame at this pose, times its local twists
+        (``_local_twists``, the same at every pose).
         """
-        mech, params, data, model = self.mech, self.params, self.data, self.mech.model
-        owners = params.errors_by_owner(delta)
-        twists = np.zeros((6, len(params)))
-        for (kind, index), columns in params.owner_columns().items():
-            if kind == "offset":
-                continue
-            axes = [params.parameters[k].axis for k in columns]
-            if kind == "dh":
-                values = params.dh_frames[index].values + owners[(kind, index)]
-                # The frame before the link, from the actual placement (a base
-                # error left-multiplies the placements of the root's joints).
-                before_link = data.oMi[model.parents[index]] * model.jointPlacements[index] * mdh_placement(*values).inverse()
-                twists[:, columns] = before_link.action @ dh_error_twists(*values)[:, axes]
-                continue
-            xi = owners[(kind, index)]
-            if kind == "joint":
-                placement = data.oMi[model.parents[index]] * model.jointPlacements[index]
+        mech, data, model = self.mech, self.data, self.mech.model
+        twists = np.zeros((6, len(self.params)))
+        for kind, index, columns, after, local in _local_twists(mech, self.params, delta):
+            if kind in ("joint", "dh"):
+                placement = data.oMi[model.parents[index]] * after
             elif kind == "frame2":
-                closure = mech.closures[index]
-                placement = data.oMi[closure.joint2] * closure.frame2_to_joint2
+                placement = data.oMi[mech.closures[index].joint2] * after
             elif kind == "base":
-                placement = pin.exp6(xi)
+                placement = after
             else:  # tool
                 placement = data.oMf[mech.tool_frame]
-            twists[:, columns] = placement.action @ pin.Jexp6(pin.Motion(xi))[:, axes]
+            twists[:, columns] = placement.action @ local
         return twists
 
     def _effects(self) -> tuple[np.ndarray, np.ndarray]:
@@ -231,6 +219,52 @@ class Linearization:
         for k, v in offsets:
             tool_effect[:, k] = self.tool_jacobian[:, v]
         return closure_effect, tool_effect
+
+
+def _local_twists(mech: Mechanism, params: ParameterSet, delta: np.ndarray) -> list[tuple]:
+    """Per owner: (kind, index, columns, placement in its parent, local twists 6 x k), cached per delta.
+
+    - joint: the perturbed placement P_j (in the parent joint frame) and
+      Jexp6(xi) columns, the right Jacobian of P_N exp6(xi);
+    - dh: the frame before the link, P_j MDH(values)^-1, and the paper's H_i
+      (eq. 20) at the current DH values;
+    - frame2: the closure's frame 2 in its joint frame, Jexp6(xi) columns;
+    - base: exp6(xi) itself (the world placement), Jexp6(xi) columns;
+    - tool: Jexp6(xi) columns (the placement is the tool frame's, per pose).
+    """
+    cache = params.__dict__.setdefault("_local_twists", {})
+    key = (id(mech), np.asarray(delta, dtype=float).tobytes())
+    if key in cache:
+        return cache[key]
+    model = mech.model
+    owners = params.errors_by_owner(delta)
+    terms = []
+    for (kind, index), columns in params.owner_columns().items():
+        if kind == "offset":
+            continue
+        axes = [params.parameters[k].axis for k in columns]
+        if kind == "dh":
+            values = params.dh_frames[index].values + owners[(kind, index)]
+            # The frame before the link, from the actual placement (a base
+            # error left-multiplies the placements of the root's joints).
+            after = model.jointPlacements[index] * mdh_placement(*values).inverse()
+            local = dh_error_twists(*values)[:, axes]
+        else:
+            xi = owners[(kind, index)]
+            local = pin.Jexp6(pin.Motion(xi))[:, axes]
+            if kind == "joint":
+                after = model.jointPlacements[index].copy()
+            elif kind == "frame2":
+                after = mech.closures[index].frame2_to_joint2.copy()
+            elif kind == "base":
+                after = pin.exp6(xi)
+            else:
+                after = None
+        terms.append((kind, index, columns, after, local))
+    if len(cache) > 8:
+        cache.clear()
+    cache[key] = terms
+    return terms
 
 
 def dh_error_twists(alpha: float, a: float, theta: float, d: float) -> np.ndarray:

@@ -38,6 +38,12 @@ DEFAULT_SD_POS = 1e-4
 DEFAULT_SD_ROT = np.deg2rad(0.01)
 #: Robust losses treat residuals beyond this many SDs as outliers.
 ROBUST_SCALE = 3.0
+#: The fit is judged incomplete when RSS / (rows - parameters), in units of
+#: the measurement variance, exceeds this.
+REIDENTIFY_VARIANCE = 2.0
+#: Re-identification at the estimate adds a parameter only if its pivot is
+#: above this fraction of the largest (the first identification uses 1e-7).
+REIDENTIFY_TOLERANCE = 1e-3
 #: After a robust fit, poses with a residual beyond this many SDs are left out
 #: and the fit is repeated without them (reported in ``Estimate.outliers``).
 OUTLIER_BOUND = 5.0
@@ -213,9 +219,11 @@ def estimate(
     if loss not in ("linear", "soft_l1", "huber"):
         raise EstimationError(loss, "unknown loss", "linear, soft_l1 or huber")
     problem = Problem(nominal, params, data, sd_pos, sd_rot)
+    requested_loss = loss
     zero = np.zeros(len(params))
     _, residual0, matrix0, positions0 = problem.evaluate(params, zero)
-    if identification is None:
+    automatic = identification is None
+    if automatic:
         identification = identify(matrix0, params.names, len(data))
     check_enough(data, len(identification.kept))
     if isinstance(structural, str):
@@ -230,7 +238,14 @@ def estimate(
     if method == "linear":
         x = np.linalg.lstsq(base, -residual0, rcond=None)[0]
     else:
-        x, converged, iterations, message, last_step = _least_squares(problem, kept, scales, np.zeros(len(kept)), loss, max_evaluations)
+        # Start from the paper's one-shot step when it lowers the cost: a large
+        # error (an unknown base 0.8 m away) then takes a few iterations, not
+        # twenty trust-region doublings.
+        x0 = np.linalg.lstsq(base, -residual0, rcond=None)[0]
+        _, trial, _, _ = problem.evaluate(kept, x0 * scales, jacobian=False, trial=True)
+        if not trial @ trial < residual0 @ residual0:
+            x0 = np.zeros(len(kept))
+        x, converged, iterations, message, last_step = _least_squares(problem, kept, scales, x0, loss, max_evaluations)
         if loss != "linear":
             # The robust loss bounds an outlier's pull but does not remove it:
             # leave out the poses still beyond OUTLIER_BOUND SDs and refit.
@@ -238,8 +253,33 @@ def estimate(
             outliers = problem.outliers(residual, OUTLIER_BOUND)
             if outliers.size:
                 problem.reject(outliers)
-                x, converged, more, message, last_step = _least_squares(problem, kept, scales, x, "linear", max_evaluations)
+                loss = "linear"
+                x, converged, more, message, last_step = _least_squares(problem, kept, scales, x, loss, max_evaluations)
                 iterations += more
+        for _ in range(2 if automatic else 0):
+            # Identifiability depends on the model it is judged at: at the
+            # nominal a parameter can have no effect (a tool point on the last
+            # joint axis) that the estimate gives it.  When the fit leaves
+            # more than the measurement noise (variance factor above
+            # REIDENTIFY_VARIANCE), judge again at the estimate and refit while
+            # the identifiable set grows.
+            full = np.zeros(len(params))
+            full[identification.kept] = x * scales
+            _, residual, matrix, _ = problem.evaluate(params, full)
+            if residual @ residual <= REIDENTIFY_VARIANCE * max(int(np.sum(problem.row_weight > 0)) - len(kept), 1):
+                break
+            # Only clearly identifiable additions: the model's near-symmetries
+            # make other parameters independent by a hair once errors are in.
+            again = identify(matrix, params.names, len(data), tolerance=REIDENTIFY_TOLERANCE, keep=list(identification.kept))
+            if len(again.kept) <= len(identification.kept):
+                break
+            identification = again
+            kept = params.subset(identification.kept)
+            scales = identification.scales[identification.kept]
+            x, converged, more, message, last_step = _least_squares(
+                problem, kept, scales, full[identification.kept] / scales, loss, max_evaluations
+            )
+            iterations += more
     values = x * scales
     mech, residual, matrix, positions = problem.evaluate(kept, values)
     inliers = problem.row_weight.reshape(len(data), problem.rows)[:, 0] > 0
@@ -259,7 +299,7 @@ def estimate(
         rot0,
         rot1,
         method,
-        loss,
+        requested_loss,
         converged,
         iterations,
         message,

@@ -96,8 +96,14 @@ def identify(
     poses: int,
     tolerance: float = RANK_TOLERANCE,
     pairs: int = 10,
+    keep: list[int] | None = None,
 ) -> Identification:
     """Identifiable subset of the columns of W J, with reasons for the others.
+
+    ``keep``: columns to keep first (those of an earlier identification, so
+    that a re-identification at the estimate only adds parameters and the
+    fitted errors keep their carriers); the pivoting then chooses among the
+    others, with what ``keep`` spans projected out.
 
     Raises:
         IdentifiabilityError: no parameter at all is identifiable.
@@ -112,12 +118,23 @@ def identify(
     candidates = np.flatnonzero(effective)
     if candidates.size == 0:
         raise IdentifiabilityError("parameters", "no requested parameter has any effect on the measurements")
-    _, r, pivots = scipy.linalg.qr(scaled[:, candidates], mode="economic", pivoting=True)
-    diagonal = np.abs(np.diag(r))
-    rank = int(np.sum(diagonal > tolerance * diagonal[0]))
-    kept = np.sort(candidates[pivots[:rank]])
+    first = [k for k in (keep or []) if effective[k]]
+    rest = np.array([k for k in candidates if k not in first], dtype=int)
+    if first:
+        basis, r_first = np.linalg.qr(scaled[:, first])
+        reference = np.abs(np.diag(r_first)).max()
+        remainder = scaled[:, rest] - basis @ (basis.T @ scaled[:, rest])
+    else:
+        reference, remainder = None, scaled[:, rest]
+    added = np.zeros(0, dtype=int)
+    if rest.size:
+        _, r, pivots = scipy.linalg.qr(remainder, mode="economic", pivoting=True)
+        diagonal = np.abs(np.diag(r))
+        reference = diagonal[0] if reference is None else reference
+        added = rest[pivots[: int(np.sum(diagonal > tolerance * reference))]]
+    kept = np.sort(np.concatenate([np.array(first, dtype=int), added]))
     kept_matrix = scaled[:, kept]
-    for k in np.sort(candidates[pivots[rank:]]):
+    for k in np.sort(np.setdiff1d(candidates, kept)):
         coefficients, *_ = np.linalg.lstsq(kept_matrix, scaled[:, k], rcond=None)
         order = np.argsort(-np.abs(coefficients))[:3]
         parts = ", ".join(f"{names[kept[i]]} ({coefficients[i]:+.3g})" for i in order if abs(coefficients[i]) > 1e-6)
