@@ -234,10 +234,13 @@ def simulate(
 ) -> None:
     """Simulate a calibration data set by the paper's protocol (section 5.1)."""
     from .measurements import write
-    from .outputs import write_json
+    from .outputs import check_not_input, write_json
     from .simulation import parameter_errors, simulate as run, truth_document, workspace
 
     mech = _load(model, tool)
+    # Both outputs checked before any work: no CSV left behind by a refused truth file.
+    check_not_input(out, [mech.source])
+    check_not_input(truth, [mech.source, out])
     count = poses or (70 if position_only else 35)
     params = _parameters(mech, None)
     rng = np.random.default_rng(seed)
