@@ -39,11 +39,14 @@ DEFAULT_SD_ROT = np.deg2rad(0.01)
 #: Robust losses treat residuals beyond this many SDs as outliers.
 ROBUST_SCALE = 3.0
 #: The fit is judged incomplete when RSS / (rows - parameters), in units of
-#: the measurement variance, exceeds this.
+#: the measurement variance, exceeds this; the parameters are then identified
+#: again at the estimate.
 REIDENTIFY_VARIANCE = 2.0
-#: Re-identification at the estimate adds a parameter only if its pivot is
-#: above this fraction of the largest (the first identification uses 1e-7).
+#: Re-identification adds a parameter only if its pivot is above this fraction
+#: of the largest (the first identification uses 1e-7) ...
 REIDENTIFY_TOLERANCE = 1e-3
+#: ... and keeps the additions only if the refit's RSS falls below this fraction.
+REIDENTIFY_GAIN = 0.8
 #: After a robust fit, poses with a residual beyond this many SDs are left out
 #: and the fit is repeated without them (reported in ``Estimate.outliers``).
 OUTLIER_BOUND = 5.0
@@ -273,13 +276,18 @@ def estimate(
             again = identify(matrix, params.names, len(data), tolerance=REIDENTIFY_TOLERANCE, keep=list(identification.kept))
             if len(again.kept) <= len(identification.kept):
                 break
-            identification = again
-            kept = params.subset(identification.kept)
-            scales = identification.scales[identification.kept]
-            x, converged, more, message, last_step = _least_squares(
-                problem, kept, scales, full[identification.kept] / scales, loss, max_evaluations
-            )
-            iterations += more
+            wider = params.subset(again.kept)
+            wider_scales = again.scales[again.kept]
+            fit = _least_squares(problem, wider, wider_scales, full[again.kept] / wider_scales, loss, max_evaluations)
+            iterations += fit[2]
+            _, refit, _, _ = problem.evaluate(wider, fit[0] * wider_scales, jacobian=False)
+            # Keep the wider set only if it explains much more than noise
+            # would (a few more parameters fitting noise lower the RSS by a
+            # few per cent; a missing parameter's effect by far more).
+            if not refit @ refit < REIDENTIFY_GAIN * (residual @ residual):
+                break
+            identification, kept, scales = again, wider, wider_scales
+            x, converged, _, message, last_step = fit
     values = x * scales
     mech, residual, matrix, positions = problem.evaluate(kept, values)
     inliers = problem.row_weight.reshape(len(data), problem.rows)[:, 0] > 0
