@@ -13,7 +13,7 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 demo: $(STAMP)
-	$(VENV)/bin/mc-pin paper-study --seeds 4 --jobs 2 --out out
+	$(VENV)/bin/mc-pin paper-study --seeds 10 --jobs 2 --out out
 
 test: $(STAMP)
 	OPENBLAS_NUM_THREADS=1 OMP_NUM_THREADS=1 $(PY) -m pytest -q -n $(JOBS)

@@ -91,6 +91,7 @@ class Problem:
 
     def _evaluate(self, params: ParameterSet, delta: np.ndarray, jacobian: bool):
         mech = params.apply(delta) if len(params) else self.nominal
+        mech.enforce_arm_limits = False  # measured poses were reached: arm limits must not veto them
         residual = np.empty(len(self.data) * self.rows)
         matrix = np.empty((residual.size, len(params))) if jacobian else None
         positions = np.empty((len(self.data), 3))
@@ -268,8 +269,8 @@ def estimate(
             # the identifiable set grows.
             full = np.zeros(len(params))
             full[identification.kept] = x * scales
-            _, residual, matrix, _ = problem.evaluate(params, full)
-            if residual @ residual <= REIDENTIFY_VARIANCE * max(int(np.sum(problem.row_weight > 0)) - len(kept), 1):
+            _, residual, matrix, _ = problem.evaluate(params, full, trial=True)
+            if not np.all(np.isfinite(residual)) or residual @ residual <= REIDENTIFY_VARIANCE * max(int(np.sum(problem.row_weight > 0)) - len(kept), 1):
                 break
             # Only clearly identifiable additions: the model's near-symmetries
             # make other parameters independent by a hair once errors are in.

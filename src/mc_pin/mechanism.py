@@ -197,6 +197,12 @@ class Mechanism:
         self._data = model.createData()
         self.q_home = self._assemble_home(q_guess)
         self.mobility, self.independent = self._analyse()
+        #: Check the arm joints' limits in the solutions of g.  Estimation turns
+        #: it off on its intermediate models: a measured pose was reached by
+        #: the robot, and arm limits (a hexapod's virtual arm: a workspace box)
+        #: must not veto it.  Leg and actuator limits stay: they keep every leg
+        #: on its assembly branch.
+        self.enforce_arm_limits = True
         # Closure Jacobian at home, for first-order starts of g and g^-1 (_predicted).
         self._home_jacobian = self.system.residual_and_jacobian(self.q_home)[1]
         self._tangents: dict = {}
@@ -609,7 +615,7 @@ class Mechanism:
             fits = self._ranged_revolute & (shifted >= self._ranged_lower) & (shifted <= self._ranged_upper)
             q[self._ranged_q[fits]] = shifted[fits]
             for joint in self.joints.values():
-                if joint.has_range:
+                if joint.has_range and (self.enforce_arm_limits or joint.idx_v not in self._arm_v):
                     value = q[joint.idx_q]
                     if not (joint.lower - LIMIT_SLACK <= value <= joint.upper + LIMIT_SLACK):
                         raise WorkspaceError(

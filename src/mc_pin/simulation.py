@@ -296,8 +296,13 @@ def reachable_poses(
             batch = mech.joints_from_actuators(batch_draws + mech.offsets, on_error="skip")
         for k, row in zip(batch.index, batch.configurations):
             if max_condition is not None:
-                singular = np.linalg.svd(mech.tool_jacobian_at(row)[:, [j.idx_v for j in mech.arm]], compute_uv=False)
-                if not singular[0] <= max_condition * singular[-1]:
+                jacobian = mech.tool_jacobian_at(row)[:, [j.idx_v for j in mech.arm]]
+                # The whole tool Jacobian and its position rows: a planar arm's
+                # rotation rows keep full rank where its position is singular.
+                if not all(
+                    s[0] <= max_condition * s[-1]
+                    for s in (np.linalg.svd(part, compute_uv=False) for part in (jacobian, jacobian[:3]))
+                ):
                     continue
             if len(draws) < count:
                 draws.append(batch_draws[k])
