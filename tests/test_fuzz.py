@@ -148,7 +148,7 @@ def m_delete_attribute(root, data) -> None:
 
 
 def m_rename_link(root, data) -> None:
-    links = [e.get("name") for e in root.findall("link")]
+    links = [e.get("name") for e in root.findall("link") if e.get("name") is not None]  # a mutation may have deleted one
     element = _pick(data, [e for e in _elements(root) if "link" in e.attrib or e.tag == "link"], "element")
     if element is None:
         return

@@ -244,11 +244,14 @@ def estimate(
     else:
         # Start from the paper's one-shot step when it lowers the cost: a large
         # error (an unknown base 0.8 m away) then takes a few iterations, not
-        # twenty trust-region doublings.
-        x0 = np.linalg.lstsq(base, -residual0, rcond=None)[0]
-        _, trial, _, _ = problem.evaluate(kept, x0 * scales, jacobian=False, trial=True)
-        if not trial @ trial < residual0 @ residual0:
-            x0 = np.zeros(len(kept))
+        # twenty trust-region doublings.  Not with a robust loss: that step is
+        # the least-squares one, which outliers drag away.
+        x0 = np.zeros(len(kept))
+        if loss == "linear":
+            step = np.linalg.lstsq(base, -residual0, rcond=None)[0]
+            _, trial, _, _ = problem.evaluate(kept, step * scales, jacobian=False, trial=True)
+            if trial @ trial < residual0 @ residual0:
+                x0 = step
         x, converged, iterations, message, last_step = _least_squares(problem, kept, scales, x0, loss, max_evaluations)
         if loss != "linear":
             # The robust loss bounds an outlier's pull but does not remove it:
