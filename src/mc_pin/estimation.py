@@ -38,6 +38,9 @@ DEFAULT_SD_POS = 1e-4
 DEFAULT_SD_ROT = np.deg2rad(0.01)
 #: Robust losses treat residuals beyond this many SDs as outliers.
 ROBUST_SCALE = 3.0
+#: Intermediate models of the fit let arm joints pass their limits by this
+#: fraction of the range (see Mechanism.arm_limit_margin).
+ESTIMATION_ARM_MARGIN = 0.05
 #: The fit is judged incomplete when RSS / (rows - parameters), in units of
 #: the measurement variance, exceeds this; the parameters are then identified
 #: again at the estimate.
@@ -91,7 +94,7 @@ class Problem:
 
     def _evaluate(self, params: ParameterSet, delta: np.ndarray, jacobian: bool):
         mech = params.apply(delta) if len(params) else self.nominal
-        mech.enforce_arm_limits = False  # measured poses were reached: arm limits must not veto them
+        mech.arm_limit_margin = ESTIMATION_ARM_MARGIN  # measured poses were reached: arm limits must not veto them
         residual = np.empty(len(self.data) * self.rows)
         matrix = np.empty((residual.size, len(params))) if jacobian else None
         positions = np.empty((len(self.data), 3))
@@ -294,6 +297,7 @@ def estimate(
             x, converged, _, message, last_step = fit
     values = x * scales
     mech, residual, matrix, positions = problem.evaluate(kept, values)
+    mech.arm_limit_margin = 0.0  # the calibrated robot, for users: every check on
     inliers = problem.row_weight.reshape(len(data), problem.rows)[:, 0] > 0
     covariance = _covariance(matrix[problem.row_weight > 0], residual[problem.row_weight > 0])
     rot0 = _rms_rotation(residual0 * problem.row_sd, problem.rows)

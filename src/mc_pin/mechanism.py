@@ -197,12 +197,13 @@ class Mechanism:
         self._data = model.createData()
         self.q_home = self._assemble_home(q_guess)
         self.mobility, self.independent = self._analyse()
-        #: Check the arm joints' limits in the solutions of g.  Estimation turns
-        #: it off on its intermediate models: a measured pose was reached by
-        #: the robot, and arm limits (a hexapod's virtual arm: a workspace box)
-        #: must not veto it.  Leg and actuator limits stay: they keep every leg
-        #: on its assembly branch.
-        self.enforce_arm_limits = True
+        #: Arm joints may leave their limits by this fraction of their range in
+        #: the solutions of g.  Estimation sets 5 % on its intermediate models: a
+        #: measured pose was reached by the robot, and an arm limit at the edge
+        #: of the drawn poses (a hexapod's virtual arm) must not veto it, while
+        #: the limits still keep g on its assembly branch (a flipped wrist is far
+        #: beyond them).
+        self.arm_limit_margin = 0.0
         # Closure Jacobian at home, for first-order starts of g and g^-1 (_predicted).
         self._home_jacobian = self.system.residual_and_jacobian(self.q_home)[1]
         self._tangents: dict = {}
@@ -615,9 +616,10 @@ class Mechanism:
             fits = self._ranged_revolute & (shifted >= self._ranged_lower) & (shifted <= self._ranged_upper)
             q[self._ranged_q[fits]] = shifted[fits]
             for joint in self.joints.values():
-                if joint.has_range and (self.enforce_arm_limits or joint.idx_v not in self._arm_v):
+                if joint.has_range:
                     value = q[joint.idx_q]
-                    if not (joint.lower - LIMIT_SLACK <= value <= joint.upper + LIMIT_SLACK):
+                    margin = self.arm_limit_margin * (joint.upper - joint.lower) if joint.idx_v in self._arm_v else 0.0
+                    if not (joint.lower - margin - LIMIT_SLACK <= value <= joint.upper + margin + LIMIT_SLACK):
                         raise WorkspaceError(
                             where or self.source,
                             f"the solution puts joint '{joint.name}' at {value:.6g}, outside [{joint.lower:.6g}, {joint.upper:.6g}]",
