@@ -285,7 +285,9 @@ def estimate(
                 break
             wider = params.subset(again.kept)
             wider_scales = again.scales[again.kept]
-            fit = _least_squares(problem, wider, wider_scales, full[again.kept] / wider_scales, loss, max_evaluations)
+            # A real gain shows within a few iterations (5 on a UR10 with an
+            # unseen tool offset); noise-fitting additions are cut short.
+            fit = _least_squares(problem, wider, wider_scales, full[again.kept] / wider_scales, loss, min(max_evaluations, 15))
             iterations += fit[2]
             _, refit, _, _ = problem.evaluate(wider, fit[0] * wider_scales, jacobian=False)
             # Keep the wider set only if it explains much more than noise
