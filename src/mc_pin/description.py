@@ -211,9 +211,39 @@ def _links(root: etree._Element, source: str) -> list[str]:
         if name in names:
             raise MalformedXMLError(f"{source}: link '{name}'", "duplicate link name")
         names.append(name)
+        _check_link_numbers(element, f"{source}: link '{name}'")
     if not names:
         raise MalformedXMLError(source, "no <link> element")
     return names
+
+
+#: Numeric attributes urdfdom parses in a link (it prints its own complaints
+#: on stderr before failing, so they are checked here first).
+_LINK_NUMBERS = (
+    ("inertial/mass", "value", 1),
+    ("inertial/inertia", "ixx", 1),
+    ("inertial/inertia", "ixy", 1),
+    ("inertial/inertia", "ixz", 1),
+    ("inertial/inertia", "iyy", 1),
+    ("inertial/inertia", "iyz", 1),
+    ("inertial/inertia", "izz", 1),
+    ("*/geometry/box", "size", 3),
+    ("*/geometry/cylinder", "radius", 1),
+    ("*/geometry/cylinder", "length", 1),
+    ("*/geometry/sphere", "radius", 1),
+    ("*/geometry/mesh", "scale", 3),
+)
+
+
+def _check_link_numbers(link: etree._Element, where: str) -> None:
+    for path, attribute, count in _LINK_NUMBERS:
+        for element in link.findall(path):
+            value = element.get(attribute)
+            if value is not None or attribute != "scale":  # a mesh scale is optional, the rest required
+                floats(value, count, f"{where} <{element.tag} {attribute}>")
+    for tag in ("inertial", "visual", "collision"):
+        for element in link.findall(tag):
+            origin_placement(element.find("origin"), f"{where} <{tag}><origin>")
 
 
 def _joints(root: etree._Element, source: str, links: list[str]) -> dict[str, dict]:
