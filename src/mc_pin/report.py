@@ -27,6 +27,16 @@ def _save(plt, fig, path: str | Path) -> Path:
     return write_bytes(path, buffer.getvalue())
 
 
+def _finish(plt, fig, ax, path: str | Path, xlabel: str, ylabel: str, title: str) -> Path:
+    """Labels, legend, log grid, then the atomic save."""
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
+    ax.legend()
+    ax.grid(True, which="both", alpha=0.3)
+    return _save(plt, fig, path)
+
+
 def sensitivity_plot(names: list[str], values: np.ndarray, path: str | Path, count: int = 30) -> Path:
     """Bar plot of the ``count`` most sensitive parameters (mm of tool position per tolerance)."""
     plt, fig, ax = _figure(8.0, 4.5)
@@ -46,12 +56,7 @@ def pose_errors_plot(errors: dict[str, tuple[np.ndarray, np.ndarray]], path: str
     ax.semilogy(poses, 1e3 * before, "k-o", label="uncalibrated")
     for (mode, (_, after)), marker in zip(errors.items(), ("s", "^", "v", "d")):
         ax.semilogy(poses, np.maximum(1e3 * after, 1e-9), f"-{marker}", label=f"calibrated, {mode}")
-    ax.set_xlabel("test pose")
-    ax.set_ylabel("position error (mm)")
-    ax.set_title(title)
-    ax.legend()
-    ax.grid(True, which="both", alpha=0.3)
-    return _save(plt, fig, path)
+    return _finish(plt, fig, ax, path, "test pose", "position error (mm)", title)
 
 
 def singular_values_plot(series: dict[str, np.ndarray], path: str | Path, title: str) -> Path:
@@ -60,12 +65,7 @@ def singular_values_plot(series: dict[str, np.ndarray], path: str | Path, title:
     for label, values in series.items():
         values = np.asarray(values)
         ax.semilogy(np.arange(1, values.size + 1), np.maximum(values, 1e-17), "-o", markersize=3, label=label)
-    ax.set_xlabel("index")
-    ax.set_ylabel("singular value (scaled columns)")
-    ax.set_title(title)
-    ax.legend()
-    ax.grid(True, which="both", alpha=0.3)
-    return _save(plt, fig, path)
+    return _finish(plt, fig, ax, path, "index", "singular value (scaled columns)", title)
 
 
 def reduction_plot(table: list[dict], path: str | Path) -> Path:
