@@ -102,7 +102,7 @@ class Linearization:
     def __init__(self, mech: Mechanism, params: ParameterSet, delta: np.ndarray, q: np.ndarray) -> None:
         self.mech, self.params, self.q = mech, params, q
         model = mech.model
-        data = model.createData()
+        data = mech.linearization_data
         pin.computeJointJacobians(model, data, q)
         pin.updateFramePlacements(model, data)
         self.data = data
@@ -172,18 +172,16 @@ class Linearization:
         placement of the perturbed frame at this pose, times its local twists
         (``_local_twists``, the same at every pose).
         """
-        mech, data, model = self.mech, self.data, self.mech.model
+        data = self.data
         twists = np.zeros((6, len(self.params)))
-        for kind, index, columns, after, local in _local_twists(mech, self.params, delta):
-            if kind in ("joint", "dh"):
-                placement = data.oMi[model.parents[index]] * after
-            elif kind == "frame2":
-                placement = data.oMi[mech.closures[index].joint2] * after
-            elif kind == "base":
-                placement = after
-            else:  # tool
-                placement = data.oMf[mech.tool_frame]
-            twists[:, columns] = placement.action @ local
+        actions: dict[int, np.ndarray] = {}
+        for anchor, columns, local in _local_twists(self.mech, self.params, delta):
+            if anchor is None:  # base: already in the world
+                twists[:, columns] = local
+                continue
+            if anchor not in actions:
+                actions[anchor] = (data.oMf[self.mech.tool_frame] if anchor == TOOL else data.oMi[anchor]).action
+            twists[:, columns] = actions[anchor] @ local
         return twists
 
     def _effects(self) -> tuple[np.ndarray, np.ndarray]:
@@ -221,16 +219,23 @@ class Linearization:
         return closure_effect, tool_effect
 
 
-def _local_twists(mech: Mechanism, params: ParameterSet, delta: np.ndarray) -> list[tuple]:
-    """Per owner: (kind, index, columns, placement in its parent, local twists 6 x k), cached per delta.
+#: Anchor of the tool frame's own errors in ``_local_twists``.
+TOOL = -1
 
-    - joint: the perturbed placement P_j (in the parent joint frame) and
-      Jexp6(xi) columns, the right Jacobian of P_N exp6(xi);
-    - dh: the frame before the link, P_j MDH(values)^-1, and the paper's H_i
-      (eq. 20) at the current DH values;
-    - frame2: the closure's frame 2 in its joint frame, Jexp6(xi) columns;
-    - base: exp6(xi) itself (the world placement), Jexp6(xi) columns;
-    - tool: Jexp6(xi) columns (the placement is the tool frame's, per pose).
+
+def _local_twists(mech: Mechanism, params: ParameterSet, delta: np.ndarray) -> list[tuple]:
+    """Per owner: (anchor, columns, twists 6 x k in the anchor's frame), cached per delta.
+
+    The world twists at a pose are Ad(anchor_to_world) times these; the anchor
+    is a joint id (its ``oMi``), ``TOOL`` (the tool frame) or None (the world).
+
+    - joint: Ad(P_j) Jexp6(xi), P_j the perturbed placement in the parent joint
+      (the right Jacobian of P_N exp6(xi)), anchored at the parent joint;
+    - dh: Ad(P_j MDH(values)^-1) H_i, the paper's H_i (eq. 20) in the frame
+      before the link, anchored at the parent joint;
+    - frame2: Ad(frame 2 in its joint) Jexp6(xi), anchored at that joint;
+    - base: Ad(exp6(xi)) Jexp6(xi), in the world;
+    - tool: Jexp6(xi), anchored at the tool frame.
     """
     cache = params.__dict__.setdefault("_local_twists", {})
     key = (id(mech), np.asarray(delta, dtype=float).tobytes())
@@ -247,20 +252,20 @@ def _local_twists(mech: Mechanism, params: ParameterSet, delta: np.ndarray) -> l
             values = params.dh_frames[index].values + owners[(kind, index)]
             # The frame before the link, from the actual placement (a base
             # error left-multiplies the placements of the root's joints).
-            after = model.jointPlacements[index] * mdh_placement(*values).inverse()
-            local = dh_error_twists(*values)[:, axes]
+            before_link = model.jointPlacements[index] * mdh_placement(*values).inverse()
+            terms.append((int(model.parents[index]), columns, before_link.action @ dh_error_twists(*values)[:, axes]))
+            continue
+        xi = owners[(kind, index)]
+        local = pin.Jexp6(pin.Motion(xi))[:, axes]
+        if kind == "joint":
+            terms.append((int(model.parents[index]), columns, model.jointPlacements[index].action @ local))
+        elif kind == "frame2":
+            closure = mech.closures[index]
+            terms.append((closure.joint2, columns, closure.frame2_to_joint2.action @ local))
+        elif kind == "base":
+            terms.append((None, columns, pin.exp6(xi).action @ local))
         else:
-            xi = owners[(kind, index)]
-            local = pin.Jexp6(pin.Motion(xi))[:, axes]
-            if kind == "joint":
-                after = model.jointPlacements[index].copy()
-            elif kind == "frame2":
-                after = mech.closures[index].frame2_to_joint2.copy()
-            elif kind == "base":
-                after = pin.exp6(xi)
-            else:
-                after = None
-        terms.append((kind, index, columns, after, local))
+            terms.append((TOOL, columns, local))
     if len(cache) > 8:
         cache.clear()
     cache[key] = terms

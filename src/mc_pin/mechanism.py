@@ -195,6 +195,8 @@ class Mechanism:
         self._act_upper = np.array([j.upper if j.has_range else np.inf for j in self.actuated]) + LIMIT_SLACK
         self.system = ClosureSystem(model, self.closures)
         self._data = model.createData()
+        #: Scratch data of mc_pin.derivatives.Linearization (one at a time).
+        self.linearization_data = model.createData()
         self.q_home = self._assemble_home(q_guess)
         self.mobility, self.independent = self._analyse()
         #: Arm joints may leave their limits by this fraction of their range in
