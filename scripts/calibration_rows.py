@@ -44,7 +44,7 @@ def main() -> None:
     parser.add_argument("--model", default="multicraft")
     parser.add_argument("--seeds", type=int, default=3)
     args = parser.parse_args()
-    print(f"| row | K | AV(dA) mm | max(dA) mm | AV(dC) mm | max(dC) mm | reduction % | identified | calibrate wall time s |")
+    print("| row | K | AV(dA) mm | max(dA) mm | AV(dC) mm | max(dC) mm | reduction % | identified | calibrate wall time s |")
     print("|---|---|---|---|---|---|---|---|---|")
     with tempfile.TemporaryDirectory() as folder:
         work = Path(folder)
