@@ -62,9 +62,32 @@ def resolve(spec: str | Path | None) -> NamedRobot:
     return NamedRobot(Path(text), "tool")
 
 
+#: Tool frames tried, in order, for a file when no ``--tool`` is given.
+DEFAULT_TOOLS = ("tool", "tool0", "flange")
+
+
 def load_robot(spec: str | Path | None, tool: str | None = None):
-    """Load a robot given by name or path; ``tool`` overrides the default tool frame."""
-    from . import load
+    """Load a robot given by name or path; ``tool`` overrides the default tool frame.
+
+    A file without ``--tool`` gets the first of DEFAULT_TOOLS it has (a
+    calibrated UR file has ``tool0``).
+    """
+    from . import Mechanism, load
+    from .description import read
+    from .exceptions import UnknownFrameError
 
     robot = resolve(spec)
-    return load(robot.path, tool=tool or robot.tool, xacro_args=robot.xacro_args or None)
+    if tool is not None or robot.tool != "tool":
+        return load(robot.path, tool=tool or robot.tool, xacro_args=robot.xacro_args or None)
+    description = read(robot.path, robot.xacro_args or None)
+    for candidate in DEFAULT_TOOLS:
+        if description.model.existFrame(candidate):
+            return Mechanism(description, tool=candidate)
+    import pinocchio as pin
+
+    links = [f.name for f in description.model.frames if f.type == pin.BODY][-5:]
+    raise UnknownFrameError(
+        str(robot.path),
+        f"no tool frame ({', '.join(DEFAULT_TOOLS)}) in the model",
+        "name one with --tool, for example " + ", ".join(links),
+    )
