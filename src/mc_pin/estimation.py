@@ -76,6 +76,7 @@ class Problem:
         #: 1 for rows in use, 0 for rows of poses rejected as outliers.
         self.row_weight = np.ones(self.row_sd.size)
         self._guesses: list[np.ndarray | None] = [None] * len(data)
+        self._memo: dict[tuple, tuple] = {}
 
     def evaluate(self, params: ParameterSet, delta: np.ndarray, jacobian: bool = True, trial: bool = False):
         """Mechanism, weighted residual, weighted Jacobian (or None) and position errors (K x 3).
@@ -84,13 +85,21 @@ class Problem:
         offset step beyond an actuator limit) gives an infinite residual,
         which makes the trust region shrink, instead of an error.
         """
+        key = (tuple(params.names), np.asarray(delta, dtype=float).tobytes(), self.row_weight.tobytes())
+        known = self._memo.get(key)
+        if known is not None and (known[2] is not None or not jacobian):
+            return known  # the solver's last points, the final covariance: each evaluated once
         try:
-            return self._evaluate(params, delta, jacobian)
+            result = self._evaluate(params, delta, jacobian)
         except EstimationError:
             if not trial:
                 raise
             size = len(self.data) * self.rows
             return None, np.full(size, np.inf), np.zeros((size, len(params))), np.full((len(self.data), 3), np.inf)
+        if len(self._memo) >= 4:
+            self._memo.pop(next(iter(self._memo)))
+        self._memo[key] = result
+        return result
 
     def _evaluate(self, params: ParameterSet, delta: np.ndarray, jacobian: bool):
         mech = params.apply(delta) if len(params) else self.nominal
@@ -252,7 +261,7 @@ def estimate(
         x0 = np.zeros(len(kept))
         if loss == "linear":
             step = np.linalg.lstsq(base, -residual0, rcond=None)[0]
-            _, trial, _, _ = problem.evaluate(kept, step * scales, jacobian=False, trial=True)
+            _, trial, _, _ = problem.evaluate(kept, step * scales, trial=True)  # with J: the solver starts there
             if trial @ trial < residual0 @ residual0:
                 x0 = step
         x, converged, iterations, message, last_step = _least_squares(problem, kept, scales, x0, loss, max_evaluations)
