@@ -62,6 +62,8 @@ LIMIT_SLACK = 1e-9
 
 OnError = Literal["raise", "skip"]
 
+_NO_ROWS = np.zeros(0)
+
 #: Pinocchio revolute joints with one configuration coordinate (the angle):
 #: a solution may be shifted by 2 pi on them.
 REVOLUTE_JOINTS = ("JointModelRX", "JointModelRY", "JointModelRZ", "JointModelRevoluteUnaligned")
@@ -195,6 +197,7 @@ class Mechanism:
         self._act_upper = np.array([j.upper if j.has_range else np.inf for j in self.actuated]) + LIMIT_SLACK
         self.system = ClosureSystem(model, self.closures)
         self._data = model.createData()
+        self._no_rows_jacobian = np.zeros((0, model.nv))
         #: Scratch data of mc_pin.derivatives.Linearization (one at a time).
         self.linearization_data = model.createData()
         self.q_home = self._assemble_home(q_guess)
@@ -490,6 +493,10 @@ class Mechanism:
         from the pose can fail where home does not, and a first-order move from a
         near-singular point can overshoot.  The last start's error is raised.
         """
+        if not self.closures:  # a serial arm: nothing to solve, only the limits to check
+            solution = Solution(self._with(self.q_home if guess is None else guess, fixed, values), _NO_ROWS, self._no_rows_jacobian, 0)
+            self._check_solution(solution, where)
+            return solution
         starts = []  # (base configuration, closure Jacobian there for a first-order move, or None)
         if guess is not None:
             starts.append((guess, previous.jacobian if previous is not None and self.closures else None))
