@@ -172,23 +172,22 @@ class Linearization:
         placement of the perturbed frame at this pose, times its local twists
         (``_local_twists``, the same at every pose).
         """
-        data = self.data
-        twists = np.zeros((6, len(self.params)))
-        actions: dict[int, np.ndarray] = {}
-        for anchor, columns, local in _local_twists(self.mech, self.params, delta):
-            if anchor is None:  # base: already in the world
-                twists[:, columns] = local
-                continue
-            if anchor not in actions:
-                actions[anchor] = (data.oMf[self.mech.tool_frame] if anchor == TOOL else data.oMi[anchor]).action
-            twists[:, columns] = actions[anchor] @ local
-        return twists
+        data, tool_frame = self.data, self.mech.tool_frame
+        anchors, column_anchor, local = _stacked_local_twists(self.mech, self.params, delta)
+        actions = np.empty((len(anchors), 6, 6))
+        for k, anchor in enumerate(anchors):
+            if anchor is None:  # the base: already in the world
+                actions[k] = np.eye(6)
+            else:
+                actions[k] = (data.oMf[tool_frame] if anchor == TOOL else data.oMi[anchor]).action
+        # column c: Ad(anchor of c) @ local[:, c]; offsets have zero columns
+        return np.einsum("cij,jc->ic", actions[column_anchor], local)
 
     def _effects(self) -> tuple[np.ndarray, np.ndarray]:
         """Direct (legs and arm held) change of the closure residual and of the tool pose."""
         mech, data, params = self.mech, self.data, self.params
         twists = self.world_twists
-        offsets = [(k, mech._act_v[p.index]) for k, p in enumerate(params.parameters) if p.kind == "offset"]
+        offsets = [(k, mech._act_v[index]) for k, index in params.offset_columns()]
         closure_effect = np.zeros((mech.system.size, len(params)))
         row = 0
         for index, closure in enumerate(mech.closures):
@@ -270,6 +269,24 @@ def _local_twists(mech: Mechanism, params: ParameterSet, delta: np.ndarray) -> l
         cache.clear()
     cache[key] = terms
     return terms
+
+
+def _stacked_local_twists(mech: Mechanism, params: ParameterSet, delta: np.ndarray) -> tuple[list, np.ndarray, np.ndarray]:
+    """``_local_twists`` as arrays: the anchors, each column's anchor index, and the 6 x P local twists."""
+    cache = params.__dict__.setdefault("_stacked_local_twists", {})
+    key = (id(mech), np.asarray(delta, dtype=float).tobytes())
+    if key not in cache:
+        terms = _local_twists(mech, params, delta)
+        anchors = list(dict.fromkeys(anchor for anchor, _, _ in terms)) or [None]
+        column_anchor = np.zeros(len(params), dtype=int)
+        local = np.zeros((6, len(params)))
+        for anchor, columns, twists in terms:
+            column_anchor[columns] = anchors.index(anchor)
+            local[:, columns] = twists
+        if len(cache) > 8:
+            cache.clear()
+        cache[key] = (anchors, column_anchor, local)
+    return cache[key]
 
 
 def dh_error_twists(alpha: float, a: float, theta: float, d: float) -> np.ndarray:

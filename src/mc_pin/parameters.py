@@ -224,7 +224,18 @@ class ParameterSet:
 
     def kind_mask(self, kind: str, index: int | None = None) -> np.ndarray:
         """Mask of the parameters of a kind (and owner index)."""
-        return np.array([p.kind == kind and (index is None or p.index == index) for p in self.parameters])
+        cache = self.__dict__.setdefault("_kind_mask", {})
+        if (kind, index) not in cache:
+            cache[(kind, index)] = np.array([p.kind == kind and (index is None or p.index == index) for p in self.parameters])
+        return cache[(kind, index)]
+
+    def offset_columns(self) -> list[tuple[int, int]]:
+        """(column, actuator index) of the encoder-offset parameters."""
+        cache = self.__dict__.get("_offset_columns")
+        if cache is None:
+            cache = [(k, p.index) for k, p in enumerate(self.parameters) if p.kind == "offset"]
+            self.__dict__["_offset_columns"] = cache
+        return cache
 
     @cached_property
     def dh_frames(self) -> dict[int, DHFrame]:
