@@ -85,7 +85,7 @@ class Problem:
         offset step beyond an actuator limit) gives an infinite residual,
         which makes the trust region shrink, instead of an error.
         """
-        key = (tuple(params.names), np.asarray(delta, dtype=float).tobytes(), self.row_weight.tobytes())
+        key = self._key(params, delta)
         known = self._memo.get(key)
         if known is not None and (known[2] is not None or not jacobian):
             return known  # the solver's last points, the final covariance: each evaluated once
@@ -96,10 +96,17 @@ class Problem:
                 raise
             size = len(self.data) * self.rows
             return None, np.full(size, np.inf), np.zeros((size, len(params))), np.full((len(self.data), 3), np.inf)
+        self.remember(params, delta, result)
+        return result
+
+    def _key(self, params: ParameterSet, delta: np.ndarray) -> tuple:
+        return (tuple(params.names), np.asarray(delta, dtype=float).tobytes(), self.row_weight.tobytes())
+
+    def remember(self, params: ParameterSet, delta: np.ndarray, result: tuple) -> None:
+        """Keep an evaluation (or one sliced from a larger parameter set at the same model)."""
         if len(self._memo) >= 4:
             self._memo.pop(next(iter(self._memo)))
-        self._memo[key] = result
-        return result
+        self._memo[self._key(params, delta)] = result
 
     def _evaluate(self, params: ParameterSet, delta: np.ndarray, jacobian: bool):
         mech = params.apply(delta) if len(params) else self.nominal
@@ -294,9 +301,13 @@ def estimate(
                 break
             wider = params.subset(again.kept)
             wider_scales = again.scales[again.kept]
+            start = full[again.kept] / wider_scales
+            mech_full, _, _, positions_full = problem.evaluate(params, full, trial=True)
+            # The same model as the evaluation above: its columns serve the refit's first step.
+            problem.remember(wider, start * wider_scales, (mech_full, residual, matrix[:, again.kept], positions_full))
             # A real gain shows within a few iterations (5 on a UR10 with an
             # unseen tool offset); noise-fitting additions are cut short.
-            fit = _least_squares(problem, wider, wider_scales, full[again.kept] / wider_scales, loss, min(max_evaluations, 15))
+            fit = _least_squares(problem, wider, wider_scales, start, loss, min(max_evaluations, 15))
             iterations += fit[2]
             _, refit, _, _ = problem.evaluate(wider, fit[0] * wider_scales, jacobian=False)
             # Keep the wider set only if it explains much more than noise
@@ -340,7 +351,7 @@ def structural_identification(
     params: ParameterSet,
     position_only: bool,
     ranges: dict[str, tuple[float, float]] | None = None,
-    poses: int = 100,
+    poses: int = 60,
     seed: int = 0,
 ) -> Identification | None:
     """What the model identifies from ``poses`` random workspace poses: the reference for data.
@@ -358,7 +369,7 @@ def structural_identification(
     _, readings = reachable_poses(mech, space, np.random.default_rng(seed), poses)
     rows = 3 if position_only else 6
     blocks = observation_jacobian(mech, params, readings).reshape(poses, 6, len(params))[:, :rows]
-    return identify(blocks.reshape(-1, len(params)), params.names, poses)
+    return identify(blocks.reshape(-1, len(params)), params.names, poses, pairs=0, reasons=False)
 
 
 def _least_squares(problem: Problem, kept: ParameterSet, scales: np.ndarray, x0: np.ndarray, loss: str, max_evaluations: int):

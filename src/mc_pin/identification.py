@@ -97,8 +97,12 @@ def identify(
     tolerance: float = RANK_TOLERANCE,
     pairs: int = 10,
     keep: list[int] | None = None,
+    reasons: bool = True,
 ) -> Identification:
     """Identifiable subset of the columns of W J, with reasons for the others.
+
+    ``reasons`` False skips the dependency of each dropped parameter (and
+    ``pairs`` = 0 the parallel pairs): for a reference set, only ``kept`` counts.
 
     ``keep``: columns to keep first (those of an earlier identification, so
     that a re-identification at the estimate only adds parameters and the
@@ -134,8 +138,14 @@ def identify(
         added = rest[pivots[: int(np.sum(diagonal > tolerance * reference))]]
     kept = np.sort(np.concatenate([np.array(first, dtype=int), added]))
     kept_matrix = scaled[:, kept]
-    for k in np.sort(np.setdiff1d(candidates, kept)):
-        coefficients, *_ = np.linalg.lstsq(kept_matrix, scaled[:, k], rcond=None)
+    others = np.sort(np.setdiff1d(candidates, kept))
+    if not reasons:
+        dropped.update({names[k]: "dependent on the identified parameters" for k in others})
+        others = others[:0]
+    # every dropped column on the kept ones at once: one least-squares solve
+    all_coefficients = np.linalg.lstsq(kept_matrix, scaled[:, others], rcond=None)[0] if others.size else np.zeros((0, 0))
+    for column, k in enumerate(others):
+        coefficients = all_coefficients[:, column]
         order = np.argsort(-np.abs(coefficients))[:3]
         parts = ", ".join(f"{names[kept[i]]} ({coefficients[i]:+.3g})" for i in order if abs(coefficients[i]) > 1e-6)
         dropped[names[k]] = f"depends on {parts}" if parts else "not identifiable from these poses"
@@ -158,7 +168,7 @@ def parallel_pairs(scaled: np.ndarray, names: list[str], count: int = 10) -> lis
     """The ``count`` most parallel column pairs and their angles (deg): the paper's manual check."""
     norms = np.linalg.norm(scaled, axis=0)
     valid = np.flatnonzero(norms > 0)
-    if valid.size < 2:
+    if valid.size < 2 or count <= 0:
         return []
     unit = scaled[:, valid] / norms[valid]
     cosine = np.abs(unit.T @ unit)
