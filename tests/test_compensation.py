@@ -19,13 +19,13 @@ from mc_pin.compensation import (
 )
 from mc_pin.exceptions import KinematicsError, MeasurementError, OutputError, WorkspaceError
 from mc_pin.export import write_urdf
-from mc_pin.multicraft import L_RANGE, THETA_MAX, load_multicraft
+from mc_pin.multicraft import L_RANGE, THETA_MAX
 from mc_pin.parameters import ParameterSet
 
 
 @pytest.fixture(scope="module")
-def nominal():
-    return load_multicraft()
+def nominal(multicraft):
+    return multicraft  # the session's (conftest)
 
 
 @pytest.fixture(scope="module")
@@ -37,8 +37,8 @@ def cal(nominal):
 
 
 @pytest.fixture(scope="module")
-def nominal6():
-    return load_multicraft(wrist_rotation=True)
+def nominal6(multicraft6):
+    return multicraft6
 
 
 @pytest.fixture(scope="module")

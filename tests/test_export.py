@@ -22,11 +22,6 @@ FIVE_BAR = Path(__file__).parent / "models" / "5bar_linkage"
 
 
 @pytest.fixture(scope="module")
-def multicraft():
-    return load_multicraft()
-
-
-@pytest.fixture(scope="module")
 def multicraft_cal(multicraft):
     params = ParameterSet(multicraft)
     delta = np.random.default_rng(11).normal(0.0, 1e-3, len(params))

@@ -233,7 +233,7 @@ def simulate(
     exact: Optional[list[str]] = typer.Option(None, "--exact", help="Groups kept exact: base, tool, a_v, a_f, j_f."),
 ) -> None:
     """Simulate a calibration data set by the paper's protocol (section 5.1)."""
-    from .measurements import write
+    from .measurements import save
     from .outputs import check_not_input, write_json
     from .simulation import parameter_errors, simulate as run, truth_document, workspace
 
@@ -250,15 +250,7 @@ def simulate(
     with _progress() as progress:
         task = progress.add_task("simulating poses", total=count)
         data = run(mech, actual, space, count, rng, noise_pos, noise_rot, lambda done: progress.update(task, completed=done))
-    write(
-        out,
-        [f"p{k:03d}" for k in range(count)],
-        [j.name for j in mech.actuated],
-        data.readings,
-        data.measured,
-        position_only,
-        inputs=[mech.source],
-    )
+    save(out, data.measurements([j.name for j in mech.actuated], position_only, str(out)), inputs=[mech.source])
     settings = {"seed": seed, "poses": count, "noise_pos_m": noise_pos, "noise_rot_rad": noise_rot, "position_only": position_only}
     write_json(truth, truth_document(mech, params, delta, actual, **settings), inputs=[mech.source, out])
     console.print(f"wrote {out} ({count} poses, {data.redrawn} redrawn) and {truth}")

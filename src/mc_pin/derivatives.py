@@ -106,7 +106,7 @@ class Linearization:
         pin.computeJointJacobians(model, data, q)
         pin.updateFramePlacements(model, data)
         self.data = data
-        self.closure_residual, self.closure_jacobian = mech.system.residual_and_jacobian(q)
+        _, self.closure_jacobian = mech.system.residual_and_jacobian(q)
         self.tool_jacobian = pin.getFrameJacobian(model, data, mech.tool_frame, pin.LOCAL_WORLD_ALIGNED)
         self.tool_to_world = data.oMf[mech.tool_frame].copy()
         self.world_twists = self._world_twists(delta)
@@ -173,7 +173,7 @@ class Linearization:
         (``_local_twists``, the same at every pose).
         """
         data, tool_frame = self.data, self.mech.tool_frame
-        anchors, column_anchor, local = _stacked_local_twists(self.mech, self.params, delta)
+        anchors, column_anchor, local = _local_twists(self.mech, self.params, delta)
         actions = np.empty((len(anchors), 6, 6))
         for k, anchor in enumerate(anchors):
             if anchor is None:  # the base: already in the world
@@ -222,11 +222,13 @@ class Linearization:
 TOOL = -1
 
 
-def _local_twists(mech: Mechanism, params: ParameterSet, delta: np.ndarray) -> list[tuple]:
-    """Per owner: (anchor, columns, twists 6 x k in the anchor's frame), cached per delta.
+def _local_twists(mech: Mechanism, params: ParameterSet, delta: np.ndarray) -> tuple[list, np.ndarray, np.ndarray]:
+    """The parameters' twists in their anchors' frames, the same at every pose; cached per delta.
 
-    The world twists at a pose are Ad(anchor_to_world) times these; the anchor
-    is a joint id (its ``oMi``), ``TOOL`` (the tool frame) or None (the world).
+    Returns the anchors, each column's anchor index, and the 6 x P local
+    twists: the world twist of column c at a pose is Ad(anchor_to_world) times
+    column c.  An anchor is a joint id (its ``oMi``), ``TOOL`` (the tool frame)
+    or None (the world); offset columns are zero (they move a coordinate).
 
     - joint: Ad(P_j) Jexp6(xi), P_j the perturbed placement in the parent joint
       (the right Jacobian of P_N exp6(xi)), anchored at the parent joint;
@@ -242,7 +244,9 @@ def _local_twists(mech: Mechanism, params: ParameterSet, delta: np.ndarray) -> l
         return cache[key]
     model = mech.model
     owners = params.errors_by_owner(delta)
-    terms = []
+    anchors: list = []
+    column_anchor = np.zeros(len(params), dtype=int)
+    local = np.zeros((6, len(params)))
     for (kind, index), columns in params.owner_columns().items():
         if kind == "offset":
             continue
@@ -252,40 +256,26 @@ def _local_twists(mech: Mechanism, params: ParameterSet, delta: np.ndarray) -> l
             # The frame before the link, from the actual placement (a base
             # error left-multiplies the placements of the root's joints).
             before_link = model.jointPlacements[index] * mdh_placement(*values).inverse()
-            terms.append((int(model.parents[index]), columns, before_link.action @ dh_error_twists(*values)[:, axes]))
-            continue
-        xi = owners[(kind, index)]
-        local = pin.Jexp6(pin.Motion(xi))[:, axes]
-        if kind == "joint":
-            terms.append((int(model.parents[index]), columns, model.jointPlacements[index].action @ local))
-        elif kind == "frame2":
-            closure = mech.closures[index]
-            terms.append((closure.joint2, columns, closure.frame2_to_joint2.action @ local))
-        elif kind == "base":
-            terms.append((None, columns, pin.exp6(xi).action @ local))
+            anchor, twists = int(model.parents[index]), before_link.action @ dh_error_twists(*values)[:, axes]
         else:
-            terms.append((TOOL, columns, local))
+            xi = owners[(kind, index)]
+            jexp = pin.Jexp6(pin.Motion(xi))[:, axes]
+            if kind == "joint":
+                anchor, twists = int(model.parents[index]), model.jointPlacements[index].action @ jexp
+            elif kind == "frame2":
+                closure = mech.closures[index]
+                anchor, twists = closure.joint2, closure.frame2_to_joint2.action @ jexp
+            elif kind == "base":
+                anchor, twists = None, pin.exp6(xi).action @ jexp
+            else:
+                anchor, twists = TOOL, jexp
+        if anchor not in anchors:
+            anchors.append(anchor)
+        column_anchor[columns] = anchors.index(anchor)
+        local[:, columns] = twists
     if len(cache) > 8:
         cache.clear()
-    cache[key] = terms
-    return terms
-
-
-def _stacked_local_twists(mech: Mechanism, params: ParameterSet, delta: np.ndarray) -> tuple[list, np.ndarray, np.ndarray]:
-    """``_local_twists`` as arrays: the anchors, each column's anchor index, and the 6 x P local twists."""
-    cache = params.__dict__.setdefault("_stacked_local_twists", {})
-    key = (id(mech), np.asarray(delta, dtype=float).tobytes())
-    if key not in cache:
-        terms = _local_twists(mech, params, delta)
-        anchors = list(dict.fromkeys(anchor for anchor, _, _ in terms)) or [None]
-        column_anchor = np.zeros(len(params), dtype=int)
-        local = np.zeros((6, len(params)))
-        for anchor, columns, twists in terms:
-            column_anchor[columns] = anchors.index(anchor)
-            local[:, columns] = twists
-        if len(cache) > 8:
-            cache.clear()
-        cache[key] = (anchors, column_anchor, local)
+    cache[key] = (anchors or [None], column_anchor, local)
     return cache[key]
 
 

@@ -377,22 +377,19 @@ def _least_squares(problem: Problem, kept: ParameterSet, scales: np.ndarray, x0:
 
     Returns (x, converged, evaluations, message, last step norm (m, rad)).
     """
-    cache: dict[bytes, tuple] = {}
     steps = [x0.copy()]
 
-    def evaluate(x: np.ndarray):
-        key = x.tobytes()
-        if key not in cache:
-            cache.clear()
-            _, r, m, _ = problem.evaluate(kept, x * scales, trial=True)
-            cache[key] = (r, m * scales)
-            steps.append(x.copy())
-        return cache[key]
+    def residual(x: np.ndarray) -> np.ndarray:
+        steps.append(x.copy())
+        return problem.evaluate(kept, x * scales, trial=True)[1]
+
+    def jacobian(x: np.ndarray) -> np.ndarray:  # at a point just evaluated: Problem's memo
+        return problem.evaluate(kept, x * scales, trial=True)[2] * scales
 
     solution = scipy.optimize.least_squares(
-        lambda x: evaluate(x)[0],
+        residual,
         x0,
-        jac=lambda x: evaluate(x)[1],
+        jac=jacobian,
         method="trf",
         loss=loss,
         f_scale=ROBUST_SCALE if loss != "linear" else 1.0,

@@ -326,9 +326,6 @@ class Mechanism:
     def with_arm(self, q: np.ndarray, j_v: np.ndarray) -> np.ndarray:
         return _with_values(q, self.arm, j_v)
 
-    def with_actuators(self, q: np.ndarray, a_v: np.ndarray) -> np.ndarray:
-        return _with_values(q, self.actuated, a_v)
-
     def arm_ranges(self) -> np.ndarray:
         """(n, 2) lower and upper limits of the arm joints (inf where none)."""
         return np.array([[j.lower, j.upper] if j.has_range else [-np.inf, np.inf] for j in self.arm])
