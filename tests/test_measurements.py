@@ -180,9 +180,11 @@ def test_missing_position_column(tmp_path: Path) -> None:
     rejected(path, "column 'y'", "missing column")
 
 
-def test_missing_pose_column(tmp_path: Path) -> None:
-    path = csv_file(tmp_path, "leg1_length,leg2_length,wrist,x,y,z", "1,2,3,0,0,1")
-    rejected(path, "column 'pose'", "missing column")
+def test_without_pose_column_poses_are_row_numbers(tmp_path: Path) -> None:
+    path = csv_file(tmp_path, "leg1_length,leg2_length,wrist,x,y,z", "1,2,3,0,0,1", "4,5,6,0,0,2")
+    data = read(path, ACTUATED)
+    assert data.pose_ids == ["2", "3"]
+    assert data.readings[1].tolist() == [4.0, 5.0, 6.0]
 
 
 def test_unknown_column(tmp_path: Path) -> None:
@@ -203,7 +205,7 @@ def test_duplicate_column(tmp_path: Path) -> None:
 
 def test_partial_quaternion(tmp_path: Path) -> None:
     path = csv_file(tmp_path, "pose,leg1_length,leg2_length,wrist,x,y,z,qw,qy,qz", "p1,1,1,0,0,0,1,1,0,0")
-    rejected(path, "column 'qx'", "all four")
+    rejected(path, "column 'qx'", "must be all of qw, qx, qy, qz")
 
 
 def test_sd_rot_without_quaternions(tmp_path: Path) -> None:

@@ -67,6 +67,8 @@ class Problem:
         sd_rot: float = DEFAULT_SD_ROT,
     ) -> None:
         self.nominal, self.params, self.data = nominal, params, data
+        if data.marker_count > 1:
+            raise EstimationError(data.source, "several markers per pose are read but not estimated yet", "use one marker")
         self.rows = data.rows_per_pose
         self.measured = data.tool_poses()
         pos = data.sd_pos if data.sd_pos is not None else np.full(len(data), sd_pos)

@@ -3,21 +3,30 @@
 One row per measured pose, comma-separated, UTF-8 (a byte-order mark is
 accepted), first line the header.  Columns, in any order:
 
-- ``pose``: the pose id, any non-blank one-line string, unique in the file
-  (surrounding spaces are dropped);
+- ``pose`` (optional): the pose id, any non-blank one-line string, unique in
+  the file (surrounding spaces are dropped).  Without it the poses are named
+  after their row number (the header is row 1), FIGAROH's layout;
 - one column per actuated joint, named after the joint: the encoder reading
   a_v (m for prismatic, rad for revolute joints; true value = reading + offset);
-- ``x, y, z``: the measured tool position in the world frame (m);
-- ``qw, qx, qy, qz`` (optional, all four or none): the measured tool
-  orientation in the world frame, a unit quaternion (scalar first).  Without
-  them the data set is position-only (a laser tracker with one reflector);
+- the measured tool position in the world (measurement) frame (m): ``x, y, z``,
+  or markers ``x1, y1, z1``, ``x2, y2, z2``, ... (numbered from 1 without
+  gaps).  Marker 1 is the tool frame's origin; markers 2, 3, ... are other
+  points rigidly on the tool (their offsets are estimated).  Three or more
+  markers make the orientation observable without orientation columns;
+- the measured tool orientation in the world frame (optional, one layout, all
+  its columns or none): ``qw, qx, qy, qz`` (unit quaternion, scalar first),
+  ``roll, pitch, yaw`` or FIGAROH's ``phix1, phiy1, phiz1`` (rad,
+  ``pin.rpy.rpyToMatrix``: R = Rz(yaw) Ry(pitch) Rx(roll)), or ``rx, ry, rz``
+  (rotation vector, axis times angle, rad).  Without orientation columns the
+  data set is position-only (a laser tracker, motion-capture markers);
 - ``sd_pos`` (m) and ``sd_rot`` (rad), optional: the standard deviation of
   each row's position and orientation measurement (the weights).  ``sd_rot``
-  needs the quaternion columns.
+  needs orientation columns.
 
 With ``read(..., arm_joints=[...])`` columns named after those arm joints are
 allowed too (rad or m, e.g. target poses for ``compensate``).  Any other
-column is an error, so a misspelt joint name is never silently ignored.
+column is an error, so a misspelt joint name is never silently ignored; so is
+a header that mixes layouts (``x`` and ``x1``, quaternion and roll-pitch-yaw).
 
 Rows are numbered like the lines of a spreadsheet: the header is row 1.
 Every error is a :class:`~mc_pin.exceptions.MeasurementError` whose place is
@@ -46,9 +55,19 @@ POSE = "pose"
 POSITION = ("x", "y", "z")
 #: Tool orientation in the world frame, unit quaternion, scalar first.
 QUATERNION = ("qw", "qx", "qy", "qz")
+#: Orientation layouts: name -> columns.  ``rpy`` and ``figaroh`` are
+#: roll-pitch-yaw (``pin.rpy.rpyToMatrix``), ``rotation_vector`` axis x angle.
+ORIENTATIONS = {
+    "quaternion": QUATERNION,
+    "rpy": ("roll", "pitch", "yaw"),
+    "figaroh": ("phix1", "phiy1", "phiz1"),
+    "rotation_vector": ("rx", "ry", "rz"),
+}
 #: Optional per-row standard deviations: position (m) and rotation (rad).
 SD_POS, SD_ROT = "sd_pos", "sd_rot"
-RESERVED = (POSE, *POSITION, *QUATERNION, SD_POS, SD_ROT)
+RESERVED = (POSE, *POSITION, *(c for cols in ORIENTATIONS.values() for c in cols), SD_POS, SD_ROT)
+#: Numbered marker columns x1, y1, z1, x2, ...
+_MARKER = re.compile(r"([xyz])([1-9][0-9]*)", re.ASCII)
 
 #: Largest accepted |x|, |y|, |z| (m): beyond it the file is taken to be in millimetres.
 MAX_POSITION = 50.0
@@ -71,7 +90,7 @@ class Measurements:
         pose_ids: Pose ids, one per row, unique.
         readings: (K, m) encoder readings a_v (m or rad), columns in the order
             of ``actuated``.
-        positions: (K, 3) measured tool positions in the world frame (m).
+        positions: (K, 3) measured tool positions (marker 1) in the world frame (m).
         quaternions: (K, 4) measured tool orientations in the world frame,
             unit quaternions [qw, qx, qy, qz]; None for position-only data.
         sd_pos: (K,) position standard deviations (m), or None.
@@ -79,6 +98,10 @@ class Measurements:
         actuated: Names of the actuated joints, the columns of ``readings``.
         arm_joints: Names of the arm-joint columns present (see ``read``).
         arm_values: (K, len(arm_joints)) arm joint values (m or rad), or None.
+        other_markers: (K, M - 1, 3) positions of markers 2..M in the world
+            frame (m), points rigidly on the tool; None for one marker.
+        orientation_layout: How the file gave the orientations (a key of
+            ``ORIENTATIONS``), or None.
     """
 
     source: str
@@ -91,22 +114,35 @@ class Measurements:
     actuated: list[str] = field(default_factory=list)
     arm_joints: list[str] = field(default_factory=list)
     arm_values: np.ndarray | None = None
+    other_markers: np.ndarray | None = None
+    orientation_layout: str | None = None
 
     @property
     def position_only(self) -> bool:
-        """True when the data set has no orientations (3 equations per row, not 6)."""
+        """True when the data set has no orientations (3 equations per marker and row)."""
         return self.quaternions is None
 
     @property
+    def marker_count(self) -> int:
+        """Measured points per pose (marker 1 is the tool frame's origin)."""
+        return 1 if self.other_markers is None else 1 + self.other_markers.shape[1]
+
+    @property
     def rows_per_pose(self) -> int:
-        """Scalar measurements per row: 3 (position only) or 6."""
-        return 3 if self.position_only else 6
+        """Scalar measurements per row: 3 per marker, plus 3 with orientations."""
+        return 3 * self.marker_count + (0 if self.position_only else 3)
+
+    @property
+    def marker_positions(self) -> np.ndarray:
+        """(K, M, 3) every measured point of every pose, marker 1 first (m)."""
+        first = self.positions[:, None, :]
+        return first if self.other_markers is None else np.concatenate([first, self.other_markers], axis=1)
 
     def __len__(self) -> int:
         return len(self.pose_ids)
 
     def tool_poses(self) -> list[pin.SE3]:
-        """The measured ``tool_to_world`` placements (m).
+        """The measured ``tool_to_world`` placements (m) of marker 1.
 
         Position-only data has no orientation: the rotations are the identity
         and must not be used.
@@ -142,10 +178,29 @@ class Measurements:
             actuated=list(self.actuated),
             arm_joints=list(self.arm_joints),
             arm_values=pick(self.arm_values),
+            other_markers=pick(self.other_markers),
+            orientation_layout=self.orientation_layout,
         )
 
 
 # ----------------------------------------------------------------------- read
+
+
+@dataclass(frozen=True)
+class Layout:
+    """Which columns of a measurement file hold what (see the module docstring).
+
+    Attributes:
+        columns: Column name -> index in the header.
+        markers: Per marker, its (x, y, z) column names; marker 1 first.
+        orientation: The orientation layout (a key of ``ORIENTATIONS``), or None.
+        has_pose: True when the file has a ``pose`` column.
+    """
+
+    columns: dict[str, int]
+    markers: list[tuple[str, str, str]]
+    orientation: str | None
+    has_pose: bool
 
 
 def read(path: str | Path, actuated: Sequence[str], arm_joints: Sequence[str] = ()) -> Measurements:
@@ -158,7 +213,8 @@ def read(path: str | Path, actuated: Sequence[str], arm_joints: Sequence[str] = 
             or none); names already in ``actuated`` are ignored here.
 
     Returns:
-        The measurements, readings in the order of ``actuated``.
+        The measurements, readings in the order of ``actuated``, orientations
+        as quaternions whatever the file's layout.
 
     Raises:
         MeasurementError: naming the file, and the row and column at fault.
@@ -168,7 +224,7 @@ def read(path: str | Path, actuated: Sequence[str], arm_joints: Sequence[str] = 
     actuated = [str(name) for name in actuated]
     optional = [str(name) for name in arm_joints if str(name) not in actuated]
     for name in actuated + optional:
-        if name in RESERVED:
+        if name in RESERVED or _MARKER.fullmatch(name):
             raise MeasurementError(
                 f"{source}: column '{name}'", f"joint '{name}' has the name of a reserved column", "rename the joint"
             )
@@ -177,14 +233,13 @@ def read(path: str | Path, actuated: Sequence[str], arm_joints: Sequence[str] = 
             if names.count(name) > 1:
                 raise MeasurementError(f"{source}: column '{name}'", f"joint '{name}' is listed twice")
     header_row, header, records = read_table(path)
-    columns = _header(header, source, header_row, actuated, optional)
-    has_quaternion = QUATERNION[0] in columns
+    layout = _header(header, source, header_row, actuated, optional)
+    columns = layout.columns
     present_arm = [name for name in optional if name in columns]
-
     pose_ids: list[str] = []
     first_row: dict[str, int] = {}
     numeric = [c for c in columns if c != POSE]
-    values = {c: [] for c in numeric}
+    values: dict[str, list[float]] = {c: [] for c in numeric}
     quaternions = []
     for row, cells in records:
         if len(cells) != len(header):
@@ -192,11 +247,7 @@ def read(path: str | Path, actuated: Sequence[str], arm_joints: Sequence[str] = 
                 f"{source}:row {row}", f"{len(cells)} cells, but the header has {len(header)} columns"
             )
         cell = {name: cells[index] for name, index in columns.items()}
-        pose = cell[POSE].strip()
-        if not pose:
-            raise MeasurementError(f"{source}:row {row}, column '{POSE}'", "blank pose id")
-        if "\n" in pose or "\r" in pose:
-            raise MeasurementError(f"{source}:row {row}, column '{POSE}'", f"pose id {pose!r} has a line break")
+        pose = _pose_id(cell[POSE] if layout.has_pose else str(row), f"{source}:row {row}, column '{POSE}'")
         if pose in first_row:
             raise MeasurementError(
                 f"{source}:row {row}, column '{POSE}'", f"duplicate pose id '{pose}' (first in row {first_row[pose]})"
@@ -205,37 +256,65 @@ def read(path: str | Path, actuated: Sequence[str], arm_joints: Sequence[str] = 
         pose_ids.append(pose)
         for name in numeric:
             values[name].append(parse_number(cell[name], f"{source}:row {row}, column '{name}'"))
-        for name in POSITION:
-            if abs(values[name][-1]) > MAX_POSITION:
-                raise MeasurementError(
-                    f"{source}:row {row}, column '{name}'",
-                    f"{name} = {values[name][-1]:.6g} looks like millimetres, positions must be in metres",
-                    "divide the positions by 1000",
-                )
-        for name in (SD_POS, SD_ROT):
-            if name in values and not values[name][-1] > 0.0:
-                raise MeasurementError(
-                    f"{source}:row {row}, column '{name}'",
-                    f"standard deviation {values[name][-1]:.6g} is not positive",
-                )
-        if has_quaternion:
-            quaternions.append(unit_quaternion([values[n][-1] for n in QUATERNION], f"{source}:row {row}"))
+        _check_row(values, layout, f"{source}:row {row}")
+        if layout.orientation is not None:
+            names = ORIENTATIONS[layout.orientation]
+            quaternions.append(_quaternion(layout.orientation, [values[n][-1] for n in names], f"{source}:row {row}"))
 
     def column(names: Sequence[str], width: int) -> np.ndarray:
         return np.array([values[n] for n in names], dtype=float).T.reshape(len(pose_ids), width)
 
+    markers = [column(names, 3) for names in layout.markers]
     return Measurements(
         source=source,
         pose_ids=pose_ids,
         readings=column(actuated, len(actuated)),
-        positions=column(POSITION, 3),
-        quaternions=np.array(quaternions, dtype=float).reshape(-1, 4) if has_quaternion else None,
+        positions=markers[0],
+        quaternions=np.array(quaternions, dtype=float).reshape(-1, 4) if layout.orientation else None,
         sd_pos=np.array(values[SD_POS], dtype=float) if SD_POS in values else None,
         sd_rot=np.array(values[SD_ROT], dtype=float) if SD_ROT in values else None,
         actuated=actuated,
         arm_joints=present_arm,
         arm_values=column(present_arm, len(present_arm)) if present_arm else None,
+        other_markers=np.stack(markers[1:], axis=1) if len(markers) > 1 else None,
+        orientation_layout=layout.orientation,
     )
+
+
+def _pose_id(text: str, where: str) -> str:
+    pose = text.strip()
+    if not pose:
+        raise MeasurementError(where, "blank pose id")
+    if "\n" in pose or "\r" in pose:
+        raise MeasurementError(where, f"pose id {pose!r} has a line break")
+    return pose
+
+
+def _check_row(values: dict[str, list[float]], layout: Layout, where: str) -> None:
+    """Positions in metres, positive standard deviations (the row just parsed)."""
+    for names in layout.markers:
+        for name in names:
+            if abs(values[name][-1]) > MAX_POSITION:
+                raise MeasurementError(
+                    f"{where}, column '{name}'",
+                    f"{name} = {values[name][-1]:.6g} looks like millimetres, positions must be in metres",
+                    "divide the positions by 1000",
+                )
+    for name in (SD_POS, SD_ROT):
+        if name in values and not values[name][-1] > 0.0:
+            raise MeasurementError(f"{where}, column '{name}'", f"standard deviation {values[name][-1]:.6g} is not positive")
+
+
+def _quaternion(layout: str, values: list[float], where: str) -> list[float]:
+    """[qw, qx, qy, qz] of one row's orientation columns."""
+    if layout == "quaternion":
+        return unit_quaternion(values, where)
+    if layout == "rotation_vector":
+        rotation = pin.exp3(np.array(values))
+    else:
+        rotation = pin.rpy.rpyToMatrix(*values)
+    x, y, z, w = pin.Quaternion(rotation).normalized().coeffs()
+    return [float(w), float(x), float(y), float(z)]
 
 
 def read_table(path: Path) -> tuple[int, list[str], list[tuple[int, list[str]]]]:
@@ -327,32 +406,82 @@ def column_index(header: list[str], source: str, row: int, allowed: list[str], h
     return columns
 
 
-def _header(
-    header: list[str], source: str, row: int, actuated: list[str], optional: list[str]
-) -> dict[str, int]:
-    """Column name -> index, after checking for unknown, duplicate and missing columns."""
-    allowed = [POSE, *actuated, *optional, *POSITION, *QUATERNION, SD_POS, SD_ROT]
-    expected = ", ".join([POSE, *actuated, *POSITION]) + ", [qw, qx, qy, qz], [sd_pos], [sd_rot]"
+def _header(header: list[str], source: str, row: int, actuated: list[str], optional: list[str]) -> Layout:
+    """The file's layout, after checking for unknown, duplicate, missing and mixed columns."""
+    numbered = [c.strip() for c in header if _MARKER.fullmatch(c.strip())]
+    orientation_columns = [c for cols in ORIENTATIONS.values() for c in cols]
+    allowed = [POSE, *actuated, *optional, *POSITION, *orientation_columns, SD_POS, SD_ROT, *numbered]
+    expected = (
+        ", ".join(["[pose]", *actuated, "x, y, z (or x1, y1, z1, x2, ...)"])
+        + ", [qw, qx, qy, qz | roll, pitch, yaw | phix1, phiy1, phiz1 | rx, ry, rz], [sd_pos], [sd_rot]"
+    )
     columns = column_index(header, source, row, allowed, f"expected {expected}")
-    for name in [POSE, *actuated, *POSITION]:
+    markers = _markers(columns, numbered, source, expected)
+    for name in actuated:
         if name not in columns:
             raise MeasurementError(f"{source}: column '{name}'", f"missing column '{name}'", f"expected {expected}")
-    present = [name for name in QUATERNION if name in columns]
-    if present and len(present) != 4:
-        missing = [name for name in QUATERNION if name not in columns]
-        raise MeasurementError(
-            f"{source}: column '{missing[0]}'",
-            f"missing column '{missing[0]}': quaternion columns must be all four (qw, qx, qy, qz) or none",
-        )
-    if SD_ROT in columns and not present:
-        raise MeasurementError(f"{source}: column '{SD_ROT}'", "sd_rot needs the quaternion columns qw, qx, qy, qz")
+    orientation = _orientation(columns, source)
+    if SD_ROT in columns and orientation is None:
+        raise MeasurementError(f"{source}: column '{SD_ROT}'", "sd_rot needs orientation columns (qw, qx, qy, qz or another layout)")
     arm_present = [name for name in optional if name in columns]
     if arm_present and len(arm_present) != len(optional):
         missing = [name for name in optional if name not in columns]
         raise MeasurementError(
             f"{source}: column '{missing[0]}'", f"missing column '{missing[0]}': arm joint columns must be all or none"
         )
-    return columns
+    return Layout(columns, markers, orientation, POSE in columns)
+
+
+def _markers(columns: dict[str, int], numbered: list[str], source: str, expected: str) -> list[tuple[str, str, str]]:
+    """The (x, y, z) column names of each marker: ``x, y, z`` or ``x1, y1, z1, x2, ...`` without gaps."""
+    plain = [name for name in POSITION if name in columns]
+    if plain and numbered:
+        raise MeasurementError(
+            f"{source}: columns '{plain[0]}' and '{numbered[0]}'",
+            "ambiguous positions: both plain (x, y, z) and numbered marker columns (x1, y1, z1, ...)",
+            "keep one layout",
+        )
+    if not numbered:
+        for name in POSITION:
+            if name not in columns:
+                raise MeasurementError(f"{source}: column '{name}'", f"missing column '{name}'", f"expected {expected}")
+        return [POSITION]
+    count = max(int(_MARKER.fullmatch(name).group(2)) for name in numbered)
+    markers = []
+    for k in range(1, count + 1):
+        names = (f"x{k}", f"y{k}", f"z{k}")
+        missing = [name for name in names if name not in columns]
+        if missing:
+            raise MeasurementError(
+                f"{source}: column '{missing[0]}'",
+                f"missing column '{missing[0]}': markers are numbered 1..{count}, each with x, y and z",
+            )
+        markers.append(names)
+    return markers
+
+
+def _orientation(columns: dict[str, int], source: str) -> str | None:
+    """The one orientation layout present (all its columns), or None; refuses partial and mixed layouts."""
+    found = []
+    for layout, names in ORIENTATIONS.items():
+        present = [name for name in names if name in columns]
+        if present and len(present) != len(names):
+            missing = [name for name in names if name not in columns]
+            raise MeasurementError(
+                f"{source}: column '{missing[0]}'",
+                f"missing column '{missing[0]}': orientation columns must be all of {', '.join(names)} or none",
+            )
+        if present:
+            found.append(layout)
+    if len(found) > 1:
+        shown = " and ".join("(" + ", ".join(ORIENTATIONS[name]) + ")" for name in found)
+        first = [ORIENTATIONS[name][0] for name in found]
+        raise MeasurementError(
+            f"{source}: columns '{first[0]}' and '{first[1]}'",
+            f"two orientation layouts {shown}",
+            "keep one: a quaternion, roll-pitch-yaw or a rotation vector",
+        )
+    return found[0] if found else None
 
 
 def parse_number(text: str, where: str) -> float:
@@ -470,6 +599,7 @@ def save(path: str | Path, measurements: Measurements, inputs: Iterable[str | Pa
         inputs,
         measurements.arm_joints,
         measurements.arm_values,
+        measurements.other_markers,
     )
 
 
@@ -485,6 +615,7 @@ def _write(
     inputs: Iterable[str | Path],
     arm_joints: Sequence[str],
     arm_values: np.ndarray | None,
+    other_markers: np.ndarray | None = None,
 ) -> Path:
     source = str(path)
     pose_ids = [str(p) for p in pose_ids]
@@ -497,7 +628,14 @@ def _write(
         blocks.append(np.asarray(arm_values, dtype=float).reshape(count, len(arm_joints)))
         header += arm_joints
     blocks.append(np.asarray(positions, dtype=float).reshape(count, 3))
-    header += list(POSITION)
+    if other_markers is None:
+        header += list(POSITION)
+        position_names = set(POSITION)
+    else:
+        others = np.asarray(other_markers, dtype=float).reshape(count, -1, 3)
+        blocks.append(others.reshape(count, -1))
+        header += [f"{axis}{k}" for k in range(1, others.shape[1] + 2) for axis in POSITION]
+        position_names = {name for name in header if _MARKER.fullmatch(name)}
     if quaternions is not None:
         blocks.append(np.asarray(quaternions, dtype=float).reshape(count, 4))
         header += list(QUATERNION)
@@ -527,7 +665,7 @@ def _write(
         for name, value in zip(header[1:], table[k]):
             if not math.isfinite(value):
                 raise MeasurementError(f"{row}, column '{name}'", f"value {value} is not finite")
-            if name in POSITION and abs(value) > MAX_POSITION:
+            if name in position_names and abs(value) > MAX_POSITION:
                 raise MeasurementError(f"{row}, column '{name}'", "looks like millimetres, positions must be in metres")
             if name in (SD_POS, SD_ROT) and not value > 0.0:
                 raise MeasurementError(f"{row}, column '{name}'", f"standard deviation {value:.6g} is not positive")
