@@ -137,6 +137,16 @@ def _parse_ranges(items: list[str] | None) -> dict[str, tuple[float, float]]:
     return ranges
 
 
+def _workspace(mech, ranges: list[str] | None, **options):
+    """The pose distribution (simulation.workspace), saying in one line which joints take the default window."""
+    from .simulation import workspace
+
+    space = workspace(mech, _parse_ranges(ranges), **options)
+    if space.note() is not None:
+        console.print(f"[yellow]{space.note()}[/yellow]", soft_wrap=True)
+    return space
+
+
 def _parameters(mech, patterns: list[str] | None):
     """The requested parameters: globs over all parameters the loops can absorb."""
     from .derivatives import closable
@@ -169,12 +179,12 @@ def jacobians(
 
     from .derivatives import METHODS, observation_jacobian
     from .exceptions import NotIndependentError
-    from .simulation import reachable_poses, workspace
+    from .simulation import reachable_poses
 
     mech = _load(model, tool)
     chosen = _parameters(mech, params)
     rng = np.random.default_rng(seed)
-    _, readings = reachable_poses(mech, workspace(mech, _parse_ranges(ranges), calibration=False), rng, poses)
+    _, readings = reachable_poses(mech, _workspace(mech, ranges, calibration=False), rng, poses)
     results, seconds = {}, {}
     for method in METHODS:
         blocks, times = [], []
@@ -235,7 +245,7 @@ def simulate(
     """Simulate a calibration data set by the paper's protocol (section 5.1)."""
     from .measurements import save
     from .outputs import check_not_input, write_json
-    from .simulation import parameter_errors, simulate as run, truth_document, workspace
+    from .simulation import parameter_errors, simulate as run, truth_document
 
     mech = _load(model, tool)
     # Both outputs checked before any work: no CSV left behind by a refused truth file.
@@ -246,7 +256,7 @@ def simulate(
     rng = np.random.default_rng(seed)
     delta = parameter_errors(params, rng, sd_length, sd_angle, sd_offset, tuple(exact or ()))
     actual = params.apply(delta)
-    space = workspace(mech, _parse_ranges(ranges))
+    space = _workspace(mech, ranges)
     with _progress() as progress:
         task = progress.add_task("simulating poses", total=count)
         data = run(mech, actual, space, count, rng, noise_pos, noise_rot, lambda done: progress.update(task, completed=done))
@@ -285,9 +295,8 @@ def calibrate(
             check_not_input(output, [mech.source, data])
     chosen = _parameters(mech, params)
     measurements = read(data, [j.name for j in mech.actuated])
+    _workspace(mech, ranges, calibration=False)  # says which joints take the default window
     structural = structural_identification(mech, chosen, measurements.position_only, _parse_ranges(ranges))
-    if structural is None:
-        console.print("[yellow]no joint limits to draw poses from: the structural identifiability check is skipped (--range)[/yellow]")
     result = estimate(mech, chosen, measurements, method, loss, sd_pos, sd_rot, max_evaluations, structural=structural)
     _print_estimate(result)
     if report is not None:
@@ -337,14 +346,14 @@ def validate(
 ) -> None:
     """The paper's test (section 5.2): position errors of the uncalibrated and calibrated controllers on fresh poses."""
     from .mechanism import Mechanism
-    from .simulation import TEST_CONDITION, reachable_poses, read_truth, workspace
+    from .simulation import TEST_CONDITION, reachable_poses, read_truth
     from .validation import validate as run
 
     mech = _load(model, tool)
     # Assemble the calibrated and the actual robot on the nominal's branch.
     cal = Mechanism(_load(str(calibrated), tool or mech.tool_name).description, mech.tool_name, q_guess=mech.q_home)
     actual, _ = read_truth(truth, mech.tool_name, q_guess=mech.q_home)
-    space = workspace(mech, _parse_ranges(ranges), calibration=False, margin=0.05)
+    space = _workspace(mech, ranges, calibration=False, margin=0.05)
     program, _ = reachable_poses(mech, space, np.random.default_rng(seed), poses, TEST_CONDITION)
     summary = run(mech, cal, actual, program).summary()
     table = Table(title=f"section 5.2 test on {poses} fresh poses")
@@ -428,17 +437,16 @@ def plan_command(
     """Choose calibration poses: greedy then DETMAX exchange on an observability criterion."""
     from .outputs import write_text
     from .planning import plan
-    from .simulation import workspace
+    from .simulation import reachable_poses
 
     mech = _load(model, tool)
     params = _parameters(mech, None)
-    space = workspace(mech, _parse_ranges(ranges))
+    space = _workspace(mech, ranges)
     rng = np.random.default_rng(seed)
     with _progress() as progress:
         task = progress.add_task("choosing poses", total=poses)
         result = plan(params, space, poses, candidates, criterion, rng, position_only, progress=lambda n: progress.update(task, completed=n), jobs=jobs)
-    random = space.sample(np.random.default_rng(seed + 1), poses)
-    random_readings = mech.actuators_from_joints(random).values - mech.offsets if space.space == "arm" else random
+    _, random_readings = reachable_poses(mech, space, np.random.default_rng(seed + 1), poses)
     random_observability = result.measure.observability(random_readings)
     table = Table(title=f"{poses} poses of {candidates} candidates, criterion {criterion}")
     for column in ("pose set", *result.observability):

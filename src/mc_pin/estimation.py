@@ -353,19 +353,15 @@ def structural_identification(
     ranges: dict[str, tuple[float, float]] | None = None,
     poses: int = 60,
     seed: int = 0,
-) -> Identification | None:
+) -> Identification:
     """What the model identifies from ``poses`` random workspace poses: the reference for data.
 
-    None when the mechanism has joints without limits and no ``ranges``
-    (nothing to draw poses from).
+    Joints without limits are drawn within the default window around home
+    (:meth:`Mechanism.sampling_range`) unless ``ranges`` names them.
     """
-    from .exceptions import ParameterError
     from .simulation import reachable_poses, workspace
 
-    try:
-        space = workspace(mech, ranges, calibration=False)
-    except ParameterError:
-        return None
+    space = workspace(mech, ranges, calibration=False)
     _, readings = reachable_poses(mech, space, np.random.default_rng(seed), poses)
     rows = 3 if position_only else 6
     blocks = observation_jacobian(mech, params, readings).reshape(poses, 6, len(params))[:, :rows]

@@ -68,6 +68,17 @@ _NO_ROWS = np.zeros(0)
 #: a solution may be shifted by 2 pi on them.
 REVOLUTE_JOINTS = ("JointModelRX", "JointModelRY", "JointModelRZ", "JointModelRevoluteUnaligned")
 
+#: Half-width of the default sampling window of a joint without limits, by
+#: unit: poses of a continuous or unlimited revolute joint are drawn within
+#: +-pi rad of its value in the assembled home configuration, those of an
+#: unlimited prismatic joint within +-0.1 m (see :meth:`Mechanism.sampling_range`).
+DEFAULT_WINDOW = {"rad": math.pi, "m": 0.1}
+
+#: The same for a mechanism with loop closures: +-0.5 rad, +-0.1 m.  A loop
+#: changes assembly branch within a turn of its joints (a 5-bar has four), and
+#: poses drawn across branches cannot be told apart from the actuator readings.
+LOOP_WINDOW = {"rad": 0.5, "m": 0.1}
+
 
 @dataclass(frozen=True)
 class Joint:
@@ -81,6 +92,7 @@ class Joint:
     nv: int
     lower: float
     upper: float
+    unit: str = "rad"
 
     @property
     def has_range(self) -> bool:
@@ -144,6 +156,7 @@ class Mechanism:
                 model.joints[j].nv,
                 float(model.lowerPositionLimit[model.joints[j].idx_q]) if model.joints[j].nq == 1 else -np.inf,
                 float(model.upperPositionLimit[model.joints[j].idx_q]) if model.joints[j].nq == 1 else np.inf,
+                "m" if model.joints[j].shortname().startswith("JointModelP") else "rad",
             )
             for j in range(1, model.njoints)
         }
@@ -333,6 +346,23 @@ class Mechanism:
     def actuator_ranges(self) -> np.ndarray:
         """(m, 2) lower and upper limits of the actuated joints (inf where none)."""
         return np.array([[j.lower, j.upper] if j.has_range else [-np.inf, np.inf] for j in self.actuated])
+
+    def sampling_range(self, joint: Joint) -> tuple[float, float]:
+        """Where poses of a one-DoF joint are drawn (rad or m): its limits, or the default window.
+
+        A joint without limits (continuous, or a file without ``<limit>``) is
+        drawn within its value in the assembled home configuration
+        ``q_home`` +- :data:`DEFAULT_WINDOW` of its unit (:data:`LOOP_WINDOW`
+        when the mechanism has loop closures).  Used by simulation,
+        validation, pose planning and the structural identifiability check.
+        """
+        if joint.has_range:
+            return joint.lower, joint.upper
+        if joint.nv != 1:
+            raise KinematicsError(joint.name, f"a joint with {joint.nv} degrees of freedom has no sampling range")
+        home = float(_values(self.model, [joint], self.q_home)[0])
+        half = (LOOP_WINDOW if self.closures else DEFAULT_WINDOW)[joint.unit]
+        return home - half, home + half
 
     # -------------------------------------------------------------------- f
 

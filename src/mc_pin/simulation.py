@@ -6,7 +6,9 @@
 2. Calibration poses: drawn in arm-joint space when the arm joints are
    independent coordinates, otherwise in actuator space.  MultiCraft: the
    paper's distribution (theta in [-45, -25] U [25, 45] deg, l in [0.8, 1.4] m);
-   other models: uniform within the URDF limits, or ``ranges`` where missing.
+   other models: uniform within the URDF limits, ``ranges`` where given, and
+   the default window around home for joints without limits
+   (:meth:`Mechanism.sampling_range`).
 3. The controller commands the nominal actuators a_v^N = g^-1_N(j_v) (encoder
    readings); the actual robot reaches f_A(g_A(a_v^N + offsets_A)).  Poses the
    actual robot cannot reach are redrawn.
@@ -24,7 +26,7 @@ import pinocchio as pin
 
 from .exceptions import KinematicsError, ParameterError
 from .measurements import Measurements
-from .mechanism import Mechanism
+from .mechanism import DEFAULT_WINDOW, LOOP_WINDOW, Mechanism
 from .multicraft import L_RANGE, THETA_MAX
 from .parameters import TOLERANCE, ParameterSet
 
@@ -40,12 +42,23 @@ class Workspace:
         space: ``"arm"`` or ``"actuators"``.
         lower, upper: Bounds per coordinate (m or rad).
         inner: Per coordinate, values with |x| below it are excluded (0: none).
+        defaulted: Joints without limits drawn within the default window
+            around home (:meth:`mc_pin.mechanism.Mechanism.sampling_range`).
+        window: That window, as text (``+-3.142 rad / +-0.1 m``).
     """
 
     space: str
     lower: np.ndarray
     upper: np.ndarray
     inner: np.ndarray
+    defaulted: tuple[str, ...] = ()
+    window: str = ""
+
+    def note(self) -> str | None:
+        """One line saying which joints are drawn within the default window, or None."""
+        if not self.defaulted:
+            return None
+        return f"no limits on {', '.join(self.defaulted)}: drawn within the default window around home ({self.window}; --range overrides)"
 
     def sample(self, rng: np.random.Generator, count: int) -> np.ndarray:
         """``count`` uniform draws (count x n)."""
@@ -86,7 +99,7 @@ def workspace(
             raise ParameterError(
                 f"--range {name}", f"not an {'arm' if mech.independent else 'actuated'} joint", "one of " + ", ".join(sorted(known))
             )
-    lower, upper, inner = [], [], []
+    lower, upper, inner, defaulted = [], [], [], []
     for joint in joints:
         if mech.independent and is_multicraft(mech) and joint.name not in ranges:
             if joint.name == "arm_l":
@@ -101,15 +114,22 @@ def workspace(
             shrink = margin * (joint.upper - joint.lower)
             bounds, band = (joint.lower + shrink, joint.upper - shrink), 0.0
         else:
-            raise ParameterError(
-                f"{mech.source}: joint '{joint.name}'", "has no limits to draw poses from", f"pass --range {joint.name}=LO:HI"
-            )
+            bounds, band = mech.sampling_range(joint), 0.0
+            defaulted.append(joint.name)
         if not bounds[0] < bounds[1]:
             raise ParameterError(f"--range {joint.name}", f"empty range {bounds[0]}:{bounds[1]}")
         lower.append(bounds[0])
         upper.append(bounds[1])
         inner.append(band)
-    return Workspace("arm" if mech.independent else "actuators", np.array(lower), np.array(upper), np.array(inner))
+    half = LOOP_WINDOW if mech.closures else DEFAULT_WINDOW
+    return Workspace(
+        "arm" if mech.independent else "actuators",
+        np.array(lower),
+        np.array(upper),
+        np.array(inner),
+        tuple(defaulted),
+        f"+-{half['rad']:.4g} rad / +-{half['m']:.4g} m",
+    )
 
 
 def parameter_errors(
