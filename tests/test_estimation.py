@@ -125,7 +125,7 @@ def noisy(nominal, params):
     """
     scenario = Scenario(nominal, params, seed=2)
     data = scenario.data(70, True, noise_pos=1e-4, noise_rot=0.0)
-    result = estimate(nominal, params, data, "lm")
+    result = estimate(nominal, params, data, "lm", select="all")
     return scenario, data, result, scenario.validate(result.mechanism)
 
 
@@ -153,8 +153,8 @@ def outliers(nominal, params, noisy):
     positions = data.positions.copy()
     positions[corrupted_rows] += 5e-3 * directions
     corrupted = replace(data, positions=positions)
-    robust = scenario.validate(estimate(nominal, params, corrupted, "lm", loss="soft_l1").mechanism)
-    plain = scenario.validate(estimate(nominal, params, corrupted, "lm", loss="linear").mechanism)
+    robust = scenario.validate(estimate(nominal, params, corrupted, "lm", loss="soft_l1", select="all").mechanism)
+    plain = scenario.validate(estimate(nominal, params, corrupted, "lm", loss="linear", select="all").mechanism)
     return float(np.mean(clean.after)), float(np.mean(robust.after)), float(np.mean(plain.after))
 
 
@@ -179,7 +179,7 @@ def analysis(nominal, params):
     """The identifiability analysis of 35 noise-free full poses, and the raw Jacobian."""
     scenario = Scenario(nominal, params, seed=14)
     data = scenario.data(35, False)
-    _, _, weighted, _ = Problem(nominal, params, data).evaluate(params, np.zeros(len(params)))
+    weighted = Problem(nominal, params, data).evaluate(params, np.zeros(len(params))).jacobian
     raw = observation_jacobian(nominal, params, data.readings, "pinocchio")
     return data, identify(weighted, params.names, len(data)), raw
 

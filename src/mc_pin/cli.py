@@ -266,20 +266,26 @@ def simulate(
     console.print(f"wrote {out} ({count} poses, {data.redrawn} redrawn) and {truth}")
 
 
+SdPosOpt = typer.Option(None, "--sd-pos", min=1e-12, help="Position SD (m) where the file has no sd_pos (default 0.1 mm, not stated).")
+SdRotOpt = typer.Option(None, "--sd-rot", min=1e-12, help="Rotation SD (rad) where the file has no sd_rot (default 0.01 deg, not stated).")
+FoldsOpt = typer.Option(5, "--folds", min=2, help="Folds of the cross-validation over poses.")
+
+
 @app.command()
 def calibrate(
     model: str = typer.Argument(..., help="Robot file or folder, or a name."),
     data: Path = typer.Argument(..., help="Measurement CSV."),
     out: Path = typer.Option(..., "--out", help="Calibrated URDF to write."),
-    params: Optional[list[str]] = typer.Option(None, "--params", help="Parameter globs (default: all, reduced to the identifiable set)."),
+    params: Optional[list[str]] = typer.Option(None, "--params", help="Parameter globs (default: the level cross-validation chooses)."),
     method: str = typer.Option("lm", "--method", help="lm (iterated) or linear (the paper's one-shot)."),
     loss: str = typer.Option("linear", "--loss", help="linear, soft_l1 or huber."),
     report: Optional[Path] = typer.Option(None, "--report", help="REPORT.json to write."),
     tool: Optional[str] = ToolOpt,
-    sd_pos: float = typer.Option(1e-4, "--sd-pos", min=1e-12, help="Position SD (m) when the file has no sd_pos."),
-    sd_rot: float = typer.Option(float(np.deg2rad(0.01)), "--sd-rot", min=1e-12, help="Rotation SD (rad) when the file has no sd_rot."),
-    force: bool = typer.Option(False, "--force", help="Write the calibrated file even if lm did not converge."),
-    max_evaluations: int = typer.Option(60, "--max-evaluations", min=1, help="lm evaluations before giving up."),
+    sd_pos: Optional[float] = SdPosOpt,
+    sd_rot: Optional[float] = SdRotOpt,
+    folds: int = FoldsOpt,
+    force: bool = typer.Option(False, "--force", help="Write the calibrated file even after no convergence or a poor fit."),
+    max_evaluations: int = typer.Option(100, "--max-evaluations", min=1, help="lm evaluations before giving up."),
     ranges: Optional[list[str]] = typer.Option(None, "--range", help="JOINT=LO:HI where limits are missing (structural check)."),
 ) -> None:
     """Calibrate from measurements and write a calibrated URDF."""
@@ -295,9 +301,17 @@ def calibrate(
             check_not_input(output, [mech.source, data])
     chosen = _parameters(mech, params)
     measurements = read(data, [j.name for j in mech.actuated])
-    _workspace(mech, ranges, calibration=False)  # says which joints take the default window
     structural = structural_identification(mech, chosen, measurements.position_only, _parse_ranges(ranges))
-    result = estimate(mech, chosen, measurements, method, loss, sd_pos, sd_rot, max_evaluations, structural=structural)
+    if structural is None:
+        console.print("[yellow]no joint limits to draw poses from: the structural identifiability check is skipped (--range)[/yellow]")
+    select = "all" if params else "crossval"
+    with _progress() as progress:
+        task = progress.add_task("calibrating", total=None)
+        result = estimate(
+            mech, chosen, measurements, method, loss, sd_pos, sd_rot, max_evaluations,
+            structural=structural, select=select, folds=folds,
+            progress=lambda text: progress.update(task, description=text),
+        )
     _print_estimate(result)
     if report is not None:
         _write_json(report, result.report(), [mech.source, data])
@@ -307,8 +321,19 @@ def calibrate(
             f"lm did not converge after {result.iterations} evaluations (last step {result.last_step:.3g}): {result.message}",
             "no calibrated file written; use --force to write it anyway",
         )
+    if result.test.poor and not force:
+        raise EstimationError(str(data), _poor_fit_line(result), "no calibrated file written; use --force to write it anyway")
     write_urdf(result.mechanism, out, inputs=[mech.source, data])
     console.print(f"wrote {out}")
+
+
+def _poor_fit_line(result) -> str:
+    test = result.test
+    if test.noise_stated:
+        what = f"poor fit: variance factor {test.variance_factor:.3g} above the bound {test.bound:.3g} ({test.dof} degrees of freedom)"
+    else:
+        what = f"poor fit: {1e3 * result.rms_position_after:.4g} mm RMS"
+    return what + "; likely causes: " + " | ".join(test.causes or ["none found by the tests"])
 
 
 def _print_estimate(result) -> None:
@@ -326,8 +351,20 @@ def _print_estimate(result) -> None:
         for name, reason in ident.dropped.items():
             dropped.add_row(name, reason)
         console.print(dropped)
+    if result.levels:
+        levels = Table(title="model selection: k-fold held-out error over poses")
+        for column in ("level", "parameters", "held-out RMS (mm)", "held-out max (mm)", "train RMS (mm)", ""):
+            levels.add_column(column)
+        for level in result.levels:
+            v = level.validation
+            mark = "chosen" if level.name == result.chosen_level else ""
+            levels.add_row(level.name, str(len(v.parameters)), f"{1e3 * v.rms:.4f}", f"{1e3 * v.max:.4f}", f"{1e3 * v.train_rms:.4f}", mark)
+        console.print(levels)
+    test = result.test
+    noise = f"{test.variance_factor:.3g} (bound {test.bound:.3g})" if test.noise_stated else f"{test.variance_factor:.3g} (noise not stated)"
     console.print(
-        f"RMS position residual {1e3 * result.rms_position_before:.4f} mm -> {1e3 * result.rms_position_after:.6f} mm; "
+        f"RMS position error: nominal {1e3 * result.before_raw.rms_position:.4f} mm, after best-fit base and tool "
+        f"{1e3 * result.rms_position_before:.4f} mm, calibrated {1e3 * result.rms_position_after:.6f} mm; variance factor {noise}; "
         f"condition number {ident.condition_number:.3g}; {result.iterations} evaluations, "
         + ("converged" if result.converged else "NOT converged")
     )
@@ -337,23 +374,32 @@ def _print_estimate(result) -> None:
 def validate(
     model: str = typer.Argument(..., help="Nominal robot file or folder, or a name."),
     calibrated: Path = typer.Argument(..., help="Calibrated URDF."),
-    truth: Path = typer.Option(..., "--truth", help="TRUTH.json from mc-pin simulate."),
+    truth: Optional[Path] = typer.Option(None, "--truth", help="TRUTH.json from mc-pin simulate (the paper's test)."),
+    data: Optional[Path] = typer.Option(None, "--data", help="Held-out measurement CSV (validation on measured data)."),
+    training: Optional[Path] = typer.Option(None, "--training", help="The calibration CSV, to flag held-out poses outside its joint ranges."),
     poses: int = typer.Option(20, "--poses", min=1),
     seed: int = typer.Option(1, "--seed"),
     tool: Optional[str] = ToolOpt,
     ranges: Optional[list[str]] = typer.Option(None, "--range", help="JOINT=LO:HI where limits are missing."),
     json: Optional[Path] = JsonOpt,
 ) -> None:
-    """The paper's test (section 5.2): position errors of the uncalibrated and calibrated controllers on fresh poses."""
+    """Held-out measured data (--data) or the paper's test on fresh simulated poses (--truth)."""
+    from .exceptions import ParameterError
+
+    if (truth is None) == (data is None):
+        raise ParameterError("validate", "give exactly one of --truth (simulated) and --data (measured held-out poses)")
+    if data is not None:
+        _validate_data(model, calibrated, data, training, tool, json)
+        return
     from .mechanism import Mechanism
-    from .simulation import TEST_CONDITION, reachable_poses, read_truth
+    from .simulation import TEST_CONDITION, reachable_poses, read_truth, workspace
     from .validation import validate as run
 
     mech = _load(model, tool)
     # Assemble the calibrated and the actual robot on the nominal's branch.
     cal = Mechanism(_load(str(calibrated), tool or mech.tool_name).description, mech.tool_name, q_guess=mech.q_home)
     actual, _ = read_truth(truth, mech.tool_name, q_guess=mech.q_home)
-    space = _workspace(mech, ranges, calibration=False, margin=0.05)
+    space = workspace(mech, _parse_ranges(ranges), calibration=False, margin=0.05)
     program, _ = reachable_poses(mech, space, np.random.default_rng(seed), poses, TEST_CONDITION)
     summary = run(mech, cal, actual, program).summary()
     table = Table(title=f"section 5.2 test on {poses} fresh poses")
@@ -364,6 +410,79 @@ def validate(
     console.print(table)
     console.print(f"reduction {summary['reduction_percent']:.3f} %")
     _write_json(json, summary, [calibrated, truth])
+
+
+def _validate_data(model: str, calibrated: Path, data: Path, training: Path | None, tool: str | None, json: Path | None) -> None:
+    from .measurements import read
+    from .mechanism import Mechanism
+    from .validation import validate_measured
+
+    mech = _load(model, tool)
+    cal = Mechanism(_load(str(calibrated), tool or mech.tool_name).description, mech.tool_name, q_guess=mech.q_home)
+    actuated = [j.name for j in mech.actuated]
+    held_out = read(data, actuated)
+    train = read(training, actuated) if training is not None else None
+    result = validate_measured(mech, cal, held_out, train)
+    table = Table(title=f"{len(held_out)} held-out poses of {data}")
+    for column in ("pose", "nominal, best-fit base and tool (mm)", "calibrated (mm)", ""):
+        table.add_column(column)
+    for row in result.rows():
+        table.add_row(row["pose"], f"{1e3 * row['nominal_m']:.4f}", f"{1e3 * row['calibrated_m']:.4f}", row["note"])
+    console.print(table)
+    summary = result.summary()
+    console.print(
+        f"held-out RMS / max position error: nominal after best-fit base and tool {1e3 * summary['nominal_rms_m']:.4f} / "
+        f"{1e3 * summary['nominal_max_m']:.4f} mm, calibrated {1e3 * summary['calibrated_rms_m']:.4f} / {1e3 * summary['calibrated_max_m']:.4f} mm"
+    )
+    if result.outside:
+        console.print(f"[yellow]{len(result.outside)} poses outside the training data's joint ranges: {', '.join(result.outside[:8])}[/yellow]")
+    _write_json(json, summary, [calibrated, data] + ([training] if training else []))
+
+
+@app.command()
+def crossval(
+    model: str = typer.Argument(..., help="Robot file or folder, or a name."),
+    data: Path = typer.Argument(..., help="Measurement CSV."),
+    folds: int = FoldsOpt,
+    params: Optional[list[str]] = typer.Option(None, "--params", help="Parameter globs (default: the level cross-validation chooses)."),
+    tool: Optional[str] = ToolOpt,
+    sd_pos: Optional[float] = SdPosOpt,
+    sd_rot: Optional[float] = SdRotOpt,
+    json: Optional[Path] = JsonOpt,
+) -> None:
+    """k-fold held-out error over poses: per fold and pooled (of every level, or of --params)."""
+    from .estimation import estimate
+    from .measurements import read
+    from .selection import cross_validate
+
+    mech = _load(model, tool)
+    if json is not None:
+        from .outputs import check_not_input
+
+        check_not_input(json, [mech.source, data])
+    chosen = _parameters(mech, params)
+    measurements = read(data, [j.name for j in mech.actuated])
+    with _progress() as progress:
+        task = progress.add_task("cross-validating", total=None)
+        report = lambda text: progress.update(task, description=text)  # noqa: E731
+        result = estimate(mech, chosen, measurements, sd_pos=sd_pos, sd_rot=sd_rot, select="all" if params else "crossval", folds=folds, progress=report)
+        if params:
+            from .problem import Problem
+
+            problem = Problem(mech, chosen, measurements, result.noise)
+            levels = [("--params", cross_validate(problem, chosen, result.fit, folds))]
+        else:
+            levels = [(level.name, level.validation) for level in result.levels]
+    table = Table(title=f"{folds}-fold held-out position error over {len(measurements)} poses")
+    for column in ("level", "parameters", *(f"fold {k + 1} RMS (mm)" for k in range(min(folds, len(measurements)))), "pooled RMS (mm)", "pooled max (mm)"):
+        table.add_column(column)
+    for name, validation in levels:
+        per_fold = [f"{1e3 * np.sqrt(np.mean(f.position_errors**2)):.4f}" for f in validation.folds]
+        table.add_row(name, str(len(validation.parameters)), *per_fold, f"{1e3 * validation.rms:.4f}", f"{1e3 * validation.max:.4f}")
+    console.print(table)
+    if result.chosen_level:
+        console.print(f"chosen level: {result.chosen_level}")
+    _write_json(json, {"folds": folds, "chosen_level": result.chosen_level, "levels": [{"level": n, **v.summary()} for n, v in levels]}, [mech.source, data])
 
 @app.command()
 def compensate(

@@ -1,21 +1,26 @@
-"""Estimating parameter errors from measured tool poses.
+"""Estimating parameter errors from measured tool poses, in named stages.
 
-Residual of pose k: e_k = pose_error(f(g(a_k + offsets)), T_k^M) at the tool
-point in world axes (rows 1-3 position, 4-6 rotation; position-only data keeps
-rows 1-3), each row divided by its measurement SD.
+The residual and its Jacobian are :class:`mc_pin.problem.Problem`'s (tool
+point, orientation, other markers; each row divided by its SD).  ``estimate``
+runs these stages, each with a typed result:
 
-- ``linear``: the paper's one-shot estimate (section 5.1), the pseudo-inverse
-  of the observation matrix at the nominal model: dx = -J^+ e(0).
-- ``lm`` (default): iterated nonlinear least squares
-  (``scipy.optimize.least_squares``, trust-region reflective) with the
-  analytic Jacobian of :mod:`mc_pin.derivatives`; g is re-solved at every
-  pose on every evaluation, warm-started from the last solution; optional
-  robust loss (``soft_l1``, ``huber``) whose scale is 3 measurement SDs.
+1. :func:`~mc_pin.registration.register`: the measurement frame, tool point
+   and markers of the nominal model in closed form (Kabsch); the ``before``
+   :class:`Evaluation` is the nominal model after this best-fit base and tool
+   (``before_raw`` the nominal as it is).
+2. :func:`identify_set`: the identifiable subset at that start, dependent
+   parameters chosen in :data:`~mc_pin.identification.PRIORITY` order.
+3. :func:`fit`: ``lm`` (``scipy.optimize.least_squares``, trust-region
+   reflective, analytic Jacobian, optional robust loss whose scale is 3 SDs)
+   or ``linear`` (the paper's one-shot pseudo-inverse, section 5.1), a
+   :class:`Fit`.  "converged" is least_squares' own status (> 0).
+4. Model selection (:mod:`mc_pin.selection`): nested levels (base and tool;
+   + encoder offsets; + the full identifiable geometry; + what a
+   re-identification at the estimate adds) scored by k-fold held-out error
+   over poses; the best is kept, ties to the smaller set.
+5. :func:`fit_test`: the residual against the noise (:class:`FitTest`).
 
-Only the identifiable subset (:mod:`mc_pin.identification`) is estimated; the
-other requested parameters stay at their nominal values.  Standard deviations
-come from the covariance s^2 (J^T W J)^-1 with s^2 the weighted residual
-variance (RSS / (rows - parameters)).
+Standard deviations come from s^2 (J^T W J)^-1, s^2 the variance factor.
 """
 
 from __future__ import annotations
@@ -24,179 +29,273 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.optimize
+import scipy.stats
 
-from .derivatives import Linearization, observation_jacobian, pose_error
+from .derivatives import Linearization, observation_jacobian
 from .exceptions import EstimationError, KinematicsError
-from .identification import Identification, check_coverage, identify
+from .identification import Identification, check_coverage, identify, priority_groups
 from .measurements import Measurements, check_enough
 from .mechanism import Mechanism
 from .parameters import ParameterSet
+from .problem import DEFAULT_SD_POS, DEFAULT_SD_ROT, Noise, Problem, Residuals
+from .registration import Registration, register
 
-#: Default measurement standard deviations when the data file has none:
-#: 0.1 mm and 0.01 deg (DESIGN.md, row 2 of the paper's study).
-DEFAULT_SD_POS = 1e-4
-DEFAULT_SD_ROT = np.deg2rad(0.01)
 #: Robust losses treat residuals beyond this many SDs as outliers.
 ROBUST_SCALE = 3.0
-#: Intermediate models of the fit let arm joints pass their limits by this
-#: fraction of the range (see Mechanism.arm_limit_margin).
-ESTIMATION_ARM_MARGIN = 0.05
-#: The fit is judged incomplete when RSS / (rows - parameters), in units of
-#: the measurement variance, exceeds this; the parameters are then identified
-#: again at the estimate.
-REIDENTIFY_VARIANCE = 2.0
-#: Re-identification adds a parameter only if its pivot is above this fraction
-#: of the largest (the first identification uses 1e-7) ...
-REIDENTIFY_TOLERANCE = 1e-3
-#: ... and keeps the additions only if the refit's RSS falls below this fraction.
-REIDENTIFY_GAIN = 0.8
 #: After a robust fit, poses with a residual beyond this many SDs are left out
 #: and the fit is repeated without them (reported in ``Estimate.outliers``).
 OUTLIER_BOUND = 5.0
+#: A fit is poor when its variance factor s^2 = RSS / dof (in units of the
+#: stated variance) exceeds both POOR_FIT_FACTOR^2 (the residual RMS is 3
+#: times the stated noise) and the chi-square quantile of probability
+#: 1 - POOR_FIT_PROBABILITY with dof degrees of freedom, divided by dof.
+POOR_FIT_FACTOR = 3.0
+POOR_FIT_PROBABILITY = 1e-3
+#: Without a stated noise, a fit is poor when its RMS position error (m) or RMS
+#: rotation error (rad) exceeds these: beyond the noise of any laser tracker,
+#: motion-capture or camera system at robot scale.
+UNSTATED_BOUND_POS = 0.01
+UNSTATED_BOUND_ROT = 0.05
+#: With ``select="all"`` the parameters a re-identification at the estimate
+#: adds are kept only if the refit's RSS falls below this fraction.
+REIDENTIFY_GAIN = 0.8
 
 
-class Problem:
-    """The calibration problem: a mechanism, parameters and one data set."""
+@dataclass(frozen=True)
+class Evaluation:
+    """How a model fits a data set (the poses in use).
 
-    def __init__(
-        self,
-        nominal: Mechanism,
-        params: ParameterSet,
-        data: Measurements,
-        sd_pos: float = DEFAULT_SD_POS,
-        sd_rot: float = DEFAULT_SD_ROT,
-    ) -> None:
-        self.nominal, self.params, self.data = nominal, params, data
-        if data.marker_count > 1:
-            raise EstimationError(data.source, "several markers per pose are read but not estimated yet", "use one marker")
-        self.rows = data.rows_per_pose
-        self.measured = data.tool_poses()
-        pos = data.sd_pos if data.sd_pos is not None else np.full(len(data), sd_pos)
-        rot = data.sd_rot if data.sd_rot is not None else np.full(len(data), sd_rot)
-        per_pose = np.column_stack([pos, pos, pos, rot, rot, rot])[:, : self.rows]
-        self.row_sd = per_pose.reshape(-1)
-        #: 1 for rows in use, 0 for rows of poses rejected as outliers.
-        self.row_weight = np.ones(self.row_sd.size)
-        self._guesses: list[np.ndarray | None] = [None] * len(data)
-        self._memo: dict[tuple, tuple] = {}
+    Attributes:
+        pose_ids: The poses evaluated.
+        position_errors: (K,) per pose, RMS over its markers of |model - measured| (m).
+        rotation_errors: (K,) per pose rotation error angle (rad), or None.
+        weighted_rss: Sum of squared weighted residuals.
+        rows: Scalar measurements.
+        unknowns: Unknowns estimated from them (0 for a model not fitted to them).
+    """
 
-    def evaluate(self, params: ParameterSet, delta: np.ndarray, jacobian: bool = True, trial: bool = False):
-        """Mechanism, weighted residual, weighted Jacobian (or None) and position errors (K x 3).
+    pose_ids: list[str]
+    position_errors: np.ndarray
+    rotation_errors: np.ndarray | None
+    weighted_rss: float
+    rows: int
+    unknowns: int = 0
 
-        A ``trial`` point of the solver that the model cannot assemble (an
-        offset step beyond an actuator limit) gives an infinite residual,
-        which makes the trust region shrink, instead of an error.
-        """
-        key = self._key(params, delta)
-        known = self._memo.get(key)
-        if known is not None and (known[2] is not None or not jacobian):
-            return known  # the solver's last points, the final covariance: each evaluated once
-        try:
-            result = self._evaluate(params, delta, jacobian)
-        except EstimationError:
-            if not trial:
-                raise
-            size = len(self.data) * self.rows
-            return None, np.full(size, np.inf), np.zeros((size, len(params))), np.full((len(self.data), 3), np.inf)
-        self.remember(params, delta, result)
-        return result
+    @classmethod
+    def of(cls, problem: Problem, residuals: Residuals, unknowns: int = 0) -> Evaluation:
+        used = problem.used_poses()
+        positions = np.sqrt(np.mean(np.sum(residuals.position_errors**2, axis=2), axis=1))
+        rotations = None if residuals.rotation_errors is None else np.linalg.norm(residuals.rotation_errors, axis=1)
+        return cls(
+            pose_ids=[p for p, u in zip(problem.data.pose_ids, used) if u],
+            position_errors=positions[used],
+            rotation_errors=None if rotations is None else rotations[used],
+            weighted_rss=float(residuals.weighted @ residuals.weighted),
+            rows=int(np.sum(problem.row_weight > 0)),
+            unknowns=unknowns,
+        )
 
-    def _key(self, params: ParameterSet, delta: np.ndarray) -> tuple:
-        return (tuple(params.names), np.asarray(delta, dtype=float).tobytes(), self.row_weight.tobytes())
+    @property
+    def rms_position(self) -> float:
+        return float(np.sqrt(np.mean(self.position_errors**2)))
 
-    def remember(self, params: ParameterSet, delta: np.ndarray, result: tuple) -> None:
-        """Keep an evaluation (or one sliced from a larger parameter set at the same model)."""
-        if len(self._memo) >= 4:
-            self._memo.pop(next(iter(self._memo)))
-        self._memo[self._key(params, delta)] = result
+    @property
+    def max_position(self) -> float:
+        return float(np.max(self.position_errors))
 
-    def _evaluate(self, params: ParameterSet, delta: np.ndarray, jacobian: bool):
-        mech = params.apply(delta) if len(params) else self.nominal
-        mech.arm_limit_margin = ESTIMATION_ARM_MARGIN  # measured poses were reached: arm limits must not veto them
-        residual = np.empty(len(self.data) * self.rows)
-        matrix = np.empty((residual.size, len(params))) if jacobian else None
-        positions = np.empty((len(self.data), 3))
-        for k, (reading, measured) in enumerate(zip(self.data.readings, self.measured)):
-            where = f"{self.data.source}: pose {self.data.pose_ids[k]}"
-            try:
-                q = mech.configuration_from_actuators(reading + mech.offsets, self._guesses[k], where=where)
-            except KinematicsError as error:
-                raise EstimationError(where, f"the model cannot reach this pose: {error.what}", "check the data or the model") from error
-            self._guesses[k] = q
-            error = pose_error(mech.tool_pose_at(q), measured)
-            rows = slice(k * self.rows, (k + 1) * self.rows)
-            residual[rows] = error[: self.rows]
-            positions[k] = error[:3]
-            if jacobian:
-                matrix[rows] = Linearization(mech, params, delta, q).pinocchio()[: self.rows]
-        residual *= self.row_weight / self.row_sd
-        if jacobian:
-            matrix *= (self.row_weight / self.row_sd)[:, None]
-        return mech, residual, matrix, positions
+    @property
+    def rms_rotation(self) -> float | None:
+        return None if self.rotation_errors is None else float(np.sqrt(np.mean(self.rotation_errors**2)))
 
-    def outliers(self, residual: np.ndarray, bound: float) -> np.ndarray:
-        """Poses with a weighted residual row beyond ``bound`` SDs."""
-        return np.flatnonzero(np.abs(residual.reshape(len(self.data), self.rows)).max(axis=1) > bound)
+    @property
+    def dof(self) -> int:
+        return max(self.rows - self.unknowns, 1)
 
-    def reject(self, poses: np.ndarray) -> None:
-        """Leave these poses out of the fit (weight 0)."""
-        for k in poses:
-            self.row_weight[k * self.rows : (k + 1) * self.rows] = 0.0
+    @property
+    def variance_factor(self) -> float:
+        """s^2 = RSS / (rows - unknowns), in units of the stated variance."""
+        return self.weighted_rss / self.dof
+
+    def summary(self) -> dict:
+        return {
+            "poses": len(self.pose_ids),
+            "rms_position_m": self.rms_position,
+            "max_position_m": self.max_position,
+            "rms_rotation_rad": self.rms_rotation,
+            "variance_factor": self.variance_factor,
+            "dof": self.dof,
+        }
 
 
 @dataclass
-class Estimate:
-    """A calibration result.
+class Fit:
+    """One fitted parameter set.
 
     Attributes:
         params: The estimated (identifiable) parameters.
         values: Their estimated errors (m, rad).
-        sd: Their standard deviations.
-        covariance: Covariance of ``values``.
-        identification: The identifiability analysis of the requested set.
-        mechanism: The calibrated mechanism.
-        rms_position_before, rms_position_after: RMS of the position residual (m).
-        rms_rotation_before, rms_rotation_after: RMS of the rotation residual (rad), or None.
-        method, loss: What was run.
-        converged, iterations, message, last_step: Solver report.
-        outliers: Pose ids left out after a robust fit (beyond OUTLIER_BOUND
-            SDs); the after-residuals are over the other poses.
+        marker_offsets: (M - 1, 3) markers 2..M in the calibrated tool frame (m).
+        identification: The identifiability analysis the set came from.
+        mechanism: The calibrated mechanism (every limit check on).
+        evaluation: The fit on its data.
+        converged, status, evaluations, message, last_step: least_squares' report
+            (status > 0: its convergence criteria were met).
     """
 
     params: ParameterSet
     values: np.ndarray
-    sd: np.ndarray
-    covariance: np.ndarray = field(repr=False)
+    marker_offsets: np.ndarray
     identification: Identification = field(repr=False)
     mechanism: Mechanism = field(repr=False)
-    rms_position_before: float = 0.0
-    rms_position_after: float = 0.0
-    rms_rotation_before: float | None = None
-    rms_rotation_after: float | None = None
-    method: str = "lm"
-    loss: str = "linear"
+    evaluation: Evaluation = field(repr=False)
     converged: bool = True
-    iterations: int = 0
+    status: int = 1
+    evaluations: int = 0
     message: str = ""
     last_step: float = 0.0
+
+    @property
+    def vector(self) -> np.ndarray:
+        """The unknowns: parameter errors then marker offsets."""
+        return np.concatenate([self.values, self.marker_offsets.reshape(-1)])
+
+
+@dataclass(frozen=True)
+class FitTest:
+    """The fit against the noise.
+
+    Attributes:
+        variance_factor: s^2 = RSS / dof in units of the stated variance.
+        dof: Degrees of freedom (rows - unknowns).
+        bound: s^2 beyond which the fit is poor (stated noise), or None.
+        noise_stated: Whether the noise was stated (else absolute bounds apply).
+        poor: True for a poor fit: no calibrated file without --force.
+        unreached: Training poses the calibrated model cannot reach (limits).
+        causes: Likely causes, each testable, when poor.
+    """
+
+    variance_factor: float
+    dof: int
+    bound: float | None
+    noise_stated: bool
+    poor: bool
+    unreached: list[str] = field(default_factory=list)
+    causes: list[str] = field(default_factory=list)
+
+    def summary(self) -> dict:
+        return {
+            "variance_factor": self.variance_factor,
+            "dof": self.dof,
+            "bound": self.bound,
+            "noise_stated": self.noise_stated,
+            "poor": self.poor,
+            "unreached_training_poses": self.unreached,
+            "causes": self.causes,
+        }
+
+
+@dataclass
+class Estimate:
+    """A calibration result (built by keyword).
+
+    Attributes:
+        fit: The chosen fit (its parameters, values, mechanism, solver report).
+        covariance: Covariance of [values; marker offsets].
+        before_raw: The nominal model as it is, on the data.
+        before: The nominal model after the best-fit base and tool (registration).
+        after: The calibrated model on the data (poses in use).
+        registration: The closed-form start.
+        noise: The measurement SDs used.
+        test: The fit against the noise.
+        levels: The model-selection levels (empty when the set was forced).
+        chosen_level: Name of the chosen level, or None.
+        method, loss: What was run.
+        iterations: Residual evaluations over all stages.
+        outliers: Pose ids left out after a robust fit.
+    """
+
+    fit: Fit
+    covariance: np.ndarray = field(repr=False)
+    before_raw: Evaluation = field(repr=False)
+    before: Evaluation = field(repr=False)
+    after: Evaluation = field(repr=False)
+    registration: Registration | None = field(repr=False)
+    noise: Noise = Noise()
+    test: FitTest | None = None
+    levels: list = field(default_factory=list)
+    chosen_level: str | None = None
+    method: str = "lm"
+    loss: str = "linear"
+    iterations: int = 0
     outliers: list[str] = field(default_factory=list)
 
+    @property
+    def params(self) -> ParameterSet:
+        return self.fit.params
+
+    @property
+    def values(self) -> np.ndarray:
+        return self.fit.values
+
+    @property
+    def sd(self) -> np.ndarray:
+        return np.sqrt(np.clip(np.diag(self.covariance), 0.0, None))[: len(self.fit.params)]
+
+    @property
+    def identification(self) -> Identification:
+        return self.fit.identification
+
+    @property
+    def mechanism(self) -> Mechanism:
+        return self.fit.mechanism
+
+    @property
+    def converged(self) -> bool:
+        return self.fit.converged
+
+    @property
+    def message(self) -> str:
+        return self.fit.message
+
+    @property
+    def last_step(self) -> float:
+        return self.fit.last_step
+
+    @property
+    def rms_position_before(self) -> float:
+        """RMS position error of the nominal model after best-fit base and tool (m)."""
+        return self.before.rms_position
+
+    @property
+    def rms_position_after(self) -> float:
+        return self.after.rms_position
+
+    @property
+    def rms_rotation_before(self) -> float | None:
+        return self.before.rms_rotation
+
+    @property
+    def rms_rotation_after(self) -> float | None:
+        return self.after.rms_rotation
+
     def predicted_position_sd(self, readings: np.ndarray) -> np.ndarray:
-        """Predicted SD (m, RMS over x, y, z summed: sqrt(trace)) of the calibrated tool position.
+        """Predicted SD (m, sqrt of the trace over x, y, z) of the calibrated tool position.
 
         ``readings``: encoder readings (K x m) of the poses to predict at.
         """
-        mech = self.mechanism
-        out = []
-        q = None
+        mech, size = self.mechanism, len(self.params)
+        covariance = self.covariance[:size, :size]
+        out, q = [], None
         for reading in np.atleast_2d(readings):
             q = mech.configuration_from_actuators(reading + mech.offsets, q)
             jac = Linearization(mech, self.params, self.values, q).pinocchio()[:3]
-            out.append(np.sqrt(max(np.trace(jac @ self.covariance @ jac.T), 0.0)))
+            out.append(np.sqrt(max(np.trace(jac @ covariance @ jac.T), 0.0)))
         return np.array(out)
 
     def report(self) -> dict:
         """The REPORT.json content."""
+        sd = np.sqrt(np.clip(np.diag(self.covariance), 0.0, None))
+        names = self.params.names + [f"marker{m}.{a}" for m in range(2, len(self.fit.marker_offsets) + 2) for a in "xyz"]
         return {
             "method": self.method,
             "loss": self.loss,
@@ -204,13 +303,153 @@ class Estimate:
             "iterations": self.iterations,
             "message": self.message,
             **self.identification.summary(),
-            "estimates": {n: {"value": float(v), "sd": float(s)} for n, v, s in zip(self.params.names, self.values, self.sd)},
+            "estimates": {n: {"value": float(v), "sd": float(s)} for n, v, s in zip(names, self.fit.vector, sd)},
+            "noise": {"sd_pos_m": self.noise.sd_pos, "sd_rot_rad": self.noise.sd_rot, "stated": self.noise.stated},
+            "before_raw": self.before_raw.summary(),
+            "before": self.before.summary(),
+            "after": self.after.summary(),
             "rms_position_before_m": self.rms_position_before,
             "rms_position_after_m": self.rms_position_after,
             "rms_rotation_before_rad": self.rms_rotation_before,
             "rms_rotation_after_rad": self.rms_rotation_after,
+            "fit_test": None if self.test is None else self.test.summary(),
+            "levels": [level.summary() for level in self.levels],
+            "chosen_level": self.chosen_level,
             "outliers": self.outliers,
+            "per_pose": [
+                {"pose": p, "position_error_m": float(e)} for p, e in zip(self.after.pose_ids, self.after.position_errors)
+            ],
         }
+
+
+# --------------------------------------------------------------------- stages
+
+
+def identify_set(problem: Problem, params: ParameterSet, start: np.ndarray, tolerance: float | None = None, keep=None) -> Identification:
+    """Identifiable subset of ``params`` (plus every marker offset) at the unknowns ``start``.
+
+    Dependent parameters are chosen in :data:`~mc_pin.identification.PRIORITY`
+    order; the marker offsets are always kept (each marker needs its own).
+    """
+    residuals = problem.evaluate(params, start, trial=True)
+    if not np.all(np.isfinite(residuals.weighted)):
+        residuals = problem.evaluate(params, np.zeros(len(params) + problem.extra))
+    size = len(params)
+    markers = list(range(size, size + problem.extra))
+    options = {} if tolerance is None else {"tolerance": tolerance}
+    return identify(
+        residuals.jacobian,
+        problem.names(params),
+        len(problem.data),
+        keep=markers + list(keep or []),
+        priority=priority_groups(params.groups),
+        **options,
+    )
+
+
+def fit(
+    problem: Problem,
+    params: ParameterSet,
+    identification: Identification,
+    start: np.ndarray,
+    method: str = "lm",
+    loss: str = "linear",
+    max_evaluations: int = 60,
+    tolerance: float = 1e-12,
+) -> Fit:
+    """Estimate the identified subset from the unknowns ``start`` (over all of ``params`` and the markers).
+
+    ``lm`` first tries the paper's one-shot step from ``start`` (a large error
+    then takes a few iterations, not twenty trust-region doublings; not with a
+    robust loss, whose outliers would drag it).  ``tolerance``: least_squares'
+    xtol, ftol and gtol.
+    """
+    size = len(params)
+    kept_all = identification.kept
+    geometric = kept_all[kept_all < size]
+    kept = params.subset(geometric)
+    scales = identification.scales[kept_all]
+    x_start = start[kept_all] / scales
+    first = problem.evaluate(kept, x_start * scales, trial=True)
+    if not np.all(np.isfinite(first.weighted)):
+        raise EstimationError(problem.data.source, "the model cannot reach the poses at the start of the fit", "check the data or the model")
+    step = np.linalg.lstsq(first.jacobian * scales, -first.weighted, rcond=None)[0]
+    if method == "linear":
+        x, converged, status, evaluations, message, last = x_start + step, True, 1, 1, "one-shot pseudo-inverse", float(np.linalg.norm(step * scales))
+    else:
+        x0 = x_start
+        if loss == "linear":
+            trial = problem.evaluate(kept, (x_start + step) * scales, trial=True)
+            if trial.weighted @ trial.weighted < first.weighted @ first.weighted:
+                x0 = x_start + step
+        x, converged, status, evaluations, message, last = _least_squares(problem, kept, scales, x0, loss, max_evaluations, tolerance)
+    unknowns = x * scales
+    residuals = problem.evaluate(kept, unknowns)
+    mechanism = residuals.mechanism
+    mechanism.arm_limit_margin = 0.0  # the calibrated robot, for users: every check on
+    return Fit(
+        params=kept,
+        values=unknowns[: len(kept)],
+        marker_offsets=unknowns[len(kept) :].reshape(-1, 3),
+        identification=identification,
+        mechanism=mechanism,
+        evaluation=Evaluation.of(problem, residuals, len(kept_all)),
+        converged=converged,
+        status=status,
+        evaluations=evaluations,
+        message=message,
+        last_step=last,
+    )
+
+
+def full_vector(params: ParameterSet, result: Fit, extra: int) -> np.ndarray:
+    """``result``'s unknowns placed over all of ``params`` (0 for parameters it does not estimate)."""
+    vector = np.zeros(len(params) + extra)
+    index = {name: k for k, name in enumerate(params.names)}
+    for name, value in zip(result.params.names, result.values):
+        vector[index[name]] = value
+    vector[len(params) :] = result.marker_offsets.reshape(-1)
+    return vector
+
+
+def fit_test(problem: Problem, result: Fit) -> FitTest:
+    """Compare the fit's residual with the noise, and check every training pose is reproduced.
+
+    Stated noise: poor when s^2 exceeds max(POOR_FIT_FACTOR^2, chi2 quantile /
+    dof).  Unstated: poor when the RMS position or rotation error exceeds
+    UNSTATED_BOUND_POS / UNSTATED_BOUND_ROT.  Either way poor when the
+    calibrated model cannot reach a training pose within its limits.
+    """
+    evaluation = result.evaluation
+    dof = evaluation.dof
+    unreached = unreached_poses(result.mechanism, problem.data.subset(problem.used_poses()))
+    if problem.noise.stated:
+        bound = max(POOR_FIT_FACTOR**2, float(scipy.stats.chi2.ppf(1.0 - POOR_FIT_PROBABILITY, dof)) / dof)
+        poor = evaluation.variance_factor > bound
+    else:
+        bound = None
+        rotation = evaluation.rms_rotation
+        poor = evaluation.rms_position > UNSTATED_BOUND_POS or (rotation is not None and rotation > UNSTATED_BOUND_ROT)
+    causes = []
+    if poor or unreached:
+        from .diagnosis import likely_causes
+
+        causes = likely_causes(problem, result, unreached)
+    return FitTest(evaluation.variance_factor, dof, bound, problem.noise.stated, bool(poor or unreached), unreached, causes)
+
+
+def unreached_poses(mech: Mechanism, data: Measurements) -> list[str]:
+    """Poses whose readings the (calibrated) model cannot assemble within its limits."""
+    missed, q = [], None
+    for reading, pose in zip(data.readings, data.pose_ids):
+        try:
+            q = mech.configuration_from_actuators(reading + mech.offsets, q, where=f"pose {pose}")
+        except KinematicsError as error:
+            missed.append(f"{pose} ({error.what})")
+    return missed
+
+
+# ------------------------------------------------------------------- estimate
 
 
 def estimate(
@@ -219,133 +458,146 @@ def estimate(
     data: Measurements,
     method: str = "lm",
     loss: str = "linear",
-    sd_pos: float = DEFAULT_SD_POS,
-    sd_rot: float = DEFAULT_SD_ROT,
-    max_evaluations: int = 60,
+    sd_pos: float | None = None,
+    sd_rot: float | None = None,
+    max_evaluations: int = 100,
     identification: Identification | None = None,
     structural: Identification | str | None = "auto",
+    select: str = "crossval",
+    folds: int = 5,
+    progress=None,
 ) -> Estimate:
-    """Calibrate: identify the identifiable subset of ``params``, then estimate it.
+    """Calibrate: register, identify, fit, select the level by cross-validation, test the fit.
 
     Args:
-        identification: Use this reduction instead of the automatic one.
+        sd_pos, sd_rot: Measurement SDs (m, rad) where the file has none;
+            None: the defaults, 0.1 mm and 0.01 deg, flagged as not stated.
+        identification: Use this reduction instead of the automatic one (no
+            level selection).
         structural: What the model can identify on rich data (see
             :func:`~mc_pin.identification.check_coverage`); data that identify
             less are refused.  ``"auto"``: :func:`structural_identification`
             on the model's workspace; None: no check.
+        select: ``crossval`` (nested levels scored by ``folds``-fold held-out
+            error) or ``all`` (every identifiable parameter of ``params``).
+        progress: Called with a short text per stage (levels, folds).
 
     Raises:
         IdentifiabilityError: the data cannot identify even the reduced set.
         MeasurementError: fewer measurement rows than parameters.
-        EstimationError: a pose the model cannot reach, or an unknown method.
+        EstimationError: a pose the model cannot reach, or an unknown option.
     """
-    if method not in ("lm", "linear"):
-        raise EstimationError(method, "unknown estimation method", "lm or linear")
-    if loss not in ("linear", "soft_l1", "huber"):
-        raise EstimationError(loss, "unknown loss", "linear, soft_l1 or huber")
-    problem = Problem(nominal, params, data, sd_pos, sd_rot)
-    requested_loss = loss
-    zero = np.zeros(len(params))
-    _, residual0, matrix0, positions0 = problem.evaluate(params, zero)
+    _check_options(method, loss, select, folds)
+    noise = _noise(data, sd_pos, sd_rot)
+    problem = Problem(nominal, params, data, noise)
+    zero = np.zeros(len(params) + problem.extra)
+    before_raw = Evaluation.of(problem, problem.evaluate(params, zero, jacobian=False))
+    registration = register(nominal, data) if _registrable(params, method) else None
+    start = zero.copy()
+    if registration is not None:
+        start[: len(params)] = registration.start(params)
+        start[len(params) :] = registration.marker_offsets.reshape(-1)
+    before = Evaluation.of(problem, problem.evaluate(params, start, jacobian=False))
     automatic = identification is None
     if automatic:
-        identification = identify(matrix0, params.names, len(data))
+        identification = identify_set(problem, params, start)
     check_enough(data, len(identification.kept))
     if isinstance(structural, str):
         structural = structural_identification(nominal, params, data.position_only)
     if structural is not None:
         check_enough(data, len(structural.kept))
         check_coverage(identification, structural, len(data))
-    kept = params.subset(identification.kept)
-    scales = identification.scales[identification.kept]
-    base = matrix0[:, identification.kept] * scales
-    converged, iterations, message, last_step = True, 1, "one-shot pseudo-inverse", 0.0
-    if method == "linear":
-        x = np.linalg.lstsq(base, -residual0, rcond=None)[0]
+    levels, chosen_level = [], None
+    if automatic and method == "lm" and select == "crossval":
+        from .selection import select_level
+
+        selection = select_level(problem, params, start, identification, loss, max_evaluations, folds, progress)
+        result, levels, chosen_level = selection.fit, selection.levels, selection.chosen
+        iterations = selection.evaluations
     else:
-        # Start from the paper's one-shot step when it lowers the cost: a large
-        # error (an unknown base 0.8 m away) then takes a few iterations, not
-        # twenty trust-region doublings.  Not with a robust loss: that step is
-        # the least-squares one, which outliers drag away.
-        x0 = np.zeros(len(kept))
-        if loss == "linear":
-            step = np.linalg.lstsq(base, -residual0, rcond=None)[0]
-            _, trial, _, _ = problem.evaluate(kept, step * scales, trial=True)  # with J: the solver starts there
-            if trial @ trial < residual0 @ residual0:
-                x0 = step
-        x, converged, iterations, message, last_step = _least_squares(problem, kept, scales, x0, loss, max_evaluations)
-        if loss != "linear":
-            # The robust loss bounds an outlier's pull but does not remove it:
-            # leave out the poses still beyond OUTLIER_BOUND SDs and refit.
-            _, residual, _, _ = problem.evaluate(kept, x * scales, jacobian=False)
-            outliers = problem.outliers(residual, OUTLIER_BOUND)
-            if outliers.size:
-                problem.reject(outliers)
-                loss = "linear"
-                x, converged, more, message, last_step = _least_squares(problem, kept, scales, x, loss, max_evaluations)
-                iterations += more
-        for _ in range(2 if automatic else 0):
-            # Identifiability depends on the model it is judged at: at the
-            # nominal a parameter can have no effect (a tool point on the last
-            # joint axis) that the estimate gives it.  When the fit leaves
-            # more than the measurement noise (variance factor above
-            # REIDENTIFY_VARIANCE), judge again at the estimate and refit while
-            # the identifiable set grows.
-            full = np.zeros(len(params))
-            full[identification.kept] = x * scales
-            _, residual, matrix, _ = problem.evaluate(params, full, trial=True)
-            if not np.all(np.isfinite(residual)) or residual @ residual <= REIDENTIFY_VARIANCE * max(int(np.sum(problem.row_weight > 0)) - len(kept), 1):
-                break
-            # Only clearly identifiable additions: the model's near-symmetries
-            # make other parameters independent by a hair once errors are in.
-            again = identify(matrix, params.names, len(data), tolerance=REIDENTIFY_TOLERANCE, keep=list(identification.kept))
-            if len(again.kept) <= len(identification.kept):
-                break
-            wider = params.subset(again.kept)
-            wider_scales = again.scales[again.kept]
-            start = full[again.kept] / wider_scales
-            mech_full, _, _, positions_full = problem.evaluate(params, full, trial=True)
-            # The same model as the evaluation above: its columns serve the refit's first step.
-            problem.remember(wider, start * wider_scales, (mech_full, residual, matrix[:, again.kept], positions_full))
-            # A real gain shows within a few iterations (5 on a UR10 with an
-            # unseen tool offset); noise-fitting additions are cut short.
-            fit = _least_squares(problem, wider, wider_scales, start, loss, min(max_evaluations, 15))
-            iterations += fit[2]
-            _, refit, _, _ = problem.evaluate(wider, fit[0] * wider_scales, jacobian=False)
-            # Keep the wider set only if it explains much more than noise
-            # would (a few more parameters fitting noise lower the RSS by a
-            # few per cent; a missing parameter's effect by far more).
-            if not refit @ refit < REIDENTIFY_GAIN * (residual @ residual):
-                break
-            identification, kept, scales = again, wider, wider_scales
-            x, converged, _, message, last_step = fit
-    values = x * scales
-    mech, residual, matrix, positions = problem.evaluate(kept, values)
-    mech.arm_limit_margin = 0.0  # the calibrated robot, for users: every check on
-    inliers = problem.row_weight.reshape(len(data), problem.rows)[:, 0] > 0
-    covariance = _covariance(matrix[problem.row_weight > 0], residual[problem.row_weight > 0])
-    rot0 = _rms_rotation(residual0 * problem.row_sd, problem.rows)
-    rot1 = _rms_rotation((residual * problem.row_sd).reshape(len(data), -1)[inliers].reshape(-1), problem.rows)
-    positions = positions[inliers]
+        result = fit(problem, params, identification, start, method, loss, max_evaluations)
+        iterations = result.evaluations
+        if automatic and method == "lm":
+            result, more = _widened(problem, params, result, loss, max_evaluations)
+            iterations += more
+    outliers = []
+    if loss != "linear" and method == "lm":
+        result, outliers, more = _reject_outliers(problem, params, result, max_evaluations)
+        iterations += more
+    final = problem.evaluate(result.params, result.vector)
+    used = problem.row_weight > 0
+    covariance = _covariance(final.jacobian[used], final.weighted[used])
     return Estimate(
-        kept,
-        values,
-        np.sqrt(np.clip(np.diag(covariance), 0.0, None)),
-        covariance,
-        identification,
-        mech,
-        float(np.sqrt(np.mean(np.sum(positions0**2, axis=1)))),
-        float(np.sqrt(np.mean(np.sum(positions**2, axis=1)))),
-        rot0,
-        rot1,
-        method,
-        requested_loss,
-        converged,
-        iterations,
-        message,
-        last_step,
-        [data.pose_ids[k] for k in np.flatnonzero(~inliers)],
+        fit=result,
+        covariance=covariance,
+        before_raw=before_raw,
+        before=before,
+        after=result.evaluation,
+        registration=registration,
+        noise=noise,
+        test=fit_test(problem, result),
+        levels=levels,
+        chosen_level=chosen_level,
+        method=method,
+        loss=loss,
+        iterations=iterations,
+        outliers=outliers,
     )
+
+
+def _widened(problem: Problem, params: ParameterSet, result: Fit, loss: str, max_evaluations: int) -> tuple[Fit, int]:
+    """``select="all"``: add what a re-identification at the estimate adds, if it explains much more than noise.
+
+    Kept only when the refit's RSS falls below REIDENTIFY_GAIN times the fit's
+    (a few parameters fitting noise lower it by a few per cent; a missing
+    parameter's effect by far more).
+    """
+    from .selection import reidentified
+
+    wider = reidentified(problem, params, result, loss, max_evaluations)
+    if wider is None:
+        return result, 0
+    if wider.converged and wider.evaluation.weighted_rss < REIDENTIFY_GAIN * result.evaluation.weighted_rss:
+        return wider, wider.evaluations
+    return result, wider.evaluations
+
+
+def _check_options(method: str, loss: str, select: str, folds: int) -> None:
+    if method not in ("lm", "linear"):
+        raise EstimationError(method, "unknown estimation method", "lm or linear")
+    if loss not in ("linear", "soft_l1", "huber"):
+        raise EstimationError(loss, "unknown loss", "linear, soft_l1 or huber")
+    if select not in ("crossval", "all"):
+        raise EstimationError(select, "unknown model selection", "crossval or all")
+    if folds < 2:
+        raise EstimationError(f"folds {folds}", "cross-validation needs at least 2 folds")
+
+
+def _noise(data: Measurements, sd_pos: float | None, sd_rot: float | None) -> Noise:
+    """The SDs used, and whether they were stated (by the user, or by the file's columns)."""
+    stated_pos = sd_pos is not None or data.sd_pos is not None
+    stated_rot = data.position_only or sd_rot is not None or data.sd_rot is not None
+    return Noise(
+        DEFAULT_SD_POS if sd_pos is None else float(sd_pos),
+        DEFAULT_SD_ROT if sd_rot is None else float(sd_rot),
+        bool(stated_pos and stated_rot),
+    )
+
+
+def _registrable(params: ParameterSet, method: str) -> bool:
+    """Registration sets base and tool: only when every base error is estimated (and lm iterates)."""
+    return method == "lm" and sum(p.kind == "base" for p in params.parameters) == 6
+
+
+def _reject_outliers(problem: Problem, params: ParameterSet, result: Fit, max_evaluations: int) -> tuple[Fit, list[str], int]:
+    """The robust loss bounds an outlier's pull but does not remove it: leave out the poses still beyond OUTLIER_BOUND SDs and refit."""
+    residual = problem.evaluate(result.params, result.vector, jacobian=False).weighted
+    beyond = np.flatnonzero(np.abs(residual.reshape(len(problem.data), problem.rows)).max(axis=1) > OUTLIER_BOUND)
+    if not beyond.size:
+        return result, [], 0
+    problem.reject(beyond)
+    refit = fit(problem, params, result.identification, full_vector(params, result, problem.extra), "lm", "linear", max_evaluations)
+    return refit, [problem.data.pose_ids[k] for k in beyond], refit.evaluations
 
 
 def structural_identification(
@@ -355,34 +607,38 @@ def structural_identification(
     ranges: dict[str, tuple[float, float]] | None = None,
     poses: int = 60,
     seed: int = 0,
-) -> Identification:
+) -> Identification | None:
     """What the model identifies from ``poses`` random workspace poses: the reference for data.
 
-    Joints without limits are drawn within the default window around home
-    (:meth:`Mechanism.sampling_range`) unless ``ranges`` names them.
+    None when the mechanism has joints without limits and no ``ranges``
+    (nothing to draw poses from).
     """
+    from .exceptions import ParameterError
     from .simulation import reachable_poses, workspace
 
-    space = workspace(mech, ranges, calibration=False)
+    try:
+        space = workspace(mech, ranges, calibration=False)
+    except ParameterError:
+        return None
     _, readings = reachable_poses(mech, space, np.random.default_rng(seed), poses)
     rows = 3 if position_only else 6
     blocks = observation_jacobian(mech, params, readings).reshape(poses, 6, len(params))[:, :rows]
     return identify(blocks.reshape(-1, len(params)), params.names, poses, pairs=0, reasons=False)
 
 
-def _least_squares(problem: Problem, kept: ParameterSet, scales: np.ndarray, x0: np.ndarray, loss: str, max_evaluations: int):
-    """scipy's trust-region least squares in scaled coordinates x = delta / scales.
+def _least_squares(problem: Problem, kept: ParameterSet, scales: np.ndarray, x0: np.ndarray, loss: str, max_evaluations: int, tolerance: float = 1e-12):
+    """scipy's trust-region least squares in scaled coordinates x = unknowns / scales.
 
-    Returns (x, converged, evaluations, message, last step norm (m, rad)).
+    Returns (x, converged, status, evaluations, message, last step norm (m, rad)).
     """
     steps = [x0.copy()]
 
     def residual(x: np.ndarray) -> np.ndarray:
         steps.append(x.copy())
-        return problem.evaluate(kept, x * scales, trial=True)[1]
+        return problem.evaluate(kept, x * scales, trial=True).weighted
 
     def jacobian(x: np.ndarray) -> np.ndarray:  # at a point just evaluated: Problem's memo
-        return problem.evaluate(kept, x * scales, trial=True)[2] * scales
+        return problem.evaluate(kept, x * scales, trial=True).jacobian * scales
 
     solution = scipy.optimize.least_squares(
         residual,
@@ -391,24 +647,21 @@ def _least_squares(problem: Problem, kept: ParameterSet, scales: np.ndarray, x0:
         method="trf",
         loss=loss,
         f_scale=ROBUST_SCALE if loss != "linear" else 1.0,
-        xtol=1e-12,
-        ftol=1e-12,
-        gtol=1e-12,
+        xtol=tolerance,
+        ftol=tolerance,
+        gtol=tolerance,
         max_nfev=max_evaluations,
     )
     last_step = float(np.linalg.norm((steps[-1] - steps[-2]) * scales)) if len(steps) > 1 else 0.0
-    return solution.x, solution.status > 0, int(solution.nfev), str(solution.message), last_step
+    status = int(solution.status)
+    return solution.x, status > 0, status, int(solution.nfev), str(solution.message), last_step
 
 
 def _covariance(weighted_jacobian: np.ndarray, weighted_residual: np.ndarray) -> np.ndarray:
-    """s^2 (J^T W J)^-1 with s^2 = RSS / (rows - parameters)."""
+    """s^2 (J^T W J)^-1 with s^2 = RSS / (rows - unknowns)."""
     rows, cols = weighted_jacobian.shape
     variance = float(weighted_residual @ weighted_residual) / max(rows - cols, 1)
     return variance * np.linalg.pinv(weighted_jacobian.T @ weighted_jacobian)
 
 
-def _rms_rotation(raw_residual: np.ndarray, rows: int) -> float | None:
-    if rows < 6:
-        return None
-    rotation = raw_residual.reshape(-1, rows)[:, 3:]
-    return float(np.sqrt(np.mean(np.sum(rotation**2, axis=1))))
+__all__ = ["estimate", "fit", "identify_set", "fit_test", "Estimate", "Fit", "Evaluation", "FitTest", "Problem", "Noise"]

@@ -21,6 +21,7 @@ pose, each divided by its measurement SD; columns: the requested parameters).
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -32,6 +33,16 @@ from .exceptions import IdentifiabilityError
 RANK_TOLERANCE = 1e-7
 #: A column whose norm is below this fraction of the largest has no effect.
 NO_EFFECT = 1e-10
+#: Of several dependent parameters, the one of the earliest group is kept (by
+#: ``Parameter.group``): base and tool (what registration sets), then encoder
+#: offsets, then joint placements and everything else.  So a base height is
+#: never carried by a prismatic joint's offset.
+PRIORITY = (("base", "tool"), ("a_v",))
+
+
+def priority_groups(groups: Sequence[str]) -> list[list[int]]:
+    """Column groups of :data:`PRIORITY` for parameters of these groups (``Parameter.group``)."""
+    return [[k for k, group in enumerate(groups) if group in level] for level in PRIORITY]
 
 
 @dataclass
@@ -98,6 +109,7 @@ def identify(
     pairs: int = 10,
     keep: list[int] | None = None,
     reasons: bool = True,
+    priority: Sequence[Sequence[int]] | None = None,
 ) -> Identification:
     """Identifiable subset of the columns of W J, with reasons for the others.
 
@@ -108,6 +120,11 @@ def identify(
     that a re-identification at the estimate only adds parameters and the
     fitted errors keep their carriers); the pivoting then chooses among the
     others, with what ``keep`` spans projected out.
+
+    ``priority``: groups of columns chosen in this order (after ``keep``),
+    each by pivoted QR with what the earlier ones span projected out; the
+    columns in no group come last.  Of several dependent parameters the one of
+    the earliest group is kept (:data:`PRIORITY` is the documented order).
 
     Raises:
         IdentifiabilityError: no parameter at all is identifiable.
@@ -122,21 +139,7 @@ def identify(
     candidates = np.flatnonzero(effective)
     if candidates.size == 0:
         raise IdentifiabilityError("parameters", "no requested parameter has any effect on the measurements")
-    first = [k for k in (keep or []) if effective[k]]
-    rest = np.array([k for k in candidates if k not in first], dtype=int)
-    if first:
-        basis, r_first = np.linalg.qr(scaled[:, first])
-        reference = np.abs(np.diag(r_first)).max()
-        remainder = scaled[:, rest] - basis @ (basis.T @ scaled[:, rest])
-    else:
-        reference, remainder = None, scaled[:, rest]
-    added = np.zeros(0, dtype=int)
-    if rest.size:
-        _, r, pivots = scipy.linalg.qr(remainder, mode="economic", pivoting=True)
-        diagonal = np.abs(np.diag(r))
-        reference = diagonal[0] if reference is None else reference
-        added = rest[pivots[: int(np.sum(diagonal > tolerance * reference))]]
-    kept = np.sort(np.concatenate([np.array(first, dtype=int), added]))
+    kept = _choose(scaled, candidates, [k for k in (keep or []) if effective[k]], priority or [], tolerance)
     kept_matrix = scaled[:, kept]
     others = np.sort(np.setdiff1d(candidates, kept))
     if not reasons:
@@ -162,6 +165,37 @@ def identify(
         observability_indices(singular_values, poses),
         scales,
     )
+
+
+def _choose(scaled: np.ndarray, candidates: np.ndarray, first: list[int], priority: Sequence[Sequence[int]], tolerance: float) -> np.ndarray:
+    """Kept columns: ``first``, then each priority group and the rest by pivoted QR on what is left.
+
+    A column is added while its pivot exceeds ``tolerance`` times the first
+    pivot (the columns have unit norm, so the reference is about 1).
+    """
+    kept = list(first)
+    placed = set(first)
+    groups = [[k for k in group if k in set(candidates.tolist())] for group in priority]
+    rest = [k for k in candidates if not any(k in group for group in groups)]
+    reference = None
+    if first:
+        reference = float(np.abs(np.diag(np.linalg.qr(scaled[:, first])[1])).max())
+    for group in [*groups, rest]:
+        columns = np.array([k for k in group if k not in placed], dtype=int)
+        if not columns.size:
+            continue
+        remainder = scaled[:, columns]
+        if kept:
+            basis = np.linalg.qr(scaled[:, kept])[0]
+            remainder = remainder - basis @ (basis.T @ remainder)
+        _, r, pivots = scipy.linalg.qr(remainder, mode="economic", pivoting=True)
+        diagonal = np.abs(np.diag(r))
+        if reference is None:
+            reference = float(diagonal[0])
+        chosen = columns[pivots[: int(np.sum(diagonal > tolerance * reference))]]
+        kept += chosen.tolist()
+        placed.update(chosen.tolist())
+    return np.sort(np.array(kept, dtype=int))
 
 
 def parallel_pairs(scaled: np.ndarray, names: list[str], count: int = 10) -> list[tuple[str, str, float]]:

@@ -215,8 +215,8 @@ class Mechanism:
         self.linearization_data = model.createData()
         self.q_home = self._assemble_home(q_guess)
         self.mobility, self.independent = self._analyse()
-        #: Arm joints may leave their limits by this fraction of their range in
-        #: the solutions of g.  Estimation sets 5 % on its intermediate models: a
+        #: Arm joints and actuators may leave their limits by this fraction of
+        #: their range in the solutions of g.  Estimation sets 5 % on its intermediate models: a
         #: measured pose was reached by the robot, and an arm limit at the edge
         #: of the drawn poses (a hexapod's virtual arm) must not veto it, while
         #: the limits still keep g on its assembly branch (a flipped wrist is far
@@ -371,6 +371,19 @@ class Mechanism:
         q = self.with_arm(self.q_home if q is None else q, j_v)
         return self.tool_pose_at(q)
 
+    def tool_pose_from_readings(self, readings: np.ndarray, where: str = "") -> pin.SE3 | list[pin.SE3]:
+        """``tool_to_world`` for encoder readings as a measurement file gives them (offsets applied: a = reading + offset).
+
+        ``readings``: (m,) for one pose, (K, m) for K (then a list; each solve
+        starts from the previous one).
+        """
+        values = np.asarray(readings, dtype=float)
+        poses, q = [], None
+        for k, reading in enumerate(np.atleast_2d(values)):
+            q = self.configuration_from_actuators(reading + self.offsets, q, where=where or f"pose {k}")
+            poses.append(self.tool_pose_at(q))
+        return poses[0] if values.ndim == 1 else poses
+
     def tool_pose_at(self, q: np.ndarray) -> pin.SE3:
         """``tool_to_world`` in configuration q."""
         pin.forwardKinematics(self.model, self._data, q)
@@ -492,8 +505,9 @@ class Mechanism:
         self, a_v: np.ndarray, guess: np.ndarray | None, where: str, previous: Solution | None = None
     ) -> Solution:
         a_v = _vector(a_v, self.n_actuated, "actuator values")
-        if not ((a_v >= self._act_lower) & (a_v <= self._act_upper) & np.isfinite(a_v)).all():
-            self._check_range(self.actuated, a_v, where, ActuatorLimitError, "actuator")
+        margin = self.arm_limit_margin * (self._act_upper - self._act_lower) if self.arm_limit_margin else 0.0
+        if not ((a_v >= self._act_lower - margin) & (a_v <= self._act_upper + margin) & np.isfinite(a_v)).all():
+            self._check_range(self.actuated, a_v, where, ActuatorLimitError, "actuator", self.arm_limit_margin)
         if guess is not None:
             guess = np.asarray(guess, dtype=float)
             if guess.shape == (self.n_arm,):
@@ -630,9 +644,10 @@ class Mechanism:
 
     # ---------------------------------------------------------------- checks
 
-    def _check_range(self, joints: list[Joint], values: np.ndarray, where: str, error, kind: str) -> None:
+    def _check_range(self, joints: list[Joint], values: np.ndarray, where: str, error, kind: str, fraction: float = 0.0) -> None:
         for joint, value in zip(joints, values):
-            if joint.has_range and not (joint.lower - LIMIT_SLACK <= value <= joint.upper + LIMIT_SLACK):
+            margin = fraction * (joint.upper - joint.lower) if joint.has_range else 0.0
+            if joint.has_range and not (joint.lower - margin - LIMIT_SLACK <= value <= joint.upper + margin + LIMIT_SLACK):
                 raise error(
                     f"{where}: {joint.name}" if where else joint.name,
                     f"{kind} value {value:.6g} is outside [{joint.lower:.6g}, {joint.upper:.6g}]",
@@ -654,7 +669,8 @@ class Mechanism:
             for joint in self.joints.values():
                 if joint.has_range:
                     value = q[joint.idx_q]
-                    margin = self.arm_limit_margin * (joint.upper - joint.lower) if joint.idx_v in self._arm_v else 0.0
+                    moving = joint.idx_v in self._arm_v or joint.idx_v in self._act_v
+                    margin = self.arm_limit_margin * (joint.upper - joint.lower) if moving else 0.0
                     if not (joint.lower - margin - LIMIT_SLACK <= value <= joint.upper + margin + LIMIT_SLACK):
                         raise WorkspaceError(
                             where or self.source,

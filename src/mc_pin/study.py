@@ -91,7 +91,7 @@ def run_seed(seed: int, paper: PaperSet, rows=ROWS, planned_poses: np.ndarray | 
         data = sim.measurements(actuated, position_only)
         base = {"noise_pos_m": noise_pos, "noise_rot_rad": noise_rot, "poses": poses, "position_only": position_only, "seed": seed}
         # --- paper mode: 30 parameters, angle reduction, one-shot pseudo-inverse
-        _, _, weighted, _ = Problem(nominal, paper_params, data).evaluate(paper_params, np.zeros(len(paper_params)))
+        weighted = Problem(nominal, paper_params, data).evaluate(paper_params, np.zeros(len(paper_params))).jacobian
         reduction = reduce_by_angles(weighted, paper_params.names, poses, PAPER_MIN_ANGLE)
         raw = observation_jacobian(nominal, paper_params, data.readings)[_rows(poses, position_only)]
         paper_estimate = estimate(nominal, paper_params, data, "linear", identification=reduction, structural=None)
@@ -107,7 +107,7 @@ def run_seed(seed: int, paper: PaperSet, rows=ROWS, planned_poses: np.ndarray | 
             }
         )
         # --- mc-pin mode: all parameters, automatic identifiable set, lm
-        ours = estimate(nominal, everything, data, "lm", structural=None)  # the protocol's poses are rich
+        ours = estimate(nominal, everything, data, "lm", structural=None, select="all")  # the protocol's poses are rich
         our_check = validate(nominal, ours.mechanism, actual, test)
         predicted = float(np.sqrt(np.mean(ours.predicted_position_sd(_readings(nominal, test)) ** 2)))
         results.append({**base, "mode": "mc-pin", **_table_row(our_check, len(ours.params)), "predicted_rms_m": predicted})
@@ -124,7 +124,7 @@ def run_seed(seed: int, paper: PaperSet, rows=ROWS, planned_poses: np.ndarray | 
             for label, draws in (("planned", planned_poses), ("random", None)):
                 chosen = sim if draws is None else simulate(nominal, actual, calibration, len(draws), rng, noise_pos, noise_rot, draws=draws)
                 chosen_data = chosen.measurements(actuated, True)
-                fit = estimate(nominal, everything, chosen_data, "lm", structural=None)
+                fit = estimate(nominal, everything, chosen_data, "lm", structural=None, select="all")
                 check = validate(nominal, fit.mechanism, actual, test)
                 results.append(
                     {

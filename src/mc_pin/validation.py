@@ -1,4 +1,12 @@
-"""The paper's test of a calibrated controller (section 5.2).
+"""Validation of a calibrated model: on measured held-out poses, and the paper's test (section 5.2).
+
+Measured held-out poses (:func:`validate_measured`): the calibrated model
+predicts the tool point (marker 1) of each pose from its encoder readings, in
+the measurement frame its base was calibrated to; the nominal model is
+compared after a best-fit base and tool on the held-out poses themselves
+(closed-form registration), what a user would otherwise get.
+
+The paper's test:
 
 At program poses T^N = f_N(j_v) the uncalibrated controller sends the nominal
 actuator readings a^N = g_N^-1(j_v) - offsets_N; the calibrated controller
@@ -12,9 +20,79 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import pinocchio as pin
 
 from .compensation import commands_for_poses
+from .measurements import Measurements
 from .mechanism import Mechanism
+from .registration import register
+
+
+@dataclass
+class MeasuredValidation:
+    """Held-out position (and rotation) errors of the nominal (best-fit base and tool) and calibrated models.
+
+    Attributes:
+        pose_ids: The held-out poses.
+        nominal: (K,) nominal position errors after registration (m).
+        calibrated: (K,) calibrated position errors (m).
+        calibrated_rotation: (K,) calibrated rotation errors (rad), or None.
+        outside: Poses with a reading outside the training data's range of that joint.
+    """
+
+    pose_ids: list[str]
+    nominal: np.ndarray
+    calibrated: np.ndarray
+    calibrated_rotation: np.ndarray | None
+    outside: list[str]
+
+    def rows(self) -> list[dict]:
+        return [
+            {"pose": p, "nominal_m": float(n), "calibrated_m": float(c), "note": "outside training ranges" if p in self.outside else ""}
+            for p, n, c in zip(self.pose_ids, self.nominal, self.calibrated)
+        ]
+
+    def summary(self) -> dict:
+        rms = lambda e: float(np.sqrt(np.mean(e**2)))  # noqa: E731
+        return {
+            "poses": len(self.pose_ids),
+            "nominal_rms_m": rms(self.nominal),
+            "nominal_max_m": float(np.max(self.nominal)),
+            "calibrated_rms_m": rms(self.calibrated),
+            "calibrated_max_m": float(np.max(self.calibrated)),
+            "calibrated_rms_rotation_rad": None if self.calibrated_rotation is None else rms(self.calibrated_rotation),
+            "outside_training_ranges": self.outside,
+            "per_pose": self.rows(),
+        }
+
+
+def validate_measured(nominal: Mechanism, calibrated: Mechanism, held_out: Measurements, training: Measurements | None = None) -> MeasuredValidation:
+    """Errors at measured held-out poses (marker 1, the tool point; see the module docstring).
+
+    Raises:
+        EstimationError / KinematicsError: a pose a model cannot reach, named.
+    """
+    registration = register(nominal, held_out)
+    moved = registration.world_to_measurement
+    nominal_errors, calibrated_errors, rotations = [], [], []
+    predicted = calibrated.tool_pose_from_readings(held_out.readings, where=f"{held_out.source}: calibrated model")
+    reference = nominal.tool_pose_from_readings(held_out.readings, where=f"{held_out.source}: nominal model")
+    for k, (cal, nom, measured) in enumerate(zip(predicted, reference, held_out.tool_poses())):
+        point = moved.act(nom.act(registration.tool_offset.translation))
+        nominal_errors.append(np.linalg.norm(point - measured.translation))
+        calibrated_errors.append(np.linalg.norm(cal.translation - measured.translation))
+        rotations.append(np.linalg.norm(pin.log3(cal.rotation @ measured.rotation.T)))
+    outside = []
+    if training is not None:
+        low, high = training.readings.min(axis=0), training.readings.max(axis=0)
+        outside = [p for p, r in zip(held_out.pose_ids, held_out.readings) if np.any((r < low) | (r > high))]
+    return MeasuredValidation(
+        list(held_out.pose_ids),
+        np.array(nominal_errors),
+        np.array(calibrated_errors),
+        None if held_out.position_only else np.array(rotations),
+        outside,
+    )
 
 
 @dataclass

@@ -1,0 +1,120 @@
+"""Closed-form registration of the measurement frame, the tool point and the markers.
+
+Measured points are in an unknown measurement frame; the model's in its world.
+With X = ``world_to_measurement`` (the base error of
+:mod:`mc_pin.parameters`: exp6(base) = X), tool poses T_k = (R_k, t_k) of the
+nominal model and marker offsets o_m in the tool frame (o_1 the tool point),
+the measured marker m of pose k is p_km = X (t_k + R_k o_m).
+
+Alternating closed forms, each the exact minimiser of the position residual
+in its unknowns (a few rounds, the lm fit refines):
+
+- X by Kabsch / Umeyama without scaling (``Rotation.align_vectors`` on the
+  centred point sets, the translation from the centroids);
+- o_m given X: the mean of R_k^T (X^-1 p_km - t_k).
+
+With measured orientations R_k^M the tool frame's rotation error follows as
+the chordal mean (``Rotation.mean``) of R_k^T R_X^T R_k^M.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+from scipy.spatial.transform import Rotation
+
+from .exceptions import EstimationError, KinematicsError
+from .measurements import Measurements
+from .mechanism import Mechanism
+from .parameters import ParameterSet
+
+#: Alternating rounds of the registration.
+ROUNDS = 20
+
+
+@dataclass(frozen=True)
+class Registration:
+    """Best-fit measurement frame and tool of the nominal model (no other parameter).
+
+    Attributes:
+        world_to_measurement: X, the model's world in the measurement frame.
+        tool_offset: The measured tool frame in the model's tool frame
+            (translation: marker 1; rotation: from orientations, else identity).
+        marker_offsets: (M - 1, 3) markers 2..M in the registered tool frame
+            (origin marker 1, rotation ``tool_offset``'s) (m).
+        rms_position: RMS of the registered marker position errors (m).
+    """
+
+    world_to_measurement: pin.SE3
+    tool_offset: pin.SE3
+    marker_offsets: np.ndarray
+    rms_position: float
+
+    def start(self, params: ParameterSet) -> np.ndarray:
+        """Errors of ``params`` that put the nominal model at this registration (base.*, tool.*; 0 elsewhere)."""
+        values = np.zeros(len(params))
+        base, tool = pin.log6(self.world_to_measurement).vector, pin.log6(self.tool_offset).vector
+        for k, p in enumerate(params.parameters):
+            if p.kind == "base":
+                values[k] = base[p.axis]
+            elif p.kind == "tool":
+                values[k] = tool[p.axis]
+        return values
+
+
+def tool_poses(mech: Mechanism, data: Measurements) -> list[pin.SE3]:
+    """``tool_to_world`` of the model at every pose's readings (offsets applied)."""
+    poses, q = [], None
+    for reading, pose in zip(data.readings, data.pose_ids):
+        where = f"{data.source}: pose {pose}"
+        try:
+            q = mech.configuration_from_actuators(reading + mech.offsets, q, where=where)
+        except KinematicsError as error:
+            raise EstimationError(where, f"the model cannot reach this pose: {error.what}", "check the data or the model") from error
+        poses.append(mech.tool_pose_at(q))
+    return poses
+
+
+def register(mech: Mechanism, data: Measurements) -> Registration:
+    """Closed-form best-fit measurement frame and marker offsets of ``mech`` on ``data``.
+
+    Raises:
+        EstimationError: a pose the model cannot reach.
+    """
+    poses = tool_poses(mech, data)
+    rotations = np.array([p.rotation for p in poses])
+    origins = np.array([p.translation for p in poses])
+    measured = data.marker_positions  # (K, M, 3)
+    offsets = np.zeros((data.marker_count, 3))
+    frame = pin.SE3.Identity()
+    for _ in range(ROUNDS):
+        model_points = origins[:, None, :] + np.einsum("kij,mj->kmi", rotations, offsets)
+        frame = kabsch(model_points.reshape(-1, 3), measured.reshape(-1, 3))
+        local = np.einsum("kji,kmj->kmi", rotations, (measured - frame.translation) @ frame.rotation - origins[:, None, :])
+        offsets = local.mean(axis=0)
+    model_points = origins[:, None, :] + np.einsum("kij,mj->kmi", rotations, offsets)
+    errors = model_points @ frame.rotation.T + frame.translation - measured
+    tool_rotation = np.eye(3)
+    if not data.position_only:
+        measured_rotations = np.array([p.rotation for p in data.tool_poses()])
+        relative = np.einsum("kji,jl,klm->kim", rotations, frame.rotation.T, measured_rotations)
+        tool_rotation = Rotation.from_matrix(relative).mean().as_matrix()
+    return Registration(
+        frame,
+        pin.SE3(tool_rotation, offsets[0].copy()),
+        (offsets[1:] - offsets[0]) @ tool_rotation,
+        float(np.sqrt(np.mean(np.sum(errors**2, axis=2)))),
+    )
+
+
+def kabsch(model: np.ndarray, measured: np.ndarray) -> pin.SE3:
+    """The rigid X minimising sum |X model_i - measured_i|^2 (N x 3 each; no scaling)."""
+    model_centre, measured_centre = model.mean(axis=0), measured.mean(axis=0)
+    rotation, _ = Rotation.align_vectors(measured - measured_centre, model - model_centre)
+    matrix = rotation.as_matrix()
+    return pin.SE3(matrix, measured_centre - matrix @ model_centre)
+
+
+__all__ = ["Registration", "register", "kabsch", "tool_poses"]

@@ -1,0 +1,172 @@
+"""Real measurements: unknown frame, markers, honest fits, model selection, held-out validation.
+
+Simulated stand-ins of real data sets, generated here: a serial arm (UR5 of
+example-robot-data) with every placement perturbed, measured by motion
+capture in a frame 0.4 m / 90 deg away from the model's world, 4 markers on
+the tool.  The defaults must recover the truth (held-out error at the noise
+level), refuse what cannot fit (quaternion order, a frame that cannot be
+registered, another robot) naming the cause, and not over-fit.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from mc_pin.cli import main
+from mc_pin.estimation import estimate
+from mc_pin.measurements import Measurements, read, save
+from mc_pin.parameters import ParameterSet
+from mc_pin.robots import load_robot
+from mc_pin.simulation import TEST_CONDITION, parameter_errors, reachable_poses, workspace
+
+#: The measurement frame: 0.4 m and 90 deg about z from the model's world.
+FRAME = pin.SE3(pin.rpy.rpyToMatrix(0.0, 0.0, np.pi / 2), np.array([0.4, 0.0, 0.0]))
+#: Markers 2-4 on the tool, in the tool frame (m); marker 1 is the tool point.
+MARKERS = np.array([[0.08, 0.0, 0.02], [0.0, 0.07, 0.03], [-0.05, -0.05, 0.04]])
+NOISE = 5e-4
+
+
+@pytest.fixture(scope="module")
+def ur5():
+    return load_robot("ur5")
+
+
+def measure(nominal, actual, count: int, seed: int, markers: np.ndarray = MARKERS, orientation: bool = False, noise: float = NOISE) -> Measurements:
+    """Readings of random well-conditioned poses and what motion capture sees in FRAME (noise SD ``noise``)."""
+    rng = np.random.default_rng(seed)
+    _, readings = reachable_poses(nominal, workspace(nominal, calibration=False, margin=0.05), rng, count, TEST_CONDITION)
+    readings = readings - nominal.offsets
+    actual.arm_limit_margin = 0.05  # a reading at +-2 pi plus an offset error: the actual robot still gets there
+    points, quaternions = [], []
+    for reading in readings:
+        tool = FRAME * actual.tool_pose_from_readings(reading)
+        points.append([tool.act(o) for o in np.vstack([np.zeros(3), markers])] + rng.normal(0, noise, (len(markers) + 1, 3)))
+        x, y, z, w = pin.Quaternion(tool.rotation).coeffs()
+        quaternions.append([w, x, y, z])
+    points = np.array(points)
+    return Measurements(
+        "simulated", [f"p{k}" for k in range(count)], readings, points[:, 0],
+        np.array(quaternions) if orientation else None,
+        actuated=[j.name for j in nominal.actuated], other_markers=points[:, 1:] if len(markers) else None,
+    )
+
+
+@pytest.fixture(scope="module")
+def perturbed(ur5):
+    params = ParameterSet(ur5)
+    delta = parameter_errors(params, np.random.default_rng(4), 1e-3, 1e-3, 1e-3, exact=("base", "tool"))
+    return params, params.apply(delta)
+
+
+def test_mocap_stand_in_defaults_recover_the_truth(ur5, perturbed):
+    params, actual = perturbed
+    data = measure(ur5, actual, 40, seed=1)
+    result = estimate(ur5, params, data, sd_pos=NOISE)
+    assert result.converged and not result.test.poor
+    assert result.before_raw.rms_position > 0.3  # the frame is 0.4 m away ...
+    assert result.before.rms_position < 0.02  # ... and registration finds it in closed form
+    # the markers recovered to well under a millimetre
+    np.testing.assert_allclose(result.fit.marker_offsets, MARKERS, atol=5e-4)
+    # held-out poses, noise-free truth: predicted within the noise
+    truth = measure(ur5, actual, 20, seed=2, noise=0.0)
+    predicted = np.array([p.translation for p in result.mechanism.tool_pose_from_readings(truth.readings)])
+    errors = np.linalg.norm(predicted - truth.positions, axis=1)
+    assert np.sqrt(np.mean(errors**2)) < NOISE
+    # held-out measured poses (with noise) through cross-validation: at the noise level (3 coordinates)
+    chosen = next(level for level in result.levels if level.name == result.chosen_level)
+    assert chosen.validation.rms < 2.0 * np.sqrt(3.0) * NOISE
+
+
+def test_over_fitting_is_caught_by_cross_validation(ur5):
+    """Only the base and the tool are off; 15 noisy poses: the geometry level only fits noise."""
+    params = ParameterSet(ur5)
+    delta = parameter_errors(params, np.random.default_rng(5), 1e-3, 1e-3, 1e-3)
+    keep = np.array([g in ("base", "tool") for g in params.groups])
+    actual = params.apply(np.where(keep, delta, 0.0))
+    data = measure(ur5, actual, 15, seed=3, markers=np.zeros((0, 3)), noise=2e-3)
+    result = estimate(ur5, params, data, sd_pos=2e-3)
+    by_name = {level.name: level.validation for level in result.levels}
+    assert result.chosen_level == "base+tool"
+    assert by_name["base+tool"].rms < by_name["+geometry"].rms
+    # and on fresh poses against the truth the smaller model is the better one
+    truth = measure(ur5, actual, 30, seed=6, markers=np.zeros((0, 3)), noise=0.0)
+    predicted = np.array([p.translation for p in result.mechanism.tool_pose_from_readings(truth.readings)])
+    larger = estimate(ur5, params, data, sd_pos=2e-3, select="all").mechanism
+    wider = np.array([p.translation for p in larger.tool_pose_from_readings(truth.readings)])
+    assert np.linalg.norm(predicted - truth.positions) < np.linalg.norm(wider - truth.positions)
+
+
+def test_tool_pose_from_readings_applies_the_offsets(ur5, perturbed):
+    _, actual = perturbed
+    reading = np.full(6, 0.3)
+    q = actual.configuration_from_actuators(reading + actual.offsets)
+    assert np.allclose(actual.offsets, actual.offsets) and np.any(actual.offsets != 0)
+    expected = actual.tool_pose_at(q)
+    assert np.allclose(actual.tool_pose_from_readings(reading).homogeneous, expected.homogeneous)
+    both = actual.tool_pose_from_readings(np.vstack([reading, reading]))
+    assert len(both) == 2 and np.allclose(both[1].homogeneous, expected.homogeneous)
+
+
+def run(args: list[str]) -> int:
+    try:
+        main(args)
+    except SystemExit as stop:
+        return int(stop.code or 0)
+    return 0
+
+
+def refused(tmp_path: Path, capsys, data: Measurements, *words: str, extra: tuple = ()) -> None:
+    csv = save(tmp_path / "data.csv", data)
+    out = tmp_path / "cal.urdf"
+    assert run(["calibrate", "ur5", str(csv), "--out", str(out), "--sd-pos", str(NOISE), *extra]) == 2
+    assert not out.exists()
+    line = capsys.readouterr().err.strip().splitlines()[-1]
+    assert line.startswith("mc-pin: error:") and "poor fit" in line
+    for word in words:
+        assert word in line, line
+
+
+def test_swapped_quaternion_order_is_refused_naming_it(tmp_path, capsys, ur5, perturbed):
+    _, actual = perturbed
+    data = measure(ur5, actual, 25, seed=7, markers=np.zeros((0, 3)), orientation=True)
+    data.quaternions = np.roll(data.quaternions, -1, axis=1)  # (qx, qy, qz, qw) under the headers qw, qx, qy, qz
+    refused(tmp_path, capsys, data, "quaternion columns", "(qx, qy, qz, qw)", extra=("--sd-rot", "0.001"))
+
+
+def test_unregistrable_frame_is_refused_naming_it(tmp_path, capsys, ur5, perturbed):
+    """Positions 180 deg away and the base not estimated: no registration possible."""
+    _, actual = perturbed
+    data = measure(ur5, actual, 25, seed=8, markers=np.zeros((0, 3)))
+    data.positions = data.positions @ pin.rpy.rpyToMatrix(0, 0, np.pi).T
+    refused(tmp_path, capsys, data, "measurement frame", extra=("--params", "*.offset", "--params", "tool.[xyz]"))
+
+
+def test_data_of_another_robot_is_refused_naming_it(tmp_path, capsys, ur5):
+    ur10 = load_robot("ur10")
+    data = measure(ur5, ur10, 25, seed=9, markers=np.zeros((0, 3)))
+    refused(tmp_path, capsys, data, "distances between poses")
+
+
+def test_validate_and_crossval_on_measured_data(tmp_path, capsys, ur5, perturbed):
+    _, actual = perturbed
+    train = save(tmp_path / "train.csv", measure(ur5, actual, 30, seed=10))
+    held = save(tmp_path / "held.csv", measure(ur5, actual, 10, seed=11))
+    cal = tmp_path / "cal.urdf"
+    assert run(["calibrate", "ur5", str(train), "--out", str(cal), "--sd-pos", str(NOISE)]) == 0
+    report = tmp_path / "v.json"
+    assert run(["validate", "ur5", str(cal), "--data", str(held), "--training", str(train), "--json", str(report)]) == 0
+    import json
+
+    summary = json.loads(report.read_text())
+    assert summary["poses"] == 10
+    assert summary["calibrated_rms_m"] < 2.0 * np.sqrt(3.0) * NOISE < summary["nominal_rms_m"]
+    folds = tmp_path / "cv.json"
+    assert run(["crossval", "ur5", str(train), "--folds", "3", "--sd-pos", str(NOISE), "--json", str(folds)]) == 0
+    levels = json.loads(folds.read_text())["levels"]
+    assert [len(level["folds"]) for level in levels] == [3] * len(levels)
+    pooled = np.concatenate([[p for f in level["folds"] for p in f["poses"]] for level in levels[:1]])
+    assert sorted(pooled) == sorted(read(train, [j.name for j in ur5.actuated]).pose_ids)
