@@ -36,6 +36,7 @@ def _root() -> None:
 ModelArg = typer.Argument("multicraft", help="Robot file or folder, or a name: multicraft, multicraft6, ur5, ur10, panda.")
 ToolOpt = typer.Option(None, "--tool", help="Tool frame (default: the robot's tool, 'tool' for files).")
 JsonOpt = typer.Option(None, "--json", help="Write the figures to this JSON file.")
+HtmlOpt = typer.Option(None, "--html", help="Write the report as one self-contained HTML page.")
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -62,6 +63,20 @@ def _write_json(path: Path | None, data: dict, inputs: list = ()) -> None:
 
         write_json(path, data, inputs)
         console.print(f"wrote {path}")
+
+
+def _write_html(path: Path, document: dict, inputs: list = ()) -> None:
+    """Draw the report page from a REPORT.json document and write it, with its size and drawing time."""
+    import time
+
+    from .outputs import write_text
+    from .page import page
+
+    start = time.perf_counter()
+    text = page(document)
+    seconds = time.perf_counter() - start
+    write_text(path, text, inputs)
+    console.print(f"wrote {path} ({len(text.encode('utf-8')) / 1024:.0f} kB, drawn in {seconds:.2f} s)")
 
 
 def _fmt(value: float | None) -> str:
@@ -271,8 +286,10 @@ def calibrate(
     force: bool = typer.Option(False, "--force", help="Write the calibrated file even if lm did not converge."),
     max_evaluations: int = typer.Option(60, "--max-evaluations", min=1, help="lm evaluations before giving up."),
     ranges: Optional[list[str]] = typer.Option(None, "--range", help="JOINT=LO:HI where limits are missing (structural check)."),
+    html: Optional[Path] = HtmlOpt,
 ) -> None:
     """Calibrate from measurements and write a calibrated URDF."""
+    from .diagnostics import diagnostics
     from .estimation import estimate, structural_identification
     from .exceptions import EstimationError
     from .export import write_urdf
@@ -280,7 +297,7 @@ def calibrate(
     from .outputs import check_not_input
 
     mech = _load(model, tool)
-    for output in (out, report):
+    for output in (out, report, html):
         if output is not None:
             check_not_input(output, [mech.source, data])
     chosen = _parameters(mech, params)
@@ -290,8 +307,15 @@ def calibrate(
         console.print("[yellow]no joint limits to draw poses from: the structural identifiability check is skipped (--range)[/yellow]")
     result = estimate(mech, chosen, measurements, method, loss, sd_pos, sd_rot, max_evaluations, structural=structural)
     _print_estimate(result)
+    document = result.report()
+    if report is not None or html is not None:
+        document["diagnostics"] = diagnostics(
+            mech, result.mechanism, measurements, chosen, result.covariance, result.params.names, result.outliers, sd_pos, sd_rot
+        )
     if report is not None:
-        _write_json(report, result.report(), [mech.source, data])
+        _write_json(report, document, [mech.source, data])
+    if html is not None:
+        _write_html(html, document, [mech.source, data])
     if not result.converged and not force:
         raise EstimationError(
             str(data),
@@ -355,6 +379,19 @@ def validate(
     console.print(table)
     console.print(f"reduction {summary['reduction_percent']:.3f} %")
     _write_json(json, summary, [calibrated, truth])
+
+@app.command("report")
+def report_command(
+    report: Path = typer.Argument(..., help="REPORT.json written by mc-pin calibrate --report."),
+    html: Path = typer.Option(..., "--html", help="HTML page to write."),
+) -> None:
+    """Redraw the HTML report page from a saved REPORT.json."""
+    from .outputs import check_not_input
+    from .page.render import read_report
+
+    check_not_input(html, [report])
+    _write_html(html, read_report(report), [report])
+
 
 @app.command()
 def compensate(

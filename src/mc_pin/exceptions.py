@@ -127,3 +127,7 @@ class EstimationError(McPinError):
 
 class OutputError(McPinError):
     """An output cannot be written (for example it would overwrite an input)."""
+
+
+class ReportError(McPinError):
+    """A REPORT.json cannot be read or lacks what the page needs."""

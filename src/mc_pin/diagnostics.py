@@ -1,0 +1,193 @@
+"""Per-pose diagnostics of a calibration: what the HTML report draws, stored in REPORT.json.
+
+For every measured pose the nominal ("before") and the calibrated ("after")
+model are assembled from the encoder readings, a = reading + offsets, and
+their tool poses compared with the measurement: residual = [p_pred - p_meas;
+log3(R_pred R_meas^T)] at the tool point in world axes (m, rad), the
+convention of :mod:`mc_pin.estimation`.  Added: the correlation matrix of the
+estimates, units and kinds of the parameters, and the kinematic skeleton
+(Pinocchio's joint placements oMi, the tool point and the loop-closure frames
+in world coordinates, m) of both models at a few poses.
+
+Everything is plain JSON (lists of floats, None for a pose a model cannot
+assemble), so a saved report redraws the page on its own.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+
+from .derivatives import pose_error
+from .exceptions import KinematicsError
+from .measurements import Measurements
+from .mechanism import Mechanism
+from .parameters import ParameterSet
+
+PRISMATIC_JOINTS = ("JointModelPX", "JointModelPY", "JointModelPZ", "JointModelPrismaticUnaligned")
+#: Skeletons drawn in the 3D view: poses of largest, median and smallest error after calibration.
+SKELETON_POSES = 3
+
+
+@dataclass
+class Predictions:
+    """One model's tool poses at the measured poses.
+
+    Attributes:
+        positions: Predicted tool points (K x 3, m, world); NaN rows where the model fails.
+        residuals: Predicted minus measured (K x rows: position m, then rotation rad).
+        configurations: Pinocchio configurations (None where the model fails).
+    """
+
+    positions: np.ndarray
+    residuals: np.ndarray
+    configurations: list[np.ndarray | None]
+
+    def document(self) -> dict:
+        return {"predicted_m": _rows(self.positions), "residual": _rows(self.residuals)}
+
+
+def predict(mech: Mechanism, data: Measurements) -> Predictions:
+    """Tool poses of ``mech`` at the encoder readings of ``data`` and their residuals (module docstring)."""
+    rows = data.rows_per_pose
+    positions = np.full((len(data), 3), np.nan)
+    residuals = np.full((len(data), rows), np.nan)
+    configurations: list[np.ndarray | None] = []
+    q = None
+    for k, (reading, measured) in enumerate(zip(data.readings, data.tool_poses())):
+        try:
+            q = mech.configuration_from_actuators(reading + mech.offsets, q, where=f"pose {data.pose_ids[k]}")
+        except KinematicsError:
+            configurations.append(None)
+            q = None
+            continue
+        configurations.append(q)
+        tool = mech.tool_pose_at(q)
+        positions[k] = tool.translation
+        residuals[k] = pose_error(tool, measured)[:rows]
+    return Predictions(positions, residuals, configurations)
+
+
+def skeleton_points(mech: Mechanism, q: np.ndarray) -> dict:
+    """World positions (m) of every joint origin (oMi, universe first), the tool point and
+    the closure frames [frame1, frame2] at configuration ``q``."""
+    model = mech.model
+    data = model.createData()
+    pin.forwardKinematics(model, data, q)
+    closures = [
+        [list((data.oMi[c.joint1] * c.frame1_to_joint1).translation), list((data.oMi[c.joint2] * c.frame2_to_joint2).translation)]
+        for c in mech.closures
+    ]
+    return {
+        "joints": [list(placement.translation) for placement in data.oMi],
+        "tool": list(mech.tool_pose_at(q).translation),
+        "closures": closures,
+    }
+
+
+def skeleton_structure(mech: Mechanism) -> dict:
+    """Joint names, parents (index into joints, -1 for the universe), the tool's joint and the closures' joints."""
+    model = mech.model
+    return {
+        "joints": list(model.names),
+        "parents": [-1] + [int(model.parents[i]) for i in range(1, model.njoints)],
+        "tool_joint": int(model.frames[mech.tool_frame].parentJoint),
+        "closures": [{"name": c.name, "type": c.kind, "joint1": int(c.joint1), "joint2": int(c.joint2)} for c in mech.closures],
+    }
+
+
+def correlation(covariance: np.ndarray) -> np.ndarray:
+    """Correlation matrix of a covariance; rows of zero variance are 0 (their diagonal too)."""
+    sd = np.sqrt(np.clip(np.diag(covariance), 0.0, None))
+    scale = np.where(sd > 0, sd, np.inf)
+    return covariance / np.outer(scale, scale)
+
+
+def diagnostics(
+    nominal: Mechanism,
+    calibrated: Mechanism,
+    data: Measurements,
+    params: ParameterSet,
+    covariance: np.ndarray | None,
+    estimated: list[str],
+    outliers: list[str] = (),
+    sd_pos: float | None = None,
+    sd_rot: float | None = None,
+) -> dict:
+    """The ``diagnostics`` section of REPORT.json (module docstring).
+
+    Args:
+        nominal, calibrated: The models before and after calibration.
+        data: The measurements (calibration or held-out data).
+        params: Every requested parameter (units and kinds are listed for all).
+        covariance: Covariance of the estimates ``estimated`` (None: no correlation section).
+        outliers: Pose ids left out of the fit.
+        sd_pos, sd_rot: The stated measurement SDs used where the file has none (m, rad).
+    """
+    before, after = predict(nominal, data), predict(calibrated, data)
+    pos_sd = data.sd_pos if data.sd_pos is not None else np.full(len(data), sd_pos if sd_pos is not None else np.nan)
+    rot_sd = data.sd_rot if data.sd_rot is not None else np.full(len(data), sd_rot if sd_rot is not None else np.nan)
+    document = {
+        "robot": {"source": nominal.source, "tool": nominal.tool_name},
+        "data": {
+            "source": data.source,
+            "poses": len(data),
+            "measured_dof": data.rows_per_pose,
+            "sd_pos_m": _rows(pos_sd),
+            "sd_rot_rad": None if data.position_only else _rows(rot_sd),
+        },
+        "poses": {
+            "ids": list(data.pose_ids),
+            "actuators": [j.name for j in nominal.actuated],
+            "reading_units": [_unit(nominal, j.id) for j in nominal.actuated],
+            "readings": _rows(data.readings),
+            "measured_m": _rows(data.positions),
+            "outlier": [pose in set(outliers) for pose in data.pose_ids],
+            "before": before.document(),
+            "after": after.document(),
+        },
+        "parameters": {p.name: {"unit": p.unit, "kind": p.kind, "group": p.group} for p in params.parameters},
+        "skeleton": {**skeleton_structure(calibrated), "poses": _skeletons(nominal, calibrated, data, before, after)},
+    }
+    if covariance is not None:
+        document["correlation"] = {"names": list(estimated), "matrix": _rows(correlation(covariance))}
+    return document
+
+
+def _skeletons(nominal: Mechanism, calibrated: Mechanism, data: Measurements, before: Predictions, after: Predictions) -> list[dict]:
+    """Both models' skeletons at the poses of largest, median and smallest position error after calibration."""
+    errors = np.linalg.norm(after.residuals[:, :3], axis=1)
+    usable = [k for k in np.argsort(-np.nan_to_num(errors, nan=-1.0)) if before.configurations[k] is not None and after.configurations[k] is not None]
+    if not usable:
+        return []
+    picks = {"largest error after": usable[0], "median error after": usable[len(usable) // 2], "smallest error after": usable[-1]}
+    chosen: list[dict] = []
+    for why, k in list(picks.items())[:SKELETON_POSES]:
+        if any(entry["index"] == int(k) for entry in chosen):
+            continue
+        chosen.append(
+            {
+                "pose": data.pose_ids[k],
+                "index": int(k),
+                "why": why,
+                "before": skeleton_points(nominal, before.configurations[k]),
+                "after": skeleton_points(calibrated, after.configurations[k]),
+            }
+        )
+    return chosen
+
+
+def _unit(mech: Mechanism, joint: int) -> str:
+    """``m`` for a prismatic joint, ``rad`` otherwise."""
+    kind = mech.model.joints[joint].shortname()
+    return "m" if kind in PRISMATIC_JOINTS else "rad"
+
+
+def _rows(array: np.ndarray) -> list:
+    """Nested float lists with None for NaN (JSON has no NaN)."""
+    values = np.asarray(array, dtype=float)
+    if values.ndim == 1:
+        return [None if not np.isfinite(v) else float(v) for v in values]
+    return [_rows(row) for row in values]

@@ -1,0 +1,375 @@
+"""The calibration report as one self-contained HTML page, drawn from REPORT.json alone.
+
+No network and no external file: the style sheet and the 3D view's script are
+inline, figures are inline SVG (:mod:`mc_pin.page.figures`), and the 3D
+view's data is a JSON island read by the script.  Every number shown that
+comes straight from the report carries ``data-key`` (its JSON path) and
+``data-value`` (the report's value), so tests can check the page against the
+report.  A section whose report fields are missing says "not available"
+instead of drawing anything.
+"""
+
+from __future__ import annotations
+
+import html
+import json
+from importlib import resources
+
+import numpy as np
+
+from .. import __version__, palette
+from . import figures
+
+#: Largest error vector in the 3D view, as a fraction of the scene's size, at the default magnification.
+VECTOR_FRACTION = 0.12
+#: Most correlated pairs listed under the heatmap.
+CORRELATED_PAIRS = 10
+
+_SCALE = {"m": (1e3, "mm"), "rad": (1e3, "mrad")}
+
+
+def page(report: dict, title: str = "mc-pin calibration report") -> str:
+    """The HTML text of the report page."""
+    diag = report.get("diagnostics")
+    sections = [
+        _summary(report, diag),
+        _residual_section(diag),
+        _parameter_section(report, diag),
+        _cross_validation_section(report),
+        _correlation_section(report),
+        _view_section(diag),
+    ]
+    style = resources.files(__package__).joinpath("style.css").read_text(encoding="utf-8")
+    script = resources.files(__package__).joinpath("view3d.js").read_text(encoding="utf-8")
+    scene = _scene(diag)
+    island = json.dumps(scene, allow_nan=False).replace("</", "<\\/") if scene else "null"
+    return (
+        "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">"
+        '<meta name="viewport" content="width=device-width, initial-scale=1">'
+        f"<title>{_e(title)}</title><style>{style}</style></head><body>"
+        f'<header><h1>{_e(title)}</h1><p class="sub">mc-pin {_e(__version__)}</p></header><main>'
+        + "".join(sections)
+        + f'</main><script type="application/json" id="scene-data">{island}</script><script>{script}</script></body></html>\n'
+    )
+
+
+# ------------------------------------------------------------------ helpers
+
+
+def _e(text: object) -> str:
+    return html.escape(str(text), quote=True)
+
+
+def _number(key: list, value: float | None, scale: float = 1.0, digits: int = 4, tag: str = "span") -> str:
+    """A number from the report at JSON path ``key``, shown times ``scale``."""
+    if value is None:
+        return f'<{tag} class="na">n/a</{tag}>'
+    attributes = f"data-key='{_e(json.dumps(key))}' data-value=\"{float(value)!r}\" data-scale=\"{scale!r}\""
+    return f"<{tag} class=\"num\" {attributes}>{format_number(value * scale, digits)}</{tag}>"
+
+
+def format_number(value: float, digits: int = 4) -> str:
+    """``digits`` significant digits, no exponent for everyday magnitudes."""
+    return f"{value:.{digits}g}"
+
+
+def _not_available(what: str) -> str:
+    return f'<p class="na">{_e(what)}: not available in this report.</p>'
+
+
+def _section(anchor: str, title: str, body: str, note: str = "") -> str:
+    note_html = f'<p class="note">{note}</p>' if note else ""
+    return f'<section id="{anchor}"><h2>{_e(title)}</h2>{note_html}{body}</section>'
+
+
+def _sd(diag: dict | None, key: str) -> float | None:
+    """Median of a per-pose stated SD (the file's or the default)."""
+    values = (diag or {}).get("data", {}).get(key)
+    finite = [v for v in values or [] if v is not None]
+    return float(np.median(finite)) if finite else None
+
+
+def _norms(diag: dict, which: str, rows: slice, inliers: bool) -> np.ndarray:
+    residual = figures._array(diag["poses"][which]["residual"])
+    norms = np.linalg.norm(residual[:, rows], axis=1)
+    if inliers:
+        norms = norms[~np.array(diag["poses"]["outlier"], dtype=bool)]
+    return norms[np.isfinite(norms)]
+
+
+# ------------------------------------------------------------------ summary
+
+
+def _summary(report: dict, diag: dict | None) -> str:
+    items = []
+    if diag:
+        data = diag["data"]
+        items.append(("robot", f"{_e(diag['robot']['source'])} <small>tool {_e(diag['robot']['tool'])}</small>"))
+        items.append(("data", f"{_e(data['source'])} <small>{data['poses']} poses, {data['measured_dof']} DOF measured</small>"))
+        noise = [f"{format_number(1e3 * v)} mm" for v in [_sd(diag, "sd_pos_m")] if v is not None]
+        noise += [f"{format_number(1e3 * v)} mrad" for v in [_sd(diag, "sd_rot_rad")] if v is not None]
+        items.append(("stated noise (SD)", ", ".join(noise) or "n/a"))
+    items.append(("variance factor", _optional_number(report, "variance_factor")))
+    for label, key, which in (("before", "rms_position_before_m", "before"), ("after", "rms_position_after_m", "after")):
+        value = _number([key], report.get(key), 1e3)
+        largest = ""
+        if diag:
+            norms = _norms(diag, which, slice(0, 3), inliers=which == "after")
+            largest = f" <small>max {format_number(1e3 * norms.max())}</small>" if norms.size else ""
+        items.append((f"RMS position {label}", f"{value} mm{largest}"))
+    items.append(("fit versus noise", _verdict(report)))
+    solver = f"{_e(report.get('method', '?'))}, loss {_e(report.get('loss', '?'))}, {report.get('iterations', '?')} evaluations, " + (
+        "converged" if report.get("converged") else '<b class="bad">not converged</b>'
+    )
+    items.append(("solver", solver))
+    cards = "".join(f'<div class="card"><div class="label">{_e(k)}</div><div class="value">{v}</div></div>' for k, v in items)
+    line = ""
+    if diag:
+        line = (
+            f'<p class="summary-line" id="summary-line">{_e(diag["robot"]["source"])} on {_e(diag["data"]["source"])}: '
+            f'{diag["data"]["poses"]} poses, {len(report.get("estimates", {}))} parameters estimated, RMS position '
+            f'{_number(["rms_position_before_m"], report.get("rms_position_before_m"), 1e3)} mm before, '
+            f'{_number(["rms_position_after_m"], report.get("rms_position_after_m"), 1e3)} mm after.</p>'
+        )
+    return f'<section id="summary">{line}<div class="cards">{cards}</div></section>'
+
+
+def _optional_number(report: dict, key: str) -> str:
+    value = report.get(key)
+    if isinstance(value, (int, float)) and not isinstance(value, bool):
+        return _number([key], value)
+    return '<span class="na">not available</span>'
+
+
+def _verdict(report: dict) -> str:
+    verdict = report.get("fit_test")
+    if isinstance(verdict, dict) and "verdict" in verdict:
+        return _e(verdict["verdict"])
+    return '<span class="na">not available</span>'
+
+
+# ------------------------------------------------------------------ residuals
+
+
+def _residual_section(diag: dict | None) -> str:
+    if not diag:
+        return _section("residuals", "Residuals", _not_available("per-pose residuals (the report has no diagnostics)"))
+    sd_pos, sd_rot = _sd(diag, "sd_pos_m"), _sd(diag, "sd_rot_rad")
+    poses = diag["poses"]
+    body = (
+        '<h3>Per pose, before and after</h3><p class="note">Sorted by the residual after calibration; '
+        "the dashed line is the RMS norm the stated noise alone would give.</p>"
+        + figures.residual_bars(poses, sd_pos, sd_rot)
+        + '<h3>Distribution after calibration</h3><p class="note">Residual components of the poses in the fit against '
+        "the stated noise: a good fit looks like the dashed curve.</p>"
+        + figures.histograms(poses, sd_pos, sd_rot)
+        + '<h3>Against each reading</h3><p class="note">A missing parameter shows as a trend; noise as a level band.</p>'
+        + figures.residuals_vs_readings(poses, sd_pos)
+    )
+    return _section("residuals", "Residuals", body)
+
+
+# ------------------------------------------------------------------ parameters
+
+
+def _parameter_section(report: dict, diag: dict | None) -> str:
+    estimates = report.get("estimates")
+    if not estimates:
+        return _section("parameters", "Parameters", _not_available("estimates"))
+    info = (diag or {}).get("parameters", {})
+    rows = []
+    for name, entry in estimates.items():
+        meta = info.get(name, {})
+        scale, unit = _SCALE.get(meta.get("unit"), (1.0, meta.get("unit", "")))
+        sd = entry.get("sd")
+        ratio = abs(entry["value"]) / sd if sd else None
+        rows.append(
+            f"<tr><td>{_e(name)}</td><td>{_e(meta.get('kind', ''))}</td><td>{_e(meta.get('group', ''))}</td>"
+            + _number(["estimates", name, "value"], entry["value"], scale, 5, "td")
+            + _number(["estimates", name, "sd"], sd, scale, 3, "td")
+            + f"<td>{_e(unit)}</td><td class=\"num\">{'' if ratio is None else format_number(ratio, 3)}</td></tr>"
+        )
+    table = (
+        '<table class="data" id="estimates"><thead><tr><th>parameter</th><th>kind</th><th>group</th><th>value</th>'
+        "<th>SD</th><th>unit</th><th>|value| / SD</th></tr></thead><tbody>" + "".join(rows) + "</tbody></table>"
+    )
+    dropped = report.get("dropped") or {}
+    dropped_html = (
+        '<h3>Not identifiable from these data</h3><table class="data" id="dropped"><thead><tr><th>parameter</th><th>reason</th></tr></thead><tbody>'
+        + "".join(f"<tr><td>{_e(n)}</td><td>{_e(r)}</td></tr>" for n, r in dropped.items())
+        + "</tbody></table>"
+        if dropped
+        else "<p>Every requested parameter is identifiable from these data.</p>"
+    )
+    observability = report.get("observability") or {}
+    indices = ", ".join(f"{_e(k)} {_number(['observability', k], v, 1.0, 3)}" for k, v in observability.items())
+    facts = (
+        f'<p>{len(estimates)} estimated, {len(dropped)} not identifiable; condition number '
+        f"{_number(['condition_number'], report.get('condition_number'), 1.0, 3)}"
+        + (f"; observability {indices}" if indices else "")
+        + ".</p>"
+    )
+    note = "Values and SDs in mm and mrad; SDs from the covariance s² (JᵀWJ)⁻¹."
+    return _section("parameters", "Parameters", facts + '<div class="scroll">' + table + "</div>" + dropped_html, note)
+
+
+def _cross_validation_section(report: dict) -> str:
+    levels = report.get("cross_validation")
+    if not isinstance(levels, dict) or not levels.get("levels"):
+        return _section("cross-validation", "Model level chosen by cross-validation", _not_available("cross-validation levels"))
+    rows = []
+    chosen = levels.get("chosen")
+    for k, level in enumerate(levels["levels"]):
+        mark = ' class="chosen"' if level.get("name") == chosen else ""
+        rows.append(
+            f"<tr{mark}><td>{_e(level.get('name', k))}</td><td>{level.get('parameters', '')}</td>"
+            + _number(["cross_validation", "levels", k, "held_out_rms_m"], level.get("held_out_rms_m"), 1e3, 4, "td")
+            + "</tr>"
+        )
+    table = '<table class="data"><thead><tr><th>level</th><th>parameters</th><th>held-out RMS (mm)</th></tr></thead><tbody>' + "".join(rows) + "</tbody></table>"
+    return _section("cross-validation", "Model level chosen by cross-validation", table)
+
+
+def _correlation_section(report: dict) -> str:
+    corr = (report.get("diagnostics") or {}).get("correlation")
+    if not corr or not corr["names"]:
+        return _section("correlation", "Correlation of the estimates", _not_available("the estimates' covariance"))
+    names, matrix = corr["names"], np.array(corr["matrix"], dtype=float)
+    upper = np.triu_indices(len(names), 1)
+    order = np.argsort(-np.abs(matrix[upper]))[:CORRELATED_PAIRS]
+    pairs = "".join(
+        f"<tr><td>{_e(names[upper[0][k]])}</td><td>{_e(names[upper[1][k]])}</td>"
+        + _number(["diagnostics", "correlation", "matrix", int(upper[0][k]), int(upper[1][k])], matrix[upper[0][k], upper[1][k]], 1.0, 3, "td")
+        + "</tr>"
+        for k in order
+    )
+    table = '<div><h3>Most correlated pairs</h3><table class="data" id="pairs"><thead><tr><th>parameter</th><th>parameter</th><th>correlation</th></tr></thead><tbody>' + pairs + "</tbody></table></div>"
+    return _section("correlation", "Correlation of the estimates", '<div class="split">' + figures.correlation_heatmap(names, corr["matrix"]) + table + "</div>")
+
+
+# ------------------------------------------------------------------ 3D view
+
+
+def _view_section(diag: dict | None) -> str:
+    if not diag or not diag.get("skeleton", {}).get("poses"):
+        return _section("robot", "The robot in 3D", _not_available("skeleton poses"))
+    legend = "".join(
+        f'<span class="key"><i style="background:{colour}"></i>{_e(label)}</span>'
+        for label, colour in (
+            ("measured tool point", palette.MEASURED),
+            ("calibrated model: skeleton, predicted point, error ×m", palette.AFTER),
+            ("nominal model", palette.BEFORE),
+            ("loop closure", palette.NOISE),
+        )
+    )
+    controls = (
+        '<div class="controls"><label>pose <select id="view-pose"></select></label>'
+        '<label>error vectors × <select id="view-magnify"></select></label>'
+        '<label><input type="checkbox" id="view-nominal"> nominal model</label>'
+        '<button type="button" id="view-reset">reset view</button></div>'
+    )
+    body = (
+        controls
+        + '<div class="view-wrap"><canvas id="view3d" width="960" height="560"></canvas><div id="view-tip" hidden></div></div>'
+        + f'<div class="legend">{legend}</div>'
+    )
+    note = "Drag to rotate, wheel to zoom, hover a tool point for its pose.  Skeleton: Pinocchio joint origins (oMi) joined parent to child, tool point, loop-closure frames."
+    return _section("robot", "The robot in 3D", body, note)
+
+
+def _scene(diag: dict | None) -> dict | None:
+    """The 3D view's data: skeletons, tool points and the default error magnification."""
+    if not diag or not diag.get("skeleton", {}).get("poses"):
+        return None
+    poses = diag["poses"]
+    measured = figures._array(poses["measured_m"])
+    after = figures._array(poses["after"]["predicted_m"])
+    skeleton = diag["skeleton"]
+    points = np.vstack([measured] + [np.array(p["after"]["joints"]) for p in skeleton["poses"]])
+    points = points[np.all(np.isfinite(points), axis=1)]
+    extent = float(np.max(np.ptp(points, axis=0))) if len(points) else 1.0
+    error = np.nanmax(np.linalg.norm(after - measured, axis=1)) if np.isfinite(after).any() else 0.0
+    magnify = _round_down_125(VECTOR_FRACTION * extent / error) if error > 0 else 1.0
+    return {
+        "ids": poses["ids"],
+        "measured": poses["measured_m"],
+        "before": poses["before"]["predicted_m"],
+        "after": poses["after"]["predicted_m"],
+        "outlier": poses["outlier"],
+        "parents": skeleton["parents"],
+        "tool_joint": skeleton["tool_joint"],
+        "closures": skeleton["closures"],
+        "poses": skeleton["poses"],
+        "magnify": max(1.0, float(magnify)),
+        "colours": {
+            "measured": palette.MEASURED,
+            "after": palette.AFTER,
+            "before": palette.BEFORE,
+            "skeleton": palette.SKELETON,
+            "closure": palette.NOISE,
+            "outlier": palette.OUTLIER,
+        },
+    }
+
+
+def _round_down_125(value: float) -> float:
+    """The largest of 1, 2, 5, 10, 20, 50... not above ``value`` (at least 1)."""
+    if value <= 1.0:
+        return 1.0
+    decade = 10.0 ** np.floor(np.log10(value))
+    return float(max(step * decade for step in (1.0, 2.0, 5.0) if step * decade <= value))
+
+
+# ------------------------------------------------------------------ reading
+
+
+def read_report(path) -> dict:
+    """Read a REPORT.json for :func:`page`, checking the fields the page draws.
+
+    Raises:
+        ReportError: the file is missing, not JSON, not a calibration report,
+            or its diagnostics are inconsistent (naming the field).
+    """
+    from pathlib import Path
+
+    from ..exceptions import ReportError
+
+    path = Path(path)
+    try:
+        report = json.loads(path.read_text(encoding="utf-8"))
+    except OSError as error:
+        raise ReportError(str(path), f"cannot read the report: {error.strerror or error}") from error
+    except (UnicodeDecodeError, json.JSONDecodeError) as error:
+        raise ReportError(str(path), f"not a JSON file: {error}", "pass the REPORT.json of mc-pin calibrate --report") from error
+    if not isinstance(report, dict) or not isinstance(report.get("estimates"), dict):
+        raise ReportError(str(path), "not a calibration report: no 'estimates'", "pass the REPORT.json of mc-pin calibrate --report")
+    check_diagnostics(report.get("diagnostics"), str(path))
+    return report
+
+
+def check_diagnostics(diag: object, source: str) -> None:
+    """Refuse diagnostics whose per-pose arrays do not match the pose count (or are missing)."""
+    from ..exceptions import ReportError
+
+    if diag is None:
+        return
+    try:
+        poses = diag["poses"]
+        count = len(poses["ids"])
+        rows = diag["data"]["measured_dof"]
+        shapes = {
+            "readings": (poses["readings"], len(poses["actuators"])),
+            "measured_m": (poses["measured_m"], 3),
+            "before.residual": (poses["before"]["residual"], rows),
+            "after.residual": (poses["after"]["residual"], rows),
+            "before.predicted_m": (poses["before"]["predicted_m"], 3),
+            "after.predicted_m": (poses["after"]["predicted_m"], 3),
+        }
+        for name, (array, width) in shapes.items():
+            if len(array) != count or any(len(row) != width or any(v is not None and not isinstance(v, (int, float)) for v in row) for row in array):
+                raise ReportError(f"{source}: diagnostics.poses.{name}", f"expected {count} rows of {width} numbers")
+        if len(poses["outlier"]) != count:
+            raise ReportError(f"{source}: diagnostics.poses.outlier", f"expected {count} flags")
+        diag["skeleton"]["parents"], diag["robot"]["source"], diag["data"]["source"]
+    except (KeyError, TypeError) as error:
+        raise ReportError(f"{source}: diagnostics", f"missing or malformed field {error}", "write the report again with mc-pin calibrate --report") from error
