@@ -4,7 +4,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed-stamp
 JOBS ?= 2
 
-.PHONY: demo test fuzz bench clean
+.PHONY: demo test fuzz bench browser-test clean
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || python3 -m venv $(VENV)
@@ -20,6 +20,11 @@ test: $(STAMP)
 
 fuzz: $(STAMP)
 	MC_PIN_FUZZ_EXAMPLES=3000 $(PY) -m pytest -q -m fuzz tests/test_fuzz.py
+
+# Chromium from the Debian packages (as root, or with sudo), then the report page's browser tests.
+browser-test: $(STAMP)
+	command -v chromium >/dev/null || { $(if $(filter 0,$(shell id -u)),,sudo) apt-get update && $(if $(filter 0,$(shell id -u)),,sudo) apt-get install -y chromium; }
+	$(PY) -m pytest -q -m browser tests/test_browser.py
 
 bench: $(STAMP)
 	$(PY) scripts/bench_kinematics.py

@@ -69,3 +69,29 @@ def fivebar() -> Mechanism:
 def multicraft_urdf() -> str:
     """The expanded URDF text of MultiCraft with n = 5, to edit into bad files."""
     return expand_xacro(XACRO, {"wrist_rotation": "false"})
+
+
+def run_cli(argv: list) -> int:
+    """Run ``mc-pin argv`` in-process; the exit status (0 when the command returns normally)."""
+    from mc_pin.cli import main
+
+    try:
+        main([str(a) for a in argv])
+    except SystemExit as exit_info:
+        return int(exit_info.code or 0)
+    return 0
+
+
+@pytest.fixture(scope="session")
+def calibration(tmp_path_factory) -> dict:
+    """A noisy MultiCraft calibration through the command line, with its REPORT.json and HTML page."""
+    import json
+
+    folder = tmp_path_factory.mktemp("page")
+    files = {name: folder / name for name in ("d.csv", "t.json", "cal.urdf", "r.json", "r.html", "again.html")}
+    simulate = ["simulate", "multicraft", "--out", files["d.csv"], "--truth", files["t.json"], "--seed", "2"]
+    assert run_cli(simulate + ["--noise-pos", "1e-4", "--noise-rot", "1.7e-4"]) == 0
+    assert run_cli(["calibrate", "multicraft", files["d.csv"], "--out", files["cal.urdf"], "--report", files["r.json"], "--html", files["r.html"]]) == 0
+    files["report"] = json.loads(files["r.json"].read_text(encoding="utf-8"))
+    files["text"] = files["r.html"].read_text(encoding="utf-8")
+    return files

@@ -99,7 +99,9 @@ def skeleton_structure(mech: Mechanism) -> dict:
 
 
 def correlation(covariance: np.ndarray) -> np.ndarray:
-    """Correlation matrix of a covariance; rows of zero variance are 0 (their diagonal too)."""
+    """Correlation matrix of a covariance (symmetrised: a pseudo-inverse is so only to round-off);
+    rows of zero variance are 0 (their diagonal too)."""
+    covariance = 0.5 * (covariance + covariance.T)
     sd = np.sqrt(np.clip(np.diag(covariance), 0.0, None))
     scale = np.where(sd > 0, sd, np.inf)
     return covariance / np.outer(scale, scale)

@@ -1,0 +1,181 @@
+"""The HTML report (issue "A calibration report a person would rather look at").
+
+A noisy MultiCraft calibration runs through the command line once; its page is
+checked against its REPORT.json: every number the page shows from the report
+equals the report's value, the page's own figures (max residual, the 3D
+view's data) equal what the report's per-pose data give, the per-pose
+diagnostics agree with the estimator's own RMS, the skeleton's loops are
+closed, and the page refers to nothing outside itself.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from html.parser import HTMLParser
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from conftest import run_cli
+from mc_pin import palette
+from mc_pin.page.render import format_number, page
+
+
+class Numbers(HTMLParser):
+    """Collects elements with data-key: (JSON path, data-value, data-scale, shown text); ids and the scene island."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.numbers: list[tuple[list, float, float, str]] = []
+        self.ids: set[str] = set()
+        self._open: list | None = None
+        self._island = False
+        self.island = ""
+
+    def handle_starttag(self, tag, attrs):
+        attributes = dict(attrs)
+        if "id" in attributes:
+            self.ids.add(attributes["id"])
+        if "data-key" in attributes:
+            self._open = [json.loads(attributes["data-key"]), float(attributes["data-value"]), float(attributes["data-scale"]), ""]
+        self._island = attributes.get("id") == "scene-data"
+
+    def handle_data(self, data):
+        if self._open is not None:
+            self._open[3] += data
+        if self._island:
+            self.island += data
+
+    def handle_endtag(self, tag):
+        if self._open is not None:
+            self.numbers.append(tuple(self._open))
+            self._open = None
+        self._island = False
+
+
+def _lookup(report: dict, key: list):
+    value = report
+    for part in key:
+        value = value[part]
+    return value
+
+
+def test_page_numbers_equal_the_report(calibration):
+    report, parser = calibration["report"], Numbers()
+    parser.feed(calibration["text"])
+    assert len(parser.numbers) > 2 * len(report["estimates"])
+    for key, value, scale, shown in parser.numbers:
+        assert value == _lookup(report, key), key
+        assert float(shown) == pytest.approx(value * scale, rel=5e-3), key
+    keys = {tuple(key) for key, *_ in parser.numbers}
+    for name in report["estimates"]:
+        assert ("estimates", name, "value") in keys and ("estimates", name, "sd") in keys
+    assert ("rms_position_after_m",) in keys and ("condition_number",) in keys
+
+
+def test_diagnostics_agree_with_the_estimator(calibration):
+    """RMS of the per-pose residuals (models re-assembled from the readings) = the fit's own RMS."""
+    report = calibration["report"]
+    poses = report["diagnostics"]["poses"]
+    inliers = ~np.array(poses["outlier"])
+    for which, key in (("before", "rms_position_before_m"), ("after", "rms_position_after_m")):
+        residual = np.array(poses[which]["residual"])[:, :3]
+        predicted_minus_measured = np.array(poses[which]["predicted_m"]) - np.array(poses["measured_m"])
+        np.testing.assert_allclose(residual, predicted_minus_measured, atol=1e-12)
+        rows = residual[inliers] if which == "after" else residual
+        assert np.sqrt(np.mean(np.sum(rows**2, axis=1))) == pytest.approx(report[key], rel=1e-9)
+
+
+def test_summary_shows_the_largest_residual(calibration):
+    poses = calibration["report"]["diagnostics"]["poses"]
+    largest = 1e3 * np.linalg.norm(np.array(poses["after"]["residual"])[:, :3], axis=1).max()
+    assert f"max {format_number(largest)}" in calibration["text"]
+
+
+def test_scene_is_the_reports_data(calibration):
+    report, parser = calibration["report"], Numbers()
+    parser.feed(calibration["text"])
+    scene = json.loads(parser.island)
+    poses, skeleton = report["diagnostics"]["poses"], report["diagnostics"]["skeleton"]
+    assert scene["measured"] == poses["measured_m"] and scene["after"] == poses["after"]["predicted_m"]
+    assert scene["poses"] == skeleton["poses"] and scene["parents"] == skeleton["parents"]
+    assert len(scene["poses"]) == 3 and scene["magnify"] >= 1
+    for entry in skeleton["poses"]:
+        # The skeleton is the robot assembled at that pose: its loops are closed, its tool is the prediction.
+        for frame1, frame2 in entry["after"]["closures"]:
+            assert np.linalg.norm(np.subtract(frame1, frame2)) < 1e-9
+        assert entry["after"]["tool"] == pytest.approx(poses["after"]["predicted_m"][entry["index"]], abs=1e-12)
+
+
+def test_correlation_is_the_covariance_normalised(calibration):
+    corr = calibration["report"]["diagnostics"]["correlation"]
+    matrix = np.array(corr["matrix"])
+    assert corr["names"] == list(calibration["report"]["estimates"])
+    np.testing.assert_allclose(np.diag(matrix), 1.0, atol=1e-12)
+    np.testing.assert_allclose(matrix, matrix.T, atol=1e-12)
+    assert np.all(np.abs(matrix) <= 1 + 1e-12)
+
+
+def test_page_is_self_contained(calibration):
+    text = calibration["text"]
+    assert not re.search(r"https?://|//[a-z0-9.-]+\.[a-z]{2,}/", text, re.I)
+    assert not re.search(r"\bsrc\s*=", text, re.I)
+    assert not re.search(r"@import|<link\b|<iframe\b", text, re.I)
+    # Every reference is to an element of the page itself, or inline data (the heatmap's pixels).
+    for target in re.findall(r'href="([^"]*)"', text) + re.findall(r"url\(([^)]*)\)", text):
+        if target.startswith("data:image/png;base64,"):
+            continue
+        assert target.startswith("#") and f'id="{target[1:]}"' in text, target[:80]
+
+
+def test_report_redraws_the_same_page(calibration):
+    assert run_cli(["report", calibration["r.json"], "--html", calibration["again.html"]]) == 0
+    assert calibration["again.html"].read_text(encoding="utf-8") == calibration["text"]
+
+
+def test_report_without_diagnostics_says_not_available(calibration):
+    report = dict(calibration["report"])
+    report.pop("diagnostics")
+    text = page(report)
+    assert "per-pose residuals (the report has no diagnostics): not available" in text
+    assert "<svg" not in text and 'id="scene-data">null<' in text
+
+
+@pytest.mark.parametrize(
+    "content, message",
+    [
+        (None, "cannot read the report"),
+        ("{not json", "not a JSON file"),
+        ('{"rows": []}', "not a calibration report"),
+    ],
+)
+def test_bad_report_files_are_refused(tmp_path, capsys, content, message):
+    path = tmp_path / "r.json"
+    if content is not None:
+        path.write_text(content, encoding="utf-8")
+    assert run_cli(["report", path, "--html", tmp_path / "r.html"]) == 2
+    error = capsys.readouterr().err
+    assert error.startswith("mc-pin: error: ") and message in error and error.count("\n") == 1
+    assert not (tmp_path / "r.html").exists()
+
+
+def test_inconsistent_diagnostics_name_the_field(calibration, tmp_path, capsys):
+    report = json.loads(json.dumps(calibration["report"]))
+    report["diagnostics"]["poses"]["after"]["residual"].pop()
+    path = tmp_path / "r.json"
+    path.write_text(json.dumps(report), encoding="utf-8")
+    assert run_cli(["report", path, "--html", tmp_path / "r.html"]) == 2
+    assert "diagnostics.poses.after.residual" in capsys.readouterr().err
+
+
+def test_html_onto_an_input_is_refused(calibration, capsys):
+    assert run_cli(["report", calibration["r.json"], "--html", calibration["r.json"]]) == 2
+    assert "refusing to overwrite an input" in capsys.readouterr().err
+
+
+def test_palette_has_one_colour_per_mode():
+    assert len(set(palette.MODES.values())) == len(palette.MODES)
+    assert palette.mode_colour("paper, after reduction") == palette.MODES["paper"]
+    assert palette.BEFORE == palette.mode_colour("uncalibrated") and palette.AFTER == palette.mode_colour("mc-pin")
