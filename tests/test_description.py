@@ -206,7 +206,7 @@ def test_link_with_two_parent_joints(multicraft_urdf, tmp_path) -> None:
     assert "arm_l" in message and "tube_glue" in message
 
 
-@pytest.mark.parametrize("kind", ["2d", "3D", ""])
+@pytest.mark.parametrize("kind", ["2d", "3 d", ""])
 def test_closure_type_other_than_3d_or_6d(multicraft_urdf, tmp_path, kind) -> None:
     def retype(root):
         only(root, "loop_closure[@name='leg4']").set("type", kind)

@@ -94,6 +94,10 @@ def info(model: str = ModelArg, tool: Optional[str] = ToolOpt, json: Optional[Pa
                 cells += [_fmt(reach[0]), _fmt(reach[1])] if reach else ["-", "-"]
             table.add_row(*cells)
         console.print(table)
+    for note in summary["notes"]:
+        console.print(f"note: {note}")
+    if summary["rebuilt_joints"]:
+        console.print("rebuilt joints: " + ", ".join(f"{n} ({k})" for n, k in summary["rebuilt_joints"].items()))
     if summary["closures"]:
         table = Table(title="loop closures")
         for column in ("name", "type", "frame1", "frame2"):

@@ -124,6 +124,14 @@ class ClosureSystem:
         self._calcs = [(generic, gdata) for _, generic, gdata, _, _, _ in self._fast] if not self._six else None
         self._errors = [typed for _, _, _, typed, _, _ in self._fast]
 
+    def worst_closure(self, q: np.ndarray) -> tuple[Closure, float]:
+        """The closure farthest from closed at q, and its residual (max |r|, m or rad)."""
+        residual = np.abs(self.residual(q))
+        sizes = np.cumsum([0] + [c.size for c in self.closures])
+        errors = [float(residual[a:b].max()) for a, b in zip(sizes[:-1], sizes[1:])]
+        k = int(np.argmax(errors))
+        return self.closures[k], errors[k]
+
     def residual(self, q: np.ndarray) -> np.ndarray:
         """Stacked closure residual at configuration q (m, rad)."""
         if not self.closures:
@@ -242,12 +250,14 @@ def solve(
             break
         q, residual, jacobian = q_try, residual_try, system._jacobian()
     error = abs(residual).max() if residual.size else 0.0
-    raise ConvergenceError(
+    failure = ConvergenceError(
         where or "closure",
         error,
         iteration,
         "the loops cannot be closed here: outside the workspace or a bad initial guess",
     )
+    failure.q = q  # where the solver stopped, to say which closure stays open
+    raise failure
 
 
 _LAPACK = None

@@ -6,9 +6,15 @@ The file is an ordinary URDF tree plus two kinds of element other tools ignore:
 - ``<loop_closure name type="3d|6d">`` with ``<frame1 link xyz rpy/>`` and
   ``<frame2 .../>`` declares a closed loop.
 
-A folder holding ``robot.urdf`` and ``robot.yaml`` in the format of Gepetto's
-example-parallel-robots (``closed_loop: [[frameA, frameB], ...]``,
-``type: ['3d'|'6d', ...]``, ``name_mot: [joint, ...]``) loads the same way.
+A folder holding a URDF and a YAML file in the format of Gepetto's
+example-parallel-robots loads the same way, read as that project's
+``completeRobotLoader`` reads it: ``closed_loop: [[frameA, frameB], ...]``
+(frame names), ``type: ['3d'|'6d', ...]`` (case-insensitive, 6d when the key
+is absent), ``name_mot: [joint, ...]`` and ``joint_name`` / ``joint_type``, the
+joints rebuilt as spherical, fixed or universal joints before the loops are
+closed (:mod:`mc_pin.rebuild`).  The folder's files are ``robot.urdf`` and
+``robot.yaml``, or its only URDF and its only YAML file.  A URDF may rebuild
+joints itself with ``<joint_type joint="NAME" type="SPHERICAL"/>``.
 
 Encoder offsets are read from ``<calibration rising="OFFSET"/>`` on actuated
 joints (the convention of ROS robot_calibration): true value = reading + offset.
@@ -21,7 +27,7 @@ from __future__ import annotations
 
 import math
 import re
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -30,6 +36,7 @@ import yaml
 from lxml import etree
 
 from .closure import Closure
+from .rebuild import REBUILD_TYPES, rebuild_joints, universal_names
 from .exceptions import (
     ClosureTypeError,
     MalformedXMLError,
@@ -60,6 +67,10 @@ class Description:
         offsets: Encoder offsets by actuated joint name (m or rad).
         named_closures: True when the closures come from a Gepetto sidecar:
             they name existing frames and have no placement of their own.
+        rebuilt: Joints rebuilt before the loops close, name -> type in
+            lower case (:data:`mc_pin.rebuild.REBUILD_TYPES`).
+        notes: What was read but not used (a sidecar entry naming a joint the
+            URDF does not have, which Gepetto's loader passes over too).
     """
 
     source: str
@@ -69,6 +80,8 @@ class Description:
     actuated: list[str]
     offsets: dict[str, float]
     named_closures: bool = False
+    rebuilt: dict[str, str] = field(default_factory=dict)
+    notes: tuple[str, ...] = ()
 
 
 def read(path: str | Path, xacro_args: dict[str, str] | None = None) -> Description:
@@ -83,10 +96,8 @@ def read(path: str | Path, xacro_args: dict[str, str] | None = None) -> Descript
         raise MissingFileError(str(path), "no such file or folder")
     sidecar = None
     if path.is_dir():
-        urdf_path, yaml_path = path / "robot.urdf", path / "robot.yaml"
-        for needed in (urdf_path, yaml_path):
-            if not needed.is_file():
-                raise MissingFileError(str(needed), "a robot folder needs robot.urdf and robot.yaml")
+        urdf_path = _folder_file(path, "robot.urdf", (".urdf",))
+        yaml_path = _folder_file(path, "robot.yaml", (".yaml", ".yml"))
         text = _read_text(urdf_path)
         sidecar = _read_sidecar(yaml_path)
         source = str(urdf_path)
@@ -97,6 +108,19 @@ def read(path: str | Path, xacro_args: dict[str, str] | None = None) -> Descript
         text = _read_text(path)
         source = str(path)
     return parse(text, source, sidecar)
+
+
+def _folder_file(folder: Path, name: str, suffixes: tuple[str, ...]) -> Path:
+    """``folder/name``, else the folder's only file ending in one of ``suffixes``."""
+    if (folder / name).is_file():
+        return folder / name
+    found = sorted(p for p in folder.iterdir() if p.is_file() and p.suffix.lower() in suffixes)
+    if len(found) == 1:
+        return found[0]
+    what = f"{len(found)} {suffixes[0][1:].upper()} files ({', '.join(p.name for p in found)})" if found else f"no {name}"
+    raise MissingFileError(
+        str(folder / name), f"a robot folder needs a URDF and a YAML file: {what}", f"name the one to use {name}"
+    )
 
 
 def expand_xacro(path: Path, args: dict[str, str]) -> str:
@@ -121,18 +145,70 @@ def parse(text: str, source: str, sidecar: dict | None = None) -> Description:
         model = pin.buildModelFromXML(text)
     except (RuntimeError, ValueError) as error:
         raise MalformedXMLError(source, f"Pinocchio cannot build the model: {error}") from error
-    movable = {name for name, joint in joints.items() if joint["type"] != "fixed"}
+    rebuilt, notes = _rebuild_kinds(root, sidecar, joints, source)
+    model = rebuild_joints(model, rebuilt)
+    movable = set(model.names[1:])  # after the rebuild: a universal joint's two names, no joint made fixed
     if sidecar is None:
         closures = [_xml_closure(element, model, source) for element in root.iter("loop_closure")]
         actuated = _transmissions(root, source, joints, movable)
     else:
-        closures, actuated = _sidecar_closures(sidecar, model, source, movable)
+        closures, actuated = _sidecar_closures(sidecar, model, source, joints, movable)
     names = [c.name for c in closures]
     for name in names:
         if names.count(name) > 1:
             raise MalformedXMLError(f"{source}: loop_closure '{name}'", "duplicate closure name")
     offsets = _offsets(root, source, actuated)
-    return Description(source, text, model, closures, actuated, offsets, named_closures=sidecar is not None)
+    return Description(
+        source, text, model, closures, actuated, offsets, named_closures=sidecar is not None, rebuilt=rebuilt, notes=notes
+    )
+
+
+def build_model(text: str, rebuilt: dict[str, str]) -> pin.Model:
+    """The Pinocchio model of validated URDF text with the joints ``rebuilt`` (see :mod:`mc_pin.rebuild`)."""
+    return rebuild_joints(pin.buildModelFromXML(text), rebuilt)
+
+
+def _rebuild_kinds(
+    root: etree._Element, sidecar: dict | None, joints: dict[str, dict], source: str
+) -> tuple[dict[str, str], tuple[str, ...]]:
+    """Joints to rebuild, name -> type in lower case, from the sidecar's joint_name / joint_type or ``<joint_type>``.
+
+    Also returns the notes on sidecar entries naming joints the URDF does not have.
+    """
+    entries = []  # (joint, type, where)
+    if sidecar is not None:
+        where = sidecar["__path__"]
+        names, kinds = sidecar.get("joint_name") or [], sidecar.get("joint_type") or []
+        if not isinstance(names, list) or not isinstance(kinds, list):
+            raise MalformedXMLError(where, "joint_name and joint_type must be lists")
+        if len(names) != len(kinds):
+            raise MalformedXMLError(where, f"{len(names)} joint_name entries but {len(kinds)} joint_type entries")
+        entries = [(str(n), str(k), f"{where}: joint_name[{i}]") for i, (n, k) in enumerate(zip(names, kinds))]
+    for element in root.iter("joint_type"):
+        where = f"{source}: <joint_type>"
+        entries.append((_attribute(element, "joint", where), _attribute(element, "type", where), where))
+    rebuilt: dict[str, str] = {}
+    ignored: list[str] = []
+    for name, kind, where in entries:
+        kind = kind.strip().lower()
+        if kind not in REBUILD_TYPES:
+            raise MalformedXMLError(where, f"joint type '{kind.upper()}' of '{name}' is not one of " + ", ".join(t.upper() for t in REBUILD_TYPES))
+        if name not in joints:
+            if where.endswith("<joint_type>"):
+                raise UnknownJointError(where, f"unknown joint '{name}'")
+            # Gepetto's loader rebuilds the joints the URDF has and passes over the others.
+            ignored.append(f"{where}: no joint '{name}' in the URDF, its {kind.upper()} entry is ignored")
+            continue
+        if name in rebuilt:
+            raise MalformedXMLError(where, f"joint '{name}' is rebuilt twice")
+        if joints[name]["type"] == "fixed":
+            if kind == "fixed":
+                continue  # already fixed in the URDF
+            raise MalformedXMLError(where, f"joint '{name}' is fixed in the URDF, it cannot become {kind.upper()}")
+        if kind.startswith("ujoint_") and any(n in joints for n in universal_names(name, kind)):
+            raise MalformedXMLError(where, f"the universal joint's names {' and '.join(universal_names(name, kind))} are taken")
+        rebuilt[name] = kind
+    return rebuilt, tuple(ignored)
 
 
 # --- XML helpers -------------------------------------------------------------
@@ -334,9 +410,10 @@ def _frame_on_link(model: pin.Model, link: str, where: str) -> tuple[int, pin.SE
 def _xml_closure(element: etree._Element, model: pin.Model, source: str) -> Closure:
     name = _attribute(element, "name", f"{source}: <loop_closure>")
     where = f"{source}: loop_closure '{name}'"
-    kind = element.get("type", "").strip()
+    written = element.get("type", "").strip()
+    kind = written.lower()
     if kind not in CLOSURE_TYPES:
-        raise ClosureTypeError(where, f"type '{kind}' is not 3d or 6d")
+        raise ClosureTypeError(where, f"type '{written}' is not 3d or 6d (in either case)")
     ends = []
     for tag in ("frame1", "frame2"):
         frame = element.find(tag)
@@ -365,36 +442,38 @@ def _transmissions(root: etree._Element, source: str, joints: dict[str, dict], m
 
 
 def _check_actuated(joint: str, where: str, joints: dict[str, dict], movable: set[str]) -> None:
+    if joint in movable:
+        return
     if joint not in joints:
         raise UnknownJointError(where, f"unknown actuated joint '{joint}'")
-    if joint not in movable:
-        raise UnknownJointError(where, f"actuated joint '{joint}' is fixed")
+    raise UnknownJointError(where, f"actuated joint '{joint}' is fixed, or rebuilt as fixed or as a universal joint")
 
 
 def _sidecar_closures(
-    sidecar: dict, model: pin.Model, source: str, movable: set[str]
+    sidecar: dict, model: pin.Model, source: str, joints: dict[str, dict], movable: set[str]
 ) -> tuple[list[Closure], list[str]]:
     where = sidecar["__path__"]
     pairs = sidecar.get("closed_loop") or []
-    kinds = sidecar.get("type") or []
+    # Gepetto's loader closes loops in 6d unless told 3d; without a type list every loop is 6d.
+    kinds = sidecar.get("type", ["6d"] * len(pairs) if isinstance(pairs, list) else []) or []
     motors = sidecar.get("name_mot") or []
     if not isinstance(pairs, list) or not isinstance(kinds, list) or not isinstance(motors, list):
         raise MalformedXMLError(where, "closed_loop, type and name_mot must be lists")
     if len(kinds) != len(pairs):
         raise MalformedXMLError(where, f"{len(pairs)} closed_loop pairs but {len(kinds)} types")
-    joints = {name: {} for name in model.names[1:]}
     closures = []
     for index, (pair, kind) in enumerate(zip(pairs, kinds), start=1):
         name = f"loop{index}"
         at = f"{where}: closed_loop[{index - 1}]"
         if not isinstance(pair, list) or len(pair) != 2:
             raise MalformedXMLError(at, "expected a pair of frame names")
-        if str(kind) not in CLOSURE_TYPES:
-            raise ClosureTypeError(at, f"type '{kind}' is not 3d or 6d")
+        written, kind = str(kind).strip(), str(kind).strip().lower()
+        if kind not in CLOSURE_TYPES:
+            raise ClosureTypeError(at, f"type '{written}' is not 3d or 6d (in either case)")
         (joint1, frame1), (joint2, frame2) = (_frame_on_link(model, str(frame), at) for frame in pair)
         if joint1 == joint2:
             raise MalformedXMLError(at, "both frames are on the same body: the closure closes no loop")
-        closures.append(Closure(name, str(kind), joint1, frame1, joint2, frame2, str(pair[0]), str(pair[1])))
+        closures.append(Closure(name, kind, joint1, frame1, joint2, frame2, str(pair[0]), str(pair[1])))
     for motor in motors:
         _check_actuated(str(motor), f"{where}: name_mot", joints, movable)
     return closures, [str(m) for m in motors]
@@ -416,4 +495,4 @@ def is_finite_range(lower: float, upper: float) -> bool:
     return math.isfinite(lower) and math.isfinite(upper) and upper > lower and upper - lower < 1e10
 
 
-__all__ = ["Description", "read", "parse", "expand_xacro", "RobotFileError"]
+__all__ = ["Description", "read", "parse", "build_model", "expand_xacro", "RobotFileError"]

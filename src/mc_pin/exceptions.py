@@ -78,11 +78,13 @@ class ConvergenceError(KinematicsError):
     Attributes:
         residual: The last residual norm (m and rad mixed, infinity norm).
         iterations: The number of iterations performed.
+        q: The configuration where the solver stopped, when known.
     """
 
     def __init__(self, where: str, residual: float, iterations: int, hint: str = "") -> None:
         self.residual = float(residual)
         self.iterations = int(iterations)
+        self.q = None
         super().__init__(
             where,
             f"closure solver did not converge: residual {residual:.3g} after {iterations} iterations",

@@ -43,10 +43,11 @@ import pinocchio as pin
 from lxml import etree
 
 from . import __version__
-from .description import origin_placement, parse
+from .description import build_model, origin_placement, parse
 from .exceptions import McPinError, OutputError
 from .mechanism import Mechanism
 from .outputs import check_not_input, write_text
+from .rebuild import universal_names
 
 #: Largest accepted difference (homogeneous matrix entries, m or 1) between the
 #: calibrated mechanism and the model read back from the exported text.
@@ -87,7 +88,7 @@ def to_urdf(mech: Mechanism) -> str:
     except etree.XMLSyntaxError as error:  # pragma: no cover - the text was parsed on loading
         raise OutputError(source, f"the mechanism's URDF text is not XML: {error.msg}") from error
     try:
-        nominal = pin.buildModelFromXML(text)
+        nominal = build_model(text, mech.description.rebuilt)
     except (RuntimeError, ValueError) as error:  # pragma: no cover - idem
         raise OutputError(source, f"Pinocchio cannot rebuild the model from the URDF text: {error}") from error
     calibrated = mech.model
@@ -96,10 +97,10 @@ def to_urdf(mech: Mechanism) -> str:
     joints = [e for e in root.findall("joint") if e.get("name")]
     by_name = {e.get("name"): e for e in joints}
     targets = _link_targets(mech, nominal, by_name)
-    _rewrite_joint_origins(root, joints, nominal, calibrated, targets)
+    _rewrite_joint_origins(root, joints, nominal, calibrated, targets, mech.description.rebuilt)
 
     intermediate = _serialise(root)
-    rebuilt = pin.buildModelFromXML(intermediate)
+    rebuilt = build_model(intermediate, mech.description.rebuilt)
     xml_closures = list(root.iter("loop_closure"))
     if xml_closures:
         _rewrite_xml_closures(mech, xml_closures, nominal, rebuilt)
@@ -107,6 +108,7 @@ def to_urdf(mech: Mechanism) -> str:
         _check_named_closures(mech, rebuilt)
     if mech.closures and not xml_closures:
         _declare_named_closures(mech, root)
+    _declare_rebuilt_joints(mech, root)
     _write_offsets(mech, root, by_name)
     _provenance(root, source)
     result = _serialise(root)
@@ -130,6 +132,16 @@ def _declare_named_closures(mech: Mechanism, root: etree._Element) -> None:
             frame.set("link", link)
             frame.set("xyz", "0 0 0")
             frame.set("rpy", "0 0 0")
+
+
+def _declare_rebuilt_joints(mech: Mechanism, root: etree._Element) -> None:
+    """Write a sidecar's rebuilt joints as ``<joint_type>`` elements (those the text does not declare)."""
+    declared = {e.get("joint", "").strip() for e in root.iter("joint_type")}
+    for joint, kind in mech.description.rebuilt.items():
+        if joint not in declared:
+            element = _append_child(root, "joint_type")
+            element.set("joint", joint)
+            element.set("type", kind.upper())
 
 
 # --------------------------------------------------------------------- joints
@@ -166,7 +178,7 @@ def _link_targets(mech: Mechanism, nominal: pin.Model, by_name: dict[str, etree.
     link = None
     if tool.type == pin.BODY:
         owner = parent_joint.get(tool.name)
-        if owner is not None and owner.get("type") == "fixed":
+        if owner is not None and _is_fixed(owner, mech.description.rebuilt):
             link = tool.name
     elif tool.type == pin.FIXED_JOINT and tool.name in by_name:
         link = by_name[tool.name].find("child").get("link")
@@ -187,8 +199,14 @@ def _rewrite_joint_origins(
     nominal: pin.Model,
     calibrated: pin.Model,
     targets: dict[str, pin.SE3],
+    rebuilt: dict[str, str],
 ) -> None:
-    """Walk the tree from the root link: O = B_parent^-1 * (joint placement or link target)."""
+    """Walk the tree from the root link: O = B_parent^-1 * (joint placement or link target).
+
+    Joints rebuilt as fixed are fixed joints here; a universal joint's origin
+    is its first revolute joint's placement (the second one's, identity in
+    the file, cannot be written: the export's check refuses it if it moved).
+    """
     children: dict[str, list[etree._Element]] = {}
     child_links = set()
     for element in joints:
@@ -206,12 +224,13 @@ def _rewrite_joint_origins(
         for element in children.get(link, []):
             name = element.get("name")
             child = element.find("child").get("link")
-            if element.get("type") == "fixed":
+            if _is_fixed(element, rebuilt):
                 target = targets[child]
                 keep = unchanged[link] and _equal(target, nominal.frames[_body_frame(nominal, child)].placement)
                 child_placement = target
             else:
-                joint_id = calibrated.getJointId(name)
+                kind = rebuilt.get(name, "")
+                joint_id = calibrated.getJointId(universal_names(name, kind)[0] if kind.startswith("ujoint_") else name)
                 target = calibrated.jointPlacements[joint_id]
                 keep = unchanged[link] and _equal(target, nominal.jointPlacements[joint_id])
                 child_placement = pin.SE3.Identity()
@@ -220,6 +239,11 @@ def _rewrite_joint_origins(
             placement[child] = child_placement.copy()
             unchanged[child] = _equal(child_placement, nominal.frames[_body_frame(nominal, child)].placement)
             stack.append(child)
+
+
+def _is_fixed(element: etree._Element, rebuilt: dict[str, str]) -> bool:
+    """A URDF fixed joint, or a joint rebuilt as fixed."""
+    return element.get("type") == "fixed" or rebuilt.get(element.get("name", "")) == "fixed"
 
 
 def _set_origin(element: etree._Element, origin: pin.SE3) -> None:

@@ -226,6 +226,8 @@ class Mechanism:
             self.source, self.description.urdf, model, list(closures), [j.name for j in self.actuated],
             {k: float(v) for k, v in offsets_by_name.items()},
             self.description.named_closures,
+            self.description.rebuilt,
+            self.description.notes,
         )
         return Mechanism(description, self.tool_name, q_guess=self.q_home)
 
@@ -247,17 +249,21 @@ class Mechanism:
         rng = np.random.default_rng(0)
         for _ in range(8):
             guesses.append(pin.integrate(self.model, guesses[-1 if q_guess is None else 1], rng.normal(0.0, 0.3, self.model.nv)))
-        last_error: McPinError | None = None
+        best: ConvergenceError | None = None
         for guess in guesses:
             for free in (self._nonarm_v, np.arange(self.model.nv)):
                 try:
                     return solve(self.system, guess, free, where=f"{self.source}: assembly").q
                 except ConvergenceError as error:
-                    last_error = error
+                    if best is None or error.residual < best.residual:
+                        best = error
+        closure, residual = self.system.worst_closure(best.q)
         raise RobotFileError(
             self.source,
-            f"cannot assemble the mechanism: {last_error.what if last_error else ''}",
-            "check the closure frames and the joint limits",
+            f"cannot assemble the mechanism: the loops stay open by {best.residual:.3g} (m or rad) after "
+            f"{len(guesses)} starts; the farthest from closed is closure '{closure.name}' "
+            f"({closure.kind}, {closure.link1} to {closure.link2}), residual {residual:.3g}",
+            "check the closure frames, the closure types and the joint limits",
         )
 
     def _analyse(self) -> tuple[int, bool]:
@@ -711,6 +717,8 @@ class Mechanism:
             "closures": [{"name": c.name, "type": c.kind, "frame1": c.link1, "frame2": c.link2} for c in self.closures],
             "mobility": self.mobility,
             "independent_arm_joints": self.independent,
+            "rebuilt_joints": {name: kind.upper() for name, kind in self.description.rebuilt.items()},
+            "notes": list(self.description.notes),
         }
 
 

@@ -1,0 +1,248 @@
+"""Gepetto's robot.yaml read in full: rebuilt joints, closure type case, folder layouts, refusals.
+
+The loop robots in tests/models are Gepetto's example-parallel-robots files,
+unchanged (BSD-3, see their LICENSE).  Rebuilt joints are checked against an
+independent construction: the same URDF with the joint written out (a
+universal joint as two revolute joints), locked by hand (a fixed joint), or
+the placement of a spherical joint composed with numpy.
+"""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+import mc_pin
+from mc_pin.description import parse, read
+from mc_pin.exceptions import MalformedXMLError, MissingFileError, RobotFileError, UnknownJointError
+from mc_pin.export import to_urdf
+from mc_pin.parameters import ParameterSet
+
+from conftest import FIVEBAR, REPO
+
+MODELS = REPO / "tests" / "models"
+
+
+def _copy(tmp_path: Path, name: str, yaml_text: str | None = None, urdf_name: str = "robot.urdf") -> Path:
+    folder = tmp_path / name
+    folder.mkdir()
+    shutil.copy(MODELS / name / "robot.urdf", folder / urdf_name)
+    if yaml_text is None:
+        shutil.copy(MODELS / name / "robot.yaml", folder / "robot.yaml")
+    else:
+        (folder / "robot.yaml").write_text(yaml_text, encoding="utf-8")
+    return folder
+
+
+def _yaml_without(name: str, *keys: str) -> str:
+    lines = (MODELS / name / "robot.yaml").read_text(encoding="utf-8").splitlines()
+    return "\n".join(line for line in lines if line.split(":")[0] not in keys) + "\n"
+
+
+# --- SPHERICAL -------------------------------------------------------------
+
+
+def test_spherical_joints_let_the_loops_close() -> None:
+    """disney_robot: the SPHERICAL entries are applied, and then its six loops close."""
+    mech = mc_pin.load(MODELS / "disney_robot", tool="right_foot")
+    listed = [n for n, k in mech.description.rebuilt.items() if k == "spherical"]
+    assert len(listed) == 9  # the tenth entry names a joint the URDF does not have
+    assert any("left_spherical_free_foot" in note for note in mech.description.notes)
+    for name in listed:
+        joint = mech.model.joints[mech.model.getJointId(name)]
+        assert (joint.nq, joint.nv) == (4, 3)
+    assert np.abs(mech.system.residual(mech.q_home)).max() < 1e-12
+
+
+def test_without_the_spherical_joints_the_loops_stay_open(tmp_path) -> None:
+    """The same files without joint_name / joint_type: refused with the residual and the closure named."""
+    folder = _copy(tmp_path, "disney_robot", _yaml_without("disney_robot", "joint_name", "joint_type"))
+    with pytest.raises(RobotFileError) as caught:
+        mc_pin.load(folder, tool="right_foot")
+    message = str(caught.value)
+    assert "cannot assemble" in message and "residual" in message
+    assert "closure 'loop" in message and "closedloop" in message
+    assert _least_squares_closure(folder, 5) > 1e-3  # an independent solver cannot close them either
+
+
+def _least_squares_closure(folder: Path, starts: int) -> float:
+    """Smallest max |closure residual| over multi-start least squares, Pinocchio frames and SciPy only."""
+    import yaml
+    from scipy.optimize import least_squares
+
+    model = pin.buildModelFromUrdf(str(folder / "robot.urdf"))
+    data = model.createData()
+    sidecar = yaml.safe_load((folder / "robot.yaml").read_text())
+    pairs = [(model.getFrameId(a), model.getFrameId(b), t.lower()) for (a, b), t in zip(sidecar["closed_loop"], sidecar["type"])]
+
+    def residual(v):
+        pin.framesForwardKinematics(model, data, pin.integrate(model, pin.neutral(model), v))
+        errors = [data.oMf[a].actInv(data.oMf[b]) for a, b, _ in pairs]
+        return np.concatenate([m.translation if t == "3d" else pin.log6(m).vector for m, (_, _, t) in zip(errors, pairs)])
+
+    rng = np.random.default_rng(0)
+    starts_v = [np.zeros(model.nv)] + [rng.uniform(-np.pi, np.pi, model.nv) for _ in range(starts - 1)]
+    return min(float(np.abs(least_squares(residual, v, xtol=1e-15, ftol=1e-15, gtol=1e-15).fun).max()) for v in starts_v)
+
+
+def test_spherical_placement_is_the_joint_placement_times_the_rotation() -> None:
+    mech = mc_pin.load(MODELS / "disney_robot", tool="right_foot")
+    model, data = mech.model, mech.model.createData()
+    q = pin.randomConfiguration(model, -np.ones(model.nq), np.ones(model.nq))
+    pin.forwardKinematics(model, data, q)
+    for name in mech.description.rebuilt:
+        j = model.getJointId(name)
+        x, y, z, w = q[model.joints[j].idx_q : model.joints[j].idx_q + 4]
+        x, y, z, w = np.array([x, y, z, w]) / np.linalg.norm([x, y, z, w])
+        rotation = np.array(
+            [
+                [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+            ]
+        )
+        parent = data.oMi[model.parents[j]].homogeneous @ model.jointPlacements[j].homogeneous
+        expected = parent.copy()
+        expected[:3, :3] = parent[:3, :3] @ rotation
+        assert np.abs(data.oMi[j].homogeneous - expected).max() < 1e-12
+
+
+# --- FIXED -------------------------------------------------------------------
+
+
+def test_fixed_joints_are_locked_at_zero() -> None:
+    """digit_like_2legs_6D: every link sits where the unrebuilt URDF puts it with those joints at 0."""
+    mech = mc_pin.load(MODELS / "digit_like_2legs_6D", tool="foot")
+    fixed = [n for n, k in mech.description.rebuilt.items() if k == "fixed"]
+    assert len(fixed) == 6
+    full = pin.buildModelFromUrdf(str(MODELS / "digit_like_2legs_6D" / "robot.urdf"))
+    assert mech.model.nq == full.nq - 6 and not any(mech.model.existJointName(n) for n in fixed)
+    q = pin.randomConfiguration(mech.model, -np.ones(mech.model.nq), np.ones(mech.model.nq))
+    q_full = np.zeros(full.nq)
+    for j in range(1, mech.model.njoints):
+        q_full[full.joints[full.getJointId(mech.model.names[j])].idx_q] = q[mech.model.joints[j].idx_q]
+    data, data_full = mech.model.createData(), full.createData()
+    pin.framesForwardKinematics(mech.model, data, q)
+    pin.framesForwardKinematics(full, data_full, q_full)
+    for frame_id, frame in enumerate(full.frames):
+        if frame.type == pin.BODY:
+            mine = data.oMf[mech.model.getFrameId(frame.name, pin.BODY)]
+            assert np.abs(mine.homogeneous - data_full.oMf[frame_id].homogeneous).max() < 1e-12, frame.name
+    assert np.abs(mech.system.residual(mech.q_home)).max() < 1e-12
+
+
+# --- UJOINT ------------------------------------------------------------------
+
+_CHAIN = """<robot name="chain">
+  <link name="base"/><link name="l1"/>{middle}<link name="l2"/><link name="tool"/>
+  <joint name="j1" type="revolute"><parent link="base"/><child link="l1"/><axis xyz="0 0 1"/>
+    <origin xyz="0 0 0.1"/><limit lower="-1" upper="1" effort="1" velocity="1"/></joint>
+  {universal}
+  <joint name="j3" type="fixed"><parent link="l2"/><child link="tool"/><origin xyz="0.05 0.02 0.3" rpy="0.1 0 0.2"/></joint>
+  {extra}
+</robot>"""
+_ORIGIN = '<origin xyz="0.2 -0.1 0.05" rpy="0.3 -0.2 0.4"/>'
+_LIMIT = '<limit lower="-1" upper="1" effort="1" velocity="1"/>'
+
+
+def _chain_rebuilt(kind: str) -> str:
+    joint = f'<joint name="u" type="revolute"><parent link="l1"/><child link="l2"/><axis xyz="0 0 1"/>{_ORIGIN}{_LIMIT}</joint>'
+    return _CHAIN.format(middle="", universal=joint, extra=f'<joint_type joint="u" type="{kind}"/>')
+
+
+def _chain_written_out(kind: str) -> str:
+    a, b = kind[-2].lower(), kind[-1].lower()
+    axis = {"x": "1 0 0", "y": "0 1 0", "z": "0 0 1"}
+    joints = (
+        f'<joint name="u_{a.upper()}" type="revolute"><parent link="l1"/><child link="mid"/><axis xyz="{axis[a]}"/>{_ORIGIN}{_LIMIT}</joint>'
+        f'<joint name="u_{b.upper()}" type="revolute"><parent link="mid"/><child link="l2"/><axis xyz="{axis[b]}"/>{_LIMIT}</joint>'
+    )
+    return _CHAIN.format(middle='<link name="mid"/>', universal=joints, extra="")
+
+
+@pytest.mark.parametrize("kind", ["UJOINT_XY", "UJOINT_YZ", "ujoint_zx", "UJOINT_ZY"])
+def test_universal_joint_is_two_revolute_joints(kind) -> None:
+    rebuilt = mc_pin.Mechanism(parse(_chain_rebuilt(kind), "rebuilt"), tool="tool")
+    written = mc_pin.Mechanism(parse(_chain_written_out(kind), "written"), tool="tool")
+    assert [j.name for j in rebuilt.arm] == [j.name for j in written.arm]
+    for j_v in np.random.default_rng(3).uniform(-1, 1, (5, 3)):
+        got, expected = rebuilt.tool_pose(j_v), written.tool_pose(j_v)
+        assert np.abs(got.homogeneous - expected.homogeneous).max() < 1e-12
+
+
+def test_universal_joint_from_a_yaml_beside_a_differently_named_urdf(tmp_path) -> None:
+    """One URDF not named robot.urdf, a robot.yaml without loops: loads, the yaml's UJOINT applied."""
+    folder = tmp_path / "chain"
+    folder.mkdir()
+    (folder / "chain.urdf").write_text(_chain_rebuilt("UJOINT_XY").replace('<joint_type joint="u" type="UJOINT_XY"/>', ""))
+    (folder / "robot.yaml").write_text("name_mot: ['j1', 'u_X', 'u_Y']\njoint_name: ['u']\njoint_type: ['UJOINT_XY']\n")
+    mech = mc_pin.load(folder, tool="tool")
+    written = mc_pin.Mechanism(parse(_chain_written_out("UJOINT_XY"), "written"), tool="tool")
+    assert not mech.closures and [j.name for j in mech.actuated] == ["j1", "u_X", "u_Y"]
+    j_v = np.array([0.3, -0.4, 0.5])
+    assert np.abs(mech.tool_pose(j_v).homogeneous - written.tool_pose(j_v).homogeneous).max() < 1e-12
+
+
+# --- closure types, folders, refusals -------------------------------------------
+
+
+def test_closure_types_are_case_insensitive(tmp_path) -> None:
+    folder = _copy(tmp_path, "5bar_linkage", (FIVEBAR / "robot.yaml").read_text().replace("'6d'", "'6D'"))
+    upper, lower = read(folder), read(FIVEBAR)
+    assert [c.kind for c in upper.closures] == [c.kind for c in lower.closures] == ["6d"]
+    assert upper.closures[0].frame2_to_joint2 == lower.closures[0].frame2_to_joint2
+
+
+def test_folder_with_two_urdfs_and_no_robot_urdf(tmp_path) -> None:
+    folder = _copy(tmp_path, "5bar_linkage", urdf_name="a.urdf")
+    shutil.copy(folder / "a.urdf", folder / "b.urdf")
+    with pytest.raises(MissingFileError) as caught:
+        read(folder)
+    assert "a.urdf" in str(caught.value) and "b.urdf" in str(caught.value)
+
+
+@pytest.mark.parametrize(
+    ("extra", "error", "named"),
+    [
+        ("joint_name: ['free1']\njoint_type: ['BALL']\n", MalformedXMLError, "BALL"),
+        ("joint_name: ['free1', 'free2']\njoint_type: ['SPHERICAL']\n", MalformedXMLError, "joint_type"),
+        ("joint_name: ['mot1']\njoint_type: ['FIXED']\n", UnknownJointError, "mot1"),
+        ("joint_name: ['free1', 'free1']\njoint_type: ['SPHERICAL', 'FIXED']\n", MalformedXMLError, "twice"),
+    ],
+)
+def test_rebuild_entries_refused(tmp_path, extra, error, named) -> None:
+    folder = _copy(tmp_path, "5bar_linkage", (FIVEBAR / "robot.yaml").read_text() + extra)
+    with pytest.raises(error) as caught:
+        read(folder)
+    assert named in str(caught.value) and "robot.yaml" in str(caught.value)
+
+
+def test_joint_type_element_naming_no_joint_is_refused() -> None:
+    text = _chain_rebuilt("SPHERICAL").replace('joint="u"', 'joint="nowhere"')
+    with pytest.raises(UnknownJointError, match="nowhere"):
+        parse(text, "chain")
+
+
+def test_loops_that_cannot_close_as_written_are_refused() -> None:
+    """kangaroo_like_2legs (its 3D/6D types read): no start closes its 24 loops; the error says by how much and where."""
+    with pytest.raises(RobotFileError) as caught:
+        mc_pin.load(MODELS / "kangaroo_like_2legs", tool="foot_right")
+    message = str(caught.value)
+    assert "cannot assemble" in message and "closure 'loop" in message and ("_3D" in message or "_6D" in message)
+
+
+# --- export -------------------------------------------------------------------
+
+
+def test_export_keeps_the_rebuilt_joints() -> None:
+    """A calibrated disney_robot written as URDF loads on its own, spherical joints included."""
+    nominal = mc_pin.load(MODELS / "disney_robot", tool="right_foot")
+    params = ParameterSet(nominal).select("base.*", "spherical_free_foot.*", "*.offset")
+    calibrated = params.apply(np.random.default_rng(2).normal(0.0, 1e-4, len(params)))
+    back = mc_pin.Mechanism(parse(to_urdf(calibrated), "exported"), tool="right_foot", q_guess=calibrated.q_home)
+    assert back.description.rebuilt == nominal.description.rebuilt
+    assert np.abs(back.tool_pose_at(calibrated.q_home).homogeneous - calibrated.tool_pose_at(calibrated.q_home).homogeneous).max() < 1e-12
