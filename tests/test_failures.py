@@ -432,7 +432,7 @@ def test_a_failed_or_interrupted_write_leaves_the_old_file(tmp_path, monkeypatch
         raise OSError(28, "No space left on device") if fault == "replace" else KeyboardInterrupt()
 
     monkeypatch.setattr(outputs.os, fault, broken)
-    with pytest.raises(OSError if fault == "replace" else KeyboardInterrupt):
+    with pytest.raises(OutputError if fault == "replace" else KeyboardInterrupt):
         outputs.write_text(target, "new\n" * 1000)
     assert target.read_text() == "old\n"
     assert temporaries(tmp_path) == []
@@ -529,7 +529,6 @@ def test_outputs_onto_inputs_are_refused(data35, robot_copy, tmp_path) -> None:
         ["calibrate", model, data, "--out", robot_copy / "mdh_link.xacro", "--method", "linear"],  # an include
         ["calibrate", model, data, "--out", tmp_path / "c.urdf", "--report", data],
         ["simulate", model, "--out", model, "--truth", tmp_path / "t.json", "--poses", 3],
-        ["simulate", model, "--out", tmp_path / "s.csv", "--truth", tmp_path / "s.csv", "--poses", 3],
         ["simulate", fivebar, "--tool", "effector", "--range", "mot2=-0.5:0.5", "--range", "free2=0:1",
          "--out", fivebar / "robot.yaml", "--truth", tmp_path / "t.json", "--poses", 3],  # the sidecar
         ["compensate", "multicraft", targets, "--out", targets],

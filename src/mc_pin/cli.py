@@ -5,11 +5,24 @@ Every command takes MODEL first: a robot file or folder, or a name
 is the only positional argument it may be left out and means the bundled
 MultiCraft.  A user's mistake ends as one line on stderr,
 ``mc-pin: error: <where>: <what> (<hint>)``, and exit status 2.
+
+Outputs: every command is registered with :func:`command` (not ``app.command``),
+which runs it inside an :class:`mc_pin.outputs.Outputs` set, and starts by
+declaring what it reads and writes with :func:`declare`, before any work::
+
+    declare([model_path, data], ("--out", out, "urdf"), ("--json", json, "json"))
+
+Declared outputs are checked at once (not an input, not each other, folder
+writable...), staged while the command runs, and written together when it
+returns; an error or Ctrl-C writes nothing.  ``--json -`` is standard output
+(the command's messages then go to stderr).
 """
 
 from __future__ import annotations
 
+import functools
 import sys
+from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Optional
 
@@ -19,6 +32,7 @@ from rich.console import Console
 from rich.table import Table
 
 from .exceptions import McPinError
+from .outputs import Outputs, active
 
 app = typer.Typer(
     add_completion=False,
@@ -35,7 +49,59 @@ def _root() -> None:
 
 ModelArg = typer.Argument("multicraft", help="Robot file or folder, or a name: multicraft, multicraft6, ur5, ur10, panda.")
 ToolOpt = typer.Option(None, "--tool", help="Tool frame (default: the robot's tool, 'tool' for files).")
-JsonOpt = typer.Option(None, "--json", help="Write the figures to this JSON file.")
+JsonOpt = typer.Option(None, "--json", help="Write the figures to this JSON file ('-': standard output).")
+
+
+def command(name: str | None = None, **kwargs) -> Callable:
+    """``app.command`` whose function runs inside an :class:`Outputs` set: what it
+    writes appears when it returns, all of it, and nothing when it fails."""
+
+    def register(function: Callable) -> Callable:
+        @functools.wraps(function)
+        def run(*args, **options):
+            outputs = Outputs()
+            console.file = sys.stdout
+            with outputs.collecting():
+                function(*args, **options)
+            for path in outputs.written:
+                console.print(f"wrote {path}")
+
+        return app.command(name, **kwargs)(run)
+
+    return register
+
+
+def declare(inputs: Iterable, *files: tuple[str, Path | None, str], folders: Iterable[tuple[str, Path | None]] = ()) -> Outputs:
+    """Declare and check the running command's inputs and outputs, before any work.
+
+    Args:
+        inputs: Every file or folder the command reads (None entries skipped).
+        files: (option, path or None, kind) per output file; kinds in ``outputs.SUFFIXES``.
+        folders: (option, path or None) per output folder.
+
+    Raises:
+        OutputError: an output that would overwrite an input, clash with another
+            output or could not be written.
+    """
+    outputs = active()
+    if outputs is None:
+        raise RuntimeError("declare() outside a command registered with cli.command")
+    outputs.add_inputs(*inputs)
+    for option, path in folders:
+        outputs.folder(option, path)
+    for option, path, kind in files:
+        outputs.file(option, path, kind)
+    if outputs.to_stdout:
+        console.file = sys.stderr  # standard output carries the data
+    outputs.check()
+    return outputs
+
+
+def _model_path(model: str | Path | None) -> Path:
+    """The file or folder a model name or path reads."""
+    from .robots import resolve
+
+    return resolve(model).path
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -56,21 +122,21 @@ def _load(model: str, tool: str | None):
     return load_robot(model, tool)
 
 
-def _write_json(path: Path | None, data: dict, inputs: list = ()) -> None:
+def _write_json(path: Path | None, data: dict) -> None:
     if path is not None:
         from .outputs import write_json
 
-        write_json(path, data, inputs)
-        console.print(f"wrote {path}")
+        write_json(path, data)
 
 
 def _fmt(value: float | None) -> str:
     return "-" if value is None else f"{value:.4g}"
 
 
-@app.command()
+@command()
 def info(model: str = ModelArg, tool: Optional[str] = ToolOpt, json: Optional[Path] = JsonOpt) -> None:
     """Joints by class with ranges, closures, mobility and actuator ranges."""
+    declare([_model_path(model)], ("--json", json, "json"))
     mech = _load(model, tool)
     summary = mech.describe()
     summary["actuator_ranges_over_arm_limits"] = _actuator_ranges(mech)
@@ -154,7 +220,7 @@ def _progress():
     )
 
 
-@app.command()
+@command()
 def jacobians(
     model: str = ModelArg,
     tool: Optional[str] = ToolOpt,
@@ -171,6 +237,7 @@ def jacobians(
     from .exceptions import NotIndependentError
     from .simulation import reachable_poses, workspace
 
+    declare([_model_path(model)], ("--json", json, "json"))
     mech = _load(model, tool)
     chosen = _parameters(mech, params)
     rng = np.random.default_rng(seed)
@@ -215,7 +282,7 @@ def jacobians(
     )
 
 
-@app.command()
+@command()
 def simulate(
     model: str = ModelArg,
     out: Path = typer.Option(..., "--out", help="Measurement CSV to write."),
@@ -234,13 +301,11 @@ def simulate(
 ) -> None:
     """Simulate a calibration data set by the paper's protocol (section 5.1)."""
     from .measurements import save
-    from .outputs import check_not_input, write_json
+    from .outputs import write_json
     from .simulation import parameter_errors, simulate as run, truth_document, workspace
 
+    declare([_model_path(model)], ("--out", out, "csv"), ("--truth", truth, "json"))
     mech = _load(model, tool)
-    # Both outputs checked before any work: no CSV left behind by a refused truth file.
-    check_not_input(out, [mech.source])
-    check_not_input(truth, [mech.source, out])
     count = poses or (70 if position_only else 35)
     params = _parameters(mech, None)
     rng = np.random.default_rng(seed)
@@ -252,11 +317,11 @@ def simulate(
         data = run(mech, actual, space, count, rng, noise_pos, noise_rot, lambda done: progress.update(task, completed=done))
     save(out, data.measurements([j.name for j in mech.actuated], position_only, str(out)), inputs=[mech.source])
     settings = {"seed": seed, "poses": count, "noise_pos_m": noise_pos, "noise_rot_rad": noise_rot, "position_only": position_only}
-    write_json(truth, truth_document(mech, params, delta, actual, **settings), inputs=[mech.source, out])
-    console.print(f"wrote {out} ({count} poses, {data.redrawn} redrawn) and {truth}")
+    write_json(truth, truth_document(mech, params, delta, actual, **settings), inputs=[mech.source])
+    console.print(f"{count} poses, {data.redrawn} redrawn")
 
 
-@app.command()
+@command()
 def calibrate(
     model: str = typer.Argument(..., help="Robot file or folder, or a name."),
     data: Path = typer.Argument(..., help="Measurement CSV."),
@@ -277,12 +342,9 @@ def calibrate(
     from .exceptions import EstimationError
     from .export import write_urdf
     from .measurements import read
-    from .outputs import check_not_input
 
+    declare([_model_path(model), data], ("--out", out, "urdf"), ("--report", report, "json"))
     mech = _load(model, tool)
-    for output in (out, report):
-        if output is not None:
-            check_not_input(output, [mech.source, data])
     chosen = _parameters(mech, params)
     measurements = read(data, [j.name for j in mech.actuated])
     structural = structural_identification(mech, chosen, measurements.position_only, _parse_ranges(ranges))
@@ -290,8 +352,7 @@ def calibrate(
         console.print("[yellow]no joint limits to draw poses from: the structural identifiability check is skipped (--range)[/yellow]")
     result = estimate(mech, chosen, measurements, method, loss, sd_pos, sd_rot, max_evaluations, structural=structural)
     _print_estimate(result)
-    if report is not None:
-        _write_json(report, result.report(), [mech.source, data])
+    _write_json(report, result.report())
     if not result.converged and not force:
         raise EstimationError(
             str(data),
@@ -299,7 +360,6 @@ def calibrate(
             "no calibrated file written; use --force to write it anyway",
         )
     write_urdf(result.mechanism, out, inputs=[mech.source, data])
-    console.print(f"wrote {out}")
 
 
 def _print_estimate(result) -> None:
@@ -324,7 +384,7 @@ def _print_estimate(result) -> None:
     )
 
 
-@app.command()
+@command()
 def validate(
     model: str = typer.Argument(..., help="Nominal robot file or folder, or a name."),
     calibrated: Path = typer.Argument(..., help="Calibrated URDF."),
@@ -340,6 +400,7 @@ def validate(
     from .simulation import TEST_CONDITION, reachable_poses, read_truth, workspace
     from .validation import validate as run
 
+    declare([_model_path(model), calibrated, truth], ("--json", json, "json"))
     mech = _load(model, tool)
     # Assemble the calibrated and the actual robot on the nominal's branch.
     cal = Mechanism(_load(str(calibrated), tool or mech.tool_name).description, mech.tool_name, q_guess=mech.q_home)
@@ -354,9 +415,9 @@ def validate(
     table.add_row("calibrated", f"{1e3 * summary['mean_error_after_m']:.6f}", f"{1e3 * summary['max_error_after_m']:.6f}")
     console.print(table)
     console.print(f"reduction {summary['reduction_percent']:.3f} %")
-    _write_json(json, summary, [calibrated, truth])
+    _write_json(json, summary)
 
-@app.command()
+@command()
 def compensate(
     calibrated: str = typer.Argument(..., help="Calibrated robot file (from mc-pin calibrate), or a name."),
     targets: Path = typer.Argument(..., help="CSV: pose, then x,y,z[,qw,qx,qy,qz] (world, m) or one column per arm joint."),
@@ -366,22 +427,22 @@ def compensate(
 ) -> None:
     """Actuator commands of the calibrated controller for target tool poses or arm joints (the paper's step 3)."""
     from .compensation import compensate_file
-    from .robots import resolve
 
+    declare([_model_path(calibrated), targets], ("--out", out, "csv"), ("--json", json, "json"))
     mech = _load(calibrated, tool)
-    summary = compensate_file(mech, targets, out, inputs=[resolve(calibrated).path, mech.source])
+    summary = compensate_file(mech, targets, out, inputs=[_model_path(calibrated), mech.source])
     console.print(
-        f"wrote {out}: {summary['poses']} commands for {summary['target_kind']}, "
+        f"{out}: {summary['poses']} commands for {summary['target_kind']}, "
         f"max f^-1 residual {summary['max_ik_residual']:.3g}"
     )
     if summary["unreached_poses"]:
         shown = ", ".join(summary["unreached_poses"][:5]) + (" ..." if len(summary["unreached_poses"]) > 5 else "")
         console.print(f"[yellow]{len(summary['unreached_poses'])} targets not reached exactly (see ik_residual): {shown}[/yellow]")
-    _write_json(json, summary, [targets, out, resolve(calibrated).path])
+    _write_json(json, summary)
 
 
 
-@app.command("sensitivity")
+@command("sensitivity")
 def sensitivity_command(
     model: str = ModelArg,
     tool: Optional[str] = ToolOpt,
@@ -396,6 +457,7 @@ def sensitivity_command(
     from .report import sensitivity_plot
     from .sensitivity import sensitivity
 
+    declare([_model_path(model)], ("--plot", plot, "plot"), ("--json", json, "json"))
     mech = _load(model, tool)
     ranking = sensitivity(_parameters(mech, None), poses, seed, _parse_ranges(ranges))
     table = Table(title=f"sensitivity over {poses} poses (tolerances 0.1 mm, 0.1 deg)")
@@ -407,11 +469,10 @@ def sensitivity_command(
     console.print("10 critical a_f: " + ", ".join(ranking.top(10, "a_f")))
     if plot is not None:
         sensitivity_plot(ranking.names, ranking.values, plot)
-        console.print(f"wrote {plot}")
     _write_json(json, {"model": mech.source, "poses": poses, "ranking": ranking.rows(), "critical_a_f": ranking.top(10, "a_f")})
 
 
-@app.command("plan")
+@command("plan")
 def plan_command(
     model: str = ModelArg,
     poses: int = typer.Option(..., "--poses", min=1, help="Poses to choose."),
@@ -430,6 +491,7 @@ def plan_command(
     from .planning import plan
     from .simulation import workspace
 
+    declare([_model_path(model)], ("--out", out, "csv"), ("--json", json, "json"))
     mech = _load(model, tool)
     params = _parameters(mech, None)
     space = workspace(mech, _parse_ranges(ranges))
@@ -454,11 +516,10 @@ def plan_command(
             values = (list(draw) if space.space == "arm" else []) + list(reading)
             lines.append(",".join([f"p{k:03d}"] + [f"{v:.17g}" for v in values]))
         write_text(out, "\n".join(lines) + "\n", [mech.source])
-        console.print(f"wrote {out}")
     _write_json(json, {"criterion": criterion, "poses": poses, "planned": result.observability, "random": random_observability})
 
 
-@app.command("paper-study")
+@command("paper-study")
 def paper_study(
     seeds: int = typer.Option(20, "--seeds", min=1, help="Seeds (actual robots) to average over."),
     json: Optional[Path] = JsonOpt,
@@ -471,6 +532,7 @@ def paper_study(
     """Reproduce the paper's section 5 on MultiCraft (Table II), paper mode against mc-pin mode."""
     import time
 
+    from .multicraft import XACRO
     from .outputs import write_json, write_text
     from .planning import plan
     from .report import pose_errors_plot, reduction_plot, singular_values_plot
@@ -481,15 +543,18 @@ def paper_study(
     if out is not None:
         plots = plots or out / "plots"
         json = json or out / "table.json"
-    # Folders are checked now but made only once the results are in: an
-    # interrupted or failed study leaves nothing behind.
-    folders = [folder for folder in (out, plots) if folder is not None]
-    for folder in folders:
-        _check_folder(folder)
-    if json is not None and json.parent not in folders and not json.parent.is_dir():
-        from .exceptions import OutputError
-
-        raise OutputError(str(json), f"folder '{json.parent}' does not exist")
+    labels = ("row1_no_noise", "row2_noise", "row3_position_only")
+    plot_files = [] if plots is None else [plots / "reduction.png"] + [
+        plots / f"{kind}_{label}.png" for label in labels for kind in ("errors", "singular_values")
+    ]
+    out_files = [] if out is None else [out / name for name in ("table.md", "calibrated_row2_seed0.urdf", "calibrated_row2_seed0_report.json")]
+    declare(
+        [XACRO],
+        ("--json", json, "json"),
+        *[("--plots", path, "plot") for path in plot_files],
+        *[("--out", path, "any") for path in out_files],
+        folders=[("--out", out), ("--plots", plots)],
+    )
     paper = paper_set()
     console.print("paper mode: 5 offsets + 10 critical a_f (" + ", ".join(paper.critical_a_f) + ") + 15 j_f")
     planned = None
@@ -505,7 +570,7 @@ def paper_study(
     rows = [row for result in results for row in result["rows"]]
     table = aggregate(rows)
     elapsed = time.perf_counter() - start
-    print(markdown(table))  # plain: the Markdown table must not be wrapped
+    print(markdown(table), file=console.file)  # plain: the Markdown table must not be wrapped
     for row in table:
         if row["mode"] == "paper":
             console.print(
@@ -514,56 +579,28 @@ def paper_study(
             )
     console.print(f"{seeds} seeds in {elapsed:.1f} s")
     document = {"rows": table, "per_seed": rows, "seeds": seeds, "seconds": elapsed, "critical_a_f": paper.critical_a_f}
-    for folder in folders:
-        _make_folder(folder)
-    if json is not None:
-        write_json(json, document)
-        console.print(f"wrote {json}")
+    _write_json(json, document)
     first = results[0]["details"]
     if plots is not None:
-        written = [reduction_plot(table, plots / "reduction.png")]
+        reduction_plot(table, plots / "reduction.png")
         for index, detail in first.items():
-            label = ("row1_no_noise", "row2_noise", "row3_position_only")[index]
-            written.append(pose_errors_plot({"paper": detail["paper_errors"], "mc-pin": detail["mcpin_errors"]}, plots / f"errors_{label}.png", f"seed 0, {label.replace('_', ' ')}"))
-            written.append(
-                singular_values_plot(
-                    {
-                        "paper, 30 parameters": detail["paper_singular_values"][0],
-                        "paper, after reduction": detail["paper_singular_values"][1],
-                        "mc-pin, all parameters": detail["mcpin_singular_values"][0],
-                        "mc-pin, identifiable": detail["mcpin_singular_values"][1],
-                    },
-                    plots / f"singular_values_{label}.png",
-                    f"seed 0, {label.replace('_', ' ')}",
-                )
+            label = labels[index]
+            pose_errors_plot({"paper": detail["paper_errors"], "mc-pin": detail["mcpin_errors"]}, plots / f"errors_{label}.png", f"seed 0, {label.replace('_', ' ')}")
+            singular_values_plot(
+                {
+                    "paper, 30 parameters": detail["paper_singular_values"][0],
+                    "paper, after reduction": detail["paper_singular_values"][1],
+                    "mc-pin, all parameters": detail["mcpin_singular_values"][0],
+                    "mc-pin, identifiable": detail["mcpin_singular_values"][1],
+                },
+                plots / f"singular_values_{label}.png",
+                f"seed 0, {label.replace('_', ' ')}",
             )
-        console.print("wrote " + ", ".join(str(p) for p in written))
     if out is not None:
         write_text(out / "table.md", markdown(table))
         detail = first[1]
         write_text(out / "calibrated_row2_seed0.urdf", detail["calibrated_urdf"])
         write_json(out / "calibrated_row2_seed0_report.json", detail["report"])
-        console.print(f"wrote {out}/table.md, {out}/calibrated_row2_seed0.urdf and its report")
-
-
-def _check_folder(folder: Path) -> None:
-    """Refuse, before any work, a folder that cannot be made: a file, or under one."""
-    from .exceptions import OutputError
-
-    existing = folder
-    while not existing.exists() and existing != existing.parent:
-        existing = existing.parent
-    if not existing.is_dir():
-        raise OutputError(str(folder), f"'{existing}' is not a folder", "choose another output folder")
-
-
-def _make_folder(folder: Path) -> None:
-    from .exceptions import OutputError
-
-    try:
-        folder.mkdir(parents=True, exist_ok=True)
-    except OSError as error:
-        raise OutputError(str(folder), f"cannot create the folder: {error.strerror or error}", "choose another output folder") from error
 
 
 if __name__ == "__main__":  # pragma: no cover

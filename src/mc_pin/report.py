@@ -1,4 +1,5 @@
-"""Plots (PNG, matplotlib's Agg backend: no display needed), written atomically."""
+"""Plots (matplotlib's Agg backend: no display needed), written atomically in the format of
+their suffix: PNG, PDF or SVG (another suffix is refused)."""
 
 from __future__ import annotations
 
@@ -7,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .outputs import write_bytes
+from .outputs import plot_format, write_bytes
 
 
 def _figure(width: float = 7.0, height: float = 4.0):
@@ -22,7 +23,7 @@ def _figure(width: float = 7.0, height: float = 4.0):
 def _save(plt, fig, path: str | Path) -> Path:
     buffer = io.BytesIO()
     fig.tight_layout()
-    fig.savefig(buffer, format="png", dpi=120)
+    fig.savefig(buffer, format=plot_format(path), dpi=120)
     plt.close(fig)
     return write_bytes(path, buffer.getvalue())
 
