@@ -212,13 +212,13 @@ class Outputs:
                 continue
             if not str(item.path).strip():
                 raise OutputError(item.option, "empty output path")
-            self._check_kind(item, where)
             try:
                 check_not_input(item.path, self.inputs)
             except OutputError as error:
                 raise OutputError(where, error.what, error.hint) from None
             self._check_others(item, where)
             self._check_destination(item, where, folders)
+            self._check_kind(item, where)
         self._checked = True
 
     def _check_kind(self, item: _Declared, where: str) -> None:
@@ -229,12 +229,12 @@ class Outputs:
 
     def _check_others(self, item: _Declared, where: str) -> None:
         for other in self.declared:
-            if other is item or str(other.path) == STDOUT:
+            if other is item or str(other.path) == STDOUT or (item.folder and other.folder):
                 continue
-            if not (item.folder and other.folder) and _same_file(item.path, other.path):
+            if _same_file(item.path, other.path):
+                if item.folder or other.folder:
+                    raise OutputError(where, f"a file and an output folder at once ({other.option} {other.path})", "give a file name")
                 raise OutputError(where, f"the same file as {other.option} {other.path}", "give each output its own path")
-            if other.folder and not item.folder and _resolved(item.path) == _resolved(other.path):
-                raise OutputError(where, f"the output folder of {other.option}", "give a file name")
 
     def _check_destination(self, item: _Declared, where: str, folders: list[_Declared]) -> None:
         path = item.path.expanduser()

@@ -1,0 +1,351 @@
+"""Hostile inputs at the command line: one class per kind of attack.
+
+Every case asserts the same five things (:func:`refused`): exit status 2, a
+single ``mc-pin: error:`` line on stderr naming the option or file, no
+traceback, every input byte-for-byte untouched (SHA-256 of every file in the
+test folder and of the bundled robot files) and no output or temporary file
+left (the folder's listing is unchanged).  Commands run in-process through
+``mc_pin.cli.main`` (an exception other than the CLI's exit would fail the
+test with its traceback); a few run as subprocesses, as a user would.
+
+The output classes are built from :data:`OUTPUTS`, the output options of
+every command; a test checks that the table covers every command and path
+option the CLI has, so a new command or option must be added there.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import subprocess
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+import click
+import pytest
+import typer
+
+from mc_pin import cli
+
+from conftest import FIVEBAR, REPO
+
+BUNDLED = sorted((REPO / "urdf").glob("*.xacro"))
+
+
+@dataclass
+class Run:
+    code: int
+    out: str
+    err: str
+
+
+def run(argv: list, capsys) -> Run:
+    """``mc-pin ARGV`` in this process; a traceback would escape as an exception."""
+    capsys.readouterr()
+    try:
+        cli.main([str(a) for a in argv])
+        code = 0
+    except SystemExit as exit:
+        code = exit.code if isinstance(exit.code, int) else 1
+    captured = capsys.readouterr()
+    return Run(code, captured.out, captured.err)
+
+
+def tree(folder: Path) -> dict:
+    """Every entry under ``folder``: a file's SHA-256, a link's target, a folder's mark."""
+    state = {}
+    for path in sorted(folder.rglob("*")):
+        if path.is_symlink():
+            state[path] = ("link", os.readlink(path))
+        elif path.is_file():
+            state[path] = hashlib.sha256(path.read_bytes()).hexdigest()
+        else:
+            state[path] = "folder" if path.is_dir() else "special"
+    return state
+
+
+def bundled() -> dict:
+    return {p: hashlib.sha256(p.read_bytes()).hexdigest() for p in BUNDLED}
+
+
+def one_error_line(result: Run) -> str:
+    assert result.code == 2, (result.code, result.err[-2000:])
+    assert "Traceback" not in result.err + result.out
+    lines = [line for line in result.err.splitlines() if line.strip()]
+    assert len(lines) == 1, lines
+    assert lines[0].startswith("mc-pin: error: "), lines
+    return lines[0]
+
+
+def refused(argv: list, folder: Path, capsys, *fragments: str) -> str:
+    """Run ``argv``; assert the five properties; the error line."""
+    before, robots = tree(folder), bundled()
+    line = one_error_line(run(argv, capsys))
+    for fragment in fragments:
+        assert fragment in line, (fragment, line)
+    assert tree(folder) == before, "an input changed or an output was left"
+    assert bundled() == robots
+    return line
+
+
+# --- the world every case runs in ----------------------------------------------------------
+
+
+@pytest.fixture()
+def world(tmp_path) -> Path:
+    """Inputs of every kind: a robot folder (URDF + sidecar YAML), a xacro with includes,
+    data, targets, truth and a calibrated file; a symlink and a hard link to the robot,
+    a folder symlink, a FIFO; an empty ``out`` folder for the outputs that are fine."""
+    fivebar = tmp_path / "fivebar"
+    fivebar.mkdir()
+    for name in ("robot.urdf", "robot.yaml"):
+        (fivebar / name).write_bytes((FIVEBAR / name).read_bytes())
+    robot = tmp_path / "robot"
+    robot.mkdir()
+    for path in BUNDLED:
+        (robot / path.name).write_bytes(path.read_bytes())
+    (tmp_path / "data.csv").write_text("pose,mot1,mot2,x,y,z\np0,0.1,0.2,0.3,0.1,0.0\n")
+    (tmp_path / "targets.csv").write_text("pose,x,y,z\nt0,0.05,-0.02,1.15\n")
+    (tmp_path / "truth.json").write_text("{}\n")
+    (tmp_path / "calibrated.urdf").write_bytes((FIVEBAR / "robot.urdf").read_bytes())
+    os.symlink(fivebar / "robot.urdf", tmp_path / "link.json")
+    os.link(fivebar / "robot.urdf", tmp_path / "hard.json")
+    os.symlink(fivebar, tmp_path / "alias")
+    os.mkfifo(tmp_path / "fifo")
+    (tmp_path / "out").mkdir()
+    return tmp_path
+
+
+#: Per command: its arguments ({w} the world folder, the model a copy of the 5-bar folder,
+#: or of the bundled xacro for paper-study), its output options (option -> kind) and the
+#: inputs it reads among the world's files.
+@dataclass(frozen=True)
+class Command:
+    args: tuple[str, ...]
+    outputs: dict[str, str]
+    inputs: tuple[str, ...] = ("fivebar/robot.urdf",)
+    folders: tuple[str, ...] = ()
+
+
+OUTPUTS: dict[str, Command] = {
+    "info": Command(("info", "{w}/fivebar", "--tool", "effector"), {"--json": "json"}),
+    "jacobians": Command(("jacobians", "{w}/fivebar", "--tool", "effector", "--poses", "1"), {"--json": "json"}),
+    "simulate": Command(("simulate", "{w}/fivebar", "--tool", "effector", "--poses", "3"), {"--out": "csv", "--truth": "json"}),
+    "calibrate": Command(
+        ("calibrate", "{w}/fivebar", "{w}/data.csv", "--tool", "effector"), {"--out": "urdf", "--report": "json"},
+        ("fivebar/robot.urdf", "data.csv"),
+    ),
+    "validate": Command(
+        ("validate", "{w}/fivebar", "{w}/calibrated.urdf", "--truth", "{w}/truth.json", "--tool", "effector"), {"--json": "json"},
+        ("fivebar/robot.urdf", "calibrated.urdf", "truth.json"),
+    ),
+    "compensate": Command(
+        ("compensate", "{w}/fivebar", "{w}/targets.csv", "--tool", "effector"), {"--out": "csv", "--json": "json"},
+        ("fivebar/robot.urdf", "targets.csv"),
+    ),
+    "sensitivity": Command(("sensitivity", "{w}/fivebar", "--tool", "effector", "--poses", "2"), {"--plot": "plot", "--json": "json"}),
+    "plan": Command(("plan", "{w}/fivebar", "--tool", "effector", "--poses", "2"), {"--out": "csv", "--json": "json"}),
+    "paper-study": Command(("paper-study", "--seeds", "1", "--no-plan"), {"--json": "json"}, (), ("--out", "--plots")),
+}
+
+#: Path options that name inputs, not outputs.
+INPUT_OPTIONS = {("validate", "--truth")}
+
+SUFFIX = {"json": ".json", "csv": ".csv", "urdf": ".urdf", "plot": ".png"}
+
+
+def good(command: Command, world: Path, skip: str) -> list[str]:
+    """Fine paths in ``out/`` for every output option but ``skip``."""
+    args = []
+    for option, kind in command.outputs.items():
+        if option != skip:
+            args += [option, str(world / "out" / f"{option.strip('-')}{SUFFIX[kind]}")]
+    for option in command.folders:
+        if option != skip:
+            args += [option, str(world / "out" / option.strip("-"))]
+    return args
+
+
+def argv(name: str, world: Path, option: str, value) -> list[str]:
+    command = OUTPUTS[name]
+    return [a.format(w=world) for a in command.args] + good(command, world, option) + [option, str(value)]
+
+
+FILE_OPTIONS = [(name, option) for name, command in OUTPUTS.items() for option in command.outputs]
+FOLDER_OPTIONS = [(name, option) for name, command in OUTPUTS.items() for option in command.folders]
+ALL_OPTIONS = FILE_OPTIONS + FOLDER_OPTIONS
+
+
+def test_the_table_covers_every_command_and_path_option() -> None:
+    """A command or path option the table does not know fails here: add it to OUTPUTS."""
+    group = typer.main.get_command(cli.app)
+    assert set(group.commands) == set(OUTPUTS), "add the new command to OUTPUTS (its output options) in this file"
+    for name, click_command in group.commands.items():
+        for param in click_command.params:
+            if isinstance(param, click.Option) and isinstance(param.type, click.Path):
+                option = max(param.opts, key=len)
+                known = option in OUTPUTS[name].outputs or option in OUTPUTS[name].folders or (name, option) in INPUT_OPTIONS
+                assert known, f"{name} {option}: add it to OUTPUTS or INPUT_OPTIONS"
+
+
+# --- 1. outputs onto inputs --------------------------------------------------------------
+
+
+ONTO_INPUT = {
+    "the robot file": "fivebar/robot.urdf",
+    "a symlink to it": "link.json",
+    "a hard link to it": "hard.json",
+    "it through a folder symlink": "alias/robot.urdf",
+    "the sidecar YAML": "fivebar/robot.yaml",
+}
+
+
+class TestOutputsOntoInputs:
+    """Every output option of every command, onto an input in each disguise."""
+
+    @pytest.mark.parametrize("disguise", list(ONTO_INPUT))
+    @pytest.mark.parametrize("name, option", [case for case in FILE_OPTIONS if case[0] != "paper-study"])
+    def test_robot(self, world, capsys, name, option, disguise) -> None:
+        target = world / ONTO_INPUT[disguise]
+        kind = OUTPUTS[name].outputs[option]
+        if kind == "plot":  # a plot with another suffix is refused for that first
+            target = world / "link.png"
+            os.symlink(world / "fivebar" / "robot.urdf", target)
+        refused(argv(name, world, option, target), world, capsys, option, "refusing to overwrite an input file")
+
+    @pytest.mark.parametrize("name, option", [case for case in FILE_OPTIONS if len(OUTPUTS[case[0]].inputs) > 1])
+    def test_data(self, world, capsys, name, option) -> None:
+        for source in OUTPUTS[name].inputs[1:]:
+            refused(argv(name, world, option, world / source), world, capsys, option, "refusing to overwrite an input file")
+
+    @pytest.mark.parametrize("name, option", [case for case in FILE_OPTIONS if case[0] not in ("paper-study",)])
+    def test_xacro_include(self, world, capsys, name, option) -> None:
+        args = argv(name, world, option, world / "robot" / "mdh_link.xacro")
+        args[1] = str(world / "robot" / "multicraft.urdf.xacro")
+        refused(args, world, capsys, option, "refusing to overwrite an input file")
+
+    @pytest.mark.parametrize("option", ["--json", "--out", "--plots"])
+    def test_paper_study_onto_the_bundled_robot(self, world, capsys, option) -> None:
+        for name in ("multicraft.urdf.xacro", "mdh_link.xacro"):  # the robot and an include
+            refused(argv("paper-study", world, option, REPO / "urdf" / name), world, capsys, option, "refusing to overwrite an input file")
+
+
+# --- 2. outputs that cannot be written ---------------------------------------------------
+
+
+BAD_PLACES = {
+    "missing folder": ("nowhere/x{suffix}", "does not exist"),
+    "under a file": ("data.csv/x{suffix}", "does not exist"),
+    "a folder": ("out", "is a folder"),
+    "a FIFO": ("fifo", "not a regular file"),
+    "a special file system": ("/proc/mc-pin{suffix}", "not writable"),
+}
+
+
+class TestUnwritableOutputs:
+    """Every output file option at a place that cannot take a file: refused before any work."""
+
+    @pytest.mark.parametrize("place", list(BAD_PLACES))
+    @pytest.mark.parametrize("name, option", FILE_OPTIONS)
+    def test_file(self, world, capsys, name, option, place) -> None:
+        pattern, fragment = BAD_PLACES[place]
+        kind = OUTPUTS[name].outputs[option]
+        target = pattern.format(suffix=SUFFIX[kind])
+        if kind == "plot" and place in ("a FIFO",):
+            os.mkfifo(world / "fifo.png")
+            target = "fifo.png"
+        refused(argv(name, world, option, target if target.startswith("/") else world / target), world, capsys, option, fragment)
+
+    @pytest.mark.parametrize("name, option", FOLDER_OPTIONS)
+    def test_folder(self, world, capsys, name, option) -> None:
+        refused(argv(name, world, option, world / "data.csv"), world, capsys, option, "not a folder")
+        refused(argv(name, world, option, world / "data.csv" / "sub"), world, capsys, option, "not a folder")
+        refused(argv(name, world, option, "/proc/mc-pin-study"), world, capsys, option, "not writable")
+
+
+# --- 3. outputs onto each other, '-' and formats -----------------------------------------
+
+
+class TestOutputClashes:
+    """Two outputs of one command onto one file; '-' twice or for a file kind; plot formats."""
+
+    @pytest.mark.parametrize("name", [n for n, c in OUTPUTS.items() if len(c.outputs) > 1])
+    def test_same_file(self, world, capsys, name) -> None:
+        options = list(OUTPUTS[name].outputs)
+        for first, second in [(a, b) for a in options for b in options if a != b]:
+            args = argv(name, world, first, world / "out" / "same.json")
+            args += [second, str(world / "out" / "same.json")]
+            refused(args, world, capsys, "the same file as")
+
+    def test_paper_study_files_inside_its_folders(self, world, capsys) -> None:
+        study = world / "out" / "study"
+        for option, path in (("--json", study / "table.md"), ("--json", study / "plots" / "reduction.png")):
+            refused(["paper-study", "--seeds", "1", "--no-plan", "--out", study, option, path], world, capsys, "the same file as")
+        refused(["paper-study", "--seeds", "1", "--no-plan", "--out", study, "--json", study / "plots"], world, capsys, "folder")
+
+    @pytest.mark.parametrize("name", [n for n, c in OUTPUTS.items() if sum(k in ("json", "csv") for k in c.outputs.values()) > 1])
+    def test_stdout_twice(self, world, capsys, name) -> None:
+        streamable = [o for o, k in OUTPUTS[name].outputs.items() if k in ("json", "csv")]
+        args = [a.format(w=world) for a in OUTPUTS[name].args] + [x for o in streamable for x in (o, "-")]
+        refused(args, world, capsys, "standard output is already taken")
+
+    @pytest.mark.parametrize("name, option", [case for case in FILE_OPTIONS if OUTPUTS[case[0]].outputs[case[1]] in ("plot", "urdf")])
+    def test_stdout_for_a_file_kind(self, world, capsys, name, option) -> None:
+        refused(argv(name, world, option, "-"), world, capsys, option, "cannot go to standard output")
+
+    @pytest.mark.parametrize("suffix", [".jpg", ".PNG.txt", ""])
+    def test_plot_suffix(self, world, capsys, suffix) -> None:
+        for name, option in [case for case in FILE_OPTIONS if OUTPUTS[case[0]].outputs[case[1]] == "plot"]:
+            refused(argv(name, world, option, world / "out" / f"plot{suffix}"), world, capsys, option, ".png, .pdf, .svg")
+
+
+def test_json_to_stdout_and_plots_in_their_format(tmp_path, capsys) -> None:
+    """'-' gives the JSON alone on stdout (messages on stderr); a .pdf plot is a PDF, a .svg an SVG."""
+    import json
+
+    result = run(["sensitivity", "ur5", "--poses", "2", "--json", "-", "--plot", tmp_path / "s.pdf"], capsys)
+    assert result.code == 0, result.err
+    document = json.loads(result.out)
+    assert document["poses"] == 2 and len(document["ranking"]) > 10
+    assert (tmp_path / "s.pdf").read_bytes().startswith(b"%PDF-")
+    assert run(["sensitivity", "ur5", "--poses", "2", "--plot", tmp_path / "s.svg"], capsys).code == 0
+    assert b"<svg" in (tmp_path / "s.svg").read_bytes()[:500]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["s.pdf", "s.svg"]
+
+
+def test_a_failed_commit_leaves_nothing(tmp_path, capsys, monkeypatch) -> None:
+    """A disk that fills up while the set is written: one error line, no file of the set, no temporary."""
+    from mc_pin import outputs
+
+    real = outputs._temporary
+    calls = []
+
+    def full(path, data):
+        calls.append(path)
+        if len(calls) == 2:
+            raise OSError(28, "No space left on device")
+        return real(path, data)
+
+    monkeypatch.setattr(outputs, "_temporary", full)
+    line = refused(["simulate", "ur5", "--poses", "3", "--out", tmp_path / "d.csv", "--truth", tmp_path / "t.json"], tmp_path, capsys)
+    assert "--truth" in line and "No space left on device" in line and len(calls) == 2
+    assert list(tmp_path.iterdir()) == []
+    study = tmp_path / "study"
+    calls.clear()
+    line = refused(["plan", "ur5", "--poses", "2", "--candidates", "4", "--out", tmp_path / "p.csv", "--json", tmp_path / "p.json"], tmp_path, capsys)
+    assert "No space left on device" in line
+    assert list(tmp_path.iterdir()) == [] and not study.exists()
+
+
+def test_a_user_overwriting_the_robot_gets_one_line_in_a_subprocess(tmp_path) -> None:
+    """As a user would: ``mc-pin info ROBOT --json ROBOT`` in a shell."""
+    robot = tmp_path / "robot.urdf"
+    robot.write_bytes((FIVEBAR / "robot.urdf").read_bytes())
+    before = tree(tmp_path)
+    result = subprocess.run(
+        [sys.executable, "-m", "mc_pin.cli", "info", robot, "--tool", "effector", "--json", robot], capture_output=True, text=True
+    )
+    line = one_error_line(Run(result.returncode, result.stdout, result.stderr))
+    assert "--json" in line and "refusing to overwrite an input file" in line
+    assert tree(tmp_path) == before
