@@ -108,6 +108,7 @@ def world(tmp_path) -> Path:
     (tmp_path / "data.csv").write_text("pose,mot1,mot2,x,y,z\np0,0.1,0.2,0.3,0.1,0.0\n")
     (tmp_path / "targets.csv").write_text("pose,x,y,z\nt0,0.05,-0.02,1.15\n")
     (tmp_path / "truth.json").write_text("{}\n")
+    (tmp_path / "report.json").write_text('{"estimates": {}}\n')
     (tmp_path / "calibrated.urdf").write_bytes((FIVEBAR / "robot.urdf").read_bytes())
     os.symlink(fivebar / "robot.urdf", tmp_path / "link.json")
     os.link(fivebar / "robot.urdf", tmp_path / "hard.json")
@@ -133,7 +134,7 @@ OUTPUTS: dict[str, Command] = {
     "jacobians": Command(("jacobians", "{w}/fivebar", "--tool", "effector", "--poses", "1"), {"--json": "json"}),
     "simulate": Command(("simulate", "{w}/fivebar", "--tool", "effector", "--poses", "3"), {"--out": "csv", "--truth": "json"}),
     "calibrate": Command(
-        ("calibrate", "{w}/fivebar", "{w}/data.csv", "--tool", "effector"), {"--out": "urdf", "--report": "json"},
+        ("calibrate", "{w}/fivebar", "{w}/data.csv", "--tool", "effector"), {"--out": "urdf", "--report": "json", "--html": "html"},
         ("fivebar/robot.urdf", "data.csv"),
     ),
     "validate": Command(
@@ -146,13 +147,16 @@ OUTPUTS: dict[str, Command] = {
     ),
     "sensitivity": Command(("sensitivity", "{w}/fivebar", "--tool", "effector", "--poses", "2"), {"--plot": "plot", "--json": "json"}),
     "plan": Command(("plan", "{w}/fivebar", "--tool", "effector", "--poses", "2"), {"--out": "csv", "--json": "json"}),
+    "report": Command(("report", "{w}/report.json"), {"--html": "html"}, ("report.json",)),
     "paper-study": Command(("paper-study", "--seeds", "1", "--no-plan"), {"--json": "json"}, (), ("--out", "--plots")),
 }
 
 #: Path options that name inputs, not outputs.
 INPUT_OPTIONS = {("validate", "--truth")}
 
-SUFFIX = {"json": ".json", "csv": ".csv", "urdf": ".urdf", "plot": ".png"}
+SUFFIX = {"json": ".json", "csv": ".csv", "urdf": ".urdf", "plot": ".png", "html": ".html"}
+#: Commands that read no robot (their outputs cannot be aimed at one of its files).
+ROBOTLESS = ("paper-study", "report")
 
 
 def good(command: Command, world: Path, skip: str) -> list[str]:
@@ -205,7 +209,7 @@ class TestOutputsOntoInputs:
     """Every output option of every command, onto an input in each disguise."""
 
     @pytest.mark.parametrize("disguise", list(ONTO_INPUT))
-    @pytest.mark.parametrize("name, option", [case for case in FILE_OPTIONS if case[0] != "paper-study"])
+    @pytest.mark.parametrize("name, option", [case for case in FILE_OPTIONS if case[0] not in ROBOTLESS])
     def test_robot(self, world, capsys, name, option, disguise) -> None:
         target = world / ONTO_INPUT[disguise]
         kind = OUTPUTS[name].outputs[option]
@@ -219,7 +223,7 @@ class TestOutputsOntoInputs:
         for source in OUTPUTS[name].inputs[1:]:
             refused(argv(name, world, option, world / source), world, capsys, option, "refusing to overwrite an input file")
 
-    @pytest.mark.parametrize("name, option", [case for case in FILE_OPTIONS if case[0] not in ("paper-study",)])
+    @pytest.mark.parametrize("name, option", [case for case in FILE_OPTIONS if case[0] not in ROBOTLESS])
     def test_xacro_include(self, world, capsys, name, option) -> None:
         args = argv(name, world, option, world / "robot" / "mdh_link.xacro")
         args[1] = str(world / "robot" / "multicraft.urdf.xacro")
@@ -290,7 +294,7 @@ class TestOutputClashes:
         args = [a.format(w=world) for a in OUTPUTS[name].args] + [x for o in streamable for x in (o, "-")]
         refused(args, world, capsys, "standard output is already taken")
 
-    @pytest.mark.parametrize("name, option", [case for case in FILE_OPTIONS if OUTPUTS[case[0]].outputs[case[1]] in ("plot", "urdf")])
+    @pytest.mark.parametrize("name, option", [case for case in FILE_OPTIONS if OUTPUTS[case[0]].outputs[case[1]] in ("plot", "urdf", "html")])
     def test_stdout_for_a_file_kind(self, world, capsys, name, option) -> None:
         refused(argv(name, world, option, "-"), world, capsys, option, "cannot go to standard output")
 
