@@ -198,7 +198,7 @@ def test_ur5_all_parameters():
 def closable(mech: Mechanism, params: ParameterSet) -> np.ndarray:
     """Parameters whose closure effect is in the range of the closure Jacobian (the loop stays closable)."""
     lin = derivatives.Linearization(mech, params, np.zeros(len(params)), mech.q_home)
-    jac = lin.closure_jacobian[:, mech._nonact_v]
+    jac = lin.closure_jacobian[:, mech.nonactuated_v]
     effect = lin.closure_effect
     rest = effect - jac @ np.linalg.lstsq(jac, effect, rcond=1e-10)[0]
     return np.abs(rest).max(axis=0) < 1e-9 * np.abs(effect).max()
@@ -255,7 +255,7 @@ def test_fivebar_square_subsystem(fivebar):
     z = symbolic.assemble(symbolic.charts_of(q), fivebar.actuator_values(q), delta)
     rows, cols = symbolic.selection(np.array(symbolic.residual_jacobian_fun(z, q, delta)))
     assert rows == (0, 1, 5)
-    assert len(cols) == 3 and set(cols) <= set(fivebar._nonact_v.tolist())
+    assert len(cols) == 3 and set(cols) <= set(fivebar.nonactuated_v.tolist())
     assert fivebar.joints["free2"].idx_v in cols and fivebar.joints["free1"].idx_v in cols
 
 

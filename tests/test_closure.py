@@ -239,7 +239,7 @@ def test_solver_assembles_the_fivebar_from_neutral(fivebar) -> None:
 def test_solver_keeps_fixed_coordinates(multicraft) -> None:
     mech = multicraft
     q0 = mech.with_arm(mech.q_home, np.array([0.3, -0.2, 1.2, 0.1, 0.4]))
-    solution = solve(mech.system, q0, mech._nonarm_v)
+    solution = solve(mech.system, q0, mech.nonarm_v)
     np.testing.assert_array_equal(mech.arm_values(solution.q), [0.3, -0.2, 1.2, 0.1, 0.4])
     assert np.abs(mech.system.residual(solution.q)).max() < TOLERANCE
     np.testing.assert_allclose(solution.jacobian, mech.system.residual_and_jacobian(solution.q)[1], atol=1e-14)
@@ -262,7 +262,7 @@ def test_iteration_limit_is_a_convergence_error(multicraft) -> None:
     mech = multicraft
     q0 = mech.with_arm(mech.q_home, np.array([0.7, -0.7, 1.35, 0.7, -0.7]))
     with pytest.raises(ConvergenceError) as caught:
-        solve(mech.system, q0, mech._nonarm_v, max_iterations=1)
+        solve(mech.system, q0, mech.nonarm_v, max_iterations=1)
     assert caught.value.iterations == 1
     assert caught.value.residual > TOLERANCE
-    assert solve(mech.system, q0, mech._nonarm_v).iterations > 1
+    assert solve(mech.system, q0, mech.nonarm_v).iterations > 1

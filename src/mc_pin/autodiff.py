@@ -380,7 +380,7 @@ class SymbolicMechanism:
         model = mech.model
         self.source = mech.source
         self.nq, self.nv, self.n_params, self.n_act = model.nq, model.nv, len(params), mech.n_actuated
-        self.act_v = np.array(mech._act_v, dtype=int)
+        self.act_v = np.array(mech.actuated_v, dtype=int)
         self.nonact_v = np.setdiff1d(np.arange(model.nv), self.act_v)
         self.actuated_names = [j.name for j in mech.actuated]
         self.offsets = np.array(mech.offsets, dtype=float)

@@ -117,7 +117,7 @@ class Linearization:
     def pinocchio(self) -> np.ndarray:
         """Implicit function theorem on the full closure residual (6 x P)."""
         mech = self.mech
-        free = mech._nonact_v
+        free = mech.nonactuated_v
         if self.closure_jacobian.shape[0]:
             dq_free = -np.linalg.lstsq(self.closure_jacobian[:, free], self.closure_effect, rcond=1e-10)[0]
         else:
@@ -133,7 +133,7 @@ class Linearization:
         for k, p in enumerate(self.params.parameters):
             if p.kind == "offset":
                 dg_dp[:, k] = dg_da_v[:, p.index]  # a_v columns: eq. 8
-        df_djv = self.tool_jacobian[:, self.mech._arm_v]
+        df_djv = self.tool_jacobian[:, self.mech.arm_v]
         columns = np.zeros((6, len(self.params)))
         for k, p in enumerate(self.params.parameters):
             if p.group in ("a_v", "a_f"):  # C = (df/dj_v)(dg/da)
@@ -152,12 +152,12 @@ class Linearization:
         actuator rows of that are g^-1's derivatives.
         """
         mech = self.mech
-        nonarm = mech._nonarm_v
+        nonarm = mech.nonarm_v
         dq = -np.linalg.lstsq(self.closure_jacobian[:, nonarm], self.closure_effect, rcond=1e-10)[0]
         dginv_dp = np.zeros((mech.n_actuated, len(self.params)))
         for row in range(mech.n_actuated):
-            if mech._act_in_nonarm[row] >= 0:
-                dginv_dp[row] = dq[mech._act_in_nonarm[row]]
+            if mech.actuated_in_nonarm[row] >= 0:
+                dginv_dp[row] = dq[mech.actuated_in_nonarm[row]]
         for k, p in enumerate(self.params.parameters):
             if p.kind == "offset":
                 dginv_dp[:, k] = 0.0
@@ -187,7 +187,7 @@ class Linearization:
         """Direct (legs and arm held) change of the closure residual and of the tool pose."""
         mech, data, params = self.mech, self.data, self.params
         twists = self.world_twists
-        offsets = [(k, mech._act_v[index]) for k, index in params.offset_columns()]
+        offsets = [(k, mech.actuated_v[index]) for k, index in params.offset_columns()]
         closure_effect = np.zeros((mech.system.size, len(params)))
         row = 0
         for index, closure in enumerate(mech.closures):
@@ -334,7 +334,7 @@ def _finite_diff(
                         polish(
                             perturbed.system,
                             perturbed.configuration_from_actuators(r + perturbed.offsets, q0, where=f"pose {i}"),
-                            perturbed._nonact_v,
+                            perturbed.nonactuated_v,
                         )
                     )
                     for i, (r, q0) in enumerate(zip(readings, base_q))

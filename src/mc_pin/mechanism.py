@@ -16,58 +16,31 @@ Notation of the paper (eqs. 1-4):
 Arm and actuated joints are one-degree-of-freedom joints (revolute, prismatic,
 continuous); their values are in rad or m.  Passive joints may be of any type.
 
-Every solve checks its own answer before returning: closure residual below
-1e-12, every joint within its limits (a revolute angle found one turn away is
-brought back), and the condition number of dg^-1/dj_v below
-:data:`SINGULARITY_BOUND`.  A solve starts from the guess when given (in a
-batch: the previous pose's solution, moved to first order), else from home
-moved to first order along the closed mechanism; a start that fails passes to
-the next one, down to plain home.
+The mechanism classifies the joints and holds the state (home configuration,
+limits, margins); the solvers behind g, g^-1 and f^-1, their checks and
+batches are in :mod:`mc_pin.solvers`, which the methods here call.
 """
 
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass, field
-from typing import Literal
+from dataclasses import dataclass
 
 import numpy as np
 import pinocchio as pin
 
-from .closure import Closure, ClosureSystem, Solution, lapack, solve
+from .closure import Closure, ClosureSystem, solve
 from .description import Description, is_finite_range
-from .exceptions import (
-    ActuatorLimitError,
-    ConvergenceError,
-    KinematicsError,
-    McPinError,
-    NotIndependentError,
-    RobotFileError,
-    SingularityError,
-    UnderdeterminedError,
-    UnknownFrameError,
-    WorkspaceError,
+from .exceptions import ConvergenceError, McPinError, RobotFileError, UnderdeterminedError, UnknownFrameError
+from .solvers import (  # noqa: F401  (re-exported: the mechanism's public constants and results)
+    LIMIT_SLACK,
+    MAX_IK_STEP,
+    SINGULARITY_BOUND,
+    BatchResult,
+    OnError,
+    Solver,
+    joint_values,
+    with_joint_values,
 )
-
-#: Largest accepted condition number of dg^-1/dj_v (SI units).  MultiCraft's
-#: worst case over the paper's workspace is about 30; beyond this bound a pose is
-#: reported as (near) singular rather than solved.
-SINGULARITY_BOUND = 1e4
-
-#: Largest arm-joint step of f^-1 per iteration (rad or m).
-MAX_IK_STEP = 0.05
-
-#: Joint limits are enforced with this slack (m or rad), for round-off.
-LIMIT_SLACK = 1e-9
-
-OnError = Literal["raise", "skip"]
-
-_NO_ROWS = np.zeros(0)
-
-#: Pinocchio revolute joints with one configuration coordinate (the angle):
-#: a solution may be shifted by 2 pi on them.
-REVOLUTE_JOINTS = ("JointModelRX", "JointModelRY", "JointModelRZ", "JointModelRevoluteUnaligned")
-
 
 @dataclass(frozen=True)
 class Joint:
@@ -85,23 +58,6 @@ class Joint:
     @property
     def has_range(self) -> bool:
         return self.nq == 1 and is_finite_range(self.lower, self.upper)
-
-
-@dataclass
-class BatchResult:
-    """Results of a batch of solves.
-
-    Attributes:
-        values: One row per solved pose, in input order.
-        index: Input row of each solved pose.
-        configurations: Full configuration q of each solved pose.
-        errors: The exception of each failed pose, by input row.
-    """
-
-    values: np.ndarray
-    index: np.ndarray
-    configurations: np.ndarray
-    errors: dict[int, McPinError] = field(default_factory=dict)
 
 
 class Mechanism:
@@ -148,11 +104,6 @@ class Mechanism:
             for j in range(1, model.njoints)
         }
         self.joints = joints
-        ranged = [j for j in joints.values() if j.has_range]
-        self._ranged_q = np.array([j.idx_q for j in ranged], dtype=int)
-        self._ranged_lower = np.array([j.lower - LIMIT_SLACK for j in ranged])
-        self._ranged_upper = np.array([j.upper + LIMIT_SLACK for j in ranged])
-        self._ranged_revolute = np.array([model.joints[j.id].shortname() in REVOLUTE_JOINTS for j in ranged], dtype=bool)
         path = []
         j = model.frames[self.tool_frame].parentJoint
         while j > 0:
@@ -188,16 +139,13 @@ class Mechanism:
         # Configuration indices of the arm and of the actuators when all have nq = 1 (else None).
         self._arm_q = np.array([j.idx_q for j in self.arm], dtype=int) if all(j.nq == 1 for j in self.arm) else None
         self._act_q = np.array([j.idx_q for j in self.actuated], dtype=int) if all(j.nq == 1 for j in self.actuated) else None
-        self._nonarm_arm_v = np.concatenate([self._nonarm_v, self._arm_v])
-        self._act_rows_arm = np.flatnonzero(self._act_in_arm >= 0)
-        self._act_rows_nonarm = np.flatnonzero(self._act_in_arm < 0)
-        self._arm_lower = np.array([j.lower if j.has_range else -np.inf for j in self.arm]) - LIMIT_SLACK
-        self._arm_upper = np.array([j.upper if j.has_range else np.inf for j in self.arm]) + LIMIT_SLACK
-        self._act_lower = np.array([j.lower if j.has_range else -np.inf for j in self.actuated]) - LIMIT_SLACK
-        self._act_upper = np.array([j.upper if j.has_range else np.inf for j in self.actuated]) + LIMIT_SLACK
+        for index in (self._arm_v, self._act_v, self._nonact_v, self._nonarm_v, self._act_in_nonarm, self._act_in_arm):
+            index.flags.writeable = False  # shared through the read-only properties below
+        for index in (self._arm_q, self._act_q):
+            if index is not None:
+                index.flags.writeable = False
         self.system = ClosureSystem(model, self.closures)
         self._data = model.createData()
-        self._no_rows_jacobian = np.zeros((0, model.nv))
         #: Scratch data of mc_pin.derivatives.Linearization (one at a time).
         self.linearization_data = model.createData()
         self.q_home = self._assemble_home(q_guess)
@@ -209,10 +157,7 @@ class Mechanism:
         #: the limits still keep g on its assembly branch (a flipped wrist is far
         #: beyond them).
         self.arm_limit_margin = 0.0
-        # Closure Jacobian at home, for first-order starts of g and g^-1 (_predicted).
-        self._home_jacobian = self.system.residual_and_jacobian(self.q_home)[1]
-        self._tangents: dict = {}
-        self._solution_tangent: tuple = (None, None)
+        self._solver = Solver(self)
 
     # ------------------------------------------------------------------ set-up
 
@@ -304,6 +249,51 @@ class Mechanism:
     # -------------------------------------------------------------- accessors
 
     @property
+    def arm_v(self) -> np.ndarray:
+        """Velocity indices of the arm joints j_v, root to tool (read-only)."""
+        return self._arm_v
+
+    @property
+    def actuated_v(self) -> np.ndarray:
+        """Velocity indices of the actuated joints a_v (read-only)."""
+        return self._act_v
+
+    @property
+    def nonactuated_v(self) -> np.ndarray:
+        """Velocity indices of every non-actuated coordinate: what g solves for (read-only)."""
+        return self._nonact_v
+
+    @property
+    def nonarm_v(self) -> np.ndarray:
+        """Velocity indices of every coordinate but the arm's: what g^-1 solves for (read-only)."""
+        return self._nonarm_v
+
+    @property
+    def actuated_in_nonarm(self) -> np.ndarray:
+        """Per actuator, its position in :attr:`nonarm_v` (-1 for an actuated arm joint; read-only)."""
+        return self._act_in_nonarm
+
+    @property
+    def actuated_in_arm(self) -> np.ndarray:
+        """Per actuator, its position in :attr:`arm_v` (-1 when not an arm joint; read-only)."""
+        return self._act_in_arm
+
+    @property
+    def arm_q(self) -> np.ndarray | None:
+        """Configuration indices of the arm joints when all have nq = 1, else None (read-only)."""
+        return self._arm_q
+
+    @property
+    def actuated_q(self) -> np.ndarray | None:
+        """Configuration indices of the actuated joints when all have nq = 1, else None (read-only)."""
+        return self._act_q
+
+    @property
+    def solver(self) -> Solver:
+        """The solvers of g, g^-1 and f^-1 on this mechanism (:mod:`mc_pin.solvers`)."""
+        return self._solver
+
+    @property
     def n_arm(self) -> int:
         return len(self.arm)
 
@@ -315,16 +305,16 @@ class Mechanism:
         """Arm joint values j_v in configuration q."""
         if self._arm_q is not None:
             return np.asarray(q, dtype=float)[self._arm_q]
-        return _values(self.model, self.arm, q)
+        return joint_values(self.model, self.arm, q)
 
     def actuator_values(self, q: np.ndarray) -> np.ndarray:
         """Actuator values a_v in configuration q (true values, not readings)."""
         if self._act_q is not None:
             return np.asarray(q, dtype=float)[self._act_q]
-        return _values(self.model, self.actuated, q)
+        return joint_values(self.model, self.actuated, q)
 
     def with_arm(self, q: np.ndarray, j_v: np.ndarray) -> np.ndarray:
-        return _with_values(q, self.arm, j_v)
+        return with_joint_values(q, self.arm, j_v)
 
     def arm_ranges(self) -> np.ndarray:
         """(n, 2) lower and upper limits of the arm joints (inf where none)."""
@@ -352,337 +342,36 @@ class Mechanism:
         pin.updateFramePlacement(self.model, self._data, self.tool_frame)
         return pin.getFrameJacobian(self.model, self._data, self.tool_frame, pin.LOCAL_WORLD_ALIGNED)
 
-    def joints_from_tool_pose(
-        self,
-        tool_to_world: pin.SE3,
-        guess: np.ndarray | None = None,
-        position_only: bool = False,
-        max_iterations: int = 100,
-        rotation_weight: float | None = None,
-    ) -> tuple[np.ndarray, float]:
-        """f^-1: arm joints reaching a tool pose (eq. 2), by Levenberg-Marquardt on the arm.
+    # ------------------------------------------------- solvers (mc_pin.solvers)
 
-        Least squares when the arm cannot reach every pose (fewer than 6 arm
-        joints, such as MultiCraft with n = 5): the position comes first, the
-        rotation rows weighing ``rotation_weight`` m/rad (default 1 for 6 or
-        more arm joints, 1e-3 for fewer, so the tool point is reached and the
-        orientation is as close as the arm allows).  The damping keeps the
-        steps finite near singular arm poses (a UR wrist at joint 5 = 0).
-        Returns the arm joints and the weighted residual norm,
-        [p - p*; w log3(R R*^T)] at the tool point in world axes (position
-        only when ``position_only``).
-        """
-        q = self.with_arm(self.q_home, self.arm_values(self.q_home) if guess is None else guess)
-        rows = slice(0, 3) if position_only else slice(0, 6)
-        weight = rotation_weight if rotation_weight is not None else (1.0 if self.n_arm >= 6 else 1e-3)
-        step = np.zeros(self.model.nv)
-        residual, jac = self._pose_error(q, tool_to_world, rows, weight)
-        error = float(np.linalg.norm(residual))
-        damping = 1e-9
-        for _ in range(max_iterations):
-            if error < 1e-14:
-                break
-            arm_jac = jac[:, self._arm_v]
-            # Damped least squares min |J d + r|^2 + damping |d|^2, solved on the
-            # stacked system (not the normal equations): no drift along the null
-            # space of a redundant arm (tool positions on a 5-joint arm).
-            stacked = np.vstack([arm_jac, np.eye(self.n_arm)])
-            target = np.concatenate([-residual, np.zeros(self.n_arm)])
-            improved = False
-            while damping < 1e8:
-                stacked[len(residual) :] = np.sqrt(damping) * np.eye(self.n_arm)
-                direction = np.linalg.lstsq(stacked, target, rcond=None)[0]
-                length = np.linalg.norm(direction)
-                if length > MAX_IK_STEP:  # a trust region: no leap across a singular pose
-                    direction *= MAX_IK_STEP / length
-                step[:] = 0.0
-                step[self._arm_v] = direction
-                q_try = pin.integrate(self.model, q, step)
-                residual_try, jac_try = self._pose_error(q_try, tool_to_world, rows, weight)
-                error_try = float(np.linalg.norm(residual_try))
-                if error_try < error:
-                    improved = True
-                    break
-                damping *= 10.0
-            if not improved:
-                break
-            converged = error - error_try <= 1e-15 * max(error, 1.0) and np.linalg.norm(direction) < 1e-13
-            q, residual, jac, error = q_try, residual_try, jac_try, error_try
-            damping = max(damping / 10.0, 1e-12)
-            if converged:
-                break
-        return self.arm_values(q), error
-
-    def _pose_error(self, q: np.ndarray, target: pin.SE3, rows: slice, weight: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
-        """Error of f(q) w.r.t. target: [p - p*; w log3(R R*^T)] in world axes, and its Jacobian."""
-        jac = self.tool_jacobian_at(q)
-        pose = self._data.oMf[self.tool_frame]
-        position = pose.translation - target.translation
-        rotation = pin.log3(pose.rotation @ target.rotation.T)
-        jac = jac.copy()
-        jac[3:] = weight * pin.Jlog3(pose.rotation @ target.rotation.T) @ jac[3:]
-        return np.concatenate([position, weight * rotation])[rows], jac[rows]
-
-    # -------------------------------------------------------------- g and g^-1
+    def joints_from_tool_pose(self, tool_to_world: pin.SE3, guess: np.ndarray | None = None, position_only: bool = False,
+                              max_iterations: int = 100, rotation_weight: float | None = None) -> tuple[np.ndarray, float]:
+        """f^-1 (eq. 2): arm joints reaching a tool pose; see :meth:`Solver.joints_from_tool_pose`."""
+        return self._solver.joints_from_tool_pose(tool_to_world, guess, position_only, max_iterations, rotation_weight)
 
     def configuration_from_joints(self, j_v: np.ndarray, guess: np.ndarray | None = None, where: str = "") -> np.ndarray:
         """Assembled configuration with the arm at j_v: the solve behind g^-1."""
-        return self._solve_from_joints(j_v, guess, where).q
-
-    def _solve_from_joints(
-        self, j_v: np.ndarray, guess: np.ndarray | None, where: str, previous: Solution | None = None
-    ) -> Solution:
-        if not self.independent:
-            raise NotIndependentError(
-                where or self.source,
-                "the loops constrain the arm joints, so actuator values cannot be computed from arm joints",
-                "work from actuator values (joints_from_actuators)",
-            )
-        j_v = _vector(j_v, self.n_arm, "arm joints")
-        if not ((j_v >= self._arm_lower) & (j_v <= self._arm_upper) & np.isfinite(j_v)).all():
-            self._check_range(self.arm, j_v, where, WorkspaceError, "arm joint")
-        return self._close(self.arm, self._arm_v, self._nonarm_v, j_v, guess, previous, where or "g^-1", where)
+        return self._solver.configuration_from_joints(j_v, guess, where)
 
     def actuators_from_joints(self, j_v: np.ndarray, guess: np.ndarray | None = None, on_error: OnError = "raise"):
-        """g^-1 (eq. 4): actuator values for arm joints j_v (n,) or (K, n).
-
-        A batch returns a :class:`BatchResult`; each solve is warm-started from
-        the previous one (from home when home is nearer the pose).
-        """
-        j_v = np.asarray(j_v, dtype=float)
-        if j_v.ndim == 2:
-            return self._batch(self._solve_from_joints, j_v, self.actuator_values, on_error, guess)
-        return self.actuator_values(self.configuration_from_joints(j_v, guess))
+        """g^-1 (eq. 4): actuator values for arm joints j_v (n,) or (K, n); see :meth:`Solver.actuators_from_joints`."""
+        return self._solver.actuators_from_joints(j_v, guess, on_error)
 
     def configuration_from_actuators(self, a_v: np.ndarray, guess: np.ndarray | None = None, where: str = "") -> np.ndarray:
         """Assembled configuration with the actuators at a_v: the solve behind g."""
-        return self._solve_from_actuators(a_v, guess, where).q
-
-    def _solve_from_actuators(
-        self, a_v: np.ndarray, guess: np.ndarray | None, where: str, previous: Solution | None = None
-    ) -> Solution:
-        a_v = _vector(a_v, self.n_actuated, "actuator values")
-        if not ((a_v >= self._act_lower) & (a_v <= self._act_upper) & np.isfinite(a_v)).all():
-            self._check_range(self.actuated, a_v, where, ActuatorLimitError, "actuator")
-        if guess is not None:
-            guess = np.asarray(guess, dtype=float)
-            if guess.shape == (self.n_arm,):
-                guess = self.with_arm(self.q_home, guess)
-        return self._close(self.actuated, self._act_v, self._nonact_v, a_v, guess, previous, where or "g", where)
-
-    def _close(
-        self,
-        fixed: list[Joint],
-        fixed_v: np.ndarray,
-        free_v: np.ndarray,
-        values: np.ndarray,
-        guess: np.ndarray | None,
-        previous: Solution | None,
-        label: str,
-        where: str,
-    ) -> Solution:
-        """Solve the closures with the joints ``fixed`` at ``values``, trying starts in turn.
-
-        Starts: the guess (moved to first order along the closed mechanism when
-        ``previous``, the solution at the guess, gives its Jacobian); home moved
-        to first order from its own Jacobian; plain home.  A start that fails
-        (no convergence, limits, singularity) passes to the next: warm starts far
-        from the pose can fail where home does not, and a first-order move from a
-        near-singular point can overshoot.  The last start's error is raised.
-        """
-        if not self.closures:  # a serial arm: nothing to solve, only the limits to check
-            solution = Solution(self._with(self.q_home if guess is None else guess, fixed, values), _NO_ROWS, self._no_rows_jacobian, 0)
-            self._check_solution(solution, where)
-            return solution
-        starts = []  # (base configuration, closure Jacobian there for a first-order move, or None)
-        if guess is not None:
-            starts.append((guess, previous.jacobian if previous is not None and self.closures else None))
-        if self.closures:
-            starts.append((self.q_home, self._home_jacobian))
-        starts.append((self.q_home, None))
-        last = len(starts) - 1
-        for attempt, (base, jacobian) in enumerate(starts):
-            if jacobian is None:
-                q0 = self._with(base, fixed, values)
-            else:
-                q0 = self._predicted(base, jacobian, fixed, fixed_v, free_v, values)
-            try:
-                solution = solve(self.system, q0, free_v, where=label)
-                self._check_solution(solution, where)
-                return solution
-            except KinematicsError:
-                if attempt == last:
-                    raise
-        raise AssertionError("unreachable")  # pragma: no cover
-
-    def _predicted(
-        self, base: np.ndarray, jacobian: np.ndarray, fixed: list[Joint], fixed_v: np.ndarray, free_v: np.ndarray, values: np.ndarray
-    ) -> np.ndarray:
-        """``base`` with ``fixed`` moved to ``values`` and the free coordinates moved to first order.
-
-        The first-order move keeps the closures closed: dq_free = T dq_fixed with
-        T = -(dc/dq_free)^+ dc/dq_fixed, the closure Jacobian taken at ``base``
-        (assembled).  It spares Newton about one iteration.
-        """
-        key = id(jacobian), id(free_v)
-        cached = self._tangents.get(key)
-        if cached is not None and cached[0] is jacobian:
-            tangent = cached[1]
-        elif free_v is self._nonarm_v and self._solution_tangent[0] is jacobian:
-            tangent = self._solution_tangent[1]  # computed by _check_solution
-        else:
-            tangent = _tangent(jacobian, free_v, fixed_v)
-            if jacobian is self._home_jacobian:
-                self._tangents[key] = (jacobian, tangent)
-        delta = values - (self.arm_values(base) if fixed is self.arm else _values(self.model, fixed, base))
-        if fixed is not self.arm or self._arm_q is None:
-            for k, joint in enumerate(fixed):
-                if joint.nq == 2:  # continuous joint: the shorter way round
-                    delta[k] = math.remainder(delta[k], 2.0 * math.pi)
-        step = np.zeros(self.model.nv)
-        step[free_v] = tangent @ delta
-        return self._with(pin.integrate(self.model, base, step), fixed, values)
-
-    def _with(self, q: np.ndarray, fixed: list[Joint], values: np.ndarray) -> np.ndarray:
-        """A copy of q with the joints ``fixed`` (the arm, the actuators or another list) at ``values``."""
-        index = self._arm_q if fixed is self.arm else self._act_q if fixed is self.actuated else None
-        if index is None:
-            return _with_values(q, fixed, values)
-        q = np.array(q, dtype=float)
-        q[index] = values
-        return q
+        return self._solver.configuration_from_actuators(a_v, guess, where)
 
     def joints_from_actuators(self, a_v: np.ndarray, guess: np.ndarray | None = None, on_error: OnError = "raise"):
-        """g (eq. 3): arm joints for actuator values a_v (m,) or (K, m).
-
-        ``guess`` is arm joints (n,) or a full configuration (nq,).  A batch
-        returns a :class:`BatchResult`, warm-starting each solve from the last
-        (from home when home is nearer the pose).
-        """
-        a_v = np.asarray(a_v, dtype=float)
-        if a_v.ndim == 2:
-            return self._batch(self._solve_from_actuators, a_v, self.arm_values, on_error, guess)
-        return self.arm_values(self.configuration_from_actuators(a_v, guess))
+        """g (eq. 3): arm joints for actuator values a_v (m,) or (K, m); see :meth:`Solver.joints_from_actuators`."""
+        return self._solver.joints_from_actuators(a_v, guess, on_error)
 
     def assemble(self, a_v: np.ndarray | None = None) -> np.ndarray:
         """An assembled configuration (at actuator values a_v when given)."""
-        if a_v is None:
-            return self.q_home.copy()
-        return self.configuration_from_actuators(a_v)
-
-    def _batch(self, solver, inputs: np.ndarray, output, on_error: OnError, guess) -> BatchResult:
-        values, index, configurations, errors = [], [], [], {}
-        # The inputs at home: arm joints for g^-1 (whose output is actuators), actuators for g.
-        home_values = self.arm_values(self.q_home) if output == self.actuator_values else self.actuator_values(self.q_home)
-        q, previous, previous_row = guess, None, None
-        for k, row in enumerate(inputs):
-            start, prior = q, previous
-            if previous_row is not None and 16.0 * _squares(row - previous_row) > _squares(row - home_values):
-                start, prior = None, None  # poses in random order: home is the nearer start
-            try:
-                solution = solver(row, start, f"pose {k}", prior)
-            except KinematicsError as error:
-                if on_error == "raise":
-                    raise
-                errors[k] = error
-                continue
-            q, previous, previous_row = solution.q, solution, row
-            values.append(output(solution.q))
-            index.append(k)
-            configurations.append(solution.q)
-        width = len(self.actuated) if output == self.actuator_values else len(self.arm)
-        return BatchResult(
-            np.array(values).reshape(-1, width),
-            np.array(index, dtype=int),
-            np.array(configurations).reshape(-1, self.model.nq),
-            errors,
-        )
-
-    # ---------------------------------------------------------------- checks
-
-    def _check_range(self, joints: list[Joint], values: np.ndarray, where: str, error, kind: str) -> None:
-        for joint, value in zip(joints, values):
-            if joint.has_range and not (joint.lower - LIMIT_SLACK <= value <= joint.upper + LIMIT_SLACK):
-                raise error(
-                    f"{where}: {joint.name}" if where else joint.name,
-                    f"{kind} value {value:.6g} is outside [{joint.lower:.6g}, {joint.upper:.6g}]",
-                )
-            if not np.isfinite(value):
-                raise error(f"{where}: {joint.name}" if where else joint.name, f"{kind} value is not finite")
-
-    def _check_solution(self, solution: Solution, where: str) -> None:
-        """Limits of every joint and the conditioning of dg^-1/dj_v."""
-        q = solution.q
-        if not self._within_limits(q):
-            # Newton may land on a revolute angle 2 pi away from its range: that
-            # is the same placement, so shift it back (in place) where that fits.
-            values = q[self._ranged_q]
-            turns = np.round((values - 0.5 * (self._ranged_lower + self._ranged_upper)) / (2 * np.pi))
-            shifted = values - 2 * np.pi * turns
-            fits = self._ranged_revolute & (shifted >= self._ranged_lower) & (shifted <= self._ranged_upper)
-            q[self._ranged_q[fits]] = shifted[fits]
-            for joint in self.joints.values():
-                if joint.has_range:
-                    value = q[joint.idx_q]
-                    margin = self.arm_limit_margin * (joint.upper - joint.lower) if joint.idx_v in self._arm_v else 0.0
-                    if not (joint.lower - margin - LIMIT_SLACK <= value <= joint.upper + margin + LIMIT_SLACK):
-                        raise WorkspaceError(
-                            where or self.source,
-                            f"the solution puts joint '{joint.name}' at {value:.6g}, outside [{joint.lower:.6g}, {joint.upper:.6g}]",
-                            "the pose is outside the workspace",
-                        )
-        if self.independent and self.closures:
-            tangent = self._nonarm_tangent(solution.jacobian)
-            # Kept for a first-order start of the next g^-1 solve from this solution.
-            self._solution_tangent = (solution.jacobian, tangent)
-            singular_values = lapack().dgesdd(self._inverse_jacobian_from(tangent), compute_uv=0)[1]
-            cond = singular_values[0] / singular_values[-1] if singular_values[-1] > 0 else np.inf
-            if not cond < SINGULARITY_BOUND:
-                raise SingularityError(
-                    where or self.source,
-                    f"dg^-1/dj_v has condition number {cond:.3g} (bound {SINGULARITY_BOUND:.0g})",
-                    "the pose is at or near a singularity",
-                )
-
-    def _within_limits(self, q: np.ndarray) -> bool:
-        """Every ranged joint within its limits (with LIMIT_SLACK); False for NaN."""
-        values = q[self._ranged_q]
-        return bool(((values >= self._ranged_lower) & (values <= self._ranged_upper)).all())
-
-    # ---------------------------------------------------- implicit derivatives
+        return self._solver.assemble(a_v)
 
     def inverse_jacobian(self, closure_jacobian: np.ndarray) -> np.ndarray:
-        """dg^-1/dj_v (m x n) from the closure Jacobian at an assembled configuration.
-
-        With the arm coordinates A fixed and the others N solved,
-        dq_N/dq_A = -(dc/dq_N)^+ dc/dq_A; the actuator rows of that, plus unit
-        rows for actuated arm joints, are dg^-1/dj_v.
-        """
-        return self._inverse_jacobian_from(self._nonarm_tangent(closure_jacobian))
-
-    def _nonarm_tangent(self, closure_jacobian: np.ndarray) -> np.ndarray:
-        """dq_N/dq_A = -(dc/dq_N)^+ dc/dq_A (arm coordinates A, the others N)."""
-        if not closure_jacobian.shape[0]:
-            return np.zeros((len(self._nonarm_v), self.n_arm))
-        # One gather, column-major (what LAPACK takes without a copy), then two views.
-        both = closure_jacobian.T[self._nonarm_arm_v].T
-        nonarm, arm = both[:, : len(self._nonarm_v)], both[:, len(self._nonarm_v) :]
-        if nonarm.shape[0] == nonarm.shape[1]:
-            # Square and regular (the usual case): LU, 5 times faster than the SVD;
-            # kept unless blown up by a (numerically) singular block.
-            _, _, solution, info = lapack().dgesv(nonarm, arm)
-            if info == 0 and _squares(solution) * _squares(nonarm) <= 1e20 * _squares(arm):
-                return -solution
-        return -np.linalg.lstsq(nonarm, arm, rcond=1e-12)[0]
-
-    def _inverse_jacobian_from(self, dq_nonarm: np.ndarray) -> np.ndarray:
-        """dg^-1/dj_v from dq_N/dq_A: its actuator rows, and unit rows for actuated arm joints."""
-        if not self._act_rows_arm.size:  # no actuated arm joint
-            return dq_nonarm[self._act_in_nonarm]
-        result = np.zeros((self.n_actuated, self.n_arm))
-        result[self._act_rows_arm, self._act_in_arm[self._act_rows_arm]] = 1.0
-        result[self._act_rows_nonarm] = dq_nonarm[self._act_in_nonarm[self._act_rows_nonarm]]
-        return result
+        """dg^-1/dj_v (m x n) from the closure Jacobian at an assembled configuration."""
+        return self._solver.inverse_jacobian(closure_jacobian)
 
     def __reduce__(self):
         """Pickle by rebuilding from the description (for joblib workers).
@@ -722,46 +411,3 @@ def _rank(matrix: np.ndarray) -> int:
         return 0
     s = np.linalg.svd(matrix, compute_uv=False)
     return int(np.sum(s > max(matrix.shape) * np.finfo(float).eps * s[0] * 1e3)) if s[0] > 0 else 0
-
-
-def _squares(matrix: np.ndarray) -> float:
-    """Sum of squared entries (squared Frobenius norm), without a copy for C- or F-ordered arrays."""
-    flat = matrix.ravel(order="K")
-    return flat @ flat
-
-
-def _tangent(jacobian: np.ndarray, free_v: np.ndarray, fixed_v: np.ndarray) -> np.ndarray:
-    """dq_free/dq_fixed that keeps the closures closed to first order (minimum norm)."""
-    free, fixed = jacobian[:, free_v], jacobian[:, fixed_v]
-    if free.shape[0] == free.shape[1]:
-        _, _, solution, info = lapack().dgesv(free, fixed)
-        if info == 0 and abs(solution).max() < 1e6:  # False for NaN too
-            return -solution
-    return -np.linalg.lstsq(free, fixed, rcond=1e-10)[0]
-
-
-def _vector(values: np.ndarray, size: int, what: str) -> np.ndarray:
-    values = np.asarray(values, dtype=float).reshape(-1)
-    if values.size != size:
-        raise KinematicsError(what, f"expected {size} values, got {values.size}")
-    return values
-
-
-def _values(model: pin.Model, joints: list[Joint], q: np.ndarray) -> np.ndarray:
-    out = np.empty(len(joints))
-    for k, joint in enumerate(joints):
-        if joint.nq == 1:
-            out[k] = q[joint.idx_q]
-        else:  # continuous joint: (cos, sin)
-            out[k] = np.arctan2(q[joint.idx_q + 1], q[joint.idx_q])
-    return out
-
-
-def _with_values(q: np.ndarray, joints: list[Joint], values: np.ndarray) -> np.ndarray:
-    q = np.array(q, dtype=float)
-    for joint, value in zip(joints, np.asarray(values, dtype=float).reshape(-1)):
-        if joint.nq == 1:
-            q[joint.idx_q] = value
-        else:
-            q[joint.idx_q : joint.idx_q + 2] = np.cos(value), np.sin(value)
-    return q
