@@ -96,7 +96,7 @@ def residual_bars(poses: dict, sd_pos: float | None, sd_rot: float | None) -> st
             else:
                 ax.set_xticks([])
                 ax.set_xlabel(f"{len(ids)} poses, sorted by the residual after calibration")
-            ax.legend(fontsize=8, loc="upper right", ncols=2, framealpha=0.9)
+            ax.legend(fontsize=8, loc="lower left", bbox_to_anchor=(0.0, 1.0), ncols=4, frameon=False, borderaxespad=0.2)
         _style(fig)
         return to_svg(fig, "residuals per pose")
 
@@ -121,7 +121,11 @@ def histograms(poses: dict, sd_pos: float | None, sd_rot: float | None) -> str:
                 span = max(4 * factor * sd, np.abs(values).max() if values.size else 0.0)
                 grid = np.linspace(-span, span, 200)
                 sigma = factor * sd
-                ax.plot(grid, np.exp(-0.5 * (grid / sigma) ** 2) / (sigma * np.sqrt(2 * np.pi)), color=palette.NOISE, lw=2, ls="--", label=f"stated noise N(0, {sigma:.3g} {unit})")
+                ax.plot(grid, _normal(grid, sigma), color=palette.NOISE, lw=2, ls="--", label=f"stated noise N(0, {sigma:.3g} {unit})")
+            if values.size:
+                fitted = float(np.sqrt(np.mean(values**2)))
+                grid = np.linspace(-max(4 * fitted, np.abs(values).max()), max(4 * fitted, np.abs(values).max()), 200)
+                ax.plot(grid, _normal(grid, fitted), color=palette.AFTER, lw=1.5, label=f"N(0, {fitted:.3g} {unit}), the residuals' RMS")
             rms_before = factor * np.sqrt(np.nanmean(before[:, rows] ** 2))
             ax.set_title(f"{label}: before RMS {rms_before:.3g} {unit} per component", fontsize=9, color=palette.BEFORE, loc="left")
             ax.set_xlabel(f"{label} residual ({unit})")
@@ -129,6 +133,10 @@ def histograms(poses: dict, sd_pos: float | None, sd_rot: float | None) -> str:
             ax.legend(fontsize=8, loc="upper right")
         _style(fig)
         return to_svg(fig, "residual histograms")
+
+
+def _normal(x: np.ndarray, sigma: float) -> np.ndarray:
+    return np.exp(-0.5 * (x / sigma) ** 2) / (sigma * np.sqrt(2 * np.pi))
 
 
 def residuals_vs_readings(poses: dict, sd_pos: float | None) -> str:

@@ -26,6 +26,17 @@ VECTOR_FRACTION = 0.12
 CORRELATED_PAIRS = 10
 
 _SCALE = {"m": (1e3, "mm"), "rad": (1e3, "mrad")}
+_NAV = "".join(
+    f'<a href="#{anchor}">{label}</a>'
+    for anchor, label in (
+        ("summary", "Summary"),
+        ("residuals", "Residuals"),
+        ("parameters", "Parameters"),
+        ("cross-validation", "Cross-validation"),
+        ("correlation", "Correlation"),
+        ("robot", "Robot in 3D"),
+    )
+)
 
 
 def page(report: dict, title: str = "mc-pin calibration report") -> str:
@@ -47,7 +58,7 @@ def page(report: dict, title: str = "mc-pin calibration report") -> str:
         "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">"
         '<meta name="viewport" content="width=device-width, initial-scale=1">'
         f"<title>{_e(title)}</title><style>{style}</style></head><body>"
-        f'<header><h1>{_e(title)}</h1><p class="sub">mc-pin {_e(__version__)}</p></header><main>'
+        f'<header><h1>{_e(title)}</h1><p class="sub">mc-pin {_e(__version__)}</p><nav>{_NAV}</nav></header><main>'
         + "".join(sections)
         + f'</main><script type="application/json" id="scene-data">{island}</script><script>{script}</script></body></html>\n'
     )
@@ -104,8 +115,8 @@ def _summary(report: dict, diag: dict | None) -> str:
     items = []
     if diag:
         data = diag["data"]
-        items.append(("robot", f"{_e(diag['robot']['source'])} <small>tool {_e(diag['robot']['tool'])}</small>"))
-        items.append(("data", f"{_e(data['source'])} <small>{data['poses']} poses, {data['measured_dof']} DOF measured</small>"))
+        items.append(("robot", f"{_file(diag['robot']['source'])} <small>tool {_e(diag['robot']['tool'])}</small>"))
+        items.append(("data", f"{_file(data['source'])} <small>{data['poses']} poses, {data['measured_dof']} DOF measured</small>"))
         noise = [f"{format_number(1e3 * v)} mm" for v in [_sd(diag, "sd_pos_m")] if v is not None]
         noise += [f"{format_number(1e3 * v)} mrad" for v in [_sd(diag, "sd_rot_rad")] if v is not None]
         items.append(("stated noise (SD)", ", ".join(noise) or "n/a"))
@@ -117,6 +128,9 @@ def _summary(report: dict, diag: dict | None) -> str:
             norms = _norms(diag, which, slice(0, 3), inliers=which == "after")
             largest = f" <small>max {format_number(1e3 * norms.max())}</small>" if norms.size else ""
         items.append((f"RMS position {label}", f"{value} mm{largest}"))
+    if report.get("rms_rotation_before_rad") is not None:
+        rotation = " → ".join(_number([key], report.get(key), 1e3) for key in ("rms_rotation_before_rad", "rms_rotation_after_rad"))
+        items.append(("RMS rotation before → after", f"{rotation} mrad"))
     items.append(("fit versus noise", _verdict(report)))
     solver = f"{_e(report.get('method', '?'))}, loss {_e(report.get('loss', '?'))}, {report.get('iterations', '?')} evaluations, " + (
         "converged" if report.get("converged") else '<b class="bad">not converged</b>'
@@ -126,12 +140,18 @@ def _summary(report: dict, diag: dict | None) -> str:
     line = ""
     if diag:
         line = (
-            f'<p class="summary-line" id="summary-line">{_e(diag["robot"]["source"])} on {_e(diag["data"]["source"])}: '
+            f'<p class="summary-line" id="summary-line">{_file(diag["robot"]["source"])} on {_file(diag["data"]["source"])}: '
             f'{diag["data"]["poses"]} poses, {len(report.get("estimates", {}))} parameters estimated, RMS position '
             f'{_number(["rms_position_before_m"], report.get("rms_position_before_m"), 1e3)} mm before, '
             f'{_number(["rms_position_after_m"], report.get("rms_position_after_m"), 1e3)} mm after.</p>'
         )
     return f'<section id="summary">{line}<div class="cards">{cards}</div></section>'
+
+
+def _file(path: str) -> str:
+    """A file's name, its full path on hover."""
+    name = str(path).replace("\\", "/").rstrip("/").rsplit("/", 1)[-1] or str(path)
+    return f'<span title="{_e(path)}">{_e(name)}</span>'
 
 
 def _optional_number(report: dict, key: str) -> str:
@@ -194,13 +214,7 @@ def _parameter_section(report: dict, diag: dict | None) -> str:
         "<th>SD</th><th>unit</th><th>|value| / SD</th></tr></thead><tbody>" + "".join(rows) + "</tbody></table>"
     )
     dropped = report.get("dropped") or {}
-    dropped_html = (
-        '<h3>Not identifiable from these data</h3><table class="data" id="dropped"><thead><tr><th>parameter</th><th>reason</th></tr></thead><tbody>'
-        + "".join(f"<tr><td>{_e(n)}</td><td>{_e(r)}</td></tr>" for n, r in dropped.items())
-        + "</tbody></table>"
-        if dropped
-        else "<p>Every requested parameter is identifiable from these data.</p>"
-    )
+    dropped_html = _dropped(dropped)
     observability = report.get("observability") or {}
     indices = ", ".join(f"{_e(k)} {_number(['observability', k], v, 1.0, 3)}" for k, v in observability.items())
     facts = (
@@ -211,6 +225,24 @@ def _parameter_section(report: dict, diag: dict | None) -> str:
     )
     note = "Values and SDs in mm and mrad; SDs from the covariance s² (JᵀWJ)⁻¹."
     return _section("parameters", "Parameters", facts + '<div class="scroll">' + table + "</div>" + dropped_html, note)
+
+
+def _dropped(dropped: dict) -> str:
+    """The parameters left out and why: counted by reason, listed in a collapsed table."""
+    if not dropped:
+        return "<p>Every requested parameter is identifiable from these data.</p>"
+    kinds: dict[str, int] = {}
+    for reason in dropped.values():
+        kind = "depend on estimated parameters" if reason.startswith("depends on") else reason
+        kinds[kind] = kinds.get(kind, 0) + 1
+    counts = "; ".join(f"{count} {_e(kind)}" for kind, count in kinds.items())
+    rows = "".join(f"<tr><td>{_e(n)}</td><td>{_e(r)}</td></tr>" for n, r in dropped.items())
+    return (
+        f'<details class="dropped"><summary><b>{len(dropped)} not identifiable from these data</b>: {counts} (show)</summary>'
+        '<table class="data" id="dropped"><thead><tr><th>parameter</th><th>reason</th></tr></thead><tbody>'
+        + rows
+        + "</tbody></table></details>"
+    )
 
 
 def _cross_validation_section(report: dict) -> str:
@@ -256,9 +288,11 @@ def _view_section(diag: dict | None) -> str:
     legend = "".join(
         f'<span class="key"><i style="background:{colour}"></i>{_e(label)}</span>'
         for label, colour in (
-            ("measured tool point", palette.MEASURED),
-            ("calibrated model: skeleton, predicted point, error ×m", palette.AFTER),
-            ("nominal model", palette.BEFORE),
+            ("measured tool point (ringed: the skeleton's pose)", palette.MEASURED),
+            ("calibrated skeleton: joints, links, tool", palette.SKELETON),
+            ("calibrated prediction: error vector, magnified", palette.AFTER),
+            ("outlier left out of the fit", palette.OUTLIER),
+            ("nominal skeleton and prediction (true scale)", palette.BEFORE),
             ("loop closure", palette.NOISE),
         )
     )
@@ -273,7 +307,10 @@ def _view_section(diag: dict | None) -> str:
         + '<div class="view-wrap"><canvas id="view3d" width="960" height="560"></canvas><div id="view-tip" hidden></div></div>'
         + f'<div class="legend">{legend}</div>'
     )
-    note = "Drag to rotate, wheel to zoom, hover a tool point for its pose.  Skeleton: Pinocchio joint origins (oMi) joined parent to child, tool point, loop-closure frames."
+    note = (
+        "Drag to rotate, wheel to zoom, hover a tool point for its pose.  Skeleton: the joint origins of the "
+        "Pinocchio model joined parent to child, the tool point and the loop-closure frames (dashed), in the world frame."
+    )
     return _section("robot", "The robot in 3D", body, note)
 
 

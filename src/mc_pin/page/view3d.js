@@ -42,7 +42,8 @@
   var lo = [Infinity, Infinity, Infinity], hi = [-Infinity, -Infinity, -Infinity];
   all.forEach(function (v) { for (var i = 0; i < 3; i++) { lo[i] = Math.min(lo[i], v[i]); hi[i] = Math.max(hi[i], v[i]); } });
   var centre = [0, 1, 2].map(function (i) { return 0.5 * (lo[i] + hi[i]); });
-  var size = Math.max(hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2]) || 1.0;
+  // The bounding box's diagonal: whatever the rotation, the scene stays in the canvas.
+  var size = Math.hypot(hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2]) || 1.0;
 
   function resize() {
     var ratio = window.devicePixelRatio || 1;
@@ -60,7 +61,7 @@
     var xr = cy * x - sy * y, yr = sy * x + cy * y;
     var depth = cp * yr + sp * z, up = -sp * yr + cp * z;
     var width = canvas.clientWidth || 960, height = canvas.clientHeight || 560;
-    var scale = 0.8 * Math.min(width, height) / size * state.zoom;
+    var scale = 0.95 * Math.min(width, height) / size * state.zoom;
     return [width / 2 + scale * xr, height / 2 - scale * up, depth];
   }
 
@@ -76,12 +77,13 @@
     ctx.setLineDash([]);
   }
 
-  function dot(v, colour, radius) {
+  function dot(v, colour, radius, outline) {
     var p = project(v);
     ctx.beginPath();
-    ctx.fillStyle = colour;
+    ctx.fillStyle = outline ? "#ffffff" : colour;
     ctx.arc(p[0], p[1], radius, 0, 2 * Math.PI);
     ctx.fill();
+    if (outline) { ctx.strokeStyle = colour; ctx.lineWidth = 1.5; ctx.stroke(); }
     return p;
   }
 
@@ -97,9 +99,20 @@
       line(points.joints[closure.joint2], pair[1], C.closure, width, [4, 3]);
       line(pair[0], pair[1], C.closure, width + 1, [2, 2]);
     });
-    points.joints.forEach(function (v, j) { if (j > 0) { dot(v, colour, 3); } });
-    dot(points.tool, colour, 4);
+    points.joints.forEach(function (v, j) { if (j > 0) { dot(v, colour, 3.5, true); } });
+    dot(points.tool, colour, 4.5, true);
     ctx.globalAlpha = 1;
+  }
+
+  // A faint grid on the floor of the bounding box: depth and orientation at a glance.
+  function floor() {
+    var raw = size / 8, decade = Math.pow(10, Math.floor(Math.log10(raw)));
+    var step = decade * (raw / decade >= 5 ? 5 : raw / decade >= 2 ? 2 : 1);
+    var x0 = Math.floor(lo[0] / step) * step, x1 = Math.ceil(hi[0] / step) * step;
+    var y0 = Math.floor(lo[1] / step) * step, y1 = Math.ceil(hi[1] / step) * step;
+    for (var x = x0; x <= x1 + 1e-9; x += step) { line([x, y0, lo[2]], [x, y1, lo[2]], "#e3e6ea", 1); }
+    for (var y = y0; y <= y1 + 1e-9; y += step) { line([x0, y, lo[2]], [x1, y, lo[2]], "#e3e6ea", 1); }
+    return step;
   }
 
   function axes() {
@@ -124,21 +137,27 @@
   function draw() {
     var width = canvas.clientWidth || 960, height = canvas.clientHeight || 560;
     ctx.clearRect(0, 0, width, height);
+    var step = floor();
     axes();
     var pose = scene.poses[state.pose];
-    if (state.nominal) { skeleton(pose.before, C.before, 1.5, 0.8); }
+    if (state.nominal) { skeleton(pose.before, C.before, 1.5, 0.85); }
     skeleton(pose.after, C.skeleton, 2.5, 1.0);
     projected = [];
     scene.measured.forEach(function (m, k) {
       if (!m) { return; }
-      if (state.nominal) { vector(m, scene.before[k], C.before); }
+      if (state.nominal && scene.before[k]) {
+        // The nominal model's prediction where it really is (not magnified).
+        line(m, scene.before[k], C.before, 1, [3, 3]);
+        dot(scene.before[k], C.before, 2.5);
+      }
       vector(m, scene.after[k], scene.outlier[k] ? C.outlier : C.after);
-      var p = dot(m, C.measured, k === pose.index ? 5 : 3);
+      var p = dot(m, C.measured, 3.5);
+      if (k === pose.index) { ctx.beginPath(); ctx.strokeStyle = C.measured; ctx.lineWidth = 1.5; ctx.arc(p[0], p[1], 8, 0, 2 * Math.PI); ctx.stroke(); }
       projected.push([p[0], p[1], k]);
     });
     ctx.fillStyle = "#555555";
     ctx.font = "12px sans-serif";
-    ctx.fillText("error vectors × " + state.magnify, 10, height - 10);
+    ctx.fillText("calibrated error vectors × " + state.magnify + ";  floor grid " + (1000 * step) + " mm", 10, height - 10);
   }
 
   var drag = null;
