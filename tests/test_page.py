@@ -179,3 +179,20 @@ def test_palette_has_one_colour_per_mode():
     assert len(set(palette.MODES.values())) == len(palette.MODES)
     assert palette.mode_colour("paper, after reduction") == palette.MODES["paper"]
     assert palette.BEFORE == palette.mode_colour("uncalibrated") and palette.AFTER == palette.mode_colour("mc-pin")
+
+
+def test_paper_study_plots_take_the_mode_colours(tmp_path):
+    """The reduction plot colours each mode's bars with its palette colour and names it in the legend."""
+    import matplotlib
+
+    from mc_pin.report import reduction_plot
+
+    rows = [
+        {"noise_pos_m": 1e-4, "position_only": False, "mode": mode, "reduction_percent": 50.0 + k}
+        for k, mode in enumerate(("paper", "mc-pin", "mc-pin planned poses"))
+    ]
+    with matplotlib.rc_context({"svg.fonttype": "none"}):  # legend labels as text
+        text = reduction_plot(rows, tmp_path / "r.svg").read_text(encoding="utf-8").lower()
+    for row in rows:
+        assert palette.mode_colour(row["mode"]).lower() in text and f">{row['mode']}<" in text
+    assert palette.MODES["mc-pin random poses"].lower() not in text

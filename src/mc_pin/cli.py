@@ -387,7 +387,8 @@ def calibrate(
     document = result.report()
     if report is not None or html is not None:
         document["diagnostics"] = diagnostics(
-            mech, result.mechanism, measurements, chosen, result.covariance, result.params.names, result.outliers, sd_pos, sd_rot
+            mech, result.mechanism, measurements, chosen, result.covariance[: len(result.params), : len(result.params)],
+            result.params.names, result.outliers, sd_pos, sd_rot
         )
     _write_json(report, document)
     _write_html(html, document)

@@ -120,7 +120,7 @@ def _summary(report: dict, diag: dict | None) -> str:
         noise = [f"{format_number(1e3 * v)} mm" for v in [_sd(diag, "sd_pos_m")] if v is not None]
         noise += [f"{format_number(1e3 * v)} mrad" for v in [_sd(diag, "sd_rot_rad")] if v is not None]
         items.append(("stated noise (SD)", ", ".join(noise) or "n/a"))
-    items.append(("variance factor", _optional_number(report, "variance_factor")))
+    items.append(("variance factor s²", _variance_factor(report)))
     for label, key, which in (("before", "rms_position_before_m", "before"), ("after", "rms_position_after_m", "after")):
         value = _number([key], report.get(key), 1e3)
         largest = ""
@@ -136,7 +136,10 @@ def _summary(report: dict, diag: dict | None) -> str:
         "converged" if report.get("converged") else '<b class="bad">not converged</b>'
     )
     items.append(("solver", solver))
-    cards = "".join(f'<div class="card"><div class="label">{_e(k)}</div><div class="value">{v}</div></div>' for k, v in items)
+    cards = "".join(
+        f'<div class="card{" wide" if k in ("robot", "data") else ""}"><div class="label">{_e(k)}</div><div class="value">{v}</div></div>'
+        for k, v in items
+    )
     line = ""
     if diag:
         line = (
@@ -154,18 +157,33 @@ def _file(path: str) -> str:
     return f'<span title="{_e(path)}">{_e(name)}</span>'
 
 
-def _optional_number(report: dict, key: str) -> str:
-    value = report.get(key)
-    if isinstance(value, (int, float)) and not isinstance(value, bool):
-        return _number([key], value)
-    return '<span class="na">not available</span>'
+_NOT_AVAILABLE = '<span class="na">not available</span>'
+
+
+def _is_number(value: object) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
+def _variance_factor(report: dict) -> str:
+    """s² = RSS / dof in units of the stated variance: the fit test's, else the after-evaluation's."""
+    for key in (["fit_test", "variance_factor"], ["after", "variance_factor"]):
+        holder = report.get(key[0])
+        if isinstance(holder, dict) and _is_number(holder.get(key[1])):
+            return _number(key, holder[key[1]], 1.0, 3) + f" <small>(fitted noise {format_number(np.sqrt(holder[key[1]]), 3)} × stated)</small>"
+    return _NOT_AVAILABLE
 
 
 def _verdict(report: dict) -> str:
-    verdict = report.get("fit_test")
-    if isinstance(verdict, dict) and "verdict" in verdict:
-        return _e(verdict["verdict"])
-    return '<span class="na">not available</span>'
+    """The fit-versus-noise test: poor or consistent, with its bound and likely causes."""
+    test = report.get("fit_test")
+    if not isinstance(test, dict) or "poor" not in test:
+        return _NOT_AVAILABLE
+    bound = test.get("bound")
+    limit = f" (bound {_number(['fit_test', 'bound'], bound, 1.0, 3)})" if _is_number(bound) else ""
+    if not test["poor"]:
+        return f'<span class="good">consistent with the noise</span>{limit}'
+    causes = "".join(f"<li>{_e(c)}</li>" for c in test.get("causes") or [])
+    return f'<b class="bad">poor fit</b>{limit}' + (f'<ul class="causes">{causes}</ul>' if causes else "")
 
 
 # ------------------------------------------------------------------ residuals
@@ -246,20 +264,29 @@ def _dropped(dropped: dict) -> str:
 
 
 def _cross_validation_section(report: dict) -> str:
-    levels = report.get("cross_validation")
-    if not isinstance(levels, dict) or not levels.get("levels"):
-        return _section("cross-validation", "Model level chosen by cross-validation", _not_available("cross-validation levels"))
+    """Each model level's held-out error (k-fold cross-validation), the chosen one marked."""
+    levels = report.get("levels")
+    title = "Model level chosen by cross-validation"
+    if not isinstance(levels, list) or not levels:
+        return _section("cross-validation", title, _not_available("cross-validation levels"))
+    chosen = report.get("chosen_level")
+    worst = max((lv.get("held_out_rms_position_m") or 0.0 for lv in levels), default=0.0) or 1.0
     rows = []
-    chosen = levels.get("chosen")
-    for k, level in enumerate(levels["levels"]):
-        mark = ' class="chosen"' if level.get("name") == chosen else ""
+    for k, level in enumerate(levels):
+        rms = level.get("held_out_rms_position_m")
+        bar = f'<span class="bar" style="width:{100 * (rms or 0.0) / worst:.1f}%"></span>' if _is_number(rms) else ""
+        mark = ' class="chosen"' if level.get("level") == chosen else ""
         rows.append(
-            f"<tr{mark}><td>{_e(level.get('name', k))}</td><td>{level.get('parameters', '')}</td>"
-            + _number(["cross_validation", "levels", k, "held_out_rms_m"], level.get("held_out_rms_m"), 1e3, 4, "td")
-            + "</tr>"
+            f"<tr{mark}><td>{_e(level.get('level', k))}{' (chosen)' if mark else ''}</td><td class=\"num\">{_e(level.get('count', ''))}</td>"
+            + _number(["levels", k, "held_out_rms_position_m"], rms, 1e3, 4, "td")
+            + _number(["levels", k, "held_out_max_position_m"], level.get("held_out_max_position_m"), 1e3, 4, "td")
+            + f'<td class="barcell">{bar}</td></tr>'
         )
-    table = '<table class="data"><thead><tr><th>level</th><th>parameters</th><th>held-out RMS (mm)</th></tr></thead><tbody>' + "".join(rows) + "</tbody></table>"
-    return _section("cross-validation", "Model level chosen by cross-validation", table)
+    table = (
+        '<table class="data" id="levels"><thead><tr><th>level</th><th>parameters</th><th>held-out RMS (mm)</th>'
+        "<th>held-out max (mm)</th><th></th></tr></thead><tbody>" + "".join(rows) + "</tbody></table>"
+    )
+    return _section("cross-validation", title, table, "Position errors on poses left out of each fold's fit.")
 
 
 def _correlation_section(report: dict) -> str:
