@@ -184,13 +184,16 @@ def test_transmission_naming_an_unknown_joint(multicraft_urdf, tmp_path) -> None
     assert "leg3_drive" in str(caught.value)
 
 
-def test_transmission_naming_a_fixed_joint(multicraft_urdf, tmp_path) -> None:
-    def rename(root):
-        only(root, "transmission[@name='leg3_drive']/joint").set("name", "tool_mount")
+def test_transmission_naming_a_fixed_joint_is_ignored(multicraft_urdf, multicraft, tmp_path) -> None:
+    """A transmission on a fixed joint (a gripper's on a fixed finger) is no error: it is listed as ignored."""
 
-    with pytest.raises(UnknownJointError) as caught:
-        mc_pin.load(write(tmp_path, edited(multicraft_urdf, rename)))
-    assert "tool_mount" in str(caught.value)
+    def add(root):
+        transmission = etree.SubElement(root, "transmission", name="mount_drive")
+        etree.SubElement(transmission, "joint", name="tool_mount")
+
+    mech = mc_pin.load(write(tmp_path, edited(multicraft_urdf, add)))
+    assert mech.ignored == {"tool_mount": "transmission on a fixed joint"}
+    assert [j.name for j in mech.actuated] == [j.name for j in multicraft.actuated]
 
 
 def test_link_with_two_parent_joints(multicraft_urdf, tmp_path) -> None:
@@ -232,7 +235,7 @@ def test_actuators_that_do_not_determine_the_arm(multicraft_urdf, tmp_path) -> N
     assert "arm_theta1" not in message and "arm_l" not in message
 
 
-def test_serial_arm_with_a_transmission_on_one_joint_only(tmp_path) -> None:
+def test_serial_arm_with_a_transmission_on_one_joint_only_reads_every_arm_joint(tmp_path) -> None:
     text = """<robot name="rr">
       <link name="base"/><link name="l1"/><link name="tool"/>
       <joint name="j1" type="revolute"><parent link="base"/><child link="l1"/>
@@ -241,9 +244,11 @@ def test_serial_arm_with_a_transmission_on_one_joint_only(tmp_path) -> None:
         <axis xyz="0 0 1"/><limit lower="-1" upper="1" effort="1" velocity="1"/></joint>
       <transmission name="t1"><joint name="j1"/></transmission>
     </robot>"""
-    with pytest.raises(UnderdeterminedError) as caught:
-        mc_pin.load(write(tmp_path, text))
-    assert "j2" in str(caught.value)
+    # A tree (no loop closures): every arm joint is read by its encoder, with a
+    # transmission or without (a mobile manipulator's file names its wheels,
+    # head and gripper, not its arm).
+    mech = mc_pin.load(write(tmp_path, text))
+    assert [j.name for j in mech.actuated] == ["j1", "j2"] and mech.independent
 
 
 def test_unknown_tool_frame(multicraft_urdf, tmp_path) -> None:

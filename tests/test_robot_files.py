@@ -11,11 +11,15 @@ import math
 from pathlib import Path
 
 import numpy as np
+import pinocchio as pin
 import pytest
 
 import mc_pin
 from mc_pin.cli import main
+from mc_pin.exceptions import MeasurementError
+from mc_pin.measurements import read
 from mc_pin.mechanism import DEFAULT_WINDOW, LOOP_WINDOW
+from mc_pin.robots import example_robot_data_dir
 from mc_pin.simulation import workspace
 
 from conftest import write
@@ -86,3 +90,106 @@ def test_unlimited_arm_calibrates_without_range(unlimited, tmp_path, capsys):
     assert json.loads(report.read_text())["reduction_percent"] > 99.9
     assert run(["plan", model, "--poses", "4", "--candidates", "20"]) == 0
     assert "no limits on j1, j2, j3" in capsys.readouterr().out
+
+
+# ------------------------------------------------------------ joints that matter
+
+#: example-robot-data files (installed, not copied) and their tool frames.
+ERD_ROBOTS = {
+    "tiago": ("tiago_description/robots/tiago.urdf", "wrist_ft_tool_link"),
+    "tiago_pro": ("tiago_pro_description/robots/tiago_pro.urdf", "arm_right_tool_link"),
+    "pr2": ("pr2_description/urdf/pr2.urdf", "r_gripper_palm_link"),
+    "kinova": ("kinova_description/robots/kinova.urdf", "j2s6s200_end_effector"),
+    "talos": ("talos_data/robots/talos_full_v2.urdf", "wrist_left_ft_tool_link"),
+    "so101": ("so_arm_description/urdf/so101.urdf", "gripper_frame_link"),
+    "z1": ("z1_description/urdf/z1.urdf", "gripperStator"),
+    "baxter": ("baxter_description/urdf/baxter.urdf", "right_gripper"),
+    "ur5": ("ur_description/urdf/ur5_robot.urdf", "tool0"),
+    "ur10": ("ur_description/urdf/ur10_robot.urdf", "tool0"),
+    "panda": ("panda_description/urdf/panda.urdf", "panda_link8"),
+    "xarm7": ("xarm_description/urdf/xarm7.urdf", "link_eef"),
+}
+
+
+def erd(name: str) -> tuple[Path, str]:
+    relative, tool = ERD_ROBOTS[name]
+    return example_robot_data_dir() / relative, tool
+
+
+def test_mobile_manipulator_arm_is_the_path_to_the_tool():
+    """TIAGo: the torso's prismatic joint is on the path and matters; wheels, head and fingers are ignored."""
+    path, tool = erd("tiago")
+    mech = mc_pin.load(path, tool=tool)
+    model = mech.model
+    # The path, computed independently: parent joints from the tool up to the root.
+    expected, j = [], model.frames[model.getFrameId(tool, pin.BODY)].parentJoint
+    while j > 0:
+        expected.insert(0, model.names[j])
+        j = model.parents[j]
+    assert [a.name for a in mech.arm] == expected == [a.name for a in mech.actuated]
+    assert mech.arm[0].unit == "m"  # the torso lift
+    assert not mech.closures and not mech.passive
+    assert set(mech.ignored) == set(model.names[1:]) - set(expected)
+    assert all(reason.startswith("not on the path to the tool") for reason in mech.ignored.values())
+    # Ignored joints never vetoed a pose: their limits are not checked, they stay neutral.
+    q = mech.configuration_from_joints(mech.arm_values(mech.q_home) + 0.01)
+    ignored_q = [model.joints[model.getJointId(n)].idx_q for n in mech.ignored]
+    np.testing.assert_array_equal(q[ignored_q], pin.neutral(model)[ignored_q])
+
+
+UNCOUPLED_LOOP = """
+  <link name="a1"/><link name="b1"/>
+  <joint name="a_joint" type="revolute"><parent link="base"/><child link="a1"/><origin xyz="2 0 0"/>
+    <axis xyz="0 0 1"/><limit lower="-1" upper="1" effort="1" velocity="1"/></joint>
+  <joint name="b_joint" type="revolute"><parent link="base"/><child link="b1"/><origin xyz="2 1 0"/>
+    <axis xyz="0 0 1"/><limit lower="-1" upper="1" effort="1" velocity="1"/></joint>
+  <loop_closure name="gripper_loop" type="3d">
+    <frame1 link="a1" xyz="0 0.5 0"/><frame2 link="b1" xyz="0 -0.5 0"/>
+  </loop_closure>
+</robot>"""
+
+
+def test_loop_not_coupled_to_the_path_is_ignored(multicraft_urdf, multicraft, tmp_path):
+    path = write(tmp_path, multicraft_urdf.replace("</robot>", UNCOUPLED_LOOP))
+    mech = mc_pin.load(path)
+    assert mech.ignored == {name: "in a loop not coupled to the tool's path" for name in ("a_joint", "b_joint")}
+    assert mech.ignored_closures == ("gripper_loop",)
+    assert [c.name for c in mech.closures] == [c.name for c in multicraft.closures]
+    assert [j.name for j in mech.actuated] == [j.name for j in multicraft.actuated]
+    assert {j.name for j in mech.passive} == {j.name for j in multicraft.passive}
+    readings = multicraft.actuators_from_joints(np.array([0.3, -0.2, 1.0, 0.4, -0.3]))
+    assert mech.tool_pose_at(mech.configuration_from_actuators(readings)).isApprox(
+        multicraft.tool_pose_at(multicraft.configuration_from_actuators(readings)), 1e-12
+    )
+    assert run(["info", str(path), "--json", str(tmp_path / "info.json")]) == 0
+    info = json.loads((tmp_path / "info.json").read_text())
+    assert {row["name"] for row in info["ignored_joints"]} == {"a_joint", "b_joint"}
+    assert info["ignored_closures"] == ["gripper_loop"]
+
+
+def test_columns_of_ignored_joints_are_optional(tmp_path):
+    path, tool = erd("tiago")
+    mech = mc_pin.load(path, tool=tool)
+    data = tmp_path / "d.csv"
+    assert run(["simulate", str(path), "--tool", tool, "--out", str(data), "--truth", str(tmp_path / "t.json"), "--poses", "3"]) == 0
+    lines = data.read_text().splitlines()
+    wheel = next(iter(mech.ignored))
+    extra = tmp_path / "extra.csv"
+    extra.write_text("\n".join([lines[0] + f",{wheel}"] + [line + ",not-a-number" for line in lines[1:]]) + "\n")
+    actuated = [j.name for j in mech.actuated]
+    with pytest.raises(MeasurementError, match=wheel):
+        read(extra, actuated)
+    kept = read(extra, actuated, ignored=list(mech.ignored))
+    np.testing.assert_array_equal(kept.readings, read(data, actuated).readings)
+
+
+@pytest.mark.parametrize("name", sorted(ERD_ROBOTS))
+def test_example_robot_data_file_calibrates_with_tool_only(name, tmp_path):
+    """simulate -> calibrate -> validate, noise-free, on the installed file with --tool only."""
+    path, tool = erd(name)
+    data, truth, cal, report = (tmp_path / n for n in ("d.csv", "t.json", "c.urdf", "v.json"))
+    common = [str(path), "--tool", tool]
+    assert run(["simulate", *common, "--out", str(data), "--truth", str(truth), "--poses", "20"]) == 0
+    assert run(["calibrate", str(path), str(data), "--tool", tool, "--out", str(cal)]) == 0
+    assert run(["validate", str(path), str(cal), "--tool", tool, "--truth", str(truth), "--poses", "10", "--json", str(report)]) == 0
+    assert json.loads(report.read_text())["reduction_percent"] > 99.9

@@ -75,11 +75,14 @@ def info(model: str = ModelArg, tool: Optional[str] = ToolOpt, json: Optional[Pa
     summary = mech.describe()
     summary["actuator_ranges_over_arm_limits"] = _actuator_ranges(mech)
     console.print(f"[bold]{summary['source']}[/bold]  tool frame: {summary['tool']}")
-    console.print(
-        f"mobility {summary['mobility']}, {len(mech.actuated)} actuators, "
-        + ("arm joints are independent coordinates" if mech.independent else "arm joints are constrained by the loops")
-    )
-    for kind in ("arm_joints", "actuated_joints", "passive_joints"):
+    if summary["tree"]:
+        console.print(f"a tree (no loops): {mech.n_arm} arm joints, each read by its encoder")
+    else:
+        console.print(
+            f"mobility {summary['mobility']}, {len(mech.actuated)} actuators, "
+            + ("arm joints are independent coordinates" if mech.independent else "arm joints are constrained by the loops")
+        )
+    for kind in ("arm_joints",) if summary["tree"] else ("arm_joints", "actuated_joints", "passive_joints"):
         table = Table(title=kind.replace("_", " "))
         table.add_column("joint")
         table.add_column("lower")
@@ -94,6 +97,15 @@ def info(model: str = ModelArg, tool: Optional[str] = ToolOpt, json: Optional[Pa
                 cells += [_fmt(reach[0]), _fmt(reach[1])] if reach else ["-", "-"]
             table.add_row(*cells)
         console.print(table)
+    if summary["ignored_joints"]:
+        table = Table(title="ignored joints (they cannot move the tool)")
+        table.add_column("joint")
+        table.add_column("why")
+        for row in summary["ignored_joints"]:
+            table.add_row(row["name"], row["reason"])
+        console.print(table)
+    if summary["ignored_closures"]:
+        console.print("ignored loop closures (not coupled to the tool's path): " + ", ".join(summary["ignored_closures"]))
     if summary["closures"]:
         table = Table(title="loop closures")
         for column in ("name", "type", "frame1", "frame2"):
@@ -294,7 +306,7 @@ def calibrate(
         if output is not None:
             check_not_input(output, [mech.source, data])
     chosen = _parameters(mech, params)
-    measurements = read(data, [j.name for j in mech.actuated])
+    measurements = read(data, [j.name for j in mech.actuated], ignored=list(mech.ignored))
     _workspace(mech, ranges, calibration=False)  # says which joints take the default window
     structural = structural_identification(mech, chosen, measurements.position_only, _parse_ranges(ranges))
     result = estimate(mech, chosen, measurements, method, loss, sd_pos, sd_rot, max_evaluations, structural=structural)

@@ -60,6 +60,8 @@ class Description:
         offsets: Encoder offsets by actuated joint name (m or rad).
         named_closures: True when the closures come from a Gepetto sidecar:
             they name existing frames and have no placement of their own.
+        fixed_transmissions: Joints named by a transmission but fixed (a
+            gripper's transmission on a fixed finger joint): ignored.
     """
 
     source: str
@@ -69,6 +71,7 @@ class Description:
     actuated: list[str]
     offsets: dict[str, float]
     named_closures: bool = False
+    fixed_transmissions: tuple[str, ...] = ()
 
 
 def read(path: str | Path, xacro_args: dict[str, str] | None = None) -> Description:
@@ -124,15 +127,17 @@ def parse(text: str, source: str, sidecar: dict | None = None) -> Description:
     movable = {name for name, joint in joints.items() if joint["type"] != "fixed"}
     if sidecar is None:
         closures = [_xml_closure(element, model, source) for element in root.iter("loop_closure")]
-        actuated = _transmissions(root, source, joints, movable)
+        actuated = _transmissions(root, source, joints)
     else:
-        closures, actuated = _sidecar_closures(sidecar, model, source, movable)
+        closures, actuated = _sidecar_closures(sidecar, model, source)
+    fixed = tuple(name for name in actuated if name not in movable)
+    actuated = [name for name in actuated if name in movable]
     names = [c.name for c in closures]
     for name in names:
         if names.count(name) > 1:
             raise MalformedXMLError(f"{source}: loop_closure '{name}'", "duplicate closure name")
-    offsets = _offsets(root, source, actuated)
-    return Description(source, text, model, closures, actuated, offsets, named_closures=sidecar is not None)
+    offsets = _offsets(root, source, movable)
+    return Description(source, text, model, closures, actuated, offsets, sidecar is not None, fixed)
 
 
 # --- XML helpers -------------------------------------------------------------
@@ -351,29 +356,22 @@ def _xml_closure(element: etree._Element, model: pin.Model, source: str) -> Clos
     return Closure(name, kind, joint1, frame1, joint2, frame2, link1, link2)
 
 
-def _transmissions(root: etree._Element, source: str, joints: dict[str, dict], movable: set[str]) -> list[str]:
+def _transmissions(root: etree._Element, source: str, joints: dict[str, dict]) -> list[str]:
+    """Joints named by transmissions, in file order (fixed ones too: the caller sets them apart)."""
     actuated: list[str] = []
     for element in root.iter("transmission"):
         name = element.get("name", "?")
         for joint in element.findall("joint"):
             joint_name = _attribute(joint, "name", f"{source}: transmission '{name}' <joint>")
-            _check_actuated(joint_name, f"{source}: transmission '{name}'", joints, movable)
+            if joint_name not in joints:
+                raise UnknownJointError(f"{source}: transmission '{name}'", f"unknown actuated joint '{joint_name}'")
             if joint_name in actuated:
                 raise MalformedXMLError(f"{source}: transmission '{name}'", f"joint '{joint_name}' is actuated twice")
             actuated.append(joint_name)
     return actuated
 
 
-def _check_actuated(joint: str, where: str, joints: dict[str, dict], movable: set[str]) -> None:
-    if joint not in joints:
-        raise UnknownJointError(where, f"unknown actuated joint '{joint}'")
-    if joint not in movable:
-        raise UnknownJointError(where, f"actuated joint '{joint}' is fixed")
-
-
-def _sidecar_closures(
-    sidecar: dict, model: pin.Model, source: str, movable: set[str]
-) -> tuple[list[Closure], list[str]]:
+def _sidecar_closures(sidecar: dict, model: pin.Model, source: str) -> tuple[list[Closure], list[str]]:
     where = sidecar["__path__"]
     pairs = sidecar.get("closed_loop") or []
     kinds = sidecar.get("type") or []
@@ -396,16 +394,18 @@ def _sidecar_closures(
             raise MalformedXMLError(at, "both frames are on the same body: the closure closes no loop")
         closures.append(Closure(name, str(kind), joint1, frame1, joint2, frame2, str(pair[0]), str(pair[1])))
     for motor in motors:
-        _check_actuated(str(motor), f"{where}: name_mot", joints, movable)
+        if str(motor) not in joints:
+            raise UnknownJointError(f"{where}: name_mot", f"unknown actuated joint '{motor}'")
     return closures, [str(m) for m in motors]
 
 
-def _offsets(root: etree._Element, source: str, actuated: list[str]) -> dict[str, float]:
+def _offsets(root: etree._Element, source: str, movable: set[str]) -> dict[str, float]:
+    """``<calibration rising>`` of every movable joint (the mechanism uses those of its actuators)."""
     offsets = {}
     for element in root.findall("joint"):
         name = element.get("name")
         calibration = element.find("calibration")
-        if name in actuated and calibration is not None and calibration.get("rising") is not None:
+        if name in movable and calibration is not None and calibration.get("rising") is not None:
             value = floats(calibration.get("rising"), 1, f"{source}: joint '{name}' <calibration rising>")[0]
             offsets[name] = float(value)
     return offsets

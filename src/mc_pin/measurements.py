@@ -148,7 +148,9 @@ class Measurements:
 # ----------------------------------------------------------------------- read
 
 
-def read(path: str | Path, actuated: Sequence[str], arm_joints: Sequence[str] = ()) -> Measurements:
+def read(
+    path: str | Path, actuated: Sequence[str], arm_joints: Sequence[str] = (), ignored: Sequence[str] = ()
+) -> Measurements:
     """Read and validate a measurement CSV.
 
     Args:
@@ -156,6 +158,8 @@ def read(path: str | Path, actuated: Sequence[str], arm_joints: Sequence[str] = 
         actuated: Names of the actuated joints; each must have a column.
         arm_joints: Names of arm joints whose columns are allowed (all present
             or none); names already in ``actuated`` are ignored here.
+        ignored: Names of joints that cannot move the tool
+            (``Mechanism.ignored``): their columns are allowed and not read.
 
     Returns:
         The measurements, readings in the order of ``actuated``.
@@ -177,7 +181,8 @@ def read(path: str | Path, actuated: Sequence[str], arm_joints: Sequence[str] = 
             if names.count(name) > 1:
                 raise MeasurementError(f"{source}: column '{name}'", f"joint '{name}' is listed twice")
     header_row, header, records = read_table(path)
-    columns = _header(header, source, header_row, actuated, optional)
+    skipped = [str(name) for name in ignored if str(name) not in actuated + optional and str(name) not in RESERVED]
+    columns = _header(header, source, header_row, actuated, optional, skipped)
     has_quaternion = QUATERNION[0] in columns
     present_arm = [name for name in optional if name in columns]
 
@@ -328,10 +333,10 @@ def column_index(header: list[str], source: str, row: int, allowed: list[str], h
 
 
 def _header(
-    header: list[str], source: str, row: int, actuated: list[str], optional: list[str]
+    header: list[str], source: str, row: int, actuated: list[str], optional: list[str], skipped: list[str] = ()
 ) -> dict[str, int]:
-    """Column name -> index, after checking for unknown, duplicate and missing columns."""
-    allowed = [POSE, *actuated, *optional, *POSITION, *QUATERNION, SD_POS, SD_ROT]
+    """Column name -> index, after checking for unknown, duplicate and missing columns; ``skipped`` columns left out."""
+    allowed = [POSE, *actuated, *optional, *skipped, *POSITION, *QUATERNION, SD_POS, SD_ROT]
     expected = ", ".join([POSE, *actuated, *POSITION]) + ", [qw, qx, qy, qz], [sd_pos], [sd_rot]"
     columns = column_index(header, source, row, allowed, f"expected {expected}")
     for name in [POSE, *actuated, *POSITION]:
@@ -352,7 +357,7 @@ def _header(
         raise MeasurementError(
             f"{source}: column '{missing[0]}'", f"missing column '{missing[0]}': arm joint columns must be all or none"
         )
-    return columns
+    return {name: index for name, index in columns.items() if name not in skipped}
 
 
 def parse_number(text: str, where: str) -> float:

@@ -36,6 +36,7 @@ import pinocchio as pin
 
 from .closure import Closure, ClosureSystem, Solution, lapack, solve
 from .description import Description, is_finite_range
+from .relevance import joints_that_matter
 from .exceptions import (
     ActuatorLimitError,
     ConvergenceError,
@@ -78,6 +79,27 @@ DEFAULT_WINDOW = {"rad": math.pi, "m": 0.1}
 #: changes assembly branch within a turn of its joints (a 5-bar has four), and
 #: poses drawn across branches cannot be told apart from the actuator readings.
 LOOP_WINDOW = {"rad": 0.5, "m": 0.1}
+
+
+#: Frame types a tool name is looked up in, in order: a link (its body frame)
+#: first, then an operational frame, a fixed joint, a joint, a sensor.
+TOOL_FRAME_TYPES = (pin.BODY, pin.OP_FRAME, pin.FIXED_JOINT, pin.JOINT, pin.SENSOR)
+
+
+def tool_frame_id(model: pin.Model, name: str, source: str = "") -> int:
+    """The Pinocchio frame id of a tool frame named ``name``, of the first type of TOOL_FRAME_TYPES that has it.
+
+    A URDF may give a link and a joint the same name (Pinocchio then refuses
+    to choose); the link's frame is taken.
+
+    Raises:
+        UnknownFrameError: no frame has that name.
+    """
+    for kind in TOOL_FRAME_TYPES:
+        if model.existFrame(name, kind):
+            return model.getFrameId(name, kind)
+    names = [f.name for f in model.frames if f.type == pin.BODY][-5:]
+    raise UnknownFrameError(source, f"tool frame '{name}' not found", "choose --tool among links such as " + ", ".join(names))
 
 
 @dataclass(frozen=True)
@@ -136,16 +158,18 @@ class Mechanism:
     def __init__(self, description: Description, tool: str = "tool", q_guess: np.ndarray | None = None) -> None:
         self.description = description
         self.model = description.model
-        self.closures = list(description.closures)
         self.source = description.source
         model = self.model
-        if not model.existFrame(tool):
-            names = [f.name for f in model.frames if f.type == pin.BODY][-5:]
-            raise UnknownFrameError(
-                self.source, f"tool frame '{tool}' not found", "choose --tool among links such as " + ", ".join(names)
-            )
         self.tool_name = tool
-        self.tool_frame = model.getFrameId(tool)
+        self.tool_frame = tool_frame_id(model, tool, self.source)
+        relevance = joints_that_matter(model, list(description.closures), self.tool_frame)
+        self.closures = list(relevance.closures)
+        #: Movable joints that cannot move the tool -> why (see mc_pin.relevance):
+        #: not in any joint class, never checked, kept at their neutral value.
+        self.ignored = dict(relevance.ignored)
+        self.ignored.update({name: "transmission on a fixed joint" for name in description.fixed_transmissions})
+        #: Closures of loops that cannot move the tool (left out).
+        self.ignored_closures = relevance.ignored_closures
         joints = {
             model.names[j]: Joint(
                 model.names[j],
@@ -159,22 +183,19 @@ class Mechanism:
                 "m" if model.joints[j].shortname().startswith("JointModelP") else "rad",
             )
             for j in range(1, model.njoints)
+            if j in relevance.joints
         }
+        #: The joints that matter, by name (arm, actuated and passive joints).
         self.joints = joints
         ranged = [j for j in joints.values() if j.has_range]
         self._ranged_q = np.array([j.idx_q for j in ranged], dtype=int)
         self._ranged_lower = np.array([j.lower - LIMIT_SLACK for j in ranged])
         self._ranged_upper = np.array([j.upper + LIMIT_SLACK for j in ranged])
         self._ranged_revolute = np.array([model.joints[j.id].shortname() in REVOLUTE_JOINTS for j in ranged], dtype=bool)
-        path = []
-        j = model.frames[self.tool_frame].parentJoint
-        while j > 0:
-            path.append(model.names[j])
-            j = model.parents[j]
-        self.arm = [joints[n] for n in reversed(path)]
-        if description.actuated or description.closures:
-            self.actuated = [joints[n] for n in description.actuated]
-        else:  # a serial arm without transmissions: its arm joints are the motors
+        self.arm = [joints[model.names[j]] for j in relevance.path]
+        if self.closures:
+            self.actuated = [joints[n] for n in description.actuated if n in joints]
+        else:  # a tree: its arm joints are the motors (transmissions elsewhere move no tool)
             self.actuated = list(self.arm)
         arm_names = {j.name for j in self.arm}
         act_names = {j.name for j in self.actuated}
@@ -189,8 +210,10 @@ class Mechanism:
         self.offsets = np.array([description.offsets.get(j.name, 0.0) for j in self.actuated])
         self._arm_v = np.array([j.idx_v for j in self.arm], dtype=int)
         self._act_v = np.array([j.idx_v for j in self.actuated], dtype=int)
-        self._nonact_v = np.setdiff1d(np.arange(model.nv), self._act_v)
-        self._nonarm_v = np.setdiff1d(np.arange(model.nv), self._arm_v)
+        #: Velocity indices of the joints that matter (the others never move).
+        self._matter_v = np.array(sorted(j.idx_v + k for j in joints.values() for k in range(j.nv)), dtype=int)
+        self._nonact_v = np.setdiff1d(self._matter_v, self._act_v)
+        self._nonarm_v = np.setdiff1d(self._matter_v, self._arm_v)
         # Rows of dq_nonarm that are actuators, and actuators that are arm joints.
         self._act_in_nonarm = np.array(
             [int(np.flatnonzero(self._nonarm_v == v)[0]) if v in self._nonarm_v else -1 for v in self._act_v], dtype=int
@@ -236,11 +259,17 @@ class Mechanism:
         """
         offsets_by_name = dict(zip([j.name for j in self.actuated], self.offsets if offsets is None else offsets))
         description = Description(
-            self.source, self.description.urdf, model, list(closures), [j.name for j in self.actuated],
+            self.source, self.description.urdf, model, self._all_closures(closures), [j.name for j in self.actuated],
             {k: float(v) for k, v in offsets_by_name.items()},
             self.description.named_closures,
+            self.description.fixed_transmissions,
         )
         return Mechanism(description, self.tool_name, q_guess=self.q_home)
+
+    def _all_closures(self, closures: list[Closure]) -> list[Closure]:
+        """``closures`` (replacing the coupled ones) and the file's uncoupled closures, in file order."""
+        by_name = {c.name: c for c in closures}
+        return [by_name.get(c.name, c) for c in self.description.closures]
 
     def home_guess(self) -> np.ndarray:
         """Neutral configuration with every ranged 1-DoF joint at mid-range."""
@@ -262,7 +291,7 @@ class Mechanism:
             guesses.append(pin.integrate(self.model, guesses[-1 if q_guess is None else 1], rng.normal(0.0, 0.3, self.model.nv)))
         last_error: McPinError | None = None
         for guess in guesses:
-            for free in (self._nonarm_v, np.arange(self.model.nv)):
+            for free in (self._nonarm_v, self._matter_v):
                 try:
                     return solve(self.system, guess, free, where=f"{self.source}: assembly").q
                 except ConvergenceError as error:
@@ -739,6 +768,9 @@ class Mechanism:
             "actuated_joints": [joint_row(j) for j in self.actuated],
             "passive_joints": [joint_row(j) for j in self.passive],
             "closures": [{"name": c.name, "type": c.kind, "frame1": c.link1, "frame2": c.link2} for c in self.closures],
+            "ignored_joints": [{"name": name, "reason": reason} for name, reason in self.ignored.items()],
+            "ignored_closures": list(self.ignored_closures),
+            "tree": not self.closures,
             "mobility": self.mobility,
             "independent_arm_joints": self.independent,
         }

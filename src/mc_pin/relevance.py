@@ -1,0 +1,90 @@
+"""The joints that matter: those that can move the tool.
+
+A joint matters when it is on the path from the root to the tool frame, or in
+a loop coupled to that path.  The joints of a loop closure are those on the
+paths from its two frames' joints up to their common ancestor (the common
+ancestor moves the loop rigidly, it is not part of it); a loop is coupled when
+it shares a joint with the path or with another coupled loop.
+
+Everything else (a mobile base's wheels, a head, the other arm, the fingers,
+a loop inside a gripper) cannot move the tool: :class:`~mc_pin.mechanism.Mechanism`
+leaves it out of its actuated and passive sets, never checks its limits and
+keeps it at its neutral value; its transmission is ignored and its column of a
+measurement file is optional.  Nothing here depends on names: only on the tree
+of the model and the closures.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import pinocchio as pin
+
+from .closure import Closure
+
+
+@dataclass(frozen=True)
+class Relevance:
+    """Which joints and closures can move the tool.
+
+    Attributes:
+        path: Joint ids from the root to the tool frame, root first.
+        joints: Ids of the joints that matter (the path and the coupled loops).
+        closures: The closures of the coupled loops, in their original order.
+        ignored: Name of every other movable joint -> why it is left out.
+        ignored_closures: Names of the closures of uncoupled loops.
+    """
+
+    path: tuple[int, ...]
+    joints: frozenset[int]
+    closures: tuple[Closure, ...]
+    ignored: dict[str, str]
+    ignored_closures: tuple[str, ...]
+
+
+def ancestors(model: pin.Model, joint: int) -> list[int]:
+    """Joint ids from ``joint`` up to the root (``joint`` first, the universe 0 left out)."""
+    chain = []
+    while joint > 0:
+        chain.append(joint)
+        joint = model.parents[joint]
+    return chain
+
+
+def loop_joints(model: pin.Model, closure: Closure) -> frozenset[int]:
+    """The joints of a closure's loop: the two branches below the frames' common ancestor."""
+    return frozenset(ancestors(model, closure.joint1)).symmetric_difference(ancestors(model, closure.joint2))
+
+
+def joints_that_matter(model: pin.Model, closures: list[Closure], tool_frame: int) -> Relevance:
+    """The joints and closures that can move the tool frame ``tool_frame`` (a Pinocchio frame id)."""
+    path = tuple(reversed(ancestors(model, model.frames[tool_frame].parentJoint)))
+    matter = set(path)
+    loops = [loop_joints(model, closure) for closure in closures]
+    coupled = [False] * len(closures)
+    changed = True
+    while changed:  # loops coupled to the path, or to a loop coupled to it
+        changed = False
+        for k, joints in enumerate(loops):
+            if not coupled[k] and joints & matter:
+                coupled[k], changed = True, True
+                matter |= joints
+    in_loops = set().union(*loops) if loops else set()
+    tool = model.frames[tool_frame].name
+    ignored = {
+        model.names[j]: (
+            "in a loop not coupled to the tool's path" if j in in_loops else f"not on the path to the tool '{tool}'"
+        )
+        for j in range(1, model.njoints)
+        if j not in matter and model.joints[j].nv > 0
+    }
+    return Relevance(
+        path,
+        frozenset(matter),
+        tuple(c for c, keep in zip(closures, coupled) if keep),
+        ignored,
+        tuple(c.name for c, keep in zip(closures, coupled) if not keep),
+    )
+
+
+__all__ = ["Relevance", "joints_that_matter", "loop_joints", "ancestors"]
