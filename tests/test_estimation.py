@@ -18,7 +18,7 @@ import pytest
 
 from mc_pin.derivatives import closable, observation_jacobian
 from mc_pin.estimation import Problem, estimate
-from mc_pin.exceptions import EstimationError, IdentifiabilityError, MeasurementError
+from mc_pin.exceptions import EstimationError, IdentifiabilityError, KinematicsError, MeasurementError
 from mc_pin.identification import identify
 from mc_pin.multicraft import load_multicraft
 from mc_pin.parameters import ParameterSet
@@ -154,8 +154,11 @@ def outliers(nominal, params, noisy):
     positions[corrupted_rows] += 5e-3 * directions
     corrupted = replace(data, positions=positions)
     robust = scenario.validate(estimate(nominal, params, corrupted, "lm", loss="soft_l1", select="all").mechanism)
-    plain = scenario.validate(estimate(nominal, params, corrupted, "lm", loss="linear", select="all").mechanism)
-    return float(np.mean(clean.after)), float(np.mean(robust.after)), float(np.mean(plain.after))
+    try:
+        plain = float(np.mean(scenario.validate(estimate(nominal, params, corrupted, "lm", loss="linear", select="all").mechanism).after))
+    except KinematicsError:  # so ruined that the calibrated controller cannot reach a test pose
+        plain = np.inf
+    return float(np.mean(clean.after)), float(np.mean(robust.after)), plain
 
 
 def test_outliers_ruin_the_linear_loss_and_soft_l1_resists(outliers):

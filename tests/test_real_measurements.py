@@ -96,6 +96,7 @@ def test_over_fitting_is_caught_by_cross_validation(ur5):
     truth = measure(ur5, actual, 30, seed=6, markers=np.zeros((0, 3)), noise=0.0)
     predicted = np.array([p.translation for p in result.mechanism.tool_pose_from_readings(truth.readings)])
     larger = estimate(ur5, params, data, sd_pos=2e-3, select="all").mechanism
+    larger.arm_limit_margin = 0.05  # its offsets fitted noise: let it reach the poses to be compared
     wider = np.array([p.translation for p in larger.tool_pose_from_readings(truth.readings)])
     assert np.linalg.norm(predicted - truth.positions) < np.linalg.norm(wider - truth.positions)
 
@@ -148,7 +149,7 @@ def test_unregistrable_frame_is_refused_naming_it(tmp_path, capsys, ur5, perturb
 def test_data_of_another_robot_is_refused_naming_it(tmp_path, capsys, ur5):
     ur10 = load_robot("ur10")
     data = measure(ur5, ur10, 25, seed=9, markers=np.zeros((0, 3)))
-    refused(tmp_path, capsys, data, "distances between poses")
+    refused(tmp_path, capsys, data, "does not match the robot")
 
 
 def test_validate_and_crossval_on_measured_data(tmp_path, capsys, ur5, perturbed):

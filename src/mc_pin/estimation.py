@@ -56,9 +56,21 @@ POOR_FIT_PROBABILITY = 1e-3
 #: motion-capture or camera system at robot scale.
 UNSTATED_BOUND_POS = 0.01
 UNSTATED_BOUND_ROT = 0.05
+#: A robot parameter (joint placement, offset; not base or tool) whose error
+#: estimate exceeds this is implausible (manufacturing errors are 100 times
+#: smaller): the fit is poor.
+PLAUSIBLE_ERROR = {"m": 0.05, "rad": 0.2}
+#: lm starts from the registration only when it cuts the nominal's RMS position
+#: error below this fraction (a measurement frame away from the model's world).
+REGISTRATION_GAIN = 0.1
+#: A training pose the calibrated model puts beyond a joint limit by more than
+#: this fraction of the range is "not reproduced" (a reading recorded at its
+#: limit may pass it by the estimated offset's error).
+LIMIT_TOLERANCE = 0.01
 #: With ``select="all"`` the parameters a re-identification at the estimate
 #: adds are kept only if the refit's RSS falls below this fraction.
 REIDENTIFY_GAIN = 0.8
+REIDENTIFY_EVALUATIONS = 15
 
 
 @dataclass(frozen=True)
@@ -308,6 +320,7 @@ class Estimate:
             "before_raw": self.before_raw.summary(),
             "before": self.before.summary(),
             "after": self.after.summary(),
+            "rms_position_nominal_m": self.before_raw.rms_position,
             "rms_position_before_m": self.rms_position_before,
             "rms_position_after_m": self.rms_position_after,
             "rms_rotation_before_rad": self.rms_rotation_before,
@@ -418,7 +431,8 @@ def fit_test(problem: Problem, result: Fit) -> FitTest:
     Stated noise: poor when s^2 exceeds max(POOR_FIT_FACTOR^2, chi2 quantile /
     dof).  Unstated: poor when the RMS position or rotation error exceeds
     UNSTATED_BOUND_POS / UNSTATED_BOUND_ROT.  Either way poor when the
-    calibrated model cannot reach a training pose within its limits.
+    calibrated model cannot reach a training pose within its limits, or when
+    a robot parameter's estimate is implausible (PLAUSIBLE_ERROR).
     """
     evaluation = result.evaluation
     dof = evaluation.dof
@@ -430,22 +444,42 @@ def fit_test(problem: Problem, result: Fit) -> FitTest:
         bound = None
         rotation = evaluation.rms_rotation
         poor = evaluation.rms_position > UNSTATED_BOUND_POS or (rotation is not None and rotation > UNSTATED_BOUND_ROT)
+    implausible = implausible_estimates(result)
+    poor = poor or bool(implausible)
     causes = []
+    if implausible:
+        causes.append(
+            "estimates far beyond manufacturing errors: " + ", ".join(implausible[:4])
+            + ": a robot file that does not match the robot, or data of another robot"
+        )
     if poor or unreached:
-        from .diagnosis import likely_causes
+        from .causes import likely_causes
 
-        causes = likely_causes(problem, result, unreached)
+        causes += likely_causes(problem, result, unreached, bool(poor))
     return FitTest(evaluation.variance_factor, dof, bound, problem.noise.stated, bool(poor or unreached), unreached, causes)
 
 
+def implausible_estimates(result: Fit) -> list[str]:
+    """Robot parameters (not base, tool or markers) estimated beyond PLAUSIBLE_ERROR (m or rad), with their values."""
+    out = []
+    for p, value in zip(result.params.parameters, result.values):
+        if p.group not in ("base", "tool") and abs(value) > PLAUSIBLE_ERROR[p.unit]:
+            out.append(f"{p.name} ({value:+.3g} {p.unit})")
+    return out
+
+
 def unreached_poses(mech: Mechanism, data: Measurements) -> list[str]:
-    """Poses whose readings the (calibrated) model cannot assemble within its limits."""
+    """Poses whose readings the (calibrated) model cannot assemble within its limits (LIMIT_TOLERANCE of each range)."""
     missed, q = [], None
-    for reading, pose in zip(data.readings, data.pose_ids):
-        try:
-            q = mech.configuration_from_actuators(reading + mech.offsets, q, where=f"pose {pose}")
-        except KinematicsError as error:
-            missed.append(f"{pose} ({error.what})")
+    mech.arm_limit_margin = LIMIT_TOLERANCE
+    try:
+        for reading, pose in zip(data.readings, data.pose_ids):
+            try:
+                q = mech.configuration_from_actuators(reading + mech.offsets, q, where=f"pose {pose}")
+            except KinematicsError as error:
+                missed.append(f"{pose} ({error.what})")
+    finally:
+        mech.arm_limit_margin = 0.0
     return missed
 
 
@@ -498,6 +532,11 @@ def estimate(
         start[: len(params)] = registration.start(params)
         start[len(params) :] = registration.marker_offsets.reshape(-1)
     before = Evaluation.of(problem, problem.evaluate(params, start, jacobian=False))
+    if data.marker_count == 1 and not before.rms_position < REGISTRATION_GAIN * before_raw.rms_position:
+        # The model's world already is the measurement frame: start at the
+        # nominal (a best-fit tool point of one marker can trade against the
+        # frame on poses of little rotation, and start lm far off).
+        start = zero.copy()
     automatic = identification is None
     if automatic:
         identification = identify_set(problem, params, start)
@@ -554,10 +593,12 @@ def _widened(problem: Problem, params: ParameterSet, result: Fit, loss: str, max
     """
     from .selection import reidentified
 
-    wider = reidentified(problem, params, result, loss, max_evaluations)
+    # A real gain shows within a few iterations (5 on a UR10 with an unseen
+    # tool offset); noise- or outlier-fitting additions are cut short.
+    wider = reidentified(problem, params, result, loss, min(max_evaluations, REIDENTIFY_EVALUATIONS))
     if wider is None:
         return result, 0
-    if wider.converged and wider.evaluation.weighted_rss < REIDENTIFY_GAIN * result.evaluation.weighted_rss:
+    if wider.evaluation.weighted_rss < REIDENTIFY_GAIN * result.evaluation.weighted_rss:
         return wider, wider.evaluations
     return result, wider.evaluations
 

@@ -31,14 +31,16 @@ DISTANCE_MISMATCH = 0.02
 ORDER_GAIN = 0.3
 
 
-def likely_causes(problem: Problem, result, unreached: list[str]) -> list[str]:
-    """One sentence per cause that the data support, most specific first."""
+def likely_causes(problem: Problem, result, unreached: list[str], poor: bool = True) -> list[str]:
+    """One sentence per cause that the data support, most specific first (``poor``: the residual is above the noise)."""
     causes = []
     if unreached:
         causes.append(
             f"the calibrated model cannot reach {len(unreached)} training poses within the joint limits: "
             + "; ".join(unreached[:3])
         )
+    if not poor:
+        return causes
     try:
         model = tool_poses(problem.nominal, problem.data)
     except McPinError:
