@@ -149,10 +149,8 @@ USAGE_ERRORS = [
 
 @pytest.mark.parametrize("args", [case[1] for case in USAGE_ERRORS], ids=[case[0] for case in USAGE_ERRORS])
 def test_usage_errors_exit_2(tmp_path, args) -> None:
-    result = mc_pin_run(*args, cwd=tmp_path)
-    assert result.returncode == 2
-    assert "Traceback" not in result.stderr + result.stdout
-    assert "Usage" in result.stderr
+    line = one_error_line(mc_pin_run(*args, cwd=tmp_path))
+    assert "--help" in line
     assert list(tmp_path.iterdir()) == []
 
 

@@ -16,15 +16,15 @@ option the CLI has, so a new command or option must be added there.
 from __future__ import annotations
 
 import hashlib
+import inspect
 import os
 import subprocess
 import sys
+import typing
 from dataclasses import dataclass
 from pathlib import Path
 
-import click
 import pytest
-import typer
 
 from mc_pin import cli
 
@@ -177,16 +177,47 @@ FOLDER_OPTIONS = [(name, option) for name, command in OUTPUTS.items() for option
 ALL_OPTIONS = FILE_OPTIONS + FOLDER_OPTIONS
 
 
+@dataclass(frozen=True)
+class Option:
+    """One option of one command, read from the command's signature."""
+
+    command: str
+    name: str
+    type: object
+    low: float | None
+    high: float | None
+    checked: bool  # a callback validates its value (a choice of names)
+
+
+def cli_options() -> list[Option]:
+    """Every option of every command the CLI has now."""
+    found = []
+    for registered in cli.app.registered_commands:
+        function = registered.callback.__wrapped__
+        name = registered.name or function.__name__.replace("_", "-")
+        hints = typing.get_type_hints(function)
+        for parameter, spec in inspect.signature(function).parameters.items():
+            declared = getattr(spec.default, "param_decls", None)
+            if not declared or type(spec.default).__name__ != "OptionInfo":
+                continue
+            kind = hints[parameter]
+            inner = [a for a in typing.get_args(kind) if a is not type(None)]
+            kind = inner[0] if inner else kind
+            found.append(Option(name, max(declared, key=len).split("/")[0], kind, spec.default.min, spec.default.max, spec.default.callback is not None))
+    return found
+
+
+OPTIONS = cli_options()
+
+
 def test_the_table_covers_every_command_and_path_option() -> None:
     """A command or path option the table does not know fails here: add it to OUTPUTS."""
-    group = typer.main.get_command(cli.app)
-    assert set(group.commands) == set(OUTPUTS), "add the new command to OUTPUTS (its output options) in this file"
-    for name, click_command in group.commands.items():
-        for param in click_command.params:
-            if isinstance(param, click.Option) and isinstance(param.type, click.Path):
-                option = max(param.opts, key=len)
-                known = option in OUTPUTS[name].outputs or option in OUTPUTS[name].folders or (name, option) in INPUT_OPTIONS
-                assert known, f"{name} {option}: add it to OUTPUTS or INPUT_OPTIONS"
+    assert {o.command for o in OPTIONS} == set(OUTPUTS), "add the new command to OUTPUTS (its output options) in this file"
+    for option in OPTIONS:
+        if option.type is Path:
+            spec = OUTPUTS[option.command]
+            known = option.name in spec.outputs or option.name in spec.folders or (option.command, option.name) in INPUT_OPTIONS
+            assert known, f"{option.command} {option.name}: add it to OUTPUTS or INPUT_OPTIONS"
 
 
 # --- 1. outputs onto inputs --------------------------------------------------------------
@@ -349,3 +380,111 @@ def test_a_user_overwriting_the_robot_gets_one_line_in_a_subprocess(tmp_path) ->
     line = one_error_line(Run(result.returncode, result.stdout, result.stderr))
     assert "--json" in line and "refusing to overwrite an input file" in line
     assert tree(tmp_path) == before
+
+
+# --- 4. option values --------------------------------------------------------------------
+
+
+def bad_values(option: Option) -> list[str]:
+    """Values a number or name option must refuse: not numbers, not finite, out of range."""
+    if option.type is float:
+        values = ["nan", "inf", "-inf", "1e999", "abc", ""]
+        if option.low is not None:
+            values.append(repr(option.low - max(1.0, abs(option.low))))
+        if option.high is not None:
+            values.append(repr(option.high * 10 + 1))
+        return values
+    if option.type is int:
+        values = ["abc", "1.5", "nan", ""]
+        values += [str(int(option.low) - 1)] if option.low is not None else []
+        values += [str(int(option.high) + 1)] if option.high is not None else []
+        return values
+    if option.checked:
+        return ["zzz", "", "LM "]
+    return []
+
+
+VALUE_CASES = [(o, v) for o in OPTIONS for v in bad_values(o)]
+
+
+class TestOptionValues:
+    """Every number and name option of every command with values of the wrong type, not
+    finite or out of range: a usage error on one line naming the option."""
+
+    def test_every_number_option_has_a_range(self) -> None:
+        for option in OPTIONS:
+            if option.type in (int, float):
+                assert option.low is not None, f"{option.command} {option.name}: give it min= (and max=)"
+
+    @pytest.mark.parametrize("option, value", VALUE_CASES, ids=[f"{o.command} {o.name}={v}" for o, v in VALUE_CASES])
+    def test_bad_value(self, world, capsys, option, value) -> None:
+        args = [a.format(w=world) for a in OUTPUTS[option.command].args] + good(OUTPUTS[option.command], world, option.name)
+        refused(args + [option.name, value], world, capsys, option.name)
+
+    RANGES = ["j=nan:1", "j=1:0", "j=0:inf", "=0:1", "j", "j=a:b", "j=1:1"]
+
+    @pytest.mark.parametrize("value", RANGES)
+    @pytest.mark.parametrize("name", sorted({o.command for o in OPTIONS if o.name == "--range"}))
+    def test_bad_range(self, world, capsys, name, value) -> None:
+        args = [a.format(w=world) for a in OUTPUTS[name].args] + good(OUTPUTS[name], world, "--range")
+        refused(args + ["--range", value], world, capsys, "--range")
+
+
+# --- 5. degenerate robots and special input files ----------------------------------------
+
+
+FIXED_ONLY = """<robot name="r"><link name="base"/><link name="tool"/>
+<joint name="j" type="fixed"><parent link="base"/><child link="tool"/></joint></robot>"""
+TOOL_ON_BASE = """<robot name="r"><link name="base"/><link name="tool"/><link name="arm"/>
+<joint name="j" type="fixed"><parent link="base"/><child link="tool"/></joint>
+<joint name="k" type="revolute"><parent link="base"/><child link="arm"/><axis xyz="0 0 1"/>
+<limit lower="-1" upper="1" effort="1" velocity="1"/></joint></robot>"""
+MODEL_COMMANDS = [name for name, spec in OUTPUTS.items() if "{w}/fivebar" in spec.args]
+
+
+class TestDegenerateRobots:
+    """A robot with no movable joint, or with none moving the tool, through every command
+    that takes a robot: a project error at load, not a crash in Pinocchio."""
+
+    @pytest.mark.parametrize("robot, fragment", [(FIXED_ONLY, "no movable joint"), (TOOL_ON_BASE, "no joint moves the tool")])
+    @pytest.mark.parametrize("name", MODEL_COMMANDS)
+    def test_command(self, world, capsys, name, robot, fragment) -> None:
+        (world / "degenerate.urdf").write_text(robot)
+        args = [a.format(w=world) for a in OUTPUTS[name].args] + good(OUTPUTS[name], world, "")
+        args[1] = str(world / "degenerate.urdf")
+        args = [a for a in args if a not in ("--tool", "effector")]
+        refused(args, world, capsys, "degenerate.urdf", fragment)
+
+
+SPECIAL = {
+    "a character device": ("/dev/zero", "not a regular file"),
+    "a FIFO": ("{w}/fifo", "not a regular file"),
+    "a huge file": ("{w}/huge.urdf", "too large"),
+    "a folder without robot files": ("{w}/out", "robot.urdf"),
+}
+
+
+class TestSpecialInputFiles:
+    """Devices, FIFOs, huge files and folders given as robot, data, targets or truth file:
+    refused from ``stat`` before a byte is read (no hang, no memory exhaustion)."""
+
+    @pytest.mark.parametrize("kind", list(SPECIAL))
+    @pytest.mark.parametrize("name", MODEL_COMMANDS)
+    def test_robot(self, world, capsys, name, kind) -> None:
+        path, fragment = SPECIAL[kind]
+        with open(world / "huge.urdf", "wb") as stream:
+            stream.truncate(300 * 2**20)  # sparse: no disk used
+        args = [a.format(w=world) for a in OUTPUTS[name].args] + good(OUTPUTS[name], world, "")
+        args[1] = path.format(w=world)
+        refused(args, world, capsys, fragment)
+
+    @pytest.mark.parametrize("kind", ["a character device", "a FIFO", "a huge file"])
+    @pytest.mark.parametrize("name, index", [("calibrate", 2), ("compensate", 2)])
+    def test_data(self, world, capsys, name, index, kind) -> None:
+        path, fragment = SPECIAL[kind]
+        with open(world / "huge.urdf", "wb") as stream:
+            stream.truncate(300 * 2**20)
+        args = [a.format(w=world) for a in OUTPUTS[name].args] + good(OUTPUTS[name], world, "")
+        args[1], args[index] = "ur5", path.format(w=world)
+        args = [a for a in args if a not in ("--tool", "effector")]
+        refused(args, world, capsys, fragment)

@@ -47,6 +47,54 @@ console = Console()
 def _root() -> None:
     """Kinematic calibration of parallel, parallel-serial and serial manipulators."""
 
+#: Option ranges: counts (poses, seeds, evaluations), parallel jobs, lengths (m), angles
+#: (rad) and the smallest measurement SD; numbers are also checked finite (``command``).
+MAX_COUNT = 100_000
+MAX_JOBS = 1024
+MAX_LENGTH = 1.0
+MAX_ANGLE = float(np.pi)
+MIN_SD = 1e-9
+
+
+def choice(*names: str) -> Callable:
+    """An option callback refusing a value (or a repeated option's values) not in ``names``."""
+
+    def check(value):
+        for item in value if isinstance(value, (list, tuple)) else [value]:
+            if item is not None and item not in names:
+                raise typer.BadParameter(f"'{item}' is not one of {', '.join(names)}")
+        return value
+
+    return check
+
+
+def joint_ranges(items: list[str] | None) -> list[str] | None:
+    """``--range`` callback: every JOINT=LO:HI well formed (a usage error otherwise)."""
+    try:
+        _parse_ranges(items)
+    except McPinError as error:
+        raise typer.BadParameter(f"{error.what} (got '{error.where.removeprefix('--range ')}')") from None
+    return items
+
+
+def _parse_ranges(items: list[str] | None) -> dict[str, tuple[float, float]]:
+    from .exceptions import ParameterError
+
+    ranges = {}
+    for item in items or []:
+        try:
+            name, bounds = item.split("=", 1)
+            lower, upper = (float(v) for v in bounds.split(":"))
+        except ValueError as error:
+            raise ParameterError(f"--range {item}", "expected JOINT=LO:HI (m or rad)") from error
+        if not (np.isfinite(lower) and np.isfinite(upper) and lower < upper):
+            raise ParameterError(f"--range {item}", "expected finite LO < HI (m or rad)")
+        if not name.strip():
+            raise ParameterError(f"--range {item}", "no joint name before '='")
+        ranges[name.strip()] = (lower, upper)
+    return ranges
+
+
 ModelArg = typer.Argument("multicraft", help="Robot file or folder, or a name: multicraft, multicraft6, ur5, ur10, panda.")
 ToolOpt = typer.Option(None, "--tool", help="Tool frame (default: the robot's tool, 'tool' for files).")
 JsonOpt = typer.Option(None, "--json", help="Write the figures to this JSON file ('-': standard output).")
@@ -59,6 +107,7 @@ def command(name: str | None = None, **kwargs) -> Callable:
     def register(function: Callable) -> Callable:
         @functools.wraps(function)
         def run(*args, **options):
+            _check_numbers(function, options)
             outputs = Outputs()
             console.file = sys.stdout
             with outputs.collecting():
@@ -105,15 +154,44 @@ def _model_path(model: str | Path | None) -> Path:
 
 
 def main(argv: list[str] | None = None) -> None:
-    """Entry point: run the app, turning project errors into one line and exit status 2.
-
-    Usage errors already exit with status 2 (the CLI library's convention).
-    """
+    """Entry point: run the app; a project error or a usage error (an unknown option, a
+    bad option value) ends as one line ``mc-pin: error: ...`` and exit status 2."""
     try:
-        app(args=argv, prog_name="mc-pin")
+        code = app(args=argv, prog_name="mc-pin", standalone_mode=False)
     except McPinError as error:
-        print(f"mc-pin: error: {error}", file=sys.stderr)
-        sys.exit(2)
+        _fail(str(error))
+    except Exception as error:
+        kinds = {cls.__name__ for cls in type(error).__mro__}
+        if "NoArgsIsHelpError" in kinds:
+            print(error.ctx.get_help() if getattr(error, "ctx", None) else "", file=sys.stderr)
+            sys.exit(2)
+        if "UsageError" in kinds:
+            path = error.ctx.command_path if getattr(error, "ctx", None) else "mc-pin"
+            _fail(f"{error.format_message()} (usage: see '{path} --help')")
+        if "ClickException" in kinds:
+            _fail(error.format_message())
+        if "Abort" in kinds:
+            print("mc-pin: interrupted", file=sys.stderr)
+            sys.exit(130)
+        raise
+    sys.exit(code if isinstance(code, int) else 0)
+
+
+def _fail(message: str) -> None:
+    print("mc-pin: error: " + " ".join(message.split()), file=sys.stderr)
+    sys.exit(2)
+
+
+def _check_numbers(function: Callable, options: dict) -> None:
+    """Every number option finite (the CLI library's ranges let NaN or infinity through)."""
+    import inspect
+
+    for name, parameter in inspect.signature(function).parameters.items():
+        values = options.get(name)
+        for value in values if isinstance(values, (list, tuple)) else [values]:
+            if isinstance(value, float) and not np.isfinite(value):
+                declared = getattr(parameter.default, "param_decls", None) or [name]
+                raise typer.BadParameter(f"{value} is not a finite number", param_hint=f"'{max(declared, key=len)}'")
 
 
 def _load(model: str, tool: str | None):
@@ -189,20 +267,6 @@ def _actuator_ranges(mech, samples: int = 400, seed: int = 0) -> dict[str, list[
 
 
 
-def _parse_ranges(items: list[str] | None) -> dict[str, tuple[float, float]]:
-    from .exceptions import ParameterError
-
-    ranges = {}
-    for item in items or []:
-        try:
-            name, bounds = item.split("=", 1)
-            lower, upper = (float(v) for v in bounds.split(":"))
-        except ValueError as error:
-            raise ParameterError(f"--range {item}", "expected JOINT=LO:HI (m or rad)") from error
-        ranges[name.strip()] = (lower, upper)
-    return ranges
-
-
 def _workspace(mech, ranges: list[str] | None, **options):
     """The pose distribution (simulation.workspace), saying in one line which joints take the default window."""
     from .simulation import workspace
@@ -235,9 +299,9 @@ def jacobians(
     model: str = ModelArg,
     tool: Optional[str] = ToolOpt,
     params: Optional[list[str]] = typer.Option(None, "--params", help="Parameter globs (default: all)."),
-    poses: int = typer.Option(10, "--poses", min=1, help="Random poses."),
-    seed: int = typer.Option(0, "--seed"),
-    ranges: Optional[list[str]] = typer.Option(None, "--range", help="JOINT=LO:HI where limits are missing."),
+    poses: int = typer.Option(10, "--poses", min=1, max=MAX_COUNT, help="Random poses."),
+    seed: int = typer.Option(0, "--seed", min=0, max=2**63 - 1),
+    ranges: Optional[list[str]] = typer.Option(None, "--range", callback=joint_ranges, help="JOINT=LO:HI where limits are missing."),
     json: Optional[Path] = JsonOpt,
 ) -> None:
     """Observation Jacobians four ways: paper (eqs. 8-10, 31-33), pinocchio, autodiff, finite differences."""
@@ -297,17 +361,17 @@ def simulate(
     model: str = ModelArg,
     out: Path = typer.Option(..., "--out", help="Measurement CSV to write."),
     truth: Path = typer.Option(..., "--truth", help="TRUTH.json to write: true errors and the actual robot."),
-    poses: Optional[int] = typer.Option(None, "--poses", min=1, help="Poses (default 35, 70 position-only)."),
-    noise_pos: float = typer.Option(0.0, "--noise-pos", min=0.0, help="Position noise SD (m)."),
-    noise_rot: float = typer.Option(0.0, "--noise-rot", min=0.0, help="Rotation noise SD (rad)."),
+    poses: Optional[int] = typer.Option(None, "--poses", min=1, max=MAX_COUNT, help="Poses (default 35, 70 position-only)."),
+    noise_pos: float = typer.Option(0.0, "--noise-pos", min=0.0, max=MAX_LENGTH, help="Position noise SD (m)."),
+    noise_rot: float = typer.Option(0.0, "--noise-rot", min=0.0, max=MAX_ANGLE, help="Rotation noise SD (rad)."),
     position_only: bool = typer.Option(False, "--position-only", help="Write positions only (laser tracker)."),
-    seed: int = typer.Option(0, "--seed"),
-    ranges: Optional[list[str]] = typer.Option(None, "--range", help="JOINT=LO:HI where limits are missing."),
+    seed: int = typer.Option(0, "--seed", min=0, max=2**63 - 1),
+    ranges: Optional[list[str]] = typer.Option(None, "--range", callback=joint_ranges, help="JOINT=LO:HI where limits are missing."),
     tool: Optional[str] = ToolOpt,
-    sd_length: float = typer.Option(1e-4, "--sd-length", min=0.0, help="Length error SD (m)."),
-    sd_angle: float = typer.Option(float(np.deg2rad(0.1)), "--sd-angle", min=0.0, help="Angle error SD (rad)."),
-    sd_offset: float = typer.Option(1e-4, "--sd-offset", min=0.0, help="Encoder offset SD (m; revolute actuators use --sd-angle)."),
-    exact: Optional[list[str]] = typer.Option(None, "--exact", help="Groups kept exact: base, tool, a_v, a_f, j_f."),
+    sd_length: float = typer.Option(1e-4, "--sd-length", min=0.0, max=MAX_LENGTH, help="Length error SD (m)."),
+    sd_angle: float = typer.Option(float(np.deg2rad(0.1)), "--sd-angle", min=0.0, max=MAX_ANGLE, help="Angle error SD (rad)."),
+    sd_offset: float = typer.Option(1e-4, "--sd-offset", min=0.0, max=MAX_LENGTH, help="Encoder offset SD (m; revolute actuators use --sd-angle)."),
+    exact: Optional[list[str]] = typer.Option(None, "--exact", callback=choice("base", "tool", "a_v", "a_f", "j_f"), help="Groups kept exact: base, tool, a_v, a_f, j_f."),
 ) -> None:
     """Simulate a calibration data set by the paper's protocol (section 5.1)."""
     from .measurements import save
@@ -337,15 +401,15 @@ def calibrate(
     data: Path = typer.Argument(..., help="Measurement CSV."),
     out: Path = typer.Option(..., "--out", help="Calibrated URDF to write."),
     params: Optional[list[str]] = typer.Option(None, "--params", help="Parameter globs (default: all, reduced to the identifiable set)."),
-    method: str = typer.Option("lm", "--method", help="lm (iterated) or linear (the paper's one-shot)."),
-    loss: str = typer.Option("linear", "--loss", help="linear, soft_l1 or huber."),
+    method: str = typer.Option("lm", "--method", callback=choice("lm", "linear"), help="lm (iterated) or linear (the paper's one-shot)."),
+    loss: str = typer.Option("linear", "--loss", callback=choice("linear", "soft_l1", "huber"), help="linear, soft_l1 or huber."),
     report: Optional[Path] = typer.Option(None, "--report", help="REPORT.json to write."),
     tool: Optional[str] = ToolOpt,
-    sd_pos: float = typer.Option(1e-4, "--sd-pos", min=1e-12, help="Position SD (m) when the file has no sd_pos."),
-    sd_rot: float = typer.Option(float(np.deg2rad(0.01)), "--sd-rot", min=1e-12, help="Rotation SD (rad) when the file has no sd_rot."),
+    sd_pos: float = typer.Option(1e-4, "--sd-pos", min=MIN_SD, max=MAX_LENGTH, help="Position SD (m) when the file has no sd_pos."),
+    sd_rot: float = typer.Option(float(np.deg2rad(0.01)), "--sd-rot", min=MIN_SD, max=MAX_ANGLE, help="Rotation SD (rad) when the file has no sd_rot."),
     force: bool = typer.Option(False, "--force", help="Write the calibrated file even if lm did not converge."),
-    max_evaluations: int = typer.Option(60, "--max-evaluations", min=1, help="lm evaluations before giving up."),
-    ranges: Optional[list[str]] = typer.Option(None, "--range", help="JOINT=LO:HI where limits are missing (structural check)."),
+    max_evaluations: int = typer.Option(60, "--max-evaluations", min=1, max=MAX_COUNT, help="lm evaluations before giving up."),
+    ranges: Optional[list[str]] = typer.Option(None, "--range", callback=joint_ranges, help="JOINT=LO:HI where limits are missing (structural check)."),
 ) -> None:
     """Calibrate from measurements and write a calibrated URDF."""
     from .estimation import estimate, structural_identification
@@ -398,10 +462,10 @@ def validate(
     model: str = typer.Argument(..., help="Nominal robot file or folder, or a name."),
     calibrated: Path = typer.Argument(..., help="Calibrated URDF."),
     truth: Path = typer.Option(..., "--truth", help="TRUTH.json from mc-pin simulate."),
-    poses: int = typer.Option(20, "--poses", min=1),
-    seed: int = typer.Option(1, "--seed"),
+    poses: int = typer.Option(20, "--poses", min=1, max=MAX_COUNT),
+    seed: int = typer.Option(1, "--seed", min=0, max=2**63 - 1),
     tool: Optional[str] = ToolOpt,
-    ranges: Optional[list[str]] = typer.Option(None, "--range", help="JOINT=LO:HI where limits are missing."),
+    ranges: Optional[list[str]] = typer.Option(None, "--range", callback=joint_ranges, help="JOINT=LO:HI where limits are missing."),
     json: Optional[Path] = JsonOpt,
 ) -> None:
     """The paper's test (section 5.2): position errors of the uncalibrated and calibrated controllers on fresh poses."""
@@ -455,11 +519,11 @@ def compensate(
 def sensitivity_command(
     model: str = ModelArg,
     tool: Optional[str] = ToolOpt,
-    poses: int = typer.Option(50, "--poses", min=1, help="Workspace poses to average over."),
-    seed: int = typer.Option(0, "--seed"),
+    poses: int = typer.Option(50, "--poses", min=1, max=MAX_COUNT, help="Workspace poses to average over."),
+    seed: int = typer.Option(0, "--seed", min=0, max=2**63 - 1),
     top: int = typer.Option(30, "--top", min=1, help="Rows to print."),
     plot: Optional[Path] = typer.Option(None, "--plot", help="Bar plot (PNG)."),
-    ranges: Optional[list[str]] = typer.Option(None, "--range", help="JOINT=LO:HI where limits are missing."),
+    ranges: Optional[list[str]] = typer.Option(None, "--range", callback=joint_ranges, help="JOINT=LO:HI where limits are missing."),
     json: Optional[Path] = JsonOpt,
 ) -> None:
     """Rank every parameter by its effect on the tool position (RMS |J column| x tolerance)."""
@@ -484,15 +548,15 @@ def sensitivity_command(
 @command("plan")
 def plan_command(
     model: str = ModelArg,
-    poses: int = typer.Option(..., "--poses", min=1, help="Poses to choose."),
-    candidates: int = typer.Option(300, "--candidates", min=1, help="Random candidate poses."),
-    criterion: str = typer.Option("O1", "--criterion", help="O1, O3 or D."),
+    poses: int = typer.Option(..., "--poses", min=1, max=MAX_COUNT, help="Poses to choose."),
+    candidates: int = typer.Option(300, "--candidates", min=1, max=MAX_COUNT, help="Random candidate poses."),
+    criterion: str = typer.Option("O1", "--criterion", callback=choice("O1", "O3", "D"), help="O1, O3 or D."),
     position_only: bool = typer.Option(False, "--position-only", help="Plan for position-only measurements."),
     out: Optional[Path] = typer.Option(None, "--out", help="POSES.csv: arm joints and commanded actuators."),
-    seed: int = typer.Option(0, "--seed"),
+    seed: int = typer.Option(0, "--seed", min=0, max=2**63 - 1),
     tool: Optional[str] = ToolOpt,
-    ranges: Optional[list[str]] = typer.Option(None, "--range", help="JOINT=LO:HI where limits are missing."),
-    jobs: int = typer.Option(1, "--jobs", min=1, help="Candidates' Jacobians computed in parallel (joblib)."),
+    ranges: Optional[list[str]] = typer.Option(None, "--range", callback=joint_ranges, help="JOINT=LO:HI where limits are missing."),
+    jobs: int = typer.Option(1, "--jobs", min=1, max=MAX_JOBS, help="Candidates' Jacobians computed in parallel (joblib)."),
     json: Optional[Path] = JsonOpt,
 ) -> None:
     """Choose calibration poses: greedy then DETMAX exchange on an observability criterion."""
@@ -529,11 +593,11 @@ def plan_command(
 
 @command("paper-study")
 def paper_study(
-    seeds: int = typer.Option(20, "--seeds", min=1, help="Seeds (actual robots) to average over."),
+    seeds: int = typer.Option(20, "--seeds", min=1, max=MAX_COUNT, help="Seeds (actual robots) to average over."),
     json: Optional[Path] = JsonOpt,
     plots: Optional[Path] = typer.Option(None, "--plots", help="Folder for the PNG plots."),
     out: Optional[Path] = typer.Option(None, "--out", help="Folder for everything: table.md, table.json, plots, a calibrated URDF and its report."),
-    jobs: int = typer.Option(1, "--jobs", min=1, help="Seeds run in parallel (joblib)."),
+    jobs: int = typer.Option(1, "--jobs", min=1, max=MAX_JOBS, help="Seeds run in parallel (joblib)."),
     dask_scheduler: Optional[str] = typer.Option(None, "--dask-scheduler", help="Run the seeds on this Dask cluster."),
     plan_poses: bool = typer.Option(True, "--plan/--no-plan", help="Add row 3 with planned poses versus random ones."),
 ) -> None:

@@ -91,7 +91,9 @@ def read(path: str | Path, xacro_args: dict[str, str] | None = None) -> Descript
         sidecar = _read_sidecar(yaml_path)
         source = str(urdf_path)
     elif path.name.endswith(".xacro"):
-        text = expand_xacro(path, xacro_args or {})
+        from .inputs import check_readable
+
+        text = expand_xacro(check_readable(path), xacro_args or {})
         source = str(path)
     else:
         text = _read_text(path)
@@ -139,8 +141,10 @@ def parse(text: str, source: str, sidecar: dict | None = None) -> Description:
 
 
 def _read_text(path: Path) -> str:
+    from .inputs import read_bytes
+
     try:
-        return path.read_text(encoding="utf-8")
+        return read_bytes(path).decode("utf-8")
     except UnicodeDecodeError as error:
         line = error.object[: error.start].count(b"\n") + 1
         raise MalformedXMLError(f"{path}:{line}", f"not UTF-8 text: {error.reason}") from error

@@ -61,6 +61,10 @@ class ClosureTypeError(RobotFileError):
     """A loop closure type other than ``3d`` or ``6d``."""
 
 
+class DegenerateRobotError(RobotFileError):
+    """A robot nothing can be computed on: no movable joint, or none that moves the tool."""
+
+
 class UnderdeterminedError(RobotFileError):
     """The actuators do not determine the arm joints."""
 

@@ -323,11 +323,10 @@ def read_table(path: Path) -> tuple[int, list[str], list[tuple[int, list[str]]]]
     Shared with compensation's target files.  Refuses unreadable, non-UTF-8,
     empty and header-only files.
     """
+    from .inputs import read_bytes
+
     source = str(path)
-    try:
-        data = path.read_bytes()
-    except OSError as error:
-        raise MeasurementError(source, f"cannot read: {error.strerror or error}") from error
+    data = read_bytes(path, MeasurementError)
     records = csv_records(decode_text(data, source), source)
     if not records:
         raise MeasurementError(source, "empty file", "expected a header line and one row per pose")

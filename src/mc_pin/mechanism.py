@@ -39,6 +39,7 @@ from .description import Description, is_finite_range
 from .exceptions import (
     ActuatorLimitError,
     ConvergenceError,
+    DegenerateRobotError,
     KinematicsError,
     McPinError,
     NotIndependentError,
@@ -116,6 +117,23 @@ class BatchResult:
     errors: dict[int, McPinError] = field(default_factory=dict)
 
 
+def _check_movable(source: str, model: pin.Model, tool: str, arm: list) -> None:
+    """Refuse, at load, a robot nothing can be computed on: no movable joint, or a tool
+    frame no joint moves (fixed to the base).
+
+    Raises:
+        DegenerateRobotError: naming the file and the tool frame.
+    """
+    if model.nv == 0:
+        raise DegenerateRobotError(source, "the robot has no movable joint (only fixed joints)", "nothing to calibrate")
+    if not arm:
+        raise DegenerateRobotError(
+            f"{source}: tool frame '{tool}'",
+            "no joint moves the tool frame (it is fixed to the base)",
+            "choose a tool frame on a moving link with --tool",
+        )
+
+
 class Mechanism:
     """A robot with (or without) closed kinematic loops.
 
@@ -172,6 +190,7 @@ class Mechanism:
             path.append(model.names[j])
             j = model.parents[j]
         self.arm = [joints[n] for n in reversed(path)]
+        _check_movable(self.source, model, tool, self.arm)
         if description.actuated or description.closures:
             self.actuated = [joints[n] for n in description.actuated]
         else:  # a serial arm without transmissions: its arm joints are the motors

@@ -278,12 +278,13 @@ def read_truth(path, tool: str | None = None, q_guess: np.ndarray | None = None)
 
     from .description import parse
     from .exceptions import MeasurementError, MissingFileError
+    from .inputs import read_bytes
 
     path = Path(path)
     if not path.is_file():
         raise MissingFileError(str(path), "no such truth file")
     try:
-        truth = json.loads(path.read_text(encoding="utf-8"))
+        truth = json.loads(read_bytes(path, MeasurementError).decode("utf-8"))
         text, errors = truth["actual_urdf"], truth["parameters"]
     except (ValueError, KeyError, TypeError) as error:
         raise MeasurementError(str(path), f"not a TRUTH.json written by mc-pin simulate: {error}") from error
