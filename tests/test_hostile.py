@@ -58,6 +58,8 @@ def tree(folder: Path) -> dict:
     for path in sorted(folder.rglob("*")):
         if path.is_symlink():
             state[path] = ("link", os.readlink(path))
+        elif path.is_file() and path.stat().st_size > 2**20:  # the sparse huge file: size and time
+            state[path] = (path.stat().st_size, path.stat().st_mtime_ns)
         elif path.is_file():
             state[path] = hashlib.sha256(path.read_bytes()).hexdigest()
         else:
@@ -476,8 +478,9 @@ class TestSpecialInputFiles:
     @pytest.mark.parametrize("name", MODEL_COMMANDS)
     def test_robot(self, world, capsys, name, kind) -> None:
         path, fragment = SPECIAL[kind]
-        with open(world / "huge.urdf", "wb") as stream:
-            stream.truncate(300 * 2**20)  # sparse: no disk used
+        if kind == "a huge file":
+            with open(world / "huge.urdf", "wb") as stream:
+                stream.truncate(300 * 2**20)  # sparse: no disk used
         args = [a.format(w=world) for a in OUTPUTS[name].args] + good(OUTPUTS[name], world, "")
         args[1] = path.format(w=world)
         refused(args, world, capsys, fragment)
@@ -486,8 +489,9 @@ class TestSpecialInputFiles:
     @pytest.mark.parametrize("name, index", [("calibrate", 2), ("compensate", 2)])
     def test_data(self, world, capsys, name, index, kind) -> None:
         path, fragment = SPECIAL[kind]
-        with open(world / "huge.urdf", "wb") as stream:
-            stream.truncate(300 * 2**20)
+        if kind == "a huge file":
+            with open(world / "huge.urdf", "wb") as stream:
+                stream.truncate(300 * 2**20)
         args = [a.format(w=world) for a in OUTPUTS[name].args] + good(OUTPUTS[name], world, "")
         args[1], args[index] = "ur5", path.format(w=world)
         args = [a for a in args if a not in ("--tool", "effector")]
