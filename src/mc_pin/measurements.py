@@ -203,7 +203,9 @@ class Layout:
     has_pose: bool
 
 
-def read(path: str | Path, actuated: Sequence[str], arm_joints: Sequence[str] = ()) -> Measurements:
+def read(
+    path: str | Path, actuated: Sequence[str], arm_joints: Sequence[str] = (), ignored: Sequence[str] = ()
+) -> Measurements:
     """Read and validate a measurement CSV.
 
     Args:
@@ -211,6 +213,8 @@ def read(path: str | Path, actuated: Sequence[str], arm_joints: Sequence[str] = 
         actuated: Names of the actuated joints; each must have a column.
         arm_joints: Names of arm joints whose columns are allowed (all present
             or none); names already in ``actuated`` are ignored here.
+        ignored: Names of joints that cannot move the tool
+            (``Mechanism.ignored``): their columns are allowed and not read.
 
     Returns:
         The measurements, readings in the order of ``actuated``, orientations
@@ -233,7 +237,8 @@ def read(path: str | Path, actuated: Sequence[str], arm_joints: Sequence[str] = 
             if names.count(name) > 1:
                 raise MeasurementError(f"{source}: column '{name}'", f"joint '{name}' is listed twice")
     header_row, header, records = read_table(path)
-    layout = _header(header, source, header_row, actuated, optional)
+    skipped = [str(name) for name in ignored if str(name) not in actuated + optional and str(name) not in RESERVED]
+    layout = _header(header, source, header_row, actuated, optional, skipped)
     columns = layout.columns
     present_arm = [name for name in optional if name in columns]
     pose_ids: list[str] = []
@@ -405,16 +410,19 @@ def column_index(header: list[str], source: str, row: int, allowed: list[str], h
     return columns
 
 
-def _header(header: list[str], source: str, row: int, actuated: list[str], optional: list[str]) -> Layout:
-    """The file's layout, after checking for unknown, duplicate, missing and mixed columns."""
+def _header(
+    header: list[str], source: str, row: int, actuated: list[str], optional: list[str], skipped: Sequence[str] = ()
+) -> Layout:
+    """The file's layout, after checking for unknown, duplicate, missing and mixed columns; ``skipped`` columns left out."""
     numbered = [c.strip() for c in header if _MARKER.fullmatch(c.strip())]
     orientation_columns = [c for cols in ORIENTATIONS.values() for c in cols]
-    allowed = [POSE, *actuated, *optional, *POSITION, *orientation_columns, SD_POS, SD_ROT, *numbered]
+    allowed = [POSE, *actuated, *optional, *skipped, *POSITION, *orientation_columns, SD_POS, SD_ROT, *numbered]
     expected = (
         ", ".join(["[pose]", *actuated, "x, y, z (or x1, y1, z1, x2, ...)"])
         + ", [qw, qx, qy, qz | roll, pitch, yaw | phix1, phiy1, phiz1 | rx, ry, rz], [sd_pos], [sd_rot]"
     )
     columns = column_index(header, source, row, allowed, f"expected {expected}")
+    columns = {name: index for name, index in columns.items() if name not in skipped}
     markers = _markers(columns, numbered, source, expected)
     for name in actuated:
         if name not in columns:
