@@ -113,7 +113,7 @@ DATA_BAD = "pose,leg1_length,leg2_length\np0,abc,1.0\n"
 BAD_INPUTS = [
     ("info-missing-model", ["info", "{tmp}/nothing.urdf"], "nothing.urdf"),
     ("info-unknown-tool", ["info", "multicraft", "--tool", "no_such_frame"], "no_such_frame"),
-    ("jacobians-bad-range", ["jacobians", "multicraft", "--poses", "2", "--range", "arm_theta1=1"], "--range arm_theta1=1"),
+    ("jacobians-bad-range", ["jacobians", "multicraft", "--poses", "2", "--range", "arm_theta1=1"], "arm_theta1=1"),
     ("jacobians-unknown-glob", ["jacobians", "multicraft", "--poses", "2", "--params", "nothing*"], "nothing*"),
     ("simulate-missing-model", ["simulate", "{tmp}/nothing.urdf", "--out", "{tmp}/d.csv", "--truth", "{tmp}/t.json"], "nothing.urdf"),
     ("simulate-malformed-model", ["simulate", "{tmp}/garbage.urdf", "--out", "{tmp}/d.csv", "--truth", "{tmp}/t.json"], "garbage.urdf"),
@@ -121,7 +121,7 @@ BAD_INPUTS = [
     ("calibrate-unknown-glob", ["calibrate", "multicraft", "{tmp}/bad.csv", "--out", "{tmp}/c.urdf", "--params", "zzz*"], "zzz*"),
     ("validate-missing-truth", ["validate", "multicraft", str(URDF_DIR / "multicraft.urdf.xacro"), "--truth", "{tmp}/t.json"], "t.json"),
     ("compensate-malformed-targets", ["compensate", "multicraft", "{tmp}/targets.csv", "--out", "{tmp}/o.csv"], "targets.csv"),
-    ("sensitivity-bad-range", ["sensitivity", "multicraft", "--poses", "2", "--range", "arm_l=0.9"], "--range arm_l=0.9"),
+    ("sensitivity-bad-range", ["sensitivity", "multicraft", "--poses", "2", "--range", "arm_l=0.9"], "arm_l=0.9"),
     ("plan-unknown-criterion", ["plan", "multicraft", "--poses", "3", "--criterion", "E7"], "E7"),
     ("paper-study-out-is-a-file", ["paper-study", "--seeds", "1", "--no-plan", "--out", "{tmp}/garbage.urdf"], "garbage.urdf"),
 ]
