@@ -13,10 +13,12 @@ for _variable in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_variable, "1")
 
 from pathlib import Path  # noqa: E402
+from typing import TYPE_CHECKING  # noqa: E402
 
-from .description import read  # noqa: E402
 from .exceptions import McPinError  # noqa: E402
-from .mechanism import Mechanism  # noqa: E402
+
+if TYPE_CHECKING:
+    from .mechanism import Mechanism
 
 __version__ = "0.1.0"
 
@@ -32,7 +34,20 @@ def load(path: str | Path, tool: str = "tool", xacro_args: dict[str, str] | None
     Raises:
         McPinError: a subclass naming the file and element at fault.
     """
+    from .description import read
+    from .mechanism import Mechanism
+
     return Mechanism(read(path, xacro_args), tool=tool)
+
+
+def __getattr__(name: str):
+    """``mc_pin.Mechanism`` imported on first use: ``import mc_pin`` (the command line's
+    ``--help``) does not load Pinocchio and numpy."""
+    if name == "Mechanism":
+        from .mechanism import Mechanism
+
+        return Mechanism
+    raise AttributeError(f"module 'mc_pin' has no attribute {name!r}")
 
 
 __all__ = ["load", "Mechanism", "McPinError", "__version__"]

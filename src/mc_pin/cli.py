@@ -21,12 +21,12 @@ returns; an error or Ctrl-C writes nothing.  ``--json -`` is standard output
 from __future__ import annotations
 
 import functools
+import math
 import sys
 from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Optional
 
-import numpy as np
 import typer
 from rich.console import Console
 from rich.table import Table
@@ -176,6 +176,8 @@ def info(model: str = ModelArg, tool: Optional[str] = ToolOpt, json: Optional[Pa
 
 def _actuator_ranges(mech, samples: int = 400, seed: int = 0) -> dict[str, list[float]]:
     """Actuator ranges reached by g^-1 at random arm poses within the arm limits."""
+    import numpy as np
+
     if not mech.independent or not mech.closures:
         return {}
     ranges = mech.arm_ranges()
@@ -245,6 +247,8 @@ def jacobians(
     json: Optional[Path] = JsonOpt,
 ) -> None:
     """Observation Jacobians four ways: paper (eqs. 8-10, 31-33), pinocchio, autodiff, finite differences."""
+    import numpy as np
+
     import time
 
     from .derivatives import METHODS, observation_jacobian
@@ -309,11 +313,13 @@ def simulate(
     ranges: Optional[list[str]] = typer.Option(None, "--range", help="JOINT=LO:HI where limits are missing."),
     tool: Optional[str] = ToolOpt,
     sd_length: float = typer.Option(1e-4, "--sd-length", min=0.0, help="Length error SD (m)."),
-    sd_angle: float = typer.Option(float(np.deg2rad(0.1)), "--sd-angle", min=0.0, help="Angle error SD (rad)."),
+    sd_angle: float = typer.Option(math.radians(0.1), "--sd-angle", min=0.0, help="Angle error SD (rad)."),
     sd_offset: float = typer.Option(1e-4, "--sd-offset", min=0.0, help="Encoder offset SD (m; revolute actuators use --sd-angle)."),
     exact: Optional[list[str]] = typer.Option(None, "--exact", help="Groups kept exact: base, tool, a_v, a_f, j_f."),
 ) -> None:
     """Simulate a calibration data set by the paper's protocol (section 5.1)."""
+    import numpy as np
+
     from .measurements import save
     from .outputs import write_json
     from .simulation import parameter_errors, simulate as run, truth_document
@@ -346,7 +352,7 @@ def calibrate(
     report: Optional[Path] = typer.Option(None, "--report", help="REPORT.json to write."),
     tool: Optional[str] = ToolOpt,
     sd_pos: float = typer.Option(1e-4, "--sd-pos", min=1e-12, help="Position SD (m) when the file has no sd_pos."),
-    sd_rot: float = typer.Option(float(np.deg2rad(0.01)), "--sd-rot", min=1e-12, help="Rotation SD (rad) when the file has no sd_rot."),
+    sd_rot: float = typer.Option(math.radians(0.01), "--sd-rot", min=1e-12, help="Rotation SD (rad) when the file has no sd_rot."),
     force: bool = typer.Option(False, "--force", help="Write the calibrated file even if lm did not converge."),
     max_evaluations: int = typer.Option(60, "--max-evaluations", min=1, help="lm evaluations before giving up."),
     ranges: Optional[list[str]] = typer.Option(None, "--range", help="JOINT=LO:HI where limits are missing (structural check)."),
@@ -409,6 +415,8 @@ def validate(
     json: Optional[Path] = JsonOpt,
 ) -> None:
     """The paper's test (section 5.2): position errors of the uncalibrated and calibrated controllers on fresh poses."""
+    import numpy as np
+
     from .mechanism import Mechanism
     from .simulation import TEST_CONDITION, reachable_poses, read_truth
     from .validation import validate as run
@@ -500,6 +508,8 @@ def plan_command(
     json: Optional[Path] = JsonOpt,
 ) -> None:
     """Choose calibration poses: greedy then DETMAX exchange on an observability criterion."""
+    import numpy as np
+
     from .outputs import write_text
     from .planning import plan
     from .simulation import reachable_poses
@@ -542,6 +552,8 @@ def paper_study(
     plan_poses: bool = typer.Option(True, "--plan/--no-plan", help="Add row 3 with planned poses versus random ones."),
 ) -> None:
     """Reproduce the paper's section 5 on MultiCraft (Table II), paper mode against mc-pin mode."""
+    import numpy as np
+
     import time
 
     from .multicraft import XACRO
