@@ -50,6 +50,7 @@ def _root() -> None:
 ModelArg = typer.Argument("multicraft", help="Robot file or folder, or a name: multicraft, multicraft6, ur5, ur10, panda.")
 ToolOpt = typer.Option(None, "--tool", help="Tool frame (default: the robot's tool, 'tool' for files).")
 JsonOpt = typer.Option(None, "--json", help="Write the figures to this JSON file ('-': standard output).")
+HtmlOpt = typer.Option(None, "--html", help="Write the report as one self-contained HTML page.")
 
 
 def command(name: str | None = None, **kwargs) -> Callable:
@@ -127,6 +128,22 @@ def _write_json(path: Path | None, data: dict) -> None:
         from .outputs import write_json
 
         write_json(path, data)
+
+
+def _write_html(path: Path | None, document: dict) -> None:
+    """Draw the report page from a REPORT.json document and write it; say its size and drawing time."""
+    if path is None:
+        return
+    import time
+
+    from .outputs import write_text
+    from .page import page
+
+    start = time.perf_counter()
+    text = page(document)
+    seconds = time.perf_counter() - start
+    write_text(path, text)
+    console.print(f"report page {path}: {len(text.encode('utf-8')) / 1024:.0f} kB, drawn in {seconds:.2f} s")
 
 
 def _fmt(value: float | None) -> str:
@@ -356,14 +373,16 @@ def calibrate(
     force: bool = typer.Option(False, "--force", help="Write the calibrated file even if lm did not converge."),
     max_evaluations: int = typer.Option(60, "--max-evaluations", min=1, help="lm evaluations before giving up."),
     ranges: Optional[list[str]] = typer.Option(None, "--range", help="JOINT=LO:HI where limits are missing (structural check)."),
+    html: Optional[Path] = HtmlOpt,
 ) -> None:
     """Calibrate from measurements and write a calibrated URDF."""
+    from .diagnostics import diagnostics
     from .estimation import estimate, structural_identification
     from .exceptions import EstimationError
     from .export import write_urdf
     from .measurements import read
 
-    declare([_model_path(model), data], ("--out", out, "urdf"), ("--report", report, "json"))
+    declare([_model_path(model), data], ("--out", out, "urdf"), ("--report", report, "json"), ("--html", html, "html"))
     mech = _load(model, tool)
     chosen = _parameters(mech, params)
     measurements = read(data, [j.name for j in mech.actuated])
@@ -371,7 +390,13 @@ def calibrate(
     structural = structural_identification(mech, chosen, measurements.position_only, _parse_ranges(ranges))
     result = estimate(mech, chosen, measurements, method, loss, sd_pos, sd_rot, max_evaluations, structural=structural)
     _print_estimate(result)
-    _write_json(report, result.report())
+    document = result.report()
+    if report is not None or html is not None:
+        document["diagnostics"] = diagnostics(
+            mech, result.mechanism, measurements, chosen, result.covariance, result.params.names, result.outliers, sd_pos, sd_rot
+        )
+    _write_json(report, document)
+    _write_html(html, document)
     if not result.converged and not force:
         raise EstimationError(
             str(data),
@@ -437,6 +462,18 @@ def validate(
     console.print(table)
     console.print(f"reduction {summary['reduction_percent']:.3f} %")
     _write_json(json, summary)
+
+@command("report")
+def report_command(
+    report: Path = typer.Argument(..., help="REPORT.json written by mc-pin calibrate --report."),
+    html: Path = typer.Option(..., "--html", help="HTML page to write."),
+) -> None:
+    """Redraw the HTML report page from a saved REPORT.json."""
+    from .page.render import read_report
+
+    declare([report], ("--html", html, "html"))
+    _write_html(html, read_report(report))
+
 
 @command()
 def compensate(
