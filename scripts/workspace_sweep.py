@@ -66,6 +66,8 @@ ARM_LOWER = np.array([-THETA_LIMIT, -THETA_LIMIT, 0.75, -THETA_LIMIT, -THETA_LIM
 ARM_UPPER = np.array([THETA_LIMIT, THETA_LIMIT, 1.45, THETA_LIMIT, THETA_LIMIT])
 LEG_LOWER = np.full(5, 0.25)
 LEG_UPPER = np.array([1.85, 1.85, 1.85, 0.60, 0.60])
+#: An actuator value (a reading) may pass its limits by 1 % of the range, at least 1 mm (README: readings at the limits).
+LEG_TOLERANCE = np.maximum(0.01 * (LEG_UPPER - LEG_LOWER), 1e-3)
 U_LIMIT = np.radians(80.0)
 
 #: The swept region: well beyond the limits.
@@ -217,7 +219,7 @@ class Checker:
         if np.any(j_v < ARM_LOWER - SLACK) or np.any(j_v > ARM_UPPER + SLACK):
             problems.append("arm joints outside the arm limits")
         legs = a_v[self.leg_columns]
-        if np.any(legs < LEG_LOWER - SLACK) or np.any(legs > LEG_UPPER + SLACK):
+        if np.any(legs < LEG_LOWER - LEG_TOLERANCE - SLACK) or np.any(legs > LEG_UPPER + LEG_TOLERANCE + SLACK):
             problems.append("actuators outside their limits")
         u = q[self.u_q]
         if np.any(np.abs(u) > U_LIMIT + SLACK):

@@ -18,9 +18,10 @@ import mc_pin
 from mc_pin.cli import main
 from mc_pin.exceptions import MeasurementError
 from mc_pin.measurements import read
+from mc_pin.measurements import write as write_measurements
 from mc_pin.mechanism import DEFAULT_WINDOW, LOOP_WINDOW
 from mc_pin.robots import example_robot_data_dir
-from mc_pin.simulation import workspace
+from mc_pin.simulation import read_truth, workspace
 
 from conftest import write
 
@@ -193,3 +194,47 @@ def test_example_robot_data_file_calibrates_with_tool_only(name, tmp_path):
     assert run(["calibrate", str(path), str(data), "--tool", tool, "--out", str(cal)]) == 0
     assert run(["validate", str(path), str(cal), "--tool", tool, "--truth", str(truth), "--poses", "10", "--json", str(report)]) == 0
     assert json.loads(report.read_text())["reduction_percent"] > 99.9
+
+
+# ------------------------------------------------------------- readings at limits
+
+
+def _reading_past_the_limit(tmp_path: Path, excess: float) -> tuple[Path, Path, str, float]:
+    """TIAGo data whose pose p000 reads its torso ``excess`` past the upper limit, measured on the actual robot."""
+    path, tool = erd("tiago")
+    data, truth = tmp_path / "d.csv", tmp_path / "t.json"
+    assert run(["simulate", str(path), "--tool", tool, "--out", str(data), "--truth", str(truth), "--poses", "20", "--seed", "4"]) == 0
+    nominal = mc_pin.load(path, tool=tool)
+    actual, _ = read_truth(truth, tool, q_guess=nominal.q_home)
+    torso = nominal.arm[0]
+    measurements = read(data, [j.name for j in nominal.actuated])
+    readings = measurements.readings.copy()
+    readings[0, 0] = torso.upper + excess - nominal.offsets[0]
+    poses = measurements.tool_poses()
+    poses[0] = actual.tool_pose(readings[0] + actual.offsets)  # f of a tree: its arm joints are its actuators
+    edited = tmp_path / "edited.csv"
+    write_measurements(edited, measurements.pose_ids, [j.name for j in nominal.actuated], readings, poses, False)
+    return path, edited, tool, float(readings[0, 0])
+
+
+def test_reading_a_little_past_a_limit_calibrates_with_a_warning(tmp_path, capsys):
+    path, data, tool, reading = _reading_past_the_limit(tmp_path, 2e-4)
+    cal = tmp_path / "c.urdf"
+    capsys.readouterr()
+    assert run(["calibrate", str(path), str(data), "--tool", tool, "--out", str(cal)]) == 0
+    out = capsys.readouterr().out
+    assert "1 poses read a little beyond a joint limit" in out and "p000" in out
+    calibrated = mc_pin.load(cal, tool=tool)
+    reading_row = read(data, [j.name for j in calibrated.actuated]).readings[0]
+    assert reading_row[0] == reading
+    calibrated.configuration_from_actuators(reading_row + calibrated.offsets)  # accepted, no error
+
+
+def test_reading_far_past_a_limit_is_refused_naming_pose_and_column(tmp_path, capsys):
+    path, data, tool, _ = _reading_past_the_limit(tmp_path, 0.05)
+    capsys.readouterr()
+    assert run(["calibrate", str(path), str(data), "--tool", tool, "--out", str(tmp_path / "c.urdf")]) == 2
+    error = capsys.readouterr().err
+    torso = mc_pin.load(path, tool=tool).arm[0]
+    assert f"pose p000, column '{torso.name}'" in error and "beyond" in error
+    assert not (tmp_path / "c.urdf").exists()

@@ -392,6 +392,10 @@ def calibrate(
     mech = _load(model, tool)
     chosen = _parameters(mech, params)
     measurements = read(data, [j.name for j in mech.actuated], ignored=list(mech.ignored))
+    beyond = mech.check_readings(measurements.readings, measurements.pose_ids, str(data))
+    if beyond:
+        shown = ", ".join(beyond[:8]) + (" ..." if len(beyond) > 8 else "")
+        console.print(f"[yellow]warning: {len(beyond)} poses read a little beyond a joint limit (within tolerance, kept): {shown}[/yellow]", soft_wrap=True)
     _workspace(mech, ranges, calibration=False)  # says which joints take the default window
     structural = structural_identification(mech, chosen, measurements.position_only, _parse_ranges(ranges))
     result = estimate(mech, chosen, measurements, method, loss, sd_pos, sd_rot, max_evaluations, structural=structural)

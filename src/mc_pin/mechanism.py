@@ -32,7 +32,7 @@ import pinocchio as pin
 from .closure import Closure, ClosureSystem, solve
 from .description import Description, is_finite_range
 from .relevance import joints_that_matter
-from .exceptions import ConvergenceError, KinematicsError, McPinError, RobotFileError, UnderdeterminedError, UnknownFrameError
+from .exceptions import ActuatorLimitError, ConvergenceError, KinematicsError, McPinError, RobotFileError, UnderdeterminedError, UnknownFrameError
 from .solvers import (  # noqa: F401  (re-exported: the mechanism's public constants and results)
     LIMIT_SLACK,
     MAX_IK_STEP,
@@ -54,6 +54,14 @@ DEFAULT_WINDOW = {"rad": math.pi, "m": 0.1}
 #: changes assembly branch within a turn of its joints (a 5-bar has four), and
 #: poses drawn across branches cannot be told apart from the actuator readings.
 LOOP_WINDOW = {"rad": 0.5, "m": 0.1}
+
+
+#: An encoder reading may pass its joint's limit by this fraction of the range,
+#: and at least by READING_FLOOR (m or rad): a reading a little beyond a limit
+#: is a measurement (a real torso read 0.18 mm above its upper limit), not a
+#: user error.  See :attr:`Joint.reading_tolerance` and :meth:`Mechanism.check_readings`.
+READING_TOLERANCE = 0.01
+READING_FLOOR = 1e-3
 
 
 #: Frame types a tool name is looked up in, in order: a link (its body frame)
@@ -94,6 +102,11 @@ class Joint:
     @property
     def has_range(self) -> bool:
         return self.nq == 1 and is_finite_range(self.lower, self.upper)
+
+    @property
+    def reading_tolerance(self) -> float:
+        """How far a reading of this joint may pass its limits (m or rad; 0 without limits)."""
+        return max(READING_TOLERANCE * (self.upper - self.lower), READING_FLOOR) if self.has_range else 0.0
 
 
 class Mechanism:
@@ -373,6 +386,33 @@ class Mechanism:
     def actuator_ranges(self) -> np.ndarray:
         """(m, 2) lower and upper limits of the actuated joints (inf where none)."""
         return np.array([[j.lower, j.upper] if j.has_range else [-np.inf, np.inf] for j in self.actuated])
+
+    def check_readings(self, readings: np.ndarray, pose_ids: list[str], source: str) -> list[str]:
+        """Encoder readings (K x m, true value = reading + offset) against the actuators' limits.
+
+        Returns the poses with a reading beyond a limit but within the joint's
+        :attr:`Joint.reading_tolerance` (accepted: g takes them).
+
+        Raises:
+            ActuatorLimitError: a reading beyond the tolerance, naming pose, joint and column.
+        """
+        values = np.asarray(readings, dtype=float).reshape(-1, self.n_actuated) + self.offsets
+        beyond = []
+        for k, row in enumerate(values):
+            for joint, value in zip(self.actuated, row):
+                if not joint.has_range:
+                    continue
+                excess = max(joint.lower - value, value - joint.upper)
+                if excess > joint.reading_tolerance + LIMIT_SLACK:
+                    raise ActuatorLimitError(
+                        f"{source}: pose {pose_ids[k]}, column '{joint.name}'",
+                        f"reading {value:.6g} is {excess:.3g} beyond joint '{joint.name}''s limits "
+                        f"[{joint.lower:.6g}, {joint.upper:.6g}] (tolerance {joint.reading_tolerance:.3g})",
+                        "check the column's unit and the joint's limits",
+                    )
+                if excess > LIMIT_SLACK and pose_ids[k] not in beyond:
+                    beyond.append(pose_ids[k])
+        return beyond
 
     def sampling_range(self, joint: Joint) -> tuple[float, float]:
         """Where poses of a one-DoF joint are drawn (rad or m): its limits, or the default window.

@@ -103,8 +103,10 @@ class Solver:
         self._act_rows_nonarm = np.flatnonzero(self._act_in_arm < 0)
         self._arm_lower = np.array([j.lower if j.has_range else -np.inf for j in self.arm]) - LIMIT_SLACK
         self._arm_upper = np.array([j.upper if j.has_range else np.inf for j in self.arm]) + LIMIT_SLACK
-        self._act_lower = np.array([j.lower if j.has_range else -np.inf for j in self.actuated]) - LIMIT_SLACK
-        self._act_upper = np.array([j.upper if j.has_range else np.inf for j in self.actuated]) + LIMIT_SLACK
+        # Readings may pass their limits by their tolerance (Joint.reading_tolerance).
+        tolerance = np.array([j.reading_tolerance for j in self.actuated])
+        self._act_lower = np.array([j.lower if j.has_range else -np.inf for j in self.actuated]) - LIMIT_SLACK - tolerance
+        self._act_upper = np.array([j.upper if j.has_range else np.inf for j in self.actuated]) + LIMIT_SLACK + tolerance
         self._data = model.createData()
         self._no_rows_jacobian = np.zeros((0, model.nv))
         # Closure Jacobian at home, for first-order starts of g and g^-1 (_predicted).
@@ -366,7 +368,8 @@ class Solver:
 
     def _check_range(self, joints: list[Joint], values: np.ndarray, where: str, error, kind: str) -> None:
         for joint, value in zip(joints, values):
-            if joint.has_range and not (joint.lower - LIMIT_SLACK <= value <= joint.upper + LIMIT_SLACK):
+            slack = LIMIT_SLACK + (joint.reading_tolerance if kind == "actuator" else 0.0)
+            if joint.has_range and not (joint.lower - slack <= value <= joint.upper + slack):
                 raise error(
                     f"{where}: {joint.name}" if where else joint.name,
                     f"{kind} value {value:.6g} is outside [{joint.lower:.6g}, {joint.upper:.6g}]",
@@ -389,6 +392,8 @@ class Solver:
                 if joint.has_range:
                     value = q[joint.idx_q]
                     margin = self.mech.arm_limit_margin * (joint.upper - joint.lower) if joint.idx_v in self._arm_v else 0.0
+                    if joint.idx_v in self._act_v:  # a reading may pass the limit by its tolerance
+                        margin = max(margin, joint.reading_tolerance)
                     if not (joint.lower - margin - LIMIT_SLACK <= value <= joint.upper + margin + LIMIT_SLACK):
                         raise WorkspaceError(
                             where or self.mech.source,
