@@ -196,3 +196,27 @@ def test_paper_study_plots_take_the_mode_colours(tmp_path):
     for row in rows:
         assert palette.mode_colour(row["mode"]).lower() in text and f">{row['mode']}<" in text
     assert palette.MODES["mc-pin random poses"].lower() not in text
+
+
+def test_before_with_a_best_fit_base_and_tool_is_the_placed_nominal(multicraft):
+    """A placement moves the nominal's predictions and skeleton rigidly: M * f * T, point by point."""
+    import pinocchio as pin
+
+    from mc_pin.diagnostics import Placement, predict, skeleton_points
+    from mc_pin.measurements import Measurements
+
+    rng = np.random.default_rng(4)
+    readings = multicraft.actuators_from_joints(multicraft.arm_ranges().mean(axis=1)[None, :] + 0.05 * rng.standard_normal((3, multicraft.n_arm))).values
+    readings -= multicraft.offsets
+    data = Measurements(source="d", pose_ids=["a", "b", "c"], readings=readings, positions=rng.normal(size=(3, 3)))
+    placement = Placement(pin.SE3.Random(), pin.SE3(np.eye(3), np.array([0.01, -0.02, 0.03])))
+    raw, placed = predict(multicraft, data), predict(multicraft, data, placement)
+    for k, q in enumerate(raw.configurations):
+        tool = multicraft.tool_pose_at(q)
+        expected = placement.world_to_measurement.act(tool.act(placement.tool_offset.translation))
+        np.testing.assert_allclose(placed.positions[k], expected, atol=1e-12)
+        np.testing.assert_allclose(placed.residuals[k], placed.positions[k] - data.positions[k], atol=1e-12)
+        plain, moved = skeleton_points(multicraft, q), skeleton_points(multicraft, q, placement)
+        for a, b in zip(plain["joints"], moved["joints"]):
+            np.testing.assert_allclose(placement.world_to_measurement.act(np.array(a)), b, atol=1e-12)
+        np.testing.assert_allclose(moved["tool"], expected, atol=1e-12)

@@ -31,6 +31,25 @@ PRISMATIC_JOINTS = ("JointModelPX", "JointModelPY", "JointModelPZ", "JointModelP
 SKELETON_POSES = 3
 
 
+@dataclass(frozen=True)
+class Placement:
+    """A best-fit base and tool for a model: measured tool pose = world_to_measurement * f * tool_offset.
+
+    Attributes:
+        world_to_measurement: The model's world frame in the measurement frame.
+        tool_offset: The measured point's frame in the model's tool frame.
+    """
+
+    world_to_measurement: pin.SE3
+    tool_offset: pin.SE3
+
+    def tool_pose(self, tool_to_world: pin.SE3) -> pin.SE3:
+        return self.world_to_measurement * tool_to_world * self.tool_offset
+
+    def point(self, world_point) -> list[float]:
+        return list(self.world_to_measurement.act(np.asarray(world_point, dtype=float)))
+
+
 @dataclass
 class Predictions:
     """One model's tool poses at the measured poses.
@@ -49,8 +68,9 @@ class Predictions:
         return {"predicted_m": _rows(self.positions), "residual": _rows(self.residuals)}
 
 
-def predict(mech: Mechanism, data: Measurements) -> Predictions:
-    """Tool poses of ``mech`` at the encoder readings of ``data`` and their residuals (module docstring)."""
+def predict(mech: Mechanism, data: Measurements, placement: Placement | None = None) -> Predictions:
+    """Tool poses of ``mech`` at the encoder readings of ``data`` and their residuals (module docstring);
+    with ``placement``, of the model moved into the measurement frame by it."""
     rows = data.rows_per_pose
     positions = np.full((len(data), 3), np.nan)
     residuals = np.full((len(data), rows), np.nan)
@@ -64,15 +84,15 @@ def predict(mech: Mechanism, data: Measurements) -> Predictions:
             q = None
             continue
         configurations.append(q)
-        tool = mech.tool_pose_at(q)
+        tool = mech.tool_pose_at(q) if placement is None else placement.tool_pose(mech.tool_pose_at(q))
         positions[k] = tool.translation
         residuals[k] = pose_error(tool, measured)[:rows]
     return Predictions(positions, residuals, configurations)
 
 
-def skeleton_points(mech: Mechanism, q: np.ndarray) -> dict:
+def skeleton_points(mech: Mechanism, q: np.ndarray, placement: Placement | None = None) -> dict:
     """World positions (m) of every joint origin (oMi, universe first), the tool point and
-    the closure frames [frame1, frame2] at configuration ``q``."""
+    the closure frames [frame1, frame2] at configuration ``q`` (moved by ``placement``)."""
     model = mech.model
     data = model.createData()
     pin.forwardKinematics(model, data, q)
@@ -80,10 +100,17 @@ def skeleton_points(mech: Mechanism, q: np.ndarray) -> dict:
         [list((data.oMi[c.joint1] * c.frame1_to_joint1).translation), list((data.oMi[c.joint2] * c.frame2_to_joint2).translation)]
         for c in mech.closures
     ]
-    return {
-        "joints": [list(placement.translation) for placement in data.oMi],
+    document = {
+        "joints": [list(oMi.translation) for oMi in data.oMi],
         "tool": list(mech.tool_pose_at(q).translation),
         "closures": closures,
+    }
+    if placement is None:
+        return document
+    return {
+        "joints": [placement.point(p) for p in document["joints"]],
+        "tool": list(placement.tool_pose(mech.tool_pose_at(q)).translation),
+        "closures": [[placement.point(a), placement.point(b)] for a, b in closures],
     }
 
 
@@ -117,6 +144,7 @@ def diagnostics(
     outliers: list[str] = (),
     sd_pos: float | None = None,
     sd_rot: float | None = None,
+    placement: Placement | None = None,
 ) -> dict:
     """The ``diagnostics`` section of REPORT.json (module docstring).
 
@@ -127,8 +155,10 @@ def diagnostics(
         covariance: Covariance of the estimates ``estimated`` (None: no correlation section).
         outliers: Pose ids left out of the fit.
         sd_pos, sd_rot: The stated measurement SDs used where the file has none (m, rad).
+        placement: The nominal model's best-fit base and tool: "before" is then the
+            nominal model so placed (else the nominal model as it is).
     """
-    before, after = predict(nominal, data), predict(calibrated, data)
+    before, after = predict(nominal, data, placement), predict(calibrated, data)
     pos_sd = data.sd_pos if data.sd_pos is not None else np.full(len(data), sd_pos if sd_pos is not None else np.nan)
     rot_sd = data.sd_rot if data.sd_rot is not None else np.full(len(data), sd_rot if sd_rot is not None else np.nan)
     document = {
@@ -147,18 +177,20 @@ def diagnostics(
             "readings": _rows(data.readings),
             "measured_m": _rows(data.positions),
             "outlier": [pose in set(outliers) for pose in data.pose_ids],
-            "before": before.document(),
+            "before": {**before.document(), "model": "nominal" if placement is None else "nominal, best-fit base and tool"},
             "after": after.document(),
         },
         "parameters": {p.name: {"unit": p.unit, "kind": p.kind, "group": p.group} for p in params.parameters},
-        "skeleton": {**skeleton_structure(calibrated), "poses": _skeletons(nominal, calibrated, data, before, after)},
+        "skeleton": {**skeleton_structure(calibrated), "poses": _skeletons(nominal, calibrated, data, before, after, placement)},
     }
     if covariance is not None:
         document["correlation"] = {"names": list(estimated), "matrix": _rows(correlation(covariance))}
     return document
 
 
-def _skeletons(nominal: Mechanism, calibrated: Mechanism, data: Measurements, before: Predictions, after: Predictions) -> list[dict]:
+def _skeletons(
+    nominal: Mechanism, calibrated: Mechanism, data: Measurements, before: Predictions, after: Predictions, placement: Placement | None
+) -> list[dict]:
     """Both models' skeletons at the poses of largest, median and smallest position error after calibration."""
     errors = np.linalg.norm(after.residuals[:, :3], axis=1)
     usable = [k for k in np.argsort(-np.nan_to_num(errors, nan=-1.0)) if before.configurations[k] is not None and after.configurations[k] is not None]
@@ -174,7 +206,7 @@ def _skeletons(nominal: Mechanism, calibrated: Mechanism, data: Measurements, be
                 "pose": data.pose_ids[k],
                 "index": int(k),
                 "why": why,
-                "before": skeleton_points(nominal, before.configurations[k]),
+                "before": skeleton_points(nominal, before.configurations[k], placement),
                 "after": skeleton_points(calibrated, after.configurations[k]),
             }
         )

@@ -81,7 +81,7 @@ def residual_bars(poses: dict, sd_pos: float | None, sd_rot: float | None) -> st
             a = factor * np.linalg.norm(after[:, rows], axis=1)
             order = np.argsort(-np.nan_to_num(a, nan=np.inf))
             x = np.arange(len(ids))
-            ax.bar(x - 0.2, b[order], 0.4, color=palette.BEFORE, label="before (nominal model)")
+            ax.bar(x - 0.2, b[order], 0.4, color=palette.BEFORE, label=f"before ({poses['before'].get('model', 'nominal')})")
             colours = [palette.OUTLIER if outlier[k] else palette.AFTER for k in order]
             ax.bar(x + 0.2, a[order], 0.4, color=colours, label="after (calibrated)")
             if outlier.any():
