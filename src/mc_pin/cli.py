@@ -21,12 +21,12 @@ returns; an error or Ctrl-C writes nothing.  ``--json -`` is standard output
 from __future__ import annotations
 
 import functools
+import math
 import sys
 from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Optional
 
-import numpy as np
 import typer
 from rich.console import Console
 from rich.table import Table
@@ -52,7 +52,7 @@ def _root() -> None:
 MAX_COUNT = 100_000
 MAX_JOBS = 1024
 MAX_LENGTH = 1.0
-MAX_ANGLE = float(np.pi)
+MAX_ANGLE = math.pi
 MIN_SD = 1e-9
 
 
@@ -87,7 +87,7 @@ def _parse_ranges(items: list[str] | None) -> dict[str, tuple[float, float]]:
             lower, upper = (float(v) for v in bounds.split(":"))
         except ValueError as error:
             raise ParameterError(f"--range {item}", "expected JOINT=LO:HI (m or rad)") from error
-        if not (np.isfinite(lower) and np.isfinite(upper) and lower < upper):
+        if not (math.isfinite(lower) and math.isfinite(upper) and lower < upper):
             raise ParameterError(f"--range {item}", "expected finite LO < HI (m or rad)")
         if not name.strip():
             raise ParameterError(f"--range {item}", "no joint name before '='")
@@ -190,7 +190,7 @@ def _check_numbers(function: Callable, options: dict) -> None:
     for name, parameter in inspect.signature(function).parameters.items():
         values = options.get(name)
         for value in values if isinstance(values, (list, tuple)) else [values]:
-            if isinstance(value, float) and not np.isfinite(value):
+            if isinstance(value, float) and not math.isfinite(value):
                 declared = getattr(parameter.default, "param_decls", None) or [name]
                 raise typer.BadParameter(f"{value} is not a finite number", param_hint=f"'{max(declared, key=len)}'")
 
@@ -283,6 +283,8 @@ def info(model: str = ModelArg, tool: Optional[str] = ToolOpt, json: Optional[Pa
 
 def _actuator_ranges(mech, samples: int = 400, seed: int = 0) -> dict[str, list[float]]:
     """Actuator ranges reached by g^-1 at random arm poses within the arm limits."""
+    import numpy as np
+
     if not mech.independent or not mech.closures:
         return {}
     ranges = mech.arm_ranges()
@@ -338,6 +340,8 @@ def jacobians(
     json: Optional[Path] = JsonOpt,
 ) -> None:
     """Observation Jacobians four ways: paper (eqs. 8-10, 31-33), pinocchio, autodiff, finite differences."""
+    import numpy as np
+
     import time
 
     from .derivatives import METHODS, observation_jacobian
@@ -402,11 +406,13 @@ def simulate(
     ranges: Optional[list[str]] = typer.Option(None, "--range", callback=joint_ranges, help="JOINT=LO:HI where limits are missing."),
     tool: Optional[str] = ToolOpt,
     sd_length: float = typer.Option(1e-4, "--sd-length", min=0.0, max=MAX_LENGTH, help="Length error SD (m)."),
-    sd_angle: float = typer.Option(float(np.deg2rad(0.1)), "--sd-angle", min=0.0, max=MAX_ANGLE, help="Angle error SD (rad)."),
+    sd_angle: float = typer.Option(math.radians(0.1), "--sd-angle", min=0.0, max=MAX_ANGLE, help="Angle error SD (rad)."),
     sd_offset: float = typer.Option(1e-4, "--sd-offset", min=0.0, max=MAX_LENGTH, help="Encoder offset SD (m; revolute actuators use --sd-angle)."),
     exact: Optional[list[str]] = typer.Option(None, "--exact", callback=choice("base", "tool", "a_v", "a_f", "j_f"), help="Groups kept exact: base, tool, a_v, a_f, j_f."),
 ) -> None:
     """Simulate a calibration data set by the paper's protocol (section 5.1)."""
+    import numpy as np
+
     from .measurements import save
     from .outputs import write_json
     from .simulation import parameter_errors, simulate as run, truth_document
@@ -439,7 +445,7 @@ def calibrate(
     report: Optional[Path] = typer.Option(None, "--report", help="REPORT.json to write."),
     tool: Optional[str] = ToolOpt,
     sd_pos: float = typer.Option(1e-4, "--sd-pos", min=MIN_SD, max=MAX_LENGTH, help="Position SD (m) when the file has no sd_pos."),
-    sd_rot: float = typer.Option(float(np.deg2rad(0.01)), "--sd-rot", min=MIN_SD, max=MAX_ANGLE, help="Rotation SD (rad) when the file has no sd_rot."),
+    sd_rot: float = typer.Option(math.radians(0.01), "--sd-rot", min=MIN_SD, max=MAX_ANGLE, help="Rotation SD (rad) when the file has no sd_rot."),
     force: bool = typer.Option(False, "--force", help="Write the calibrated file even if lm did not converge."),
     max_evaluations: int = typer.Option(60, "--max-evaluations", min=1, max=MAX_COUNT, help="lm evaluations before giving up."),
     ranges: Optional[list[str]] = typer.Option(None, "--range", callback=joint_ranges, help="JOINT=LO:HI where limits are missing (structural check)."),
@@ -456,6 +462,10 @@ def calibrate(
     mech = _load(model, tool)
     chosen = _parameters(mech, params)
     measurements = read(data, [j.name for j in mech.actuated], ignored=list(mech.ignored))
+    beyond = mech.check_readings(measurements.readings, measurements.pose_ids, str(data))
+    if beyond:
+        shown = ", ".join(beyond[:8]) + (" ..." if len(beyond) > 8 else "")
+        console.print(f"[yellow]warning: {len(beyond)} poses read a little beyond a joint limit (within tolerance, kept): {shown}[/yellow]", soft_wrap=True)
     _workspace(mech, ranges, calibration=False)  # says which joints take the default window
     structural = structural_identification(mech, chosen, measurements.position_only, _parse_ranges(ranges))
     result = estimate(mech, chosen, measurements, method, loss, sd_pos, sd_rot, max_evaluations, structural=structural)
@@ -511,6 +521,8 @@ def validate(
     json: Optional[Path] = JsonOpt,
 ) -> None:
     """The paper's test (section 5.2): position errors of the uncalibrated and calibrated controllers on fresh poses."""
+    import numpy as np
+
     from .mechanism import Mechanism
     from .simulation import TEST_CONDITION, reachable_poses, read_truth
     from .validation import validate as run
@@ -614,6 +626,8 @@ def plan_command(
     json: Optional[Path] = JsonOpt,
 ) -> None:
     """Choose calibration poses: greedy then DETMAX exchange on an observability criterion."""
+    import numpy as np
+
     from .outputs import write_text
     from .planning import plan
     from .simulation import reachable_poses
@@ -656,6 +670,8 @@ def paper_study(
     plan_poses: bool = typer.Option(True, "--plan/--no-plan", help="Add row 3 with planned poses versus random ones."),
 ) -> None:
     """Reproduce the paper's section 5 on MultiCraft (Table II), paper mode against mc-pin mode."""
+    import numpy as np
+
     import time
 
     from .multicraft import XACRO
