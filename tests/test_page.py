@@ -220,3 +220,23 @@ def test_before_with_a_best_fit_base_and_tool_is_the_placed_nominal(multicraft):
         for a, b in zip(plain["joints"], moved["joints"]):
             np.testing.assert_allclose(placement.world_to_measurement.act(np.array(a)), b, atol=1e-12)
         np.testing.assert_allclose(moved["tool"], expected, atol=1e-12)
+
+
+def test_outliers_are_flagged_and_marked(calibration, tmp_path):
+    """A pose 5 mm off: the robust fit leaves it out, the diagnostics flag it, the bars draw it in the outlier colour."""
+    lines = calibration["d.csv"].read_text(encoding="utf-8").splitlines()
+    header = lines[0].split(",")
+    cells = lines[5].split(",")
+    column = header.index("x")
+    cells[column] = repr(float(cells[column]) + 5e-3)
+    lines[5] = ",".join(cells)
+    data = tmp_path / "d.csv"
+    data.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    report, html = tmp_path / "r.json", tmp_path / "r.html"
+    assert run_cli(["calibrate", "multicraft", data, "--out", tmp_path / "c.urdf", "--loss", "soft_l1", "--report", report, "--html", html]) == 0
+    document = json.loads(report.read_text(encoding="utf-8"))
+    poses = document["diagnostics"]["poses"]
+    assert document["outliers"] == [cells[header.index("pose")]]
+    assert [p for p, flag in zip(poses["ids"], poses["outlier"]) if flag] == document["outliers"]
+    text = html.read_text(encoding="utf-8")
+    assert "after, outlier left out of the fit" in text and palette.OUTLIER.lower() in text.lower()
