@@ -112,15 +112,7 @@ def _norms(diag: dict, which: str, rows: slice, inliers: bool) -> np.ndarray:
 
 
 def _summary(report: dict, diag: dict | None) -> str:
-    items = []
-    if diag:
-        data = diag["data"]
-        items.append(("robot", f"{_file(diag['robot']['source'])} <small>tool {_e(diag['robot']['tool'])}</small>"))
-        items.append(("data", f"{_file(data['source'])} <small>{data['poses']} poses, {data['measured_dof']} DOF measured</small>"))
-        noise = [f"{format_number(1e3 * v)} mm" for v in [_sd(diag, "sd_pos_m")] if v is not None]
-        noise += [f"{format_number(1e3 * v)} mrad" for v in [_sd(diag, "sd_rot_rad")] if v is not None]
-        items.append(("stated noise (SD)", ", ".join(noise) or "n/a"))
-    items.append(("variance factor s²", _variance_factor(report)))
+    items = _data_cards(diag)
     for label, key, which in (("before", "rms_position_before_m", "before"), ("after", "rms_position_after_m", "after")):
         value = _number([key], report.get(key), 1e3)
         largest = ""
@@ -131,24 +123,36 @@ def _summary(report: dict, diag: dict | None) -> str:
     if report.get("rms_rotation_before_rad") is not None:
         rotation = " → ".join(_number([key], report.get(key), 1e3) for key in ("rms_rotation_before_rad", "rms_rotation_after_rad"))
         items.append(("RMS rotation before → after", f"{rotation} mrad"))
+    items.append(("variance factor s²", _variance_factor(report)))
     items.append(("fit versus noise", _verdict(report)))
-    solver = f"{_e(report.get('method', '?'))}, loss {_e(report.get('loss', '?'))}, {report.get('iterations', '?')} evaluations, " + (
-        "converged" if report.get("converged") else '<b class="bad">not converged</b>'
-    )
-    items.append(("solver", solver))
     cards = "".join(
         f'<div class="card{" wide" if k in ("robot", "data") else ""}"><div class="label">{_e(k)}</div><div class="value">{v}</div></div>'
         for k, v in items
     )
-    line = ""
-    if diag:
-        line = (
-            f'<p class="summary-line" id="summary-line">{_file(diag["robot"]["source"])} on {_file(diag["data"]["source"])}: '
-            f'{diag["data"]["poses"]} poses, {len(report.get("estimates", {}))} parameters estimated, RMS position '
-            f'{_number(["rms_position_before_m"], report.get("rms_position_before_m"), 1e3)} mm before, '
-            f'{_number(["rms_position_after_m"], report.get("rms_position_after_m"), 1e3)} mm after.</p>'
-        )
+    where = f"{_file(diag['robot']['source'])} on {_file(diag['data']['source'])}: {diag['data']['poses']} poses, " if diag else ""
+    solver = f"{_e(report.get('method', '?'))} (loss {_e(report.get('loss', '?'))}, {_e(report.get('iterations', '?'))} evaluations, " + (
+        "converged)" if report.get("converged") else '<b class="bad">not converged</b>)'
+    )
+    line = (
+        f'<p class="summary-line" id="summary-line">{where}{len(report.get("estimates", {}))} parameters estimated by {solver}; '
+        f'RMS position {_number(["rms_position_before_m"], report.get("rms_position_before_m"), 1e3)} mm before, '
+        f'{_number(["rms_position_after_m"], report.get("rms_position_after_m"), 1e3)} mm after.</p>'
+    )
     return f'<section id="summary">{line}<div class="cards">{cards}</div></section>'
+
+
+def _data_cards(diag: dict | None) -> list[tuple[str, str]]:
+    """Robot, data and stated noise."""
+    if not diag:
+        return []
+    data = diag["data"]
+    noise = [f"{format_number(1e3 * v)} mm" for v in [_sd(diag, "sd_pos_m")] if v is not None]
+    noise += [f"{format_number(1e3 * v)} mrad" for v in [_sd(diag, "sd_rot_rad")] if v is not None]
+    return [
+        ("robot", f"{_file(diag['robot']['source'])} <small>tool {_e(diag['robot']['tool'])}</small>"),
+        ("data", f"{_file(data['source'])} <small>{data['poses']} poses, {data['measured_dof']} DOF measured</small>"),
+        ("stated noise (SD)", ", ".join(noise) or "n/a"),
+    ]
 
 
 def _file(path: str) -> str:
