@@ -23,10 +23,11 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+import pinocchio as pin
 import scipy.optimize
 
 from .derivatives import Linearization, observation_jacobian, pose_error
-from .exceptions import EstimationError, KinematicsError
+from .exceptions import EstimationError, KinematicsError, RobotFileError
 from .identification import Identification, check_coverage, identify
 from .measurements import Measurements, check_enough
 from .mechanism import Mechanism
@@ -46,7 +47,7 @@ ESTIMATION_ARM_MARGIN = 0.05
 #: again at the estimate.
 REIDENTIFY_VARIANCE = 2.0
 #: Re-identification adds a parameter only if its pivot is above this fraction
-#: of the largest (the first identification uses 1e-7) ...
+#: of the largest (the first identification uses identification.RANK_TOLERANCE) ...
 REIDENTIFY_TOLERANCE = 1e-3
 #: ... and keeps the additions only if the refit's RSS falls below this fraction.
 REIDENTIFY_GAIN = 0.8
@@ -111,7 +112,14 @@ class Problem:
         self._memo[self._key(params, delta)] = result
 
     def _evaluate(self, params: ParameterSet, delta: np.ndarray, jacobian: bool):
-        mech = params.apply(delta) if len(params) else self.nominal
+        try:
+            mech = params.apply(delta) if len(params) else self.nominal
+        except RobotFileError as error:  # the values tried, not the robot file, are at fault
+            raise EstimationError(
+                f"{self.data.source}: parameter values tried by the fit",
+                f"the model cannot be assembled with them: {error.what}",
+                "the estimate left the range the loops can absorb; check the data or the model",
+            ) from error
         mech.arm_limit_margin = ESTIMATION_ARM_MARGIN  # measured poses were reached: arm limits must not veto them
         residual = np.empty(len(self.data) * self.rows)
         matrix = np.empty((residual.size, len(params))) if jacobian else None
@@ -123,12 +131,20 @@ class Problem:
             except KinematicsError as error:
                 raise EstimationError(where, f"the model cannot reach this pose: {error.what}", "check the data or the model") from error
             self._guesses[k] = q
-            error = pose_error(mech.tool_pose_at(q), measured)
+            tool_to_world = mech.tool_pose_at(q)
+            error = pose_error(tool_to_world, measured)
             rows = slice(k * self.rows, (k + 1) * self.rows)
             residual[rows] = error[: self.rows]
             positions[k] = error[:3]
             if jacobian:
-                matrix[rows] = Linearization(mech, params, delta, q).pinocchio()[: self.rows]
+                block = Linearization(mech, params, delta, q).pinocchio()[: self.rows]
+                if self.rows == 6:
+                    # The rotation residual is log3(M), M = R R_meas^T: a world rotation
+                    # omega changes it by Jlog3(M) M^T omega (the identity only at M = I;
+                    # without it the fit converges linearly where the residual is large).
+                    rotation_error = tool_to_world.rotation @ measured.rotation.T
+                    block[3:] = pin.Jlog3(rotation_error) @ rotation_error.T @ block[3:]
+                matrix[rows] = block
         residual *= self.row_weight / self.row_sd
         if jacobian:
             matrix *= (self.row_weight / self.row_sd)[:, None]

@@ -28,8 +28,20 @@ import scipy.linalg
 
 from .exceptions import IdentifiabilityError
 
-#: Relative threshold on |R_kk| of the pivoted QR of the scaled matrix.
-RANK_TOLERANCE = 1e-7
+#: Relative threshold on |R_kk| of the pivoted QR of the scaled (unit-column)
+#: matrix.  Not round-off's 1e-12 but the size of second-order effects: a
+#: parameter whose own first-order effect is below 1e-5 of the strongest is
+#: outweighed by the curvature of the model at tolerance-sized errors
+#: (0.1 mm on a 0.3 m lever, 0.1 deg: 3e-4 to 2e-3 relative), so fitting it
+#: fits that curvature and the fit crawls along its direction (a Cassie-like
+#: leg: pivots 3e-6 and 2e-7, condition number 3e7, lm 80 evaluations instead
+#: of 20 for a residual of 0.15 um instead of 0.5 um).
+RANK_TOLERANCE = 1e-5
+#: The data-coverage check lets the data's pivots fall this factor below
+#: RANK_TOLERANCE before it says they identify less than the reference: the
+#: same parameter's pivot moves by a factor with the poses, and a pivot just
+#: under the threshold is not a missing direction.
+COVERAGE_SLACK = 1e-2
 #: A column whose norm is below this fraction of the largest has no effect.
 NO_EFFECT = 1e-10
 
@@ -48,6 +60,8 @@ class Identification:
         condition_number: s_max / s_min over the kept columns.
         observability: O1..O5.
         scales: Column scale factors (1 / column norm; 0 for no effect).
+        pivots: |R_kk| / |R_00| of the pivoted QR, in pivot order (the
+            columns added to ``keep``, relative to its largest).
     """
 
     names: list[str]
@@ -59,6 +73,7 @@ class Identification:
     condition_number: float
     observability: dict[str, float]
     scales: np.ndarray = field(repr=False)
+    pivots: np.ndarray = field(default_factory=lambda: np.zeros(0), repr=False)
 
     @property
     def kept_names(self) -> list[str]:
@@ -131,11 +146,13 @@ def identify(
     else:
         reference, remainder = None, scaled[:, rest]
     added = np.zeros(0, dtype=int)
+    relative = np.zeros(0)
     if rest.size:
         _, r, pivots = scipy.linalg.qr(remainder, mode="economic", pivoting=True)
         diagonal = np.abs(np.diag(r))
         reference = diagonal[0] if reference is None else reference
-        added = rest[pivots[: int(np.sum(diagonal > tolerance * reference))]]
+        relative = diagonal / reference
+        added = rest[pivots[: int(np.sum(relative > tolerance))]]
     kept = np.sort(np.concatenate([np.array(first, dtype=int), added]))
     kept_matrix = scaled[:, kept]
     others = np.sort(np.setdiff1d(candidates, kept))
@@ -161,6 +178,7 @@ def identify(
         float(singular_values[0] / singular_values[-1]),
         observability_indices(singular_values, poses),
         scales,
+        relative,
     )
 
 
@@ -189,11 +207,14 @@ def check_coverage(data: Identification, structural: Identification, poses: int)
     """
     if len(data.kept) >= len(structural.kept):
         return
+    if data.pivots.size and int(np.sum(data.pivots > COVERAGE_SLACK * RANK_TOLERANCE)) >= len(structural.kept):
+        return  # the directions are there, one pivot just under the threshold
     missing = [name for name in structural.kept_names if name not in data.kept_names]
     shown = ", ".join(missing[:6]) + (f" and {len(missing) - 6} more" if len(missing) > 6 else "")
     raise IdentifiabilityError(
         f"{poses} poses",
-        f"the data have rank {len(data.kept)} but the model identifies {len(structural.kept)} parameters; "
+        f"data-coverage check: the data have rank {len(data.kept)} but the model identifies {len(structural.kept)} parameters "
+        f"on random workspace poses (relative pivot threshold {RANK_TOLERANCE:g}); "
         f"not identifiable from these poses: {shown}",
         "measure more poses spread over the workspace, or calibrate fewer parameters (--params)",
     )

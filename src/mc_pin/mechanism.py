@@ -57,6 +57,9 @@ SINGULARITY_BOUND = 1e4
 #: Largest arm-joint step of f^-1 per iteration (rad or m).
 MAX_IK_STEP = 0.05
 
+#: Steps of the continuation from home tried when a closure solve fails from its starts.
+CONTINUATION_STEPS = (4, 16)
+
 #: Joint limits are enforced with this slack (m or rad), for round-off.
 LIMIT_SLACK = 1e-9
 
@@ -454,9 +457,10 @@ class Mechanism:
         jac = self.tool_jacobian_at(q)
         pose = self._data.oMf[self.tool_frame]
         position = pose.translation - target.translation
-        rotation = pin.log3(pose.rotation @ target.rotation.T)
+        error = pose.rotation @ target.rotation.T
+        rotation = pin.log3(error)
         jac = jac.copy()
-        jac[3:] = weight * pin.Jlog3(pose.rotation @ target.rotation.T) @ jac[3:]
+        jac[3:] = weight * pin.Jlog3(error) @ error.T @ jac[3:]  # d log3(exp(w) M) = Jlog3(M) M^T w
         return np.concatenate([position, weight * rotation])[rows], jac[rows]
 
     # -------------------------------------------------------------- g and g^-1
@@ -546,10 +550,35 @@ class Mechanism:
                 solution = solve(self.system, q0, free_v, where=label)
                 self._check_solution(solution, where)
                 return solution
-            except KinematicsError:
+            except KinematicsError as error:
                 if attempt == last:
-                    raise
-        raise AssertionError("unreachable")  # pragma: no cover
+                    failure = error
+        return self._continued(fixed, fixed_v, free_v, values, label, where, failure)
+
+    def _continued(
+        self, fixed: list[Joint], fixed_v: np.ndarray, free_v: np.ndarray, values: np.ndarray, label: str, where: str, failure
+    ) -> Solution:
+        """The solve of ``_close`` by continuation from home: ``fixed`` moved to ``values`` in equal steps.
+
+        Newton from home converges only within some distance of it (a leg's
+        motors a few tenths of a radian away may already be beyond it, and
+        round-off decides); each step here starts from the last one moved to
+        first order, so the solution stays on home's assembly branch.  Raises
+        ``failure`` (the direct solve's error) when no path converges.
+        """
+        start = _values(self.model, fixed, self.q_home)
+        for steps in CONTINUATION_STEPS:
+            q, jacobian = self.q_home, self._home_jacobian
+            try:
+                for step in range(1, steps + 1):
+                    target = start + (values - start) * (step / steps)
+                    solution = solve(self.system, self._predicted(q, jacobian, fixed, fixed_v, free_v, target), free_v, where=label)
+                    q, jacobian = solution.q, solution.jacobian
+                self._check_solution(solution, where)
+                return solution
+            except KinematicsError:
+                continue
+        raise failure
 
     def _predicted(
         self, base: np.ndarray, jacobian: np.ndarray, fixed: list[Joint], fixed_v: np.ndarray, free_v: np.ndarray, values: np.ndarray

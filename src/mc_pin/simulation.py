@@ -24,11 +24,14 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
-from .exceptions import KinematicsError, ParameterError
+from .exceptions import KinematicsError, ParameterError, WorkspaceError
 from .measurements import Measurements
 from .mechanism import DEFAULT_WINDOW, LOOP_WINDOW, Mechanism
 from .multicraft import L_RANGE, THETA_MAX
 from .parameters import TOLERANCE, ParameterSet
+
+#: Two closure solutions whose tool poses are this close (homogeneous matrix entries, m or 1) are one.
+SAME_CONFIGURATION = 1e-6
 
 #: The paper's calibration poses exclude |theta| < 25 deg ("extreme poses").
 THETA_INNER = np.deg2rad(25.0)
@@ -227,7 +230,17 @@ def simulate(
                 q_actual = actual.configuration_from_actuators(reading + actual.offsets, q_nominal, where="simulated pose")
             else:
                 reading = draw
-                q_actual = actual.configuration_from_actuators(reading + actual.offsets, q_actual, where="simulated pose")
+                # Each pose on the nominal robot's branch from home, as a fit starts it: warm
+                # starts from the previous random pose can flip a four-bar to its other branch.
+                q_nominal = nominal.configuration_from_actuators(reading + nominal.offsets, where="simulated pose")
+                q_actual = actual.configuration_from_actuators(reading + actual.offsets, q_nominal, where="simulated pose")
+                # Only poses well inside home's basin: the actual robot solved from home
+                # puts the tool at the same place (near the edge of the workspace a
+                # small parameter change moves the legs far, and the fit cannot follow).
+                q_home_start = actual.configuration_from_actuators(reading + actual.offsets, where="simulated pose")
+                moved = (actual.tool_pose_at(q_home_start).inverse() * actual.tool_pose_at(q_actual)).homogeneous - np.eye(4)
+                if not np.abs(moved).max() < SAME_CONFIGURATION:
+                    raise WorkspaceError("simulated pose", "the actual robot's tool pose depends on the start")
         except KinematicsError:
             redrawn += 1
             continue

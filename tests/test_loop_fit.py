@@ -1,0 +1,114 @@
+"""The fit on loop robots written by others: exact rotation derivatives, errors attributed, rank tests.
+
+Each test compares two computations (an analytic Jacobian with central
+differences of the same residual) or checks the specific error and message.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+import mc_pin
+from mc_pin.derivatives import closable
+from mc_pin.estimation import Problem, estimate
+from mc_pin.exceptions import EstimationError, IdentifiabilityError
+from mc_pin.identification import RANK_TOLERANCE, check_coverage, identify
+from mc_pin.measurements import Measurements
+from mc_pin.parameters import ParameterSet
+from mc_pin.robots import load_robot
+from mc_pin.simulation import parameter_errors, simulate, workspace
+
+from conftest import FIVEBAR, REPO
+
+
+def _measurements(mech, poses: list[pin.SE3], readings: np.ndarray) -> Measurements:
+    quaternions = np.array([np.roll(pin.Quaternion(p.rotation).normalized().coeffs(), 1) for p in poses])
+    return Measurements(
+        "synthetic", [f"p{k}" for k in range(len(poses))], readings, np.array([p.translation for p in poses]), quaternions,
+        actuated=[j.name for j in mech.actuated],
+    )
+
+
+def test_fit_jacobian_is_the_derivative_of_its_residual_far_from_the_measurement() -> None:
+    """Measured rotations 0.3 rad away: the rotation rows need Jlog3(M) M^T, not the identity."""
+    ur5 = load_robot("ur5")
+    params = ParameterSet(ur5).select("base.*", "tool.*", "*.offset")
+    readings = np.random.default_rng(1).uniform(-1.0, 1.0, (4, 6))
+    measured = [ur5.tool_pose(r) * pin.SE3(pin.exp3(np.array([0.2, -0.3, 0.1])), np.array([0.01, 0.0, -0.02])) for r in readings]
+    problem = Problem(ur5, params, _measurements(ur5, measured, readings))
+    delta = np.random.default_rng(2).normal(0.0, 1e-3, len(params))
+    _, _, jacobian, _ = problem.evaluate(params, delta)
+    step = 1e-6
+    for k in range(len(params)):
+        shift = np.zeros(len(params))
+        shift[k] = step
+        plus = problem.evaluate(params, delta + shift, jacobian=False)[1]
+        minus = problem.evaluate(params, delta - shift, jacobian=False)[1]
+        assert np.abs((plus - minus) / (2 * step) - jacobian[:, k]).max() < 1e-6 * np.abs(jacobian).max(), params.names[k]
+
+
+def test_inverse_tool_pose_jacobian_is_the_derivative_of_its_residual() -> None:
+    ur5 = load_robot("ur5")
+    target = ur5.tool_pose(np.array([0.3, -0.5, 0.8, 0.1, 0.4, -0.2])) * pin.SE3(pin.exp3(np.array([0.4, 0.2, -0.3])), np.zeros(3))
+    q = ur5.with_arm(ur5.q_home, np.array([0.2, -0.4, 0.7, 0.2, 0.3, -0.1]))
+    residual, jacobian = ur5._pose_error(q, target, slice(0, 6))
+    step = 1e-7
+    for k in ur5._arm_v:
+        tangent = np.zeros(ur5.model.nv)
+        tangent[k] = step
+        plus = ur5._pose_error(pin.integrate(ur5.model, q, tangent), target, slice(0, 6))[0]
+        minus = ur5._pose_error(pin.integrate(ur5.model, q, -tangent), target, slice(0, 6))[0]
+        assert np.abs((plus - minus) / (2 * step) - jacobian[:, k]).max() < 1e-7
+
+
+def test_a_trial_the_loops_cannot_absorb_is_the_fit_s_fault_not_the_file_s() -> None:
+    """A step that breaks the 5-bar's loop: an infinite trial residual, or an error naming the values tried."""
+    fivebar = mc_pin.load(FIVEBAR, tool="effector")
+    params, _ = closable(ParameterSet(fivebar))
+    readings = fivebar.actuator_values(fivebar.q_home)[None, :] - fivebar.offsets
+    problem = Problem(fivebar, params, _measurements(fivebar, [fivebar.tool_pose_at(fivebar.q_home)], readings))
+    huge = np.zeros(len(params))
+    huge[params.names.index("mot2.x")] = 5.0  # one motor 5 m away: its leg cannot reach the other
+    _, residual, _, _ = problem.evaluate(params, huge, trial=True)
+    assert np.all(np.isinf(residual))
+    with pytest.raises(EstimationError) as caught:
+        problem.evaluate(params, huge)
+    assert "parameter values tried by the fit" in str(caught.value) and "cannot be assembled" in str(caught.value)
+    assert "robot.urdf: cannot assemble" not in str(caught.value)
+
+
+def _identification(third_column_share: float, poses: int = 40):
+    """Three columns; the third is the first plus an independent part of relative size ``third_column_share``."""
+    rng = np.random.default_rng(5)
+    a, b, c = rng.normal(size=(3, 6 * poses))
+    matrix = np.column_stack([a, b, a + third_column_share * np.linalg.norm(a) * c / np.linalg.norm(c)])
+    return identify(matrix * 1e-5, ["a", "b", "c"], poses)  # the rank test ignores the matrix's scale
+
+
+def test_coverage_check_tolerates_a_pivot_just_under_the_threshold() -> None:
+    reference = _identification(1.0)
+    assert len(reference.kept) == 3
+    just_under = _identification(0.5 * RANK_TOLERANCE)
+    assert len(just_under.kept) == 2
+    check_coverage(just_under, reference, 40)  # the direction is there
+
+
+def test_coverage_check_names_itself_and_the_missing_parameter() -> None:
+    with pytest.raises(IdentifiabilityError) as caught:
+        check_coverage(_identification(1e-12), _identification(1.0), 40)
+    message = str(caught.value)
+    assert "data-coverage check" in message and "rank 2" in message and "c" in message.split("poses:")[-1]
+
+
+def test_lm_converges_noise_free_on_the_cassie_like_leg() -> None:
+    """Gepetto's Cassie-like leg (5 motors, two 6d loops), --tool foot only: converged, below 1 um."""
+    nominal = mc_pin.load(REPO / "tests" / "models" / "cassie_like", tool="foot")
+    params, _ = closable(ParameterSet(nominal))
+    rng = np.random.default_rng(3)
+    actual = params.apply(parameter_errors(params, rng))
+    data = simulate(nominal, actual, workspace(nominal), 35, rng).measurements([j.name for j in nominal.actuated], False)
+    result = estimate(nominal, params, data)
+    assert result.converged and result.iterations <= 60
+    assert result.rms_position_before > 1e-3 and result.rms_position_after < 1e-6
