@@ -53,13 +53,13 @@ def test_inverse_tool_pose_jacobian_is_the_derivative_of_its_residual() -> None:
     ur5 = load_robot("ur5")
     target = ur5.tool_pose(np.array([0.3, -0.5, 0.8, 0.1, 0.4, -0.2])) * pin.SE3(pin.exp3(np.array([0.4, 0.2, -0.3])), np.zeros(3))
     q = ur5.with_arm(ur5.q_home, np.array([0.2, -0.4, 0.7, 0.2, 0.3, -0.1]))
-    residual, jacobian = ur5._pose_error(q, target, slice(0, 6))
+    residual, jacobian = ur5.solver._pose_error(q, target, slice(0, 6))
     step = 1e-7
-    for k in ur5._arm_v:
+    for k in [j.idx_v for j in ur5.arm]:
         tangent = np.zeros(ur5.model.nv)
         tangent[k] = step
-        plus = ur5._pose_error(pin.integrate(ur5.model, q, tangent), target, slice(0, 6))[0]
-        minus = ur5._pose_error(pin.integrate(ur5.model, q, -tangent), target, slice(0, 6))[0]
+        plus = ur5.solver._pose_error(pin.integrate(ur5.model, q, tangent), target, slice(0, 6))[0]
+        minus = ur5.solver._pose_error(pin.integrate(ur5.model, q, -tangent), target, slice(0, 6))[0]
         assert np.abs((plus - minus) / (2 * step) - jacobian[:, k]).max() < 1e-7
 
 
