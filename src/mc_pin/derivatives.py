@@ -273,10 +273,11 @@ def _local_twists(mech: Mechanism, params: ParameterSet, delta: np.ndarray) -> t
             anchors.append(anchor)
         column_anchor[columns] = anchors.index(anchor)
         local[:, columns] = twists
+    entry = (anchors or [None], column_anchor, local)
     if len(cache) > 8:
         cache.clear()
-    cache[key] = (anchors or [None], column_anchor, local)
-    return cache[key]
+    cache[key] = entry
+    return entry  # not cache[key]: another thread may clear the cache meanwhile
 
 
 def dh_error_twists(alpha: float, a: float, theta: float, d: float) -> np.ndarray:

@@ -29,8 +29,20 @@ import scipy.linalg
 
 from .exceptions import IdentifiabilityError
 
-#: Relative threshold on |R_kk| of the pivoted QR of the scaled matrix.
-RANK_TOLERANCE = 1e-7
+#: Relative threshold on |R_kk| of the pivoted QR of the scaled (unit-column)
+#: matrix.  Not round-off's 1e-12 but the size of second-order effects: a
+#: parameter whose own first-order effect is below 1e-5 of the strongest is
+#: outweighed by the curvature of the model at tolerance-sized errors
+#: (0.1 mm on a 0.3 m lever, 0.1 deg: 3e-4 to 2e-3 relative), so fitting it
+#: fits that curvature and the fit crawls along its direction (a Cassie-like
+#: leg: pivots 3e-6 and 2e-7, condition number 3e7, lm 80 evaluations instead
+#: of 20 for a residual of 0.15 um instead of 0.5 um).
+RANK_TOLERANCE = 1e-5
+#: The data-coverage check lets the data's pivots fall this factor below
+#: RANK_TOLERANCE before it says they identify less than the reference: the
+#: same parameter's pivot moves by a factor with the poses, and a pivot just
+#: under the threshold is not a missing direction.
+COVERAGE_SLACK = 1e-2
 #: A column whose norm is below this fraction of the largest has no effect.
 NO_EFFECT = 1e-10
 #: Of several dependent parameters, the one of the earliest group is kept (by
@@ -59,6 +71,8 @@ class Identification:
         condition_number: s_max / s_min over the kept columns.
         observability: O1..O5.
         scales: Column scale factors (1 / column norm; 0 for no effect).
+        pivots: |R_kk| / |R_00| of the pivoted QR, in pivot order (the
+            columns added to ``keep``, relative to its largest).
     """
 
     names: list[str]
@@ -70,6 +84,7 @@ class Identification:
     condition_number: float
     observability: dict[str, float]
     scales: np.ndarray = field(repr=False)
+    pivots: np.ndarray = field(default_factory=lambda: np.zeros(0), repr=False)
 
     @property
     def kept_names(self) -> list[str]:
@@ -139,7 +154,7 @@ def identify(
     candidates = np.flatnonzero(effective)
     if candidates.size == 0:
         raise IdentifiabilityError("parameters", "no requested parameter has any effect on the measurements")
-    kept = _choose(scaled, candidates, [k for k in (keep or []) if effective[k]], priority or [], tolerance)
+    kept, relative = _choose(scaled, candidates, [k for k in (keep or []) if effective[k]], priority or [], tolerance)
     kept_matrix = scaled[:, kept]
     others = np.sort(np.setdiff1d(candidates, kept))
     if not reasons:
@@ -164,17 +179,22 @@ def identify(
         float(singular_values[0] / singular_values[-1]),
         observability_indices(singular_values, poses),
         scales,
+        relative,
     )
 
 
-def _choose(scaled: np.ndarray, candidates: np.ndarray, first: list[int], priority: Sequence[Sequence[int]], tolerance: float) -> np.ndarray:
+def _choose(
+    scaled: np.ndarray, candidates: np.ndarray, first: list[int], priority: Sequence[Sequence[int]], tolerance: float
+) -> tuple[np.ndarray, np.ndarray]:
     """Kept columns: ``first``, then each priority group and the rest by pivoted QR on what is left.
 
     A column is added while its pivot exceeds ``tolerance`` times the first
-    pivot (the columns have unit norm, so the reference is about 1).
+    pivot (the columns have unit norm, so the reference is about 1).  Also
+    returns the relative pivots |R_kk| / reference of every group, in order.
     """
     kept = list(first)
     placed = set(first)
+    relative: list[np.ndarray] = []
     groups = [[k for k in group if k in set(candidates.tolist())] for group in priority]
     rest = [k for k in candidates if not any(k in group for group in groups)]
     reference = None
@@ -192,10 +212,11 @@ def _choose(scaled: np.ndarray, candidates: np.ndarray, first: list[int], priori
         diagonal = np.abs(np.diag(r))
         if reference is None:
             reference = float(diagonal[0])
+        relative.append(diagonal / reference)
         chosen = columns[pivots[: int(np.sum(diagonal > tolerance * reference))]]
         kept += chosen.tolist()
         placed.update(chosen.tolist())
-    return np.sort(np.array(kept, dtype=int))
+    return np.sort(np.array(kept, dtype=int)), np.concatenate(relative) if relative else np.zeros(0)
 
 
 def parallel_pairs(scaled: np.ndarray, names: list[str], count: int = 10) -> list[tuple[str, str, float]]:
@@ -223,11 +244,14 @@ def check_coverage(data: Identification, structural: Identification, poses: int)
     """
     if len(data.kept) >= len(structural.kept):
         return
+    if data.pivots.size and int(np.sum(data.pivots > COVERAGE_SLACK * RANK_TOLERANCE)) >= len(structural.kept):
+        return  # the directions are there, one pivot just under the threshold
     missing = [name for name in structural.kept_names if name not in data.kept_names]
     shown = ", ".join(missing[:6]) + (f" and {len(missing) - 6} more" if len(missing) > 6 else "")
     raise IdentifiabilityError(
         f"{poses} poses",
-        f"the data have rank {len(data.kept)} but the model identifies {len(structural.kept)} parameters; "
+        f"data-coverage check: the data have rank {len(data.kept)} but the model identifies {len(structural.kept)} parameters "
+        f"on random workspace poses (relative pivot threshold {RANK_TOLERANCE:g}); "
         f"not identifiable from these poses: {shown}",
         "measure more poses spread over the workspace, or calibrate fewer parameters (--params)",
     )

@@ -23,7 +23,7 @@ import numpy as np
 import pinocchio as pin
 
 from .derivatives import Linearization, pose_error
-from .exceptions import EstimationError, KinematicsError
+from .exceptions import EstimationError, KinematicsError, RobotFileError
 from .measurements import Measurements
 from .mechanism import Mechanism
 from .parameters import ParameterSet
@@ -138,7 +138,14 @@ class Problem:
 
     def _evaluate(self, params: ParameterSet, vector: np.ndarray, jacobian: bool) -> Residuals:
         delta, offsets = vector[: len(params)], vector[len(params) :].reshape(-1, 3)
-        mech = params.apply(delta) if len(params) else self.nominal
+        try:
+            mech = params.apply(delta) if len(params) else self.nominal
+        except RobotFileError as error:  # the values tried, not the robot file, are at fault
+            raise EstimationError(
+                f"{self.data.source}: parameter values tried by the fit",
+                f"the model cannot be assembled with them: {error.what}",
+                "the estimate left the range the loops can absorb; check the data or the model",
+            ) from error
         mech.arm_limit_margin = ESTIMATION_ARM_MARGIN  # measured poses were reached: limits must not veto them
         count = len(self.data)
         residual = np.empty((count, self.rows))
@@ -163,6 +170,12 @@ class Problem:
                 rotations[k] = error[3:]
             if jacobian:
                 twist = Linearization(mech, params, delta, q).pinocchio()
+                if rotations is not None:
+                    # The rotation residual is log3(M), M = R R_meas^T: a world rotation
+                    # omega changes it by Jlog3(M) M^T omega (the identity only at M = I;
+                    # without it the fit converges linearly where the residual is large).
+                    rotation_error = tool.rotation @ measured.rotation.T
+                    twist = np.vstack([twist[:3], pin.Jlog3(rotation_error) @ rotation_error.T @ twist[3:]])
                 matrix[k, :, : len(params)] = _marker_rows(twist, tool.rotation, offsets, rotations is not None)
                 start = 6 if rotations is not None else 3
                 for m in range(self.markers - 1):
