@@ -39,13 +39,13 @@ def test_fit_jacobian_is_the_derivative_of_its_residual_far_from_the_measurement
     measured = [ur5.tool_pose(r) * pin.SE3(pin.exp3(np.array([0.2, -0.3, 0.1])), np.array([0.01, 0.0, -0.02])) for r in readings]
     problem = Problem(ur5, params, _measurements(ur5, measured, readings))
     delta = np.random.default_rng(2).normal(0.0, 1e-3, len(params))
-    _, _, jacobian, _ = problem.evaluate(params, delta)
+    jacobian = problem.evaluate(params, delta).jacobian
     step = 1e-6
     for k in range(len(params)):
         shift = np.zeros(len(params))
         shift[k] = step
-        plus = problem.evaluate(params, delta + shift, jacobian=False)[1]
-        minus = problem.evaluate(params, delta - shift, jacobian=False)[1]
+        plus = problem.evaluate(params, delta + shift, jacobian=False).weighted
+        minus = problem.evaluate(params, delta - shift, jacobian=False).weighted
         assert np.abs((plus - minus) / (2 * step) - jacobian[:, k]).max() < 1e-6 * np.abs(jacobian).max(), params.names[k]
 
 
@@ -71,7 +71,7 @@ def test_a_trial_the_loops_cannot_absorb_is_the_fit_s_fault_not_the_file_s() -> 
     problem = Problem(fivebar, params, _measurements(fivebar, [fivebar.tool_pose_at(fivebar.q_home)], readings))
     huge = np.zeros(len(params))
     huge[params.names.index("mot2.x")] = 5.0  # one motor 5 m away: its leg cannot reach the other
-    _, residual, _, _ = problem.evaluate(params, huge, trial=True)
+    residual = problem.evaluate(params, huge, trial=True).weighted
     assert np.all(np.isinf(residual))
     with pytest.raises(EstimationError) as caught:
         problem.evaluate(params, huge)
@@ -110,5 +110,6 @@ def test_lm_converges_noise_free_on_the_cassie_like_leg() -> None:
     actual = params.apply(parameter_errors(params, rng))
     data = simulate(nominal, actual, workspace(nominal), 35, rng).measurements([j.name for j in nominal.actuated], False)
     result = estimate(nominal, params, data)
-    assert result.converged and result.iterations <= 60
+    # the chosen level's own fit (base and tool kept before leg placements: 80 evaluations)
+    assert result.converged and result.fit.evaluations <= 100
     assert result.rms_position_before > 1e-3 and result.rms_position_after < 1e-6

@@ -72,6 +72,8 @@ LIMIT_TOLERANCE = 0.01
 #: adds are kept only if the refit's RSS falls below this fraction.
 REIDENTIFY_GAIN = 0.8
 REIDENTIFY_EVALUATIONS = 15
+#: ... and is tried only when the fit's variance factor exceeds this.
+REIDENTIFY_VARIANCE = 2.0
 
 
 @dataclass(frozen=True)
@@ -306,7 +308,10 @@ class Estimate:
         return np.array(out)
 
     def report(self) -> dict:
-        """The REPORT.json content."""
+        """The REPORT.json content (non-finite figures, such as a pose a fold's model cannot reach, as null)."""
+        return _finite(self._report())
+
+    def _report(self) -> dict:
         sd = np.sqrt(np.clip(np.diag(self.covariance), 0.0, None))
         names = self.params.names + [f"marker{m}.{a}" for m in range(2, len(self.fit.marker_offsets) + 2) for a in "xyz"]
         return {
@@ -334,6 +339,17 @@ class Estimate:
                 {"pose": p, "position_error_m": float(e)} for p, e in zip(self.after.pose_ids, self.after.position_errors)
             ],
         }
+
+
+def _finite(value):
+    """``value`` with every non-finite float replaced by None (JSON has no inf)."""
+    if isinstance(value, dict):
+        return {k: _finite(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_finite(v) for v in value]
+    if isinstance(value, (float, np.floating)):
+        return float(value) if np.isfinite(value) else None
+    return value
 
 
 # --------------------------------------------------------------------- stages
@@ -594,6 +610,8 @@ def _widened(problem: Problem, params: ParameterSet, result: Fit, loss: str, max
     """
     from .selection import reidentified
 
+    if result.evaluation.variance_factor <= REIDENTIFY_VARIANCE:
+        return result, 0  # the fit is at the noise: nothing is missing
     # A real gain shows within a few iterations (5 on a UR10 with an unseen
     # tool offset); noise- or outlier-fitting additions are cut short.
     wider = reidentified(problem, params, result, loss, min(max_evaluations, REIDENTIFY_EVALUATIONS))
