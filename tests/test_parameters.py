@@ -73,7 +73,7 @@ def test_decompose_mdh_round_trip():
         values = np.array([rng.uniform(-3.1, 3.1), rng.uniform(-1, 1), rng.uniform(-3.1, 3.1), rng.uniform(-1, 1)])
         recovered = decompose_mdh(mdh_placement(*values))
         assert recovered is not None
-        np.testing.assert_allclose(recovered, values, atol=1e-12)
+        np.testing.assert_allclose(recovered, np.r_[values, 0.0], atol=1e-12)  # Hayati's beta: 0
         # and the placement rebuilt from the recovered values is the same placement
         assert _same(mdh_placement(*recovered), mdh_placement(*values))
 

@@ -21,7 +21,10 @@ from mc_pin.measurements import read
 from mc_pin.measurements import write as write_measurements
 from mc_pin.mechanism import DEFAULT_WINDOW, LOOP_WINDOW
 from mc_pin.robots import example_robot_data_dir
-from mc_pin.simulation import read_truth, workspace
+from mc_pin.estimation import estimate
+from mc_pin.parameters import PARALLEL_BOUND, ParameterSet
+from mc_pin.derivatives import observation_jacobian
+from mc_pin.simulation import reachable_poses, read_truth, simulate, workspace
 
 from conftest import write
 
@@ -238,3 +241,79 @@ def test_reading_far_past_a_limit_is_refused_naming_pose_and_column(tmp_path, ca
     torso = mc_pin.load(path, tool=tool).arm[0]
     assert f"pose p000, column '{torso.name}'" in error and "beyond" in error
     assert not (tmp_path / "c.urdf").exists()
+
+
+# ------------------------------------------------------------------ Hayati's beta
+
+UR10E = Path(__file__).resolve().parent / "models" / "ur10e_on_support.urdf"
+
+
+def _angle_between_axes(mech, first: str, second: str) -> float:
+    """Angle between two arm joints' axes at home, from Pinocchio's joint Jacobians (rad)."""
+    data = mech.model.createData()
+    pin.computeJointJacobians(mech.model, data, mech.q_home)
+    axes = [pin.getJointJacobian(mech.model, data, mech.joints[n].id, pin.WORLD)[3:, mech.joints[n].idx_v] for n in (first, second)]
+    return float(np.arctan2(np.linalg.norm(np.cross(*axes)), np.dot(*axes)))
+
+
+def test_ur10e_parallel_axes_get_hayati_beta_and_30_parameters(tmp_path):
+    mech = mc_pin.load(UR10E, tool="tool0")
+    params = ParameterSet(mech)
+    # Hayati's beta exactly where consecutive axes are parallel (computed here from the axes).
+    parallel = [b.name for a, b in zip(mech.arm, mech.arm[1:]) if _angle_between_axes(mech, a.name, b.name) < PARALLEL_BOUND]
+    assert [n for n in params.names if n.endswith(".beta")] == [f"{n}.beta" for n in parallel] and len(parallel) == 2
+    data, truth, report = tmp_path / "d.csv", tmp_path / "t.json", tmp_path / "r.json"
+    assert run(["simulate", str(UR10E), "--tool", "tool0", "--out", str(data), "--truth", str(truth), "--poses", "25"]) == 0
+    assert run(["calibrate", str(UR10E), str(data), "--tool", "tool0", "--out", str(tmp_path / "c.urdf"), "--report", str(report)]) == 0
+    assert len(json.loads(report.read_text())["estimates"]) == 30
+
+
+def test_tilted_elbow_is_recovered_through_beta():
+    """An elbow axis tilted 1 mrad out of parallel: beta is identified, and the calibrated axes show the tilt."""
+    nominal = mc_pin.load(UR10E, tool="tool0")
+    params = ParameterSet(nominal)
+    beta = next(n for n in params.names if n.endswith(".beta"))  # the first joint parallel to its predecessor
+    elbow = beta.split(".")[0]
+    names = [j.name for j in nominal.arm]
+    previous = names[names.index(elbow) - 1]
+    actual = params.apply(np.where(np.array(params.names) == beta, 1e-3, 0.0))
+    assert _angle_between_axes(actual, previous, elbow) == pytest.approx(1e-3, rel=1e-6)
+    rng = np.random.default_rng(2)
+    space = workspace(nominal)
+    data = simulate(nominal, actual, space, 25, rng).measurements([j.name for j in nominal.actuated], False)
+    result = estimate(nominal, params, data)
+    assert beta in result.params.names
+    assert result.values[result.params.names.index(beta)] == pytest.approx(1e-3, rel=1e-6)
+    assert _angle_between_axes(result.mechanism, previous, elbow) == pytest.approx(1e-3, rel=1e-6)
+
+
+def test_6d_kinds_on_request_on_a_modified_dh_joint():
+    mech = mc_pin.load(UR10E, tool="tool0")
+    params = ParameterSet(mech)
+    elbow = next(n for n in params.names if n.endswith(".beta")).split(".")[0]
+    assert f"{elbow}.rx" not in params.names
+    chosen = params.select(f"{elbow}.r*", f"{elbow}.alpha")
+    assert chosen.names == [f"{elbow}.alpha", f"{elbow}.rx", f"{elbow}.ry", f"{elbow}.rz"]
+    assert params.select(elbow).names == [n for n in params.names if n.startswith(elbow + ".")]  # by owner: the default kinds
+    # A 6D error on the MDH joint moves the tool as the same right-multiplied error of its placement.
+    delta = np.array([0.0, 1e-3, -2e-3, 0.5e-3])
+    moved = chosen.apply(delta)
+    expected = pin.Model(mech.model)
+    joint = mech.joints[elbow].id
+    expected.jointPlacements[joint] = expected.jointPlacements[joint] * pin.exp6(pin.Motion(np.r_[0, 0, 0, delta[1:]]))
+    data = expected.createData()
+    pin.framesForwardKinematics(expected, data, mech.q_home)
+    assert moved.tool_pose_at(mech.q_home).isApprox(data.oMf[mech.tool_frame], 1e-12)
+
+
+def test_beta_columns_agree_four_ways_at_a_tilted_model():
+    """The Jacobian with Hayati's beta, at a model whose beta is not 0: analytic, CasADi and finite differences agree."""
+    nominal = mc_pin.load(UR10E, tool="tool0")
+    params = ParameterSet(nominal)
+    delta = np.where([n.endswith(".beta") for n in params.names], 0.05, 0.0)
+    tilted = params.apply(delta)
+    _, readings = reachable_poses(tilted, workspace(tilted), np.random.default_rng(3), 2)
+    reference = observation_jacobian(tilted, params, readings, "pinocchio", delta)
+    for method in ("paper", "autodiff", "finite_diff"):
+        other = observation_jacobian(tilted, params, readings, method, delta)
+        assert np.abs(other - reference).max() <= 1e-6 * np.abs(reference).max(), method

@@ -74,7 +74,7 @@ import pinocchio as pin
 
 from .exceptions import ConvergenceError, KinematicsError, ParameterError
 from .mechanism import Mechanism
-from .parameters import ParameterSet
+from .parameters import AXES_DH, ParameterSet
 
 #: Relative threshold of the pivoted QR used to pick the square subsystem
 #: (the ``rcond`` of the ``pinocchio`` method's least squares).
@@ -256,16 +256,16 @@ def _quaternion_rotation(q):
     )
 
 
-def _mdh(alpha, a, theta, d):
-    """Craig's modified DH Rx(alpha) Tx(a) Rz(theta) Tz(d), as :func:`parameters.mdh_placement`."""
+def _mdh(alpha, a, theta, d, beta=0.0):
+    """Craig's modified DH with Hayati's beta, Rx(alpha) Tx(a) Ry(beta) Rz(theta) Tz(d), as :func:`parameters.mdh_placement`."""
     cs = casadi()
     ca, sa, ct, st = cs.cos(alpha), cs.sin(alpha), cs.cos(theta), cs.sin(theta)
-    rotation = cs.vertcat(
-        cs.horzcat(ct, -st, 0.0),
-        cs.horzcat(ca * st, ca * ct, -sa),
-        cs.horzcat(sa * st, sa * ct, ca),
-    )
-    return rotation, cs.vertcat(a, -d * sa, d * ca)
+    cb, sb = cs.cos(beta), cs.sin(beta)
+    rx = cs.vertcat(cs.horzcat(1.0, 0.0, 0.0), cs.horzcat(0.0, ca, -sa), cs.horzcat(0.0, sa, ca))
+    ry = cs.vertcat(cs.horzcat(cb, 0.0, sb), cs.horzcat(0.0, 1.0, 0.0), cs.horzcat(-sb, 0.0, cb))
+    rz = cs.vertcat(cs.horzcat(ct, -st, 0.0), cs.horzcat(st, ct, 0.0), cs.horzcat(0.0, 0.0, 1.0))
+    rotation = cs.mtimes(cs.mtimes(rx, ry), rz)
+    return rotation, cs.vertcat(a, 0.0, 0.0) + rotation[:, 2] * d
 
 
 _FUNCTIONS: dict = {}
@@ -397,7 +397,7 @@ class SymbolicMechanism:
             if par.kind == "offset":
                 offset_of[par.index] = k
                 continue
-            entries = owners.setdefault(key, [0.0] * (4 if par.kind == "dh" else 6))
+            entries = owners.setdefault(key, [0.0] * (len(AXES_DH) if par.kind == "dh" else 6))
             entries[par.axis] = p[k]
         xi = {key: cs.vertcat(*entries) for key, entries in owners.items()}
         self.offset_params = np.array([offset_of.get(i, -1) for i in range(mech.n_actuated)], dtype=int)
@@ -415,7 +415,7 @@ class SymbolicMechanism:
         for j in sorted(needed):
             if ("dh", j) in xi:
                 frame = params.dh_frames[j]
-                values = [float(frame.values[i]) + xi[("dh", j)][i] for i in range(4)]
+                values = [float(frame.values[i]) + xi[("dh", j)][i] for i in range(len(AXES_DH))]
                 placement = _compose(_constant(frame.prefix), _mdh(*values))
             else:
                 placement = _constant(model.jointPlacements[j])

@@ -279,19 +279,23 @@ def _local_twists(mech: Mechanism, params: ParameterSet, delta: np.ndarray) -> t
     return cache[key]
 
 
-def dh_error_twists(alpha: float, a: float, theta: float, d: float) -> np.ndarray:
-    """The paper's H_i (eq. 20), columns reordered to (alpha, a, theta, d).
+def dh_error_twists(alpha: float, a: float, theta: float, d: float, beta: float = 0.0) -> np.ndarray:
+    """The paper's H_i (eq. 20), columns reordered to (alpha, a, theta, d), and Hayati's beta.
 
     Left twists [dx dy dz; deltax deltay deltaz] in the frame before the link
-    (frame i-1) produced by unit errors of alpha_{i-1}, a_{i-1}, theta_i, d_i.
+    (frame i-1) produced by unit errors of alpha_{i-1}, a_{i-1}, theta_i, d_i
+    and beta_i, for the link Rx(alpha) Tx(a) Ry(beta) Rz(theta) Tz(d).
     """
-    sa, ca = np.sin(alpha), np.cos(alpha)
-    h = np.zeros((6, 4))
+    sa, ca, sb, cb = np.sin(alpha), np.cos(alpha), np.sin(beta), np.cos(beta)
+    point = np.array([a, 0.0, 0.0])  # where the axes after Tx(a) pass
+    y_axis = np.array([0.0, ca, sa])  # beta: rotation about Rx(alpha) y
+    z_axis = np.array([sb, -sa * cb, ca * cb])  # z_i: Rx(alpha) Ry(beta) z
+    h = np.zeros((6, 5))
     h[3, 0] = 1.0  # alpha: rotation about x_{i-1}
     h[0, 1] = 1.0  # a: translation along x_{i-1}
-    h[1:3, 2] = [-a * ca, -a * sa]  # theta: rotation about z_i through (a, 0, 0)
-    h[4:6, 2] = [-sa, ca]
-    h[1:3, 3] = [-sa, ca]  # d: translation along z_i
+    h[:3, 2], h[3:, 2] = np.cross(point, z_axis), z_axis  # theta: rotation about z_i through (a, 0, 0)
+    h[:3, 3] = z_axis  # d: translation along z_i
+    h[:3, 4], h[3:, 4] = np.cross(point, y_axis), y_axis  # beta
     return h
 
 

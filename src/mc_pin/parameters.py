@@ -6,8 +6,14 @@ Kinds and names (DESIGN.md):
   placement, right-multiplied: P <- P exp6([x y z; rx ry rz]) (m, rad).
 - ``<joint>.alpha .a .theta .d`` (kind ``dh``): Craig modified-DH values of an
   arm joint whose URDF origin is exactly Rx(alpha) Tx(a) Rz(theta) Tz(d) with
-  its axis along +z (paper eqs. 15-20).  P = F Rx(alpha) Tx(a) Rz(theta) Tz(d),
-  F the fixed joints before it.  Nominal values are the DH values.
+  its axis along +z (paper eqs. 15-20).  P = F Rx(alpha) Tx(a) Ry(beta)
+  Rz(theta) Tz(d), F the fixed joints before it.  Nominal values are the DH
+  values.  Where the joint's axis is parallel to the previous arm joint's, or
+  nearly (angle below :data:`PARALLEL_BOUND`), the set also has Hayati's
+  ``<joint>.beta`` (rotation about the y axis after Rx(alpha) Tx(a), nominal
+  0): without it a tilt of the axis about that y axis has no parameter.
+  ``--params`` may ask for the 6D kinds of such a joint too
+  (``elbow_joint.rx``, ``elbow_joint.r*``): they are not in the default set.
 - ``<joint>.offset`` (kind ``offset``): encoder offset of an actuated joint,
   true value = reading + offset.  Nominal value: the file's
   ``<calibration rising>`` (0 when absent).
@@ -39,7 +45,12 @@ from .mechanism import Mechanism
 
 Kind = Literal["joint", "dh", "offset", "frame2", "base", "tool"]
 AXES_6D = ("x", "y", "z", "rx", "ry", "rz")
-AXES_DH = ("alpha", "a", "theta", "d")
+AXES_DH = ("alpha", "a", "theta", "d", "beta")
+
+#: Consecutive arm joint axes closer to parallel than this angle (rad) give the
+#: later joint Hayati's beta (5 deg: modified DH's d and a are already
+#: ill-conditioned there).
+PARALLEL_BOUND = np.deg2rad(5.0)
 
 #: Nominal manufacturing tolerances (standard deviations) by unit, DESIGN.md:
 #: lengths 0.1 mm, angles 0.1 deg (encoder offsets: 0.1 mm or 0.1 deg).
@@ -73,14 +84,19 @@ class DHFrame:
     """A joint placement written as F Rx(alpha) Tx(a) Rz(theta) Tz(d)."""
 
     prefix: pin.SE3
-    values: np.ndarray  # alpha, a, theta, d (rad, m, rad, m)
+    values: np.ndarray  # alpha, a, theta, d, beta (rad, m, rad, m, rad); beta nominal 0
+    parallel: bool = False  # axis (nearly) parallel to the previous arm joint's: beta is a parameter
 
 
-def mdh_placement(alpha: float, a: float, theta: float, d: float) -> pin.SE3:
-    """Craig's modified-DH link transform Rx(alpha) Tx(a) Rz(theta) Tz(d)."""
+def mdh_placement(alpha: float, a: float, theta: float, d: float, beta: float = 0.0) -> pin.SE3:
+    """Craig's modified-DH link transform with Hayati's beta: Rx(alpha) Tx(a) Ry(beta) Rz(theta) Tz(d)."""
     ca, sa, ct, st = np.cos(alpha), np.sin(alpha), np.cos(theta), np.sin(theta)
-    rotation = np.array([[ct, -st, 0.0], [ca * st, ca * ct, -sa], [sa * st, sa * ct, ca]])
-    return pin.SE3(rotation, np.array([a, -d * sa, d * ca]))
+    cb, sb = np.cos(beta), np.sin(beta)
+    rx = np.array([[1.0, 0.0, 0.0], [0.0, ca, -sa], [0.0, sa, ca]])
+    ry = np.array([[cb, 0.0, sb], [0.0, 1.0, 0.0], [-sb, 0.0, cb]])
+    rz = np.array([[ct, -st, 0.0], [st, ct, 0.0], [0.0, 0.0, 1.0]])
+    rotation = rx @ ry @ rz
+    return pin.SE3(rotation, np.array([a, 0.0, 0.0]) + rotation[:, 2] * d)
 
 
 def decompose_mdh(origin: pin.SE3, tol: float = 1e-9) -> np.ndarray | None:
@@ -91,7 +107,7 @@ def decompose_mdh(origin: pin.SE3, tol: float = 1e-9) -> np.ndarray | None:
     alpha = np.arctan2(-rotation[1, 2], rotation[2, 2])
     theta = np.arctan2(-rotation[0, 1], rotation[0, 0])
     d = -p[1] * np.sin(alpha) + p[2] * np.cos(alpha)
-    values = np.array([alpha, p[0], theta, d])
+    values = np.array([alpha, p[0], theta, d, 0.0])
     if not (mdh_placement(*values).homogeneous - origin.homogeneous).__abs__().max() < tol:
         return None
     return values
@@ -119,13 +135,24 @@ def all_parameters(mech: Mechanism, dh: bool = True) -> list[Parameter]:
     for joint in mech.arm:
         if joint.id in dh_frames:
             params += [
-                Parameter(f"{joint.name}.{a}", "dh", joint.id, k, "rad" if k in (0, 2) else "m", "j_f")
+                Parameter(f"{joint.name}.{a}", "dh", joint.id, k, "m" if a in ("a", "d") else "rad", "j_f")
                 for k, a in enumerate(AXES_DH)
+                if a != "beta" or dh_frames[joint.id].parallel
             ]
         else:
             params += [Parameter(f"{joint.name}.{a}", "joint", joint.id, k, _unit6(k), "j_f") for k, a in enumerate(AXES_6D)]
     params += [Parameter(f"tool.{a}", "tool", 0, k, _unit6(k), "tool") for k, a in enumerate(AXES_6D)]
     return params
+
+
+def on_request(mech: Mechanism) -> list[Parameter]:
+    """Parameters only an explicit name or glob selects: the 6D kinds of the modified-DH arm joints."""
+    return [
+        Parameter(f"{joint.name}.{a}", "joint", joint.id, k, _unit6(k), "j_f")
+        for joint in mech.arm
+        if joint.id in _dh_frames(mech)
+        for k, a in enumerate(AXES_6D)
+    ]
 
 
 class ParameterSet:
@@ -147,10 +174,10 @@ class ParameterSet:
     @classmethod
     def from_names(cls, mech: Mechanism, names: list[str]) -> ParameterSet:
         """Parameters by exact name, in the given order."""
-        full = {p.name: p for p in all_parameters(mech)}
+        full = {p.name: p for p in all_parameters(mech) + on_request(mech)}
         for name in names:
             if name not in full:
-                if name.endswith((".alpha", ".a", ".theta", ".d")) and name.rsplit(".", 1)[0] in mech.joints:
+                if name.endswith((".alpha", ".a", ".theta", ".d", ".beta")) and name.rsplit(".", 1)[0] in mech.joints:
                     raise ParameterError(
                         name, "joint has no modified-DH form", "its URDF origin is not Rx(alpha) Tx(a) Rz(theta) Tz(d) with a +z axis"
                     )
@@ -164,12 +191,18 @@ class ParameterSet:
         (``"arm*"`` selects ``arm_theta1.alpha``...).
         """
         chosen = []
+        names = set(self.names)
+        # 6D kinds of modified-DH joints: by their own name or glob only, when
+        # it matches none of that joint's default kinds ("elbow.r*", not "elbow.*").
+        extra = [p for p in on_request(self.mech) if p.name not in names]
         for pattern in patterns:
             matched = [p for p in self.parameters if fnmatch.fnmatchcase(p.name, pattern) or fnmatch.fnmatchcase(p.name, pattern + ".*")]
+            defaults = {p.index for p in matched if p.kind == "dh"}
+            matched += [p for p in extra if fnmatch.fnmatchcase(p.name, pattern) and p.index not in defaults]
             if not matched:
                 raise ParameterError(pattern, "matches no parameter", "names look like leg1_u1.x, arm_l.alpha, leg1.frame2.z, base.x")
             chosen += [p for p in matched if p not in chosen]
-        order = {p.name: k for k, p in enumerate(self.parameters)}
+        order = {p.name: k for k, p in enumerate(_ordered(self.parameters, extra))}
         return ParameterSet(self.mech, sorted(chosen, key=lambda p: order[p.name]))
 
     def subset(self, indices) -> ParameterSet:
@@ -259,7 +292,7 @@ class ParameterSet:
         delta = self._check(delta)
         owners: dict[tuple[str, int], np.ndarray] = {}
         for key, columns in self.owner_columns().items():
-            values = np.zeros(1 if key[0] == "offset" else 4 if key[0] == "dh" else 6)
+            values = np.zeros(1 if key[0] == "offset" else len(AXES_DH) if key[0] == "dh" else 6)
             for k in columns:
                 values[self.parameters[k].axis] += delta[k]
             owners[key] = values
@@ -313,6 +346,15 @@ class ParameterSet:
         return delta
 
 
+def _ordered(parameters: list[Parameter], extra: list[Parameter]) -> list[Parameter]:
+    """``parameters`` with each joint's ``extra`` ones right after that joint's last one."""
+    result = list(parameters)
+    for p in extra:
+        owners = [k for k, q in enumerate(result) if q.index == p.index and q.kind in ("dh", "joint")]
+        result.insert(owners[-1] + 1 if owners else len(result), p)
+    return result
+
+
 def _replace_frame1(closure, frame1_to_joint1: pin.SE3):
     from dataclasses import replace
 
@@ -328,11 +370,19 @@ def _joint_unit(mech: Mechanism, joint_id: int) -> str:
 
 
 def _dh_frames(mech: Mechanism) -> dict[int, DHFrame]:
-    """Modified-DH form of every arm joint whose URDF origin decomposes, with a +z axis."""
+    """Modified-DH form of every arm joint whose URDF origin decomposes, with a +z axis.
+
+    Cached on the mechanism (it never changes).  ``parallel`` marks the joints
+    whose axis is within PARALLEL_BOUND of the previous arm joint's at home.
+    """
+    cached = mech.__dict__.get("_dh_frames")
+    if cached is not None:
+        return cached
     root = etree.fromstring(mech.description.urdf.encode("utf-8"))
     elements = {e.get("name"): e for e in root.findall("joint")}
+    axes = arm_axes(mech)
     frames = {}
-    for joint in mech.arm:
+    for k, joint in enumerate(mech.arm):
         element = elements.get(joint.name)
         if element is None:
             continue
@@ -345,5 +395,19 @@ def _dh_frames(mech: Mechanism) -> dict[int, DHFrame]:
         if values is None:
             continue
         prefix = mech.model.jointPlacements[joint.id] * origin.inverse()
-        frames[joint.id] = DHFrame(prefix, values)
+        parallel = k > 0 and abs(float(np.linalg.norm(np.cross(axes[k - 1], axes[k])))) < np.sin(PARALLEL_BOUND)
+        frames[joint.id] = DHFrame(prefix, values, parallel)
+    mech.__dict__["_dh_frames"] = frames
     return frames
+
+
+def arm_axes(mech: Mechanism) -> np.ndarray:
+    """Unit direction of each arm joint's axis in the world at home (n x 3): angular for revolute, linear for prismatic."""
+    model, data = mech.model, mech.model.createData()
+    pin.computeJointJacobians(model, data, mech.q_home)
+    axes = []
+    for joint in mech.arm:
+        column = pin.getJointJacobian(model, data, joint.id, pin.WORLD)[:, joint.idx_v]
+        direction = column[3:] if np.linalg.norm(column[3:]) > 1e-12 else column[:3]
+        axes.append(direction / np.linalg.norm(direction))
+    return np.array(axes).reshape(-1, 3)
