@@ -26,30 +26,34 @@ VECTOR_FRACTION = 0.12
 CORRELATED_PAIRS = 10
 
 _SCALE = {"m": (1e3, "mm"), "rad": (1e3, "mrad")}
-_NAV = "".join(
-    f'<a href="#{anchor}">{label}</a>'
-    for anchor, label in (
-        ("summary", "Summary"),
-        ("residuals", "Residuals"),
-        ("parameters", "Parameters"),
-        ("cross-validation", "Cross-validation"),
-        ("correlation", "Correlation"),
-        ("robot", "Robot in 3D"),
-    )
-)
+_SECTIONS = {
+    "summary": "Summary",
+    "residuals": "Residuals",
+    "parameters": "Parameters",
+    "cross-validation": "Cross-validation",
+    "correlation": "Correlation",
+    "robot": "Robot in 3D",
+}
+#: A validation document (``"kind": "validation"``: held-out data, no estimates) draws these.
+VALIDATION_SECTIONS = ("summary", "residuals", "robot")
 
 
-def page(report: dict, title: str = "mc-pin calibration report") -> str:
-    """The HTML text of the report page."""
+def page(report: dict, title: str | None = None) -> str:
+    """The HTML text of the report page (of a calibration, or of a validation on held-out data)."""
     diag = report.get("diagnostics")
-    sections = [
-        _summary(report, diag),
-        _residual_section(diag),
-        _parameter_section(report, diag),
-        _cross_validation_section(report),
-        _correlation_section(report),
-        _view_section(diag),
-    ]
+    validation = report.get("kind") == "validation"
+    title = title or ("mc-pin validation report" if validation else "mc-pin calibration report")
+    drawers = {
+        "summary": lambda: _summary(report, diag),
+        "residuals": lambda: _residual_section(diag),
+        "parameters": lambda: _parameter_section(report, diag),
+        "cross-validation": lambda: _cross_validation_section(report),
+        "correlation": lambda: _correlation_section(report),
+        "robot": lambda: _view_section(diag),
+    }
+    shown = VALIDATION_SECTIONS if validation else tuple(_SECTIONS)
+    sections = [drawers[name]() for name in shown]
+    nav = "".join(f'<a href="#{name}">{_SECTIONS[name]}</a>' for name in shown)
     style = resources.files(__package__).joinpath("style.css").read_text(encoding="utf-8")
     script = resources.files(__package__).joinpath("view3d.js").read_text(encoding="utf-8")
     scene = _scene(diag)
@@ -58,7 +62,7 @@ def page(report: dict, title: str = "mc-pin calibration report") -> str:
         "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">"
         '<meta name="viewport" content="width=device-width, initial-scale=1">'
         f"<title>{_e(title)}</title><style>{style}</style></head><body>"
-        f'<header><h1>{_e(title)}</h1><p class="sub">mc-pin {_e(__version__)}</p><nav>{_NAV}</nav></header><main>'
+        f'<header><h1>{_e(title)}</h1><p class="sub">mc-pin {_e(__version__)}</p><nav>{nav}</nav></header><main>'
         + "".join(sections)
         + f'</main><script type="application/json" id="scene-data">{island}</script><script>{script}</script></body></html>\n'
     )
@@ -133,8 +137,9 @@ def _summary(report: dict, diag: dict | None) -> str:
     solver = f"{_e(report.get('method', '?'))} (loss {_e(report.get('loss', '?'))}, {_e(report.get('iterations', '?'))} evaluations, " + (
         "converged)" if report.get("converged") else '<b class="bad">not converged</b>)'
     )
+    what = "held-out data, calibrated model" if report.get("kind") == "validation" else f'{len(report.get("estimates", {}))} parameters estimated by {solver}'
     line = (
-        f'<p class="summary-line" id="summary-line">{where}{len(report.get("estimates", {}))} parameters estimated by {solver}; '
+        f'<p class="summary-line" id="summary-line">{where}{what}; '
         f'RMS position {_number(["rms_position_before_m"], report.get("rms_position_before_m"), 1e3)} mm before, '
         f'{_number(["rms_position_after_m"], report.get("rms_position_after_m"), 1e3)} mm after.</p>'
     )
@@ -335,11 +340,11 @@ def _view_section(diag: dict | None) -> str:
     )
     body = (
         controls
-        + '<div class="view-wrap"><canvas id="view3d" width="960" height="560"></canvas><div id="view-tip" hidden></div></div>'
+        + '<div class="view-wrap"><canvas id="view3d" width="960" height="560" tabindex="0" aria-label="the robot in 3D: drag or arrow keys to rotate"></canvas><div id="view-tip" hidden></div></div>'
         + f'<div class="legend">{legend}</div>'
     )
     note = (
-        "Drag to rotate, wheel to zoom, hover a tool point for its pose.  Skeleton: the joint origins of the "
+        "Drag (or arrow keys) to rotate, wheel (or + and -) to zoom, hover a tool point for its pose.  Skeleton: the joint origins of the "
         "Pinocchio model joined parent to child, the tool point and the loop-closure frames (dashed), in the world frame."
     )
     return _section("robot", "The robot in 3D", body, note)
@@ -409,7 +414,7 @@ def read_report(path) -> dict:
         raise ReportError(str(path), f"cannot read the report: {error.strerror or error}") from error
     except (UnicodeDecodeError, json.JSONDecodeError) as error:
         raise ReportError(str(path), f"not a JSON file: {error}", "pass the REPORT.json of mc-pin calibrate --report") from error
-    if not isinstance(report, dict) or not isinstance(report.get("estimates"), dict):
+    if not isinstance(report, dict) or not (isinstance(report.get("estimates"), dict) or report.get("kind") == "validation"):
         raise ReportError(str(path), "not a calibration report: no 'estimates'", "pass the REPORT.json of mc-pin calibrate --report")
     check_diagnostics(report.get("diagnostics"), str(path))
     return report

@@ -199,6 +199,21 @@
   document.getElementById("view-reset").addEventListener("click", function () {
     state.yaw = -0.9; state.pitch = 0.45; state.zoom = 1.0; draw();
   });
+  canvas.addEventListener("keydown", function (event) {
+    var turns = { ArrowLeft: [-0.1, 0], ArrowRight: [0.1, 0], ArrowUp: [0, -0.1], ArrowDown: [0, 0.1] }[event.key];
+    if (turns) {
+      state.yaw += turns[0];
+      state.pitch = Math.max(-1.55, Math.min(1.55, state.pitch + turns[1]));
+    } else if (event.key === "+" || event.key === "=") {
+      state.zoom *= 1.15;
+    } else if (event.key === "-") {
+      state.zoom /= 1.15;
+    } else {
+      return;
+    }
+    event.preventDefault();
+    draw();
+  });
   window.addEventListener("resize", resize);
   resize();
   canvas.setAttribute("data-drawn", "true");
