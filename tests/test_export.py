@@ -12,11 +12,13 @@ import yourdfpy
 from lxml import etree
 
 import mc_pin
-from mc_pin.export import to_urdf, write_urdf
+from mc_pin.export import check_tool_exportable, to_urdf, write_urdf
 from mc_pin.exceptions import OutputError
 from mc_pin.multicraft import L_RANGE, THETA_MAX, load_multicraft
 from mc_pin.parameters import ParameterSet
 from mc_pin.robots import load_robot, resolve
+
+from conftest import write
 
 FIVE_BAR = Path(__file__).parent / "models" / "5bar_linkage"
 
@@ -277,11 +279,16 @@ def test_missing_folder(tmp_path, ur5_cal):
         write_urdf(ur5_cal, tmp_path / "nowhere" / "cal.urdf")
 
 
-def test_tool_on_a_movable_joint_refused(ur5):
+def test_tool_on_a_movable_joint_gets_its_own_link(ur5, tmp_path):
     mech = load_robot("ur5", tool="wrist_3_link")
     params = ParameterSet(mech)
-    with pytest.raises(OutputError, match="wrist_3_link"):
-        to_urdf(params.select("tool.x").apply([1e-3]))
+    moved = params.select("tool.x").apply([1e-3])
+    text = to_urdf(moved)
+    back = mc_pin.load(write(tmp_path, text), tool="wrist_3_link_calibrated")
+    assert back.tool_pose_at(mech.q_home).isApprox(moved.tool_pose_at(mech.q_home), 1e-12)
+    # A second calibration at the moving link: the new link's name is taken, refused before any fit.
+    with pytest.raises(OutputError, match="--tool wrist_3_link_calibrated"):
+        check_tool_exportable(mc_pin.load(write(tmp_path, text, "again.urdf"), tool="wrist_3_link"))
     # the joints alone are fine
     joints = params.select("wrist_3_joint")
     cal = joints.apply(np.full(len(joints), 1e-3))

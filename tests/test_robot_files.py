@@ -13,6 +13,8 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 import pytest
+import yourdfpy
+from lxml import etree
 
 import mc_pin
 from mc_pin.cli import main
@@ -20,11 +22,12 @@ from mc_pin.exceptions import MeasurementError
 from mc_pin.measurements import read
 from mc_pin.measurements import write as write_measurements
 from mc_pin.mechanism import DEFAULT_WINDOW, LOOP_WINDOW
-from mc_pin.robots import example_robot_data_dir
+from mc_pin.robots import example_robot_data_dir, load_robot
 from mc_pin.estimation import estimate
+from mc_pin.export import calibrated_tool_name, write_urdf
 from mc_pin.parameters import PARALLEL_BOUND, ParameterSet
 from mc_pin.derivatives import observation_jacobian
-from mc_pin.simulation import reachable_poses, read_truth, simulate, workspace
+from mc_pin.simulation import parameter_errors, reachable_poses, read_truth, simulate, workspace
 
 from conftest import write
 
@@ -317,3 +320,74 @@ def test_beta_columns_agree_four_ways_at_a_tilted_model():
     for method in ("paper", "autodiff", "finite_diff"):
         other = observation_jacobian(tilted, params, readings, method, delta)
         assert np.abs(other - reference).max() <= 1e-6 * np.abs(reference).max(), method
+
+
+# ------------------------------------------------------------------------ export
+
+
+def _perturbed(mech, seed: int):
+    """``mech`` with every parameter (offsets, base, tool included) perturbed: what a calibration writes."""
+    params = ParameterSet(mech)
+    return params.apply(parameter_errors(params, np.random.default_rng(seed)))
+
+
+def _rising(path: Path) -> dict[str, float]:
+    """``<calibration rising>`` per joint, read with lxml (the ROS convention: true = reading + rising)."""
+    root = etree.parse(str(path)).getroot()
+    return {
+        joint.get("name"): float(joint.find("calibration").get("rising"))
+        for joint in root.findall("joint")
+        if joint.find("calibration") is not None and joint.find("calibration").get("rising") is not None
+    }
+
+
+def _consumers_agree(calibrated, path: Path, tool_link: str, readings: np.ndarray) -> None:
+    """Plain Pinocchio and yourdfpy read ``path`` and give the calibrated mechanism's tool poses to 1e-9 m."""
+    rising = _rising(path)
+    model = pin.buildModelFromUrdf(str(path))
+    data = model.createData()
+    robot = yourdfpy.URDF.load(str(path), load_meshes=False, build_collision_scene_graph=False, load_collision_meshes=False)
+    root_link = robot.base_link
+    names = [j.name for j in calibrated.actuated]
+    for reading in readings:
+        q_mc = calibrated.configuration_from_actuators(reading + calibrated.offsets)
+        expected = calibrated.tool_pose_at(q_mc)
+        # Joint values the ROS way: actuators = reading + rising; the others (passive, ignored) from mc-pin's q.
+        values = {n: float(r) + rising.get(n, 0.0) for n, r in zip(names, reading)}
+        for joint in calibrated.joints.values():
+            if joint.name not in values and joint.nq == 1:
+                values[joint.name] = float(q_mc[joint.idx_q])
+        q = pin.neutral(model)
+        for name, value in values.items():
+            q[model.joints[model.getJointId(name)].idx_q] = value
+        pin.framesForwardKinematics(model, data, q)
+        got = data.oMf[model.getFrameId(tool_link, pin.BODY)]
+        assert np.abs(got.translation - expected.translation).max() < 1e-9
+        assert np.abs(got.rotation - expected.rotation).max() < 1e-9
+        robot.update_cfg({n: v for n, v in values.items() if n in robot.actuated_joint_names})
+        transform = robot.get_transform(frame_to=tool_link, frame_from=root_link)
+        assert np.abs(transform[:3, 3] - expected.translation).max() < 1e-9
+        assert np.abs(transform[:3, :3] - expected.rotation).max() < 1e-9
+
+
+@pytest.mark.parametrize("robot", ["multicraft", "ur10e", "tiago", "ur10e moving tool"])
+def test_export_read_by_plain_pinocchio_and_yourdfpy(robot, tmp_path):
+    if robot == "multicraft":
+        nominal, tool = load_robot("multicraft"), "tool"
+    elif robot == "tiago":
+        path, tool = erd("tiago")
+        nominal = mc_pin.load(path, tool=tool)
+    else:
+        tool = "wrist_3_link" if robot.endswith("moving tool") else "tool0"
+        nominal = mc_pin.load(UR10E, tool=tool)
+    calibrated = _perturbed(nominal, 5)
+    out = write_urdf(calibrated, tmp_path / "calibrated.urdf")
+    tool_link = calibrated_tool_name(pin.buildModelFromUrdf(str(out)), tool)
+    assert (tool_link != tool) == robot.endswith("moving tool")
+    _, readings = reachable_poses(calibrated, workspace(calibrated, calibration=False), np.random.default_rng(6), 4)
+    _consumers_agree(calibrated, out, tool_link, readings)
+    # And mc-pin reads it back with the documented --tool.
+    again = load_robot(str(out), tool_link)
+    for reading in readings:
+        q = again.configuration_from_actuators(reading + again.offsets)
+        assert again.tool_pose_at(q).isApprox(calibrated.tool_pose_at(calibrated.configuration_from_actuators(reading + calibrated.offsets)), 1e-9)

@@ -455,11 +455,12 @@ def calibrate(
     from .diagnostics import diagnostics
     from .estimation import estimate, structural_identification
     from .exceptions import EstimationError
-    from .export import write_urdf
+    from .export import check_tool_exportable, write_urdf
     from .measurements import read
 
     declare([_model_path(model), data], ("--out", out, "urdf"), ("--report", report, "json"), ("--html", html, "html"))
     mech = _load(model, tool)
+    check_tool_exportable(mech)  # before the fit, not after it
     chosen = _parameters(mech, params)
     measurements = read(data, [j.name for j in mech.actuated], ignored=list(mech.ignored))
     beyond = mech.check_readings(measurements.readings, measurements.pose_ids, str(data))
@@ -523,6 +524,7 @@ def validate(
     """The paper's test (section 5.2): position errors of the uncalibrated and calibrated controllers on fresh poses."""
     import numpy as np
 
+    from .export import calibrated_tool_name
     from .mechanism import Mechanism
     from .simulation import TEST_CONDITION, reachable_poses, read_truth
     from .validation import validate as run
@@ -530,7 +532,9 @@ def validate(
     declare([_model_path(model), calibrated, truth], ("--json", json, "json"))
     mech = _load(model, tool)
     # Assemble the calibrated and the actual robot on the nominal's branch.
-    cal = Mechanism(_load(str(calibrated), tool or mech.tool_name).description, mech.tool_name, q_guess=mech.q_home)
+    description = _load(str(calibrated), tool or mech.tool_name).description
+    # A tool on a moving link is written as <tool>_calibrated (export.TOOL_SUFFIX).
+    cal = Mechanism(description, calibrated_tool_name(description.model, mech.tool_name), q_guess=mech.q_home)
     actual, _ = read_truth(truth, mech.tool_name, q_guess=mech.q_home)
     space = _workspace(mech, ranges, calibration=False, margin=0.05)
     program, _ = reachable_poses(mech, space, np.random.default_rng(seed), poses, TEST_CONDITION)

@@ -96,8 +96,10 @@ def to_urdf(mech: Mechanism) -> str:
 
     joints = [e for e in root.findall("joint") if e.get("name")]
     by_name = {e.get("name"): e for e in joints}
-    targets = _link_targets(mech, nominal, by_name)
+    targets, new_tool = _link_targets(mech, nominal, by_name)
     _rewrite_joint_origins(root, joints, nominal, calibrated, targets, mech.description.rebuilt)
+    if new_tool is not None:
+        _add_tool_link(root, mech.tool_name, *new_tool, targets)
 
     intermediate = _serialise(root)
     rebuilt = build_model(intermediate, mech.description.rebuilt)
@@ -112,7 +114,7 @@ def to_urdf(mech: Mechanism) -> str:
     _write_offsets(mech, root, by_name)
     _provenance(root, source)
     result = _serialise(root)
-    _verify(mech, result, targets)
+    _verify(mech, result, targets, mech.tool_name + TOOL_SUFFIX if new_tool is not None else None)
     return result
 
 
@@ -164,8 +166,72 @@ def _body_frame(model: pin.Model, link: str) -> int:
     return model.getFrameId(link, pin.BODY)
 
 
-def _link_targets(mech: Mechanism, nominal: pin.Model, by_name: dict[str, etree._Element]) -> dict[str, pin.SE3]:
-    """Calibrated placement of every link in its joint frame (what the exported file must give)."""
+#: A calibrated tool that is not the child link of a fixed joint (a link whose
+#: parent joint moves, a joint frame) is written as a new link named after it,
+#: ``<tool>`` + TOOL_SUFFIX, on a new fixed joint ``<tool>`` + TOOL_SUFFIX +
+#: ``_joint``: load the calibrated file with ``--tool <tool>_calibrated``.
+TOOL_SUFFIX = "_calibrated"
+
+
+def calibrated_tool_name(model: pin.Model, tool: str) -> str:
+    """The tool frame to use on a calibrated file: ``<tool>_calibrated`` when the export wrote it, else ``tool``."""
+    return tool + TOOL_SUFFIX if model.existFrame(tool + TOOL_SUFFIX, pin.BODY) else tool
+
+
+def check_tool_exportable(mech: Mechanism) -> None:
+    """Before a fit: the calibrated tool can be written (its new link's name is free when one is needed).
+
+    Raises:
+        OutputError: the tool needs a new link whose name the file already uses.
+    """
+    frame = mech.model.frames[mech.tool_frame]
+    if _fixed_tool_link(mech, frame) is None and mech.model.existFrame(mech.tool_name + TOOL_SUFFIX):
+        raise OutputError(
+            f"{mech.source}: tool frame '{mech.tool_name}'",
+            f"the calibrated tool would be written as link '{mech.tool_name + TOOL_SUFFIX}', which the file already has",
+            f"calibrate with --tool {mech.tool_name + TOOL_SUFFIX}",
+        )
+
+
+def _fixed_tool_link(mech: Mechanism, tool: pin.Frame) -> str | None:
+    """The link whose fixed joint's origin carries the tool frame, or None (a moving link, a joint frame)."""
+    by_child = {}
+    root = etree.fromstring(mech.description.urdf.encode("utf-8"))
+    for element in root.findall("joint"):
+        child = element.find("child")
+        if child is not None:
+            by_child[child.get("link")] = element
+    if tool.type == pin.BODY:
+        owner = by_child.get(tool.name)
+        return tool.name if owner is not None and _is_fixed(owner, mech.description.rebuilt) else None
+    if tool.type == pin.FIXED_JOINT:
+        element = next((e for e in root.findall("joint") if e.get("name") == tool.name), None)
+        return element.find("child").get("link") if element is not None else None
+    return None
+
+
+def _add_tool_link(root: etree._Element, tool: str, parent_link: str, tool_in_joint: pin.SE3, targets: dict) -> None:
+    """The calibrated tool as link ``<tool>_calibrated`` on a fixed joint from ``parent_link``."""
+    name = tool + TOOL_SUFFIX
+    link = _append_child(root, "link")
+    link.set("name", name)
+    joint = _append_child(root, "joint")
+    joint.set("name", name + "_joint")
+    joint.set("type", "fixed")
+    _append_child(joint, "parent").set("link", parent_link)
+    _append_child(joint, "child").set("link", name)
+    _set_origin(joint, targets[parent_link].inverse() * tool_in_joint)
+    targets[name] = tool_in_joint.copy()
+
+
+def _link_targets(
+    mech: Mechanism, nominal: pin.Model, by_name: dict[str, etree._Element]
+) -> tuple[dict[str, pin.SE3], tuple[str, pin.SE3] | None]:
+    """Calibrated placement of every link in its joint frame (what the exported file must give).
+
+    Also returns, when the calibrated tool needs a new link, its parent link and
+    its placement in the joint frame.
+    """
     calibrated = mech.model
     targets = {}
     for frame in calibrated.frames:
@@ -174,23 +240,22 @@ def _link_targets(mech: Mechanism, nominal: pin.Model, by_name: dict[str, etree.
     tool = calibrated.frames[mech.tool_frame]
     tool_nominal = nominal.frames[mech.tool_frame]
     changed = not _equal(tool.placement, tool_nominal.placement)
-    parent_joint = {e.find("child").get("link"): e for e in by_name.values() if e.find("child") is not None}
-    link = None
-    if tool.type == pin.BODY:
-        owner = parent_joint.get(tool.name)
-        if owner is not None and _is_fixed(owner, mech.description.rebuilt):
-            link = tool.name
-    elif tool.type == pin.FIXED_JOINT and tool.name in by_name:
-        link = by_name[tool.name].find("child").get("link")
+    link = _fixed_tool_link(mech, tool)
     if link is not None:
         targets[link] = tool.placement.copy()
-    elif changed:
-        raise OutputError(
-            f"{mech.source}: tool frame '{mech.tool_name}'",
-            "the calibrated tool placement cannot be written: the tool is not the child link of a fixed joint",
-            "add a tool link with a fixed joint to the robot file, or calibrate without the tool.* parameters",
-        )
-    return targets
+        return targets, None
+    if not changed:
+        return targets, None
+    check_tool_exportable(mech)
+    parent_link = tool.name if tool.type == pin.BODY else _child_link(by_name, tool.name)
+    if tool.type == pin.BODY:  # the link stays; the calibrated tool goes on the new link
+        targets[tool.name] = tool_nominal.placement.copy()
+    return targets, (parent_link, tool.placement.copy())
+
+
+def _child_link(by_name: dict[str, etree._Element], joint: str) -> str:
+    """The child link of a (movable) joint's element: where a joint-frame tool's new link goes."""
+    return by_name[joint].find("child").get("link")
 
 
 def _rewrite_joint_origins(
@@ -274,6 +339,7 @@ def _rewrite_xml_closures(
     mech: Mechanism, elements: list[etree._Element], nominal: pin.Model, rebuilt: pin.Model
 ) -> None:
     closures = {c.name: c for c in mech.closures}
+    elements = [e for e in elements if e.get("name", "").strip() not in mech.ignored_closures]  # kept as they are
     names = [e.get("name", "").strip() for e in elements]
     if sorted(names) != sorted(closures):
         raise OutputError(
@@ -444,8 +510,11 @@ def _distance(a: pin.SE3, b: pin.SE3) -> float:
 # ------------------------------------------------------------------- checking
 
 
-def _verify(mech: Mechanism, text: str, targets: dict[str, pin.SE3]) -> None:
-    """Read the exported text back as mc_pin.load would and compare with the calibrated mechanism."""
+def _verify(mech: Mechanism, text: str, targets: dict[str, pin.SE3], tool_link: str | None = None) -> None:
+    """Read the exported text back as mc_pin.load would and compare with the calibrated mechanism.
+
+    ``tool_link``: the new link carrying the calibrated tool, when the export added one.
+    """
     source = mech.source
     try:
         description = parse(text, source)
@@ -464,10 +533,12 @@ def _verify(mech: Mechanism, text: str, targets: dict[str, pin.SE3]) -> None:
 
     for j in range(1, calibrated.njoints):
         check(f"joint '{calibrated.names[j]}'", model.jointPlacements[j], calibrated.jointPlacements[j])
-    for frame_id, frame in enumerate(calibrated.frames):
+    for frame in calibrated.frames:
         if frame.type == pin.BODY:
-            check(f"link '{frame.name}'", model.frames[frame_id].placement, targets[frame.name])
-    check(f"tool frame '{mech.tool_name}'", model.frames[mech.tool_frame].placement, calibrated.frames[mech.tool_frame].placement)
+            check(f"link '{frame.name}'", model.frames[model.getFrameId(frame.name, pin.BODY)].placement, targets[frame.name])
+    tool = calibrated.frames[mech.tool_frame].placement
+    written = model.frames[model.getFrameId(tool_link, pin.BODY) if tool_link else mech.tool_frame].placement
+    check(f"tool frame '{mech.tool_name}'", written, tool)
     exported = {c.name: c for c in description.closures}
     for closure in mech.closures:
         other = exported.get(closure.name)

@@ -291,6 +291,7 @@ def read_truth(path, tool: str | None = None, q_guess: np.ndarray | None = None)
 
     from .description import parse
     from .exceptions import MeasurementError, MissingFileError
+    from .export import calibrated_tool_name
     from .inputs import read_bytes
 
     path = Path(path)
@@ -301,7 +302,10 @@ def read_truth(path, tool: str | None = None, q_guess: np.ndarray | None = None)
         text, errors = truth["actual_urdf"], truth["parameters"]
     except (ValueError, KeyError, TypeError) as error:
         raise MeasurementError(str(path), f"not a TRUTH.json written by mc-pin simulate: {error}") from error
-    actual = Mechanism(parse(text, f"{path}: actual_urdf"), tool or truth.get("tool", "tool"), q_guess=q_guess)
+    description = parse(text, f"{path}: actual_urdf")
+    # A tool on a moving link is written as <tool>_calibrated (export.TOOL_SUFFIX).
+    tool_name = calibrated_tool_name(description.model, tool or truth.get("tool", "tool"))
+    actual = Mechanism(description, tool_name, q_guess=q_guess)
     return actual, {str(k): float(v) for k, v in errors.items()}
 
 
