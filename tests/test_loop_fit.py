@@ -112,3 +112,41 @@ def test_lm_converges_noise_free_on_the_cassie_like_leg() -> None:
     result = estimate(nominal, params, data)
     assert result.converged and result.iterations <= 60
     assert result.rms_position_before > 1e-3 and result.rms_position_after < 1e-6
+
+
+# --- validate and compensate when the loops constrain the arm ---------------------
+
+
+@pytest.fixture(scope="module")
+def cassie():
+    return mc_pin.load(REPO / "tests" / "models" / "cassie_like", tool="foot")
+
+
+def test_constrained_commands_reach_targets_of_the_true_model(cassie) -> None:
+    """Commands solved with closures and actuators free: the robot they were solved on reaches the targets."""
+    from mc_pin.compensation import commands_for_poses
+    from mc_pin.simulation import TEST_CONDITION, reachable_poses
+
+    assert not cassie.independent and cassie.n_actuated < 6
+    params, _ = closable(ParameterSet(cassie))
+    actual = params.apply(parameter_errors(params, np.random.default_rng(4)))
+    _, readings = reachable_poses(cassie, workspace(cassie, calibration=False, margin=0.05), np.random.default_rng(5), 4, TEST_CONDITION)
+    starts = [cassie.configuration_from_actuators(r + cassie.offsets) for r in readings]
+    targets = [cassie.tool_pose_at(q) for q in starts]
+    commands, residuals = commands_for_poses(actual, targets, guess=np.array(starts))
+    for target, command, start in zip(targets, commands, starts):
+        reached = actual.tool_pose_at(actual.configuration_from_actuators(command + actual.offsets, start))
+        assert np.linalg.norm(reached.translation - target.translation) < 1e-8  # the position first (5 DOF)
+    assert np.all(residuals < 1e-4)  # the rest: the orientation the leg cannot match, at 1e-3 m/rad
+
+
+def test_conditioning_filter_uses_the_actuators_of_a_constrained_arm_and_names_itself(cassie) -> None:
+    from mc_pin.exceptions import KinematicsError
+    from mc_pin.simulation import TEST_CONDITION, reachable_poses
+
+    space = workspace(cassie, calibration=False, margin=0.05)
+    draws, _ = reachable_poses(cassie, space, np.random.default_rng(7), 5, TEST_CONDITION)
+    assert len(draws) == 5
+    with pytest.raises(KinematicsError) as caught:
+        reachable_poses(cassie, space, np.random.default_rng(7), 5, max_condition=1.0)
+    assert "conditioning filter" in str(caught.value) and "only 0 of 5" in str(caught.value)

@@ -48,6 +48,9 @@ RESIDUAL = "ik_residual"
 #: A residual of f^-1 below this is a reached target (m, or m and rad mixed).
 REACHED = 1e-9
 
+#: Largest actuator step per iteration when a constrained mechanism is driven to a target (rad or m).
+MAX_COMMAND_STEP = 0.05
+
 
 # ------------------------------------------------------------------- commands
 
@@ -87,12 +90,13 @@ def commands_for_poses(
 
     Raises:
         KinematicsError: a subclass naming the pose (outside the workspace,
-            singular, not converged); NotIndependentError when the arm
-            joints are not independent coordinates.
+            singular, not converged).  Mechanisms whose loops constrain
+            the arm joints go through :func:`commands_by_actuators`.
     """
     targets = list(targets)
     labels = _labels(labels, len(targets))
-    _check_independent(mech)
+    if not mech.independent:
+        return commands_by_actuators(mech, targets, position_only, labels, guess, max_residual)
     first, guesses = _guesses(mech, guess, len(targets))
     home = mech.arm_values(mech.q_home)
     ranges = mech.arm_ranges()
@@ -145,6 +149,113 @@ def _inverse_tool_pose(
         if inside and residual <= REACHED:
             break
     return best[1], best[2]
+
+
+def commands_by_actuators(
+    mech: Mechanism,
+    targets: Sequence[pin.SE3],
+    position_only: bool = False,
+    labels: Sequence[str] | None = None,
+    guess: np.ndarray | None = None,
+    max_residual: float | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Commands for a mechanism whose loops constrain its arm joints (no g^-1 from arm joints).
+
+    The tool target is solved with the closures and the actuators free:
+    Levenberg-Marquardt on the actuator values a, the configuration
+    g(a) closing the loops at every step (warm-started), the Jacobian
+    d e / d a = E dq/da with dq/da from the closure Jacobian (implicit function
+    theorem) and E the tool-point Jacobian (rotation rows d log3).  A
+    mechanism with fewer than 6 degrees of freedom gets the least-squares
+    answer: the position first, the rotation weighing 1e-3 m/rad, as
+    :meth:`Mechanism.joints_from_tool_pose`; its residual is returned.
+
+    ``guess``: (nq,) or (K, nq) configurations to start from (default: home,
+    then the previous solution).  Arguments and results otherwise as
+    :func:`commands_for_poses`.
+    """
+    targets = list(targets)
+    labels = _labels(labels, len(targets))
+    starts = _configuration_guesses(mech, guess, len(targets))
+    rows = slice(0, 3) if position_only else slice(0, 6)
+    weight = 1.0 if mech.n_actuated >= 6 else 1e-3
+    commands = np.zeros((len(targets), mech.n_actuated))
+    residuals = np.zeros(len(targets))
+    q = mech.q_home
+    for k, (target, label) in enumerate(zip(targets, labels)):
+        if not isinstance(target, pin.SE3) or not np.all(np.isfinite(target.homogeneous)):
+            raise KinematicsError(label, "the target pose is not a finite placement")
+        q, residual = _reach_by_actuators(mech, target, q if starts is None else starts[k], rows, weight, label)
+        if max_residual is not None and not residual <= max_residual:
+            raise WorkspaceError(label, f"the target is out of reach: residual {residual:.3g} (bound {max_residual:.3g})")
+        commands[k] = mech.actuator_values(q) - mech.offsets
+        residuals[k] = residual
+    return commands, residuals
+
+
+def _reach_by_actuators(
+    mech: Mechanism, target: pin.SE3, start: np.ndarray, rows: slice, weight: float, label: str, iterations: int = 100
+) -> tuple[np.ndarray, float]:
+    """Damped Gauss-Newton on the actuators towards ``target``; the assembled configuration and the residual norm."""
+    a = mech.actuator_values(start)
+    q = mech.configuration_from_actuators(a, start, where=label)
+    error, jacobian = _actuator_pose_error(mech, q, target, rows, weight)
+    norm, damping = float(np.linalg.norm(error)), 1e-9
+    eye = np.eye(mech.n_actuated)
+    for _ in range(iterations):
+        if norm < 1e-14:
+            break
+        improved = False
+        while damping < 1e8:
+            step = np.linalg.lstsq(np.vstack([jacobian, np.sqrt(damping) * eye]), np.concatenate([-error, np.zeros(len(a))]), rcond=None)[0]
+            length = np.linalg.norm(step)
+            if length > MAX_COMMAND_STEP:
+                step *= MAX_COMMAND_STEP / length
+            try:
+                q_try = mech.configuration_from_actuators(a + step, q, where=label)
+            except KinematicsError:
+                damping *= 10.0
+                continue
+            error_try, jacobian_try = _actuator_pose_error(mech, q_try, target, rows, weight)
+            if np.linalg.norm(error_try) < norm:
+                improved = True
+                break
+            damping *= 10.0
+        if not improved:
+            break
+        done = norm - np.linalg.norm(error_try) <= 1e-15 * max(norm, 1.0) and np.linalg.norm(step) < 1e-13
+        a, q, error, jacobian = a + step, q_try, error_try, jacobian_try
+        norm, damping = float(np.linalg.norm(error)), max(damping / 10.0, 1e-12)
+        if done:
+            break
+    return q, norm
+
+
+def _actuator_pose_error(mech: Mechanism, q: np.ndarray, target: pin.SE3, rows: slice, weight: float):
+    """[p - p*; w log3(R R*^T)] at the assembled q and its derivative with respect to the actuators."""
+    pose = mech.tool_pose_at(q)
+    tool = mech.tool_jacobian_at(q).copy()
+    rotation_error = pose.rotation @ target.rotation.T
+    tool[3:] = weight * pin.Jlog3(rotation_error) @ rotation_error.T @ tool[3:]  # d log3(exp(w) M)
+    _, closure = mech.system.residual_and_jacobian(q)
+    dq_da = np.zeros((mech.model.nv, mech.n_actuated))
+    dq_da[mech._act_v, np.arange(mech.n_actuated)] = 1.0
+    if closure.shape[0]:
+        dq_da[mech._nonact_v] = -np.linalg.lstsq(closure[:, mech._nonact_v], closure[:, mech._act_v], rcond=1e-10)[0]
+    error = np.concatenate([pose.translation - target.translation, weight * pin.log3(rotation_error)])
+    return error[rows], (tool @ dq_da)[rows]
+
+
+def _configuration_guesses(mech: Mechanism, guess: np.ndarray | None, count: int) -> np.ndarray | None:
+    """(K, nq) starting configurations from (nq,) or (K, nq), or None for home then the previous solution."""
+    if guess is None:
+        return None
+    guess = np.asarray(guess, dtype=float)
+    if guess.shape == (mech.model.nq,):
+        return np.tile(guess, (count, 1))
+    if guess.shape != (count, mech.model.nq):
+        raise KinematicsError("guess", f"expected ({mech.model.nq},) or ({count}, {mech.model.nq}) configurations, got {guess.shape}")
+    return guess
 
 
 def commands_for_joints(mech: Mechanism, j_v: np.ndarray, labels: Sequence[str] | None = None) -> np.ndarray:

@@ -321,25 +321,49 @@ def reachable_poses(
     ``max_condition`` when given.
     """
     draws, readings = [], []
+    unreached, ill_conditioned = 0, 0
     for _ in range(50):
         batch_draws = space.sample(rng, 2 * (count - len(draws)) + 1)
         if space.space == "arm":
             batch = mech.actuators_from_joints(batch_draws, on_error="skip")
         else:
             batch = mech.joints_from_actuators(batch_draws + mech.offsets, on_error="skip")
+        unreached += len(batch.errors)
         for k, row in zip(batch.index, batch.configurations):
-            if max_condition is not None:
-                jacobian = mech.tool_jacobian_at(row)[:, [j.idx_v for j in mech.arm]]
-                # The whole tool Jacobian and its position rows: a planar arm's
-                # rotation rows keep full rank where its position is singular.
-                if not all(
-                    s[0] <= max_condition * s[-1]
-                    for s in (np.linalg.svd(part, compute_uv=False) for part in (jacobian, jacobian[:3]))
-                ):
-                    continue
+            if max_condition is not None and not _well_conditioned(mech, row, max_condition):
+                ill_conditioned += 1
+                continue
             if len(draws) < count:
                 draws.append(batch_draws[k])
                 readings.append(mech.actuator_values(row) - mech.offsets)
         if len(draws) == count:
             return np.array(draws), np.array(readings)
-    raise KinematicsError(mech.source, f"only {len(draws)} of {count} random poses could be reached", "check --range")
+    filters = f"{unreached} outside the workspace (the closures, limits or singularity checks refused them)"
+    if max_condition is not None:
+        filters += f", {ill_conditioned} refused by the conditioning filter (tool Jacobian condition number above {max_condition:g})"
+    raise KinematicsError(mech.source, f"only {len(draws)} of {count} random poses could be reached: {filters}", "check --range")
+
+
+def _well_conditioned(mech: Mechanism, q: np.ndarray, max_condition: float) -> bool:
+    """The tool Jacobian with respect to the coordinates that drive the tool is conditioned below the bound.
+
+    The arm joints when they are independent coordinates, else the actuators
+    (the arm joints of a constrained arm move together: their own Jacobian is
+    rank-deficient everywhere).  The whole Jacobian and its position rows: a
+    planar arm's rotation rows keep full rank where its position is singular.
+    """
+    tool = mech.tool_jacobian_at(q)
+    if mech.independent:
+        jacobian = tool[:, [j.idx_v for j in mech.arm]]
+    else:
+        _, closure = mech.system.residual_and_jacobian(q)
+        dq_da = np.zeros((mech.model.nv, mech.n_actuated))
+        dq_da[mech._act_v, np.arange(mech.n_actuated)] = 1.0
+        dq_da[mech._nonact_v] = -np.linalg.lstsq(closure[:, mech._nonact_v], closure[:, mech._act_v], rcond=1e-10)[0]
+        jacobian = tool @ dq_da
+    for part in (jacobian, jacobian[:3]):
+        s = np.linalg.svd(part, compute_uv=False)
+        s = s[: min(part.shape)]
+        if not s[0] <= max_condition * s[-1]:
+            return False
+    return True

@@ -23,6 +23,7 @@ class Validation:
 
     before: np.ndarray
     after: np.ndarray
+    residuals: np.ndarray | None = None
 
     @property
     def reduction_percent(self) -> float:
@@ -36,6 +37,8 @@ class Validation:
             "mean_error_after_m": float(np.mean(self.after)),
             "max_error_after_m": float(np.max(self.after)),
             "reduction_percent": self.reduction_percent,
+            # f^-1 residual of the calibrated controller (least squares below 6 DOF: m, with rad at 1e-3 m/rad)
+            "max_target_residual": float(np.max(self.residuals)) if self.residuals is not None else 0.0,
         }
 
 
@@ -49,7 +52,9 @@ def validate(nominal: Mechanism, calibrated: Mechanism, actual: Mechanism, progr
     """Section 5.2 at program arm poses ``program`` (K x n) of the nominal robot.
 
     For mechanisms whose arm joints are not independent coordinates, pass
-    nominal actuator values instead: the program pose is then f_N(g_N(a)).
+    nominal actuator values instead: the program pose is then f_N(g_N(a)),
+    and the calibrated commands solve the target with the closures and the
+    actuators free (:func:`mc_pin.compensation.commands_by_actuators`).
     """
     before, after = [], []
     targets, nominal_readings, configurations = [], [], []
@@ -58,17 +63,23 @@ def validate(nominal: Mechanism, calibrated: Mechanism, actual: Mechanism, progr
         if nominal.independent:
             q_n = nominal.configuration_from_joints(row, q_n, where="test pose")
         else:
-            q_n = nominal.configuration_from_actuators(row + nominal.offsets, q_n, where="test pose")
+            # From home, as simulate draws them: a warm start from the previous
+            # random pose can flip a four-bar to its other branch.
+            q_n = nominal.configuration_from_actuators(row + nominal.offsets, where="test pose")
         targets.append(nominal.tool_pose_at(q_n))
         nominal_readings.append(nominal.actuator_values(q_n) - nominal.offsets)
         configurations.append(q_n)
-    # The calibrated arm joints are near the nominal program's: start there.
-    guess = np.array([nominal.arm_values(q) for q in configurations])
-    commands, _ = commands_for_poses(calibrated, targets, guess=guess)
+    # The calibrated arm joints (or configuration, when the loops constrain
+    # the arm) are near the nominal program's: start there.
+    if calibrated.independent:
+        guess = np.array([nominal.arm_values(q) for q in configurations])
+    else:
+        guess = np.array(configurations)
+    commands, residuals = commands_for_poses(calibrated, targets, guess=guess)
     for target, reading, command, q_n in zip(targets, nominal_readings, commands, configurations):
         # The nominal configuration keeps the actual robot on the same assembly branch.
         reached, _ = reached_position(actual, reading, q_n)
         before.append(np.linalg.norm(reached - target.translation))
         reached, _ = reached_position(actual, command, q_n)
         after.append(np.linalg.norm(reached - target.translation))
-    return Validation(np.array(before), np.array(after))
+    return Validation(np.array(before), np.array(after), residuals)
