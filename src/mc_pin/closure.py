@@ -260,6 +260,97 @@ def solve(
     raise failure
 
 
+def solve_many(
+    system: ClosureSystem,
+    starts: list[np.ndarray],
+    free: np.ndarray,
+    *,
+    tol: float = TOLERANCE,
+    max_iterations: int = 50,
+    wheres: list[str] | None = None,
+) -> list[Solution | ConvergenceError]:
+    """:func:`solve` at K starts at once: the same iterations, tolerances and failures, pose by pose.
+
+    Pinocchio is called per pose (residuals, Jacobians, ``integrate``); the
+    Gauss-Newton steps of all poses still iterating are one batched solve
+    (:func:`_least_squares_steps`).  A pose leaves the active set as soon as
+    it converges or fails.
+
+    Returns, per start, its Solution or the ConvergenceError :func:`solve` would raise.
+    """
+    model = system.model
+    integrate, trial = pin.integrate, system._trial_residual
+    qs = [np.array(q, dtype=float) for q in starts]
+    evaluated = [system.residual_and_jacobian(q) for q in qs]
+    residuals = [r for r, _ in evaluated]
+    jacobians = [j for _, j in evaluated]
+    results: list[Solution | ConvergenceError | None] = [None] * len(qs)
+    size, tol2 = system.size, tol * tol
+    step = np.zeros(model.nv)
+    active = list(range(len(qs)))
+
+    def fail(k: int, iteration: int) -> ConvergenceError:
+        error = abs(residuals[k]).max() if residuals[k].size else 0.0
+        where = wheres[k] if wheres else ""
+        return ConvergenceError(
+            where or "closure", error, iteration, "the loops cannot be closed here: outside the workspace or a bad initial guess"
+        )
+
+    for iteration in range(max_iterations + 1):
+        iterating = []
+        for k in active:
+            residual = residuals[k]
+            norm = residual @ residual if size else 0.0
+            if norm < tol2 or (norm <= size * tol2 and abs(residual).max() < tol):
+                results[k] = Solution(qs[k], residual, jacobians[k], iteration)
+            elif iteration == max_iterations or free.size == 0:
+                results[k] = fail(k, iteration)
+            else:
+                iterating.append(k)
+        if not iterating:
+            break
+        directions = _least_squares_steps(np.stack([jacobians[k][:, free] for k in iterating]), np.stack([residuals[k] for k in iterating]))
+        active = []
+        for k, direction in zip(iterating, directions):
+            norm = residuals[k] @ residuals[k]
+            alpha = 1.0
+            while alpha > 1e-6:
+                step[free] = direction if alpha == 1.0 else alpha * direction
+                q_try = integrate(model, qs[k], step)
+                residual_try = trial(q_try)
+                if residual_try @ residual_try < (1.0 - 1e-4 * alpha) * norm:
+                    break
+                alpha *= 0.5
+            else:
+                results[k] = fail(k, iteration)
+                continue
+            qs[k], residuals[k], jacobians[k] = q_try, residual_try, system._jacobian()
+            active.append(k)
+    return results  # type: ignore[return-value]
+
+
+def _least_squares_steps(jacobians: np.ndarray, residuals: np.ndarray) -> np.ndarray:
+    """:func:`_least_squares_step` for stacked Jacobians (K, r, c) and residuals (K, r): one batched LU.
+
+    A pose whose LU step is blown up (|step| |J|_F > 1e8 |r|) or whose matrix
+    is singular takes the single-pose path (minimum-norm least squares).
+    """
+    count, rows, cols = jacobians.shape
+    if rows != cols:
+        return np.array([_least_squares_step(j, r) for j, r in zip(jacobians, residuals)])
+    try:
+        steps = np.linalg.solve(jacobians, residuals[:, :, None])[:, :, 0]
+    except np.linalg.LinAlgError:
+        return np.array([_least_squares_step(j, r) for j, r in zip(jacobians, residuals)])
+    blown = ~(
+        np.einsum("ki,ki->k", steps, steps) * np.einsum("kij,kij->k", jacobians, jacobians)
+        <= 1e16 * np.einsum("ki,ki->k", residuals, residuals)
+    )
+    for k in np.flatnonzero(blown):
+        steps[k] = -_least_squares_step(jacobians[k], residuals[k])
+    return -steps
+
+
 _LAPACK = None
 
 

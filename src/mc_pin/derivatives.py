@@ -87,13 +87,28 @@ def observation_jacobian(
             raise NotIndependentError(
                 mech.source, "the paper's method needs arm joints that are independent coordinates", "use method pinocchio"
             )
-        blocks = []
+        solutions = []
         q = guess
         for k, reading in enumerate(readings):
-            q = mech.configuration_from_actuators(reading + mech.offsets, q, where=f"pose {k}")
-            lin = Linearization(mech, params, delta, q)
-            blocks.append(lin.paper() if method == "paper" else lin.pinocchio())
+            solutions.append(mech.solver.solution_from_actuators(reading + mech.offsets, q, where=f"pose {k}"))
+            q = solutions[-1].q
+        if method == "paper":
+            blocks = [Linearization(mech, params, delta, s.q).paper() for s in solutions]
+        else:  # stacked over poses, the closure Jacobians of the solves reused
+            blocks = list(stacked_jacobians(mech, params, delta, solutions))
     return np.vstack(blocks) if np.asarray(a_v).ndim == 2 else blocks[0]
+
+
+def stacked_jacobians(mech: Mechanism, params: ParameterSet, delta: np.ndarray, solutions: list) -> np.ndarray:
+    """(K, 6, P) ``pinocchio``-method Jacobians at K closure solutions, in chunks of poses (:mod:`mc_pin.batched`)."""
+    from . import batched
+
+    out = np.empty((len(solutions), 6, len(params)))
+    for start in range(0, len(solutions), batched.CHUNK):
+        chunk = solutions[start : start + batched.CHUNK]
+        kin = batched.pose_kinematics(mech, [s.q for s in chunk], [s.jacobian for s in chunk])
+        out[start : start + len(chunk)] = batched.observation_jacobians(mech, params, delta, kin)
+    return out
 
 
 class Linearization:

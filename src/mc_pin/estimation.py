@@ -25,8 +25,9 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.optimize
 
-from .derivatives import Linearization, observation_jacobian, pose_error
-from .exceptions import EstimationError, KinematicsError
+from . import batched
+from .derivatives import observation_jacobian, stacked_jacobians
+from .exceptions import EstimationError
 from .identification import Identification, check_coverage, identify
 from .measurements import Measurements, check_enough
 from .mechanism import Mechanism
@@ -71,6 +72,8 @@ class Problem:
             raise EstimationError(data.source, "several markers per pose are read but not estimated yet", "use one marker")
         self.rows = data.rows_per_pose
         self.measured = data.tool_poses()
+        self._measured_rotation = np.array([pose.rotation for pose in self.measured]).reshape(-1, 3, 3)
+        self._measured_translation = np.array([pose.translation for pose in self.measured]).reshape(-1, 3)
         pos = data.sd_pos if data.sd_pos is not None else np.full(len(data), sd_pos)
         rot = data.sd_rot if data.sd_rot is not None else np.full(len(data), sd_rot)
         per_pose = np.column_stack([pos, pos, pos, rot, rot, rot])[:, : self.rows]
@@ -113,26 +116,39 @@ class Problem:
     def _evaluate(self, params: ParameterSet, delta: np.ndarray, jacobian: bool):
         mech = params.apply(delta) if len(params) else self.nominal
         mech.arm_limit_margin = ESTIMATION_ARM_MARGIN  # measured poses were reached: arm limits must not veto them
-        residual = np.empty(len(self.data) * self.rows)
+        count = len(self.data)
+        solutions = self._solve(mech)
+        residual = np.empty(count * self.rows)
         matrix = np.empty((residual.size, len(params))) if jacobian else None
-        positions = np.empty((len(self.data), 3))
-        for k, (reading, measured) in enumerate(zip(self.data.readings, self.measured)):
-            where = f"{self.data.source}: pose {self.data.pose_ids[k]}"
-            try:
-                q = mech.configuration_from_actuators(reading + mech.offsets, self._guesses[k], where=where)
-            except KinematicsError as error:
-                raise EstimationError(where, f"the model cannot reach this pose: {error.what}", "check the data or the model") from error
-            self._guesses[k] = q
-            error = pose_error(mech.tool_pose_at(q), measured)
-            rows = slice(k * self.rows, (k + 1) * self.rows)
-            residual[rows] = error[: self.rows]
-            positions[k] = error[:3]
+        positions = np.empty((count, 3))
+        # Poses in chunks: each chunk's kinematics (Pinocchio once per pose, the
+        # closure Jacobians of the solves) serve its residual and Jacobian rows.
+        for start in range(0, count, batched.CHUNK):
+            chunk = slice(start, min(start + batched.CHUNK, count))
+            kin = batched.pose_kinematics(mech, [s.q for s in solutions[chunk]], [s.jacobian for s in solutions[chunk]])
+            errors = batched.tool_pose_errors(kin, self._measured_rotation[chunk], self._measured_translation[chunk])
+            rows = slice(chunk.start * self.rows, chunk.stop * self.rows)
+            residual[rows] = errors[:, : self.rows].reshape(-1)
+            positions[chunk] = errors[:, :3]
             if jacobian:
-                matrix[rows] = Linearization(mech, params, delta, q).pinocchio()[: self.rows]
+                matrix[rows] = batched.observation_jacobians(mech, params, delta, kin)[:, : self.rows].reshape(-1, len(params))
         residual *= self.row_weight / self.row_sd
         if jacobian:
             matrix *= (self.row_weight / self.row_sd)[:, None]
         return mech, residual, matrix, positions
+
+    def _solve(self, mech: Mechanism) -> list:
+        """g at every pose, warm-started from the last evaluation's solutions (closure Solutions, in pose order).
+
+        Raises EstimationError naming the first pose the model cannot reach.
+        """
+        wheres = [f"{self.data.source}: pose {pose}" for pose in self.data.pose_ids]
+        solutions, errors = mech.solver.solutions_from_actuators(self.data.readings + mech.offsets, self._guesses, wheres)
+        if errors:
+            k = min(errors)
+            raise EstimationError(wheres[k], f"the model cannot reach this pose: {errors[k].what}", "check the data or the model") from errors[k]
+        self._guesses = [s.q for s in solutions]
+        return solutions
 
     def outliers(self, residual: np.ndarray, bound: float) -> np.ndarray:
         """Poses with a weighted residual row beyond ``bound`` SDs."""
@@ -187,13 +203,14 @@ class Estimate:
         ``readings``: encoder readings (K x m) of the poses to predict at.
         """
         mech = self.mechanism
-        out = []
+        solutions = []
         q = None
         for reading in np.atleast_2d(readings):
-            q = mech.configuration_from_actuators(reading + mech.offsets, q)
-            jac = Linearization(mech, self.params, self.values, q).pinocchio()[:3]
-            out.append(np.sqrt(max(np.trace(jac @ self.covariance @ jac.T), 0.0)))
-        return np.array(out)
+            solutions.append(mech.solver.solution_from_actuators(reading + mech.offsets, q))
+            q = solutions[-1].q
+        jac = stacked_jacobians(mech, self.params, self.values, solutions)[:, :3]
+        variances = np.einsum("kip,pq,kiq->k", jac, self.covariance, jac)
+        return np.sqrt(np.clip(variances, 0.0, None))
 
     def report(self) -> dict:
         """The REPORT.json content."""

@@ -32,7 +32,7 @@ import pinocchio as pin
 from .closure import Closure, ClosureSystem, solve
 from .description import Description, is_finite_range
 from .relevance import joints_that_matter
-from .exceptions import ActuatorLimitError, ConvergenceError, KinematicsError, McPinError, RobotFileError, UnderdeterminedError, UnknownFrameError
+from .exceptions import ActuatorLimitError, ConvergenceError, KinematicsError, RobotFileError, UnderdeterminedError, UnknownFrameError
 from .solvers import (  # noqa: F401  (re-exported: the mechanism's public constants and results)
     LIMIT_SLACK,
     MAX_IK_STEP,

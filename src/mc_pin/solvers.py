@@ -31,7 +31,7 @@ from typing import TYPE_CHECKING, Literal
 import numpy as np
 import pinocchio as pin
 
-from .closure import Solution, lapack, solve
+from .closure import Solution, lapack, solve, solve_many
 from .exceptions import (
     ActuatorLimitError,
     KinematicsError,
@@ -224,6 +224,59 @@ class Solver:
         """Assembled configuration with the actuators at a_v: the solve behind g."""
         return self._solve_from_actuators(a_v, guess, where).q
 
+    def solution_from_actuators(self, a_v: np.ndarray, guess: np.ndarray | None = None, where: str = "") -> Solution:
+        """The solve behind g, with the closure residual and Jacobian at its answer (checked)."""
+        return self._solve_from_actuators(a_v, guess, where)
+
+    def solutions_from_actuators(
+        self, a_v: np.ndarray, guesses: list[np.ndarray | None] | None = None, wheres: list[str] | None = None
+    ) -> tuple[list[Solution | None], dict[int, KinematicsError]]:
+        """The solves behind g at K poses (K, m), each from its own guess (None: from home), at once.
+
+        The first start of every pose (its guess, or home moved to first order)
+        goes through one batched Newton (:func:`mc_pin.closure.solve_many`);
+        a pose that fails there or fails its checks is solved again alone,
+        through every start of :meth:`_close`.  The answers are those of
+        :meth:`solution_from_actuators` pose by pose.
+
+        Returns the checked solutions in pose order (None where a pose failed)
+        and the error of each failed pose, by row.
+        """
+        a_v = np.atleast_2d(np.asarray(a_v, dtype=float))
+        guesses = [None] * len(a_v) if guesses is None else list(guesses)
+        wheres = [f"pose {k}" for k in range(len(a_v))] if wheres is None else wheres
+        solutions: list[Solution | None] = [None] * len(a_v)
+        errors: dict[int, KinematicsError] = {}
+        starts, rows = [], []
+        inside = (a_v >= self._act_lower) & (a_v <= self._act_upper) if a_v.shape[1] == self.mech.n_actuated else np.zeros(a_v.shape, bool)
+        for k, row in enumerate(a_v):
+            if not self.closures or not inside[k].all():
+                continue  # solved alone below (serial arms: nothing to iterate; a bad input: its error)
+            guess = guesses[k]
+            if guess is None:
+                starts.append(self._predicted(self.mech.q_home, self._home_jacobian, self.actuated, self._act_v, self._nonact_v, row))
+            else:
+                guess = np.asarray(guess, dtype=float)
+                starts.append(self._with(self.mech.with_arm(self.mech.q_home, guess) if guess.shape == (self.mech.n_arm,) else guess, self.actuated, row))
+            rows.append(k)
+        results = solve_many(self.system, starts, self._nonact_v, wheres=[wheres[k] or "g" for k in rows])
+        converged = [(k, result) for k, result in zip(rows, results) if isinstance(result, Solution)]
+        passed = self._passes_checks([result for _, result in converged])
+        for (k, result), ok in zip(converged, passed):
+            if not ok:  # the single-pose check: a revolute angle a turn away, a margin, or the error
+                try:
+                    self._check_solution(result, wheres[k])
+                except KinematicsError:
+                    continue  # solved again alone below, from every start
+            solutions[k] = result
+        for k in range(len(a_v)):
+            if solutions[k] is None:
+                try:
+                    solutions[k] = self._solve_from_actuators(a_v[k], guesses[k], wheres[k])
+                except KinematicsError as error:
+                    errors[k] = error
+        return solutions, errors
+
     def _solve_from_actuators(
         self, a_v: np.ndarray, guess: np.ndarray | None, where: str, previous: Solution | None = None
     ) -> Solution:
@@ -412,6 +465,47 @@ class Solver:
                     f"dg^-1/dj_v has condition number {cond:.3g} (bound {SINGULARITY_BOUND:.0g})",
                     "the pose is at or near a singularity",
                 )
+
+    def _passes_checks(self, solutions: list[Solution]) -> np.ndarray:
+        """Per solution, whether it passes :meth:`_check_solution` as it stands, judged over all at once.
+
+        True: every ranged joint within its limits and dg^-1/dj_v conditioned
+        below :data:`SINGULARITY_BOUND` (batched LU and singular values).
+        False: not decided here (outside a limit, a singular or blown-up
+        block): :meth:`_check_solution` is to judge that one alone.
+        """
+        if not solutions:
+            return np.zeros(0, dtype=bool)
+        q = np.array([solution.q for solution in solutions])
+        values = q[:, self._ranged_q]
+        ok = ((values >= self._ranged_lower) & (values <= self._ranged_upper)).all(axis=1)
+        if not (self.mech.independent and self.closures) or not ok.any():
+            return ok
+        both = np.array([solutions[k].jacobian for k in np.flatnonzero(ok)])[:, :, self._nonarm_arm_v]
+        nonarm, arm = both[:, :, : len(self._nonarm_v)], both[:, :, len(self._nonarm_v) :]
+        if nonarm.shape[1] != nonarm.shape[2]:
+            ok[:] = False  # rectangular blocks: least squares, pose by pose
+            return ok
+        try:
+            solution = np.linalg.solve(nonarm, arm)
+        except np.linalg.LinAlgError:
+            ok[:] = False
+            return ok
+        regular = np.einsum("kij,kij->k", solution, solution) * np.einsum("kij,kij->k", nonarm, nonarm) <= 1e20 * np.einsum(
+            "kij,kij->k", arm, arm
+        )
+        tangent = -solution
+        if not self._act_rows_arm.size:
+            inverse = tangent[:, self._act_in_nonarm]
+        else:
+            inverse = np.zeros((len(tangent), self.mech.n_actuated, self.mech.n_arm))
+            inverse[:, self._act_rows_arm, self._act_in_arm[self._act_rows_arm]] = 1.0
+            inverse[:, self._act_rows_nonarm] = tangent[:, self._act_in_nonarm[self._act_rows_nonarm]]
+        singular_values = np.linalg.svd(inverse, compute_uv=False)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            cond = np.where(singular_values[:, -1] > 0, singular_values[:, 0] / singular_values[:, -1], np.inf)
+        ok[np.flatnonzero(ok)] = regular & (cond < SINGULARITY_BOUND)
+        return ok
 
     def _within_limits(self, q: np.ndarray) -> bool:
         """Every ranged joint within its limits (with LIMIT_SLACK); False for NaN."""

@@ -1,0 +1,137 @@
+"""Stacked kinematics and Jacobians over poses (mc_pin.batched) against the single-pose code."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from mc_pin import batched
+from mc_pin.derivatives import Linearization, closable, pose_error, stacked_jacobians
+from mc_pin.multicraft import load_multicraft
+from mc_pin.parameters import ParameterSet
+from mc_pin.robots import load_robot
+from mc_pin.simulation import workspace
+
+FIVE_BAR = Path(__file__).resolve().parent / "models" / "5bar_linkage"
+
+
+def _readings(mech, count: int, seed: int, spread: float | None = None) -> np.ndarray:
+    if spread is None:
+        draws = workspace(mech, calibration=False).sample(np.random.default_rng(seed), count)
+    else:  # no joint limits: near the assembled home pose
+        draws = mech.arm_values(mech.q_home) + np.random.default_rng(seed).uniform(-spread, spread, (3 * count, mech.n_arm))
+    batch = mech.actuators_from_joints(draws, on_error="skip")
+    return batch.values[:count] - mech.offsets
+
+
+@pytest.fixture(scope="module")
+def robots() -> dict:
+    """name -> (mechanism, parameters, readings): 3d closures, a 6d closure, a serial arm.
+
+    MultiCraft gets more poses than one chunk, so that chunk boundaries are crossed.
+    """
+    out = {}
+    for name, mech, count, spread in (
+        ("multicraft", load_multicraft(), batched.CHUNK + 7, None),
+        ("fivebar", load_robot(FIVE_BAR, "effector"), 12, 0.2),
+        ("ur5", load_robot("ur5"), 12, None),
+    ):
+        params = ParameterSet(mech)
+        out[name] = (mech, closable(params)[0] if mech.closures else params, _readings(mech, count, len(out), spread))
+    return out
+
+
+@pytest.mark.parametrize("robot", ["multicraft", "fivebar", "ur5"])
+def test_stacked_jacobians_equal_the_single_pose_linearization(robots, robot):
+    """At a perturbed model, pose by pose: the stacked pinocchio method equals Linearization.pinocchio()."""
+    nominal, params, readings = robots[robot]
+    delta = np.random.default_rng(5).normal(0.0, 1e-4, len(params))
+    mech = params.apply(delta)
+    solutions = [mech.solver.solution_from_actuators(r + mech.offsets) for r in readings]
+    stacked = stacked_jacobians(mech, params, delta, solutions)
+    for solution, block in zip(solutions, stacked):
+        single = Linearization(mech, params, delta, solution.q).pinocchio()
+        assert np.abs(block - single).max() <= 1e-12 * np.abs(single).max()
+
+
+def test_closure_jacobians_of_the_solves_are_the_kinematics_jacobians(robots):
+    """The closure Jacobians reused from the solves equal those computed afresh at the answers."""
+    mech, _, readings = robots["multicraft"]
+    solutions = [mech.solver.solution_from_actuators(r + mech.offsets) for r in readings[:5]]
+    reused = batched.pose_kinematics(mech, [s.q for s in solutions], [s.jacobian for s in solutions])
+    fresh = batched.pose_kinematics(mech, [s.q for s in solutions])
+    np.testing.assert_allclose(reused.closure_jacobian, fresh.closure_jacobian, rtol=0, atol=1e-12)
+
+
+def test_tool_pose_errors_equal_pose_error(robots):
+    mech, _, readings = robots["fivebar"]
+    rng = np.random.default_rng(3)
+    qs = [mech.configuration_from_actuators(r + mech.offsets) for r in readings]
+    kin = batched.pose_kinematics(mech, qs)
+    references = [mech.tool_pose_at(q) for q in qs]
+    rotations = np.array([ref.rotation @ np.linalg.qr(np.eye(3) + 0.1 * rng.normal(size=(3, 3)))[0] for ref in references])
+    rotations *= np.sign(np.linalg.det(rotations))[:, None, None]  # proper rotations
+    translations = np.array([ref.translation for ref in references]) + rng.normal(0, 1e-3, (len(qs), 3))
+    errors = batched.tool_pose_errors(kin, rotations, translations)
+    import pinocchio as pin
+
+    for k, q in enumerate(qs):
+        expected = pose_error(mech.tool_pose_at(q), pin.SE3(rotations[k], translations[k]))
+        np.testing.assert_allclose(errors[k], expected, rtol=0, atol=1e-14)
+
+
+def test_implicit_solve_falls_back_to_minimum_norm_least_squares():
+    """A singular square block, a regular one and a rectangular stack: each pose as numpy's lstsq gives it."""
+    rng = np.random.default_rng(0)
+    regular = rng.normal(size=(4, 4))
+    singular = regular.copy()
+    singular[3] = singular[0] + singular[1]  # consistent, rank 3
+    rhs = rng.normal(size=(2, 4, 3))
+    rhs[1, 3] = rhs[1, 0] + rhs[1, 1]
+    out = batched.implicit_solve(np.stack([regular, singular]), rhs)
+    for k, matrix in enumerate((regular, singular)):
+        expected = np.linalg.lstsq(matrix, rhs[k], rcond=1e-10)[0]
+        np.testing.assert_allclose(out[k], expected, rtol=0, atol=1e-12)
+    wide = rng.normal(size=(3, 2, 4))
+    right = rng.normal(size=(3, 2, 5))
+    out = batched.implicit_solve(wide, right)
+    for k in range(3):
+        np.testing.assert_allclose(out[k], np.linalg.lstsq(wide[k], right[k], rcond=1e-10)[0], rtol=0, atol=1e-12)
+
+
+def test_batched_closure_solves_equal_the_single_pose_solver(robots):
+    """Warm (a perturbed model's solutions as guesses) and cold starts: the same configurations, iterations and checks."""
+    nominal, params, readings = robots["multicraft"]
+    rng = np.random.default_rng(7)
+    before = params.apply(rng.normal(0.0, 1e-4, len(params)))
+    after = params.apply(rng.normal(0.0, 1e-4, len(params)))
+    guesses = [before.configuration_from_actuators(r + before.offsets) for r in readings]
+    targets = readings + after.offsets
+    for starts in (guesses, None):
+        many, errors = after.solver.solutions_from_actuators(targets, starts)
+        assert errors == {}
+        for k, solution in enumerate(many):
+            single = after.solver.solution_from_actuators(targets[k], None if starts is None else starts[k])
+            np.testing.assert_allclose(solution.q, single.q, rtol=0, atol=1e-12)
+            assert solution.iterations == single.iterations
+            np.testing.assert_allclose(solution.jacobian, single.jacobian, rtol=0, atol=1e-12)
+
+
+def test_batched_closure_solves_report_each_failure_as_the_single_solver_does(robots):
+    """Beyond an actuator limit, unreachable, singular: the errors of the single-pose solver, by row; the rest solved."""
+    mech, _, readings = robots["multicraft"]
+    targets = readings[:6] + mech.offsets
+    targets[1, 0] = mech.actuator_ranges()[0, 1] + 0.05  # beyond its limit
+    targets[3, :3] = targets[3, :3] * 0.5  # legs too short for each other: not closable
+    many, errors = mech.solver.solutions_from_actuators(targets, wheres=[f"row {k}" for k in range(6)])
+    for k in range(6):
+        try:
+            single = mech.solver.solution_from_actuators(targets[k], where=f"row {k}")
+        except Exception as error:  # noqa: BLE001 - compared with the batch's error
+            assert many[k] is None and type(errors[k]) is type(error) and str(errors[k]) == str(error)
+        else:
+            assert k not in errors
+            np.testing.assert_allclose(many[k].q, single.q, rtol=0, atol=1e-12)
+    assert 1 in errors and 3 in errors
