@@ -8,13 +8,26 @@ Prints the time per pose of
 - the same through the batch API, which warm-starts each solve from the
   previous one, on random poses and on a smooth path (consecutive poses close,
   the case warm starts are for);
+- g over K poses at once (``Solver.solutions_from_actuators``: batched Newton
+  and checks), from home (cold) and warm-started from the solutions of a model
+  1e-6 away (what each evaluation of a calibration does);
+- the observation Jacobian (``pinocchio`` method, every parameter) per pose:
+  the single-pose ``Linearization`` and the stacked ``stacked_jacobians``;
 - one ``pin.forwardKinematics`` + ``pin.computeJointJacobians`` call on the
   same model: the floor a Python solver built on Pinocchio cannot beat.
+
+Every figure is also printed as a ratio to that floor, measured in the same
+run (the machine may be shared).  Times are CPU times of this process
+(``time.process_time``; BLAS single-threaded) unless ``--clock wall``: on a
+loaded machine the CPU time is what the code costs, the wall time what the
+other processes leave.
 
 Poses: theta1, theta2, theta4, theta5 uniform in [-45, 45] deg and l uniform
 in [0.8, 1.4] m (the paper's workspace), seeded.
 
-Targets on a 2-core machine: g at most 200 us per pose, g^-1 at most 100 us.
+Targets on a 2-core machine: g at most 200 us per pose, g^-1 at most 100 us;
+batched over poses, g at most 14 floors per pose and the observation Jacobian
+at most 42 floors.
 
 Each figure is the best of ``--repeat`` passes (the pass least disturbed by
 other processes): single calls give the median and the mean over poses,
@@ -27,9 +40,13 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import statistics
 import sys
 import time
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # before numpy: small matrices, no spinning BLAS threads
+os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import numpy as np
 import pinocchio as pin
@@ -38,6 +55,9 @@ from mc_pin.multicraft import L_RANGE, THETA_MAX, load_multicraft
 
 TARGET_G_US = 200.0
 TARGET_GINV_US = 100.0
+TARGET_G_FLOORS = 14.0
+TARGET_JACOBIAN_FLOORS = 42.0
+CLOCK = time.process_time
 
 
 def random_poses(count: int, wrist_rotation: bool, seed: int) -> np.ndarray:
@@ -80,9 +100,9 @@ def per_call_us(function, inputs: np.ndarray, repeat: int) -> tuple[float, float
     for _ in range(repeat):
         times = []
         for row in inputs:
-            start = time.perf_counter()
+            start = CLOCK()
             function(row)
-            times.append(time.perf_counter() - start)
+            times.append(CLOCK() - start)
         medians.append(statistics.median(times))
         means.append(statistics.fmean(times))
     return 1e6 * min(medians), 1e6 * min(means)
@@ -92,9 +112,9 @@ def per_pose_batch_us(function, inputs: np.ndarray, repeat: int) -> tuple[float,
     """Batch time / poses (us), the best of ``repeat`` runs, and the number of failed poses."""
     times, failed = [], 0
     for _ in range(repeat):
-        start = time.perf_counter()
+        start = CLOCK()
         result = function(inputs, on_error="skip")
-        times.append((time.perf_counter() - start) / len(inputs))
+        times.append((CLOCK() - start) / len(inputs))
         failed = max(failed, len(result.errors))
     return 1e6 * min(times), failed
 
@@ -112,10 +132,42 @@ def floor_us(mech, repeat: int, number: int = 2000) -> dict[str, float]:
     ):
         best = []
         for _ in range(repeat):
-            start = time.perf_counter()
+            start = CLOCK()
             for _ in range(number):
                 call()
-            best.append((time.perf_counter() - start) / number)
+            best.append((CLOCK() - start) / number)
+        results[name] = 1e6 * min(best)
+    return results
+
+
+def batched_g_us(mech, actuators: np.ndarray, guesses, repeat: int) -> tuple[float, int]:
+    """g over all poses at once (Solver.solutions_from_actuators): time / poses (us), the best of ``repeat``, failures."""
+    times, failed = [], 0
+    for _ in range(repeat):
+        start = CLOCK()
+        _, errors = mech.solver.solutions_from_actuators(actuators + mech.offsets, guesses)
+        times.append((CLOCK() - start) / len(actuators))
+        failed = max(failed, len(errors))
+    return 1e6 * min(times), failed
+
+
+def jacobian_us(mech, params, configurations: list, repeat: int) -> dict[str, float]:
+    """Observation Jacobian (pinocchio method) per pose (us): single-pose Linearization and stacked, best of ``repeat``."""
+    from mc_pin.derivatives import Linearization, stacked_jacobians
+
+    delta = np.zeros(len(params))
+    solutions = [mech.solver.solution_from_actuators(mech.actuator_values(q), q) for q in configurations]
+    results = {}
+    for name, call in (
+        ("single-pose Linearization", lambda: [Linearization(mech, params, delta, s.q).pinocchio() for s in solutions]),
+        ("stacked over poses", lambda: stacked_jacobians(mech, params, delta, solutions)),
+    ):
+        call()  # warm up (parameter caches)
+        best = []
+        for _ in range(repeat):
+            start = CLOCK()
+            call()
+            best.append((CLOCK() - start) / len(solutions))
         results[name] = 1e6 * min(best)
     return results
 
@@ -127,7 +179,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--wrist-rotation", action="store_true", help="n = 6 (theta6 actuated directly)")
     parser.add_argument("--json", help="also write the figures to this JSON file")
+    parser.add_argument("--clock", choices=("cpu", "wall"), default="cpu", help="CPU time of this process (default) or wall time")
     args = parser.parse_args(argv)
+    global CLOCK
+    CLOCK = time.process_time if args.clock == "cpu" else time.perf_counter
 
     mech = load_multicraft(wrist_rotation=args.wrist_rotation)
     poses = random_poses(args.poses, args.wrist_rotation, args.seed)
@@ -153,8 +208,18 @@ def main(argv: list[str] | None = None) -> int:
         "g_batch_path_us": per_pose_batch_us(mech.joints_from_actuators, path_actuators, args.repeat),
         "floor_us": floor_us(mech, args.repeat),
     }
+    from mc_pin.parameters import ParameterSet
 
-    print(figures["model"], f"- {args.poses} poses, time per pose (us), best of {args.repeat} passes")
+    params = ParameterSet(mech)
+    nearby = params.apply(np.full(len(params), 1e-6))  # the previous evaluation of a calibration
+    warm = [nearby.configuration_from_actuators(row + nearby.offsets) for row in actuators]
+    figures["g_batched_cold_us"] = batched_g_us(mech, actuators, None, args.repeat)
+    figures["g_batched_warm_us"] = batched_g_us(mech, actuators, warm, args.repeat)
+    figures["jacobian_us"] = jacobian_us(mech, params, warm[: min(len(warm), 200)], args.repeat)
+    figures["parameters"] = len(params)
+
+    floor = figures["floor_us"]["forwardKinematics + computeJointJacobians"]
+    print(figures["model"], f"- {args.poses} poses, {args.clock} time per pose (us), best of {args.repeat} passes")
     print("  single calls: median and mean over poses; batches (warm starts): batch time / poses")
     rows = [
         ("g^-1 single call (cold), median", figures["g_inv_single_us"][0], TARGET_GINV_US),
@@ -172,14 +237,25 @@ def main(argv: list[str] | None = None) -> int:
             value, count = value
             failed = f"  ({count} poses failed)" if count else ""
         verdict = "ok" if value <= target else "MISSED"
-        print(f"  {label:38s} {value:8.1f}   target <= {target:5.0f}  {verdict}{failed}")
+        print(f"  {label:38s} {value:8.1f} us {value / floor:6.1f} floors  target <= {target:5.0f} us  {verdict}{failed}")
+    print(f"batched over poses ({figures['parameters']} parameters for the Jacobian), per pose:")
+    for label, (value, count) in (
+        ("g, all poses at once, cold starts", figures["g_batched_cold_us"]),
+        ("g, all poses at once, warm starts", figures["g_batched_warm_us"]),
+    ):
+        verdict = "ok" if value <= TARGET_G_FLOORS * floor else "MISSED"
+        failed = f"  ({count} poses failed)" if count else ""
+        print(f"  {label:38s} {value:8.1f} us {value / floor:6.1f} floors  target <= {TARGET_G_FLOORS:g} floors  {verdict}{failed}")
+    for name, value in figures["jacobian_us"].items():
+        verdict = "ok" if value <= TARGET_JACOBIAN_FLOORS * floor else "MISSED"
+        print(f"  {'observation Jacobian, ' + name:38s} {value:8.1f} us {value / floor:6.1f} floors  target <= {TARGET_JACOBIAN_FLOORS:g} floors  {verdict}")
     print("floor, one call on the same model (us):")
     for name, value in figures["floor_us"].items():
         print(f"  {name:44s} {value:8.2f}")
     if args.json:
         for key in ("g_inv_single_us", "g_single_us"):
             figures[key], figures[key.replace("_us", "_mean_us")] = figures[key]
-        for key in ("g_inv_batch_random_us", "g_batch_random_us", "g_inv_batch_path_us", "g_batch_path_us"):
+        for key in ("g_inv_batch_random_us", "g_batch_random_us", "g_inv_batch_path_us", "g_batch_path_us", "g_batched_cold_us", "g_batched_warm_us"):
             figures[key], figures[key.replace("_us", "_failed")] = figures[key]
         with open(args.json, "w", encoding="utf-8") as stream:
             json.dump(figures, stream, indent=2)
