@@ -23,11 +23,12 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+import pinocchio as pin
 import scipy.optimize
 
 from . import batched
 from .derivatives import observation_jacobian, stacked_jacobians
-from .exceptions import EstimationError
+from .exceptions import EstimationError, RobotFileError
 from .identification import Identification, check_coverage, identify
 from .measurements import Measurements, check_enough
 from .mechanism import Mechanism
@@ -47,7 +48,7 @@ ESTIMATION_ARM_MARGIN = 0.05
 #: again at the estimate.
 REIDENTIFY_VARIANCE = 2.0
 #: Re-identification adds a parameter only if its pivot is above this fraction
-#: of the largest (the first identification uses 1e-7) ...
+#: of the largest (the first identification uses identification.RANK_TOLERANCE) ...
 REIDENTIFY_TOLERANCE = 1e-3
 #: ... and keeps the additions only if the refit's RSS falls below this fraction.
 REIDENTIFY_GAIN = 0.8
@@ -114,7 +115,14 @@ class Problem:
         self._memo[self._key(params, delta)] = result
 
     def _evaluate(self, params: ParameterSet, delta: np.ndarray, jacobian: bool):
-        mech = params.apply(delta) if len(params) else self.nominal
+        try:
+            mech = params.apply(delta) if len(params) else self.nominal
+        except RobotFileError as error:  # the values tried, not the robot file, are at fault
+            raise EstimationError(
+                f"{self.data.source}: parameter values tried by the fit",
+                f"the model cannot be assembled with them: {error.what}",
+                "the estimate left the range the loops can absorb; check the data or the model",
+            ) from error
         mech.arm_limit_margin = ESTIMATION_ARM_MARGIN  # measured poses were reached: arm limits must not veto them
         count = len(self.data)
         solutions = self._solve(mech)
@@ -131,7 +139,15 @@ class Problem:
             residual[rows] = errors[:, : self.rows].reshape(-1)
             positions[chunk] = errors[:, :3]
             if jacobian:
-                matrix[rows] = batched.observation_jacobians(mech, params, delta, kin)[:, : self.rows].reshape(-1, len(params))
+                blocks = batched.observation_jacobians(mech, params, delta, kin)
+                if self.rows == 6:
+                    # The rotation residual is log3(M), M = R R_meas^T: a world rotation
+                    # omega changes it by Jlog3(M) M^T omega (the identity only at M = I;
+                    # without it the fit converges linearly where the residual is large).
+                    rotation_error = kin.tool_rotation @ self._measured_rotation[chunk].transpose(0, 2, 1)
+                    maps = np.array([pin.Jlog3(m) for m in rotation_error]) @ rotation_error.transpose(0, 2, 1)
+                    blocks[:, 3:] = maps @ blocks[:, 3:]
+                matrix[rows] = blocks[:, : self.rows].reshape(-1, len(params))
         residual *= self.row_weight / self.row_sd
         if jacobian:
             matrix *= (self.row_weight / self.row_sd)[:, None]
