@@ -246,3 +246,22 @@ def test_export_keeps_the_rebuilt_joints() -> None:
     back = mc_pin.Mechanism(parse(to_urdf(calibrated), "exported"), tool="right_foot", q_guess=calibrated.q_home)
     assert back.description.rebuilt == nominal.description.rebuilt
     assert np.abs(back.tool_pose_at(calibrated.q_home).homogeneous - calibrated.tool_pose_at(calibrated.q_home).homogeneous).max() < 1e-12
+
+
+# --- determinacy on the tool ------------------------------------------------------
+
+
+def test_a_leg_spinning_about_its_own_axis_is_internal() -> None:
+    """wl16_like: each sphere-prism-sphere leg spins freely; the foot pose is determined, so it loads."""
+    mech = mc_pin.load(MODELS / "wl16_like", tool="foot")
+    assert mech.internal_arm_joints and not mech.independent
+    # The free motion moves no actuator and not the tool: the tool Jacobian along the
+    # closure Jacobian's null space (actuators held) vanishes, by an SVD of its own.
+    _, closure = mech.system.residual_and_jacobian(mech.q_home)
+    free = closure[:, mech._nonact_v]
+    _, s, vt = np.linalg.svd(free)
+    null = vt[int(np.sum(s > 1e-9 * s[0])) :]
+    assert null.shape[0] >= 1
+    tool = mech.tool_jacobian_at(mech.q_home)[:, mech._nonact_v]
+    assert np.abs(tool @ null.T).max() < 1e-9
+    assert mech.describe()["internal_arm_joints"] == mech.internal_arm_joints

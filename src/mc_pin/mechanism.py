@@ -294,6 +294,8 @@ class Mechanism:
         Raises UnderdeterminedError when the actuators leave arm joints free.
         """
         nv = self.model.nv
+        #: Arm joints moved only by internal motions (they move neither the tool nor an actuator).
+        self.internal_arm_joints: list[str] = []
         if not self.closures:
             free = [j.name for j in self.arm if j.idx_v not in self._act_v]
             if free:
@@ -313,6 +315,20 @@ class Mechanism:
         arm_positions = [int(np.flatnonzero(self._nonact_v == v)[0]) for v in self._arm_v if v in self._nonact_v]
         if null.size and arm_positions:
             moved = np.abs(null[:, arm_positions]).max(axis=0) > 1e-6
+            # Determinacy is judged on what calibration needs, the tool pose: a
+            # motion the actuators leave free that moves neither the tool nor an
+            # actuator (a sphere-prism-sphere leg spinning about its own axis) is
+            # internal.  The solvers' minimum-norm steps never move along it, so
+            # such a joint keeps its value of the assembled home configuration.
+            data = self.model.createData()
+            pin.computeJointJacobians(self.model, data, self.q_home)
+            pin.updateFramePlacements(self.model, data)
+            tool = pin.getFrameJacobian(self.model, data, self.tool_frame, pin.LOCAL_WORLD_ALIGNED)[:, self._nonact_v]
+            scale = max(float(np.abs(tool).max()), 1.0)
+            if np.any(moved) and np.abs(tool @ null.T).max() <= 1e-9 * scale:
+                names = [self.arm[i].name for i, v in enumerate(self._arm_v) if v in self._nonact_v]
+                self.internal_arm_joints = [n for n, m in zip(names, moved) if m]
+                moved[:] = False
             if np.any(moved):
                 names = [self.arm[i].name for i, v in enumerate(self._arm_v) if v in self._nonact_v]
                 free = [n for n, m in zip(names, moved) if m]
@@ -326,7 +342,11 @@ class Mechanism:
         passive_v = np.array([j.idx_v + k for j in self.passive for k in range(j.nv)], dtype=int)
         internal = passive_v.size - _rank(jacobian[:, passive_v]) if passive_v.size else 0
         mobility -= internal
-        independent = len(self.arm) == len(self.actuated) and _rank(jacobian[:, self._nonarm_v]) == rank_all
+        independent = (
+            len(self.arm) == len(self.actuated)
+            and _rank(jacobian[:, self._nonarm_v]) == rank_all
+            and not self.internal_arm_joints
+        )
         return mobility, independent
 
     # -------------------------------------------------------------- accessors
@@ -548,6 +568,7 @@ class Mechanism:
             "tree": not self.closures,
             "mobility": self.mobility,
             "independent_arm_joints": self.independent,
+            "internal_arm_joints": list(self.internal_arm_joints),
             "rebuilt_joints": {name: kind.upper() for name, kind in self.description.rebuilt.items()},
             "notes": list(self.description.notes),
         }
