@@ -496,3 +496,81 @@ class TestSpecialInputFiles:
         args[1], args[index] = "ur5", path.format(w=world)
         args = [a for a in args if a not in ("--tool", "effector")]
         refused(args, world, capsys, fragment)
+
+
+# --- 6. a killed parallel study ------------------------------------------------------------
+
+
+def _children(pid: int) -> list[int]:
+    """Live processes whose parent is ``pid`` (Linux /proc)."""
+    found = []
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                fields = (entry / "stat").read_text().rsplit(")", 1)[1].split()
+            except OSError:
+                continue
+            if int(fields[1]) == pid and fields[0] != "Z":
+                found.append(int(entry.name))
+    return found
+
+
+def _alive(pid: int) -> bool:
+    try:
+        return (Path("/proc") / str(pid) / "stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs /proc")
+class TestKilledParallelStudy:
+    """``kill -9`` of a ``paper-study --jobs 2`` while its workers compute: no worker
+    outlives it, nothing holds its stdout/stderr pipes, no file is left."""
+
+    def test_kill(self, tmp_path) -> None:
+        import signal
+        import time
+
+        before = bundled()
+        process = subprocess.Popen(
+            [sys.executable, "-m", "mc_pin.cli", "paper-study", "--seeds", "6", "--jobs", "2", "--no-plan", "--out", tmp_path / "study"],
+            stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True,
+        )
+        workers: list[int] = []
+        try:
+            deadline = time.monotonic() + 120
+            while time.monotonic() < deadline and process.poll() is None:
+                workers = [p for p in _children(process.pid) if "loky" in Path(f"/proc/{p}/cmdline").read_bytes().decode(errors="replace")]
+                if len(workers) >= 2:
+                    break
+                time.sleep(0.1)
+            assert len(workers) >= 2, "the study's workers never started"
+            time.sleep(1.0)  # they compute
+            process.kill()
+            process.wait(timeout=30)
+            closed = threading_read(process)  # EOF only once no process holds the pipes
+            assert closed, "a process still holds the study's stdout/stderr"
+            deadline = time.monotonic() + 30  # loky's resource tracker cleans up, then ends
+            while time.monotonic() < deadline and any(_alive(p) for p in workers):
+                time.sleep(0.1)
+            assert [p for p in workers if _alive(p)] == []
+        finally:
+            for pid in workers:
+                if _alive(pid):
+                    os.kill(pid, signal.SIGKILL)
+        assert list(tmp_path.iterdir()) == []
+        assert bundled() == before
+
+
+def threading_read(process: subprocess.Popen, timeout: float = 60.0) -> bool:
+    """Read stdout and stderr to EOF on threads; whether both closed within ``timeout`` s
+    (loky's idle workers would keep them open for 300 s)."""
+    import threading
+
+    done = []
+    threads = [threading.Thread(target=lambda s=s: (s.read(), done.append(s)), daemon=True) for s in (process.stdout, process.stderr)]
+    for thread in threads:
+        thread.start()
+    for thread in threads:
+        thread.join(timeout)
+    return len(done) == 2

@@ -50,8 +50,11 @@ class Criterion:
         if self.jobs > 1 and len(readings) > 1:
             from joblib import Parallel, delayed
 
+            from .workers import parallel
+
             chunks = np.array_split(readings, min(self.jobs, len(readings)))
-            parts = Parallel(n_jobs=self.jobs)(delayed(observation_jacobian)(params.mech, params, c) for c in chunks)
+            with parallel():
+                parts = Parallel(n_jobs=self.jobs)(delayed(observation_jacobian)(params.mech, params, c) for c in chunks)
             jacobian = np.vstack(parts)
         else:
             jacobian = observation_jacobian(params.mech, params, readings)

@@ -252,8 +252,11 @@ def run_seeds(
                 if progress is not None:
                     progress()
     else:
-        for result in Parallel(n_jobs=jobs, return_as="generator")(tasks):
-            results.append(result)
-            if progress is not None:
-                progress()
+        from .workers import parallel
+
+        with parallel():
+            for result in Parallel(n_jobs=jobs, return_as="generator")(tasks):
+                results.append(result)
+                if progress is not None:
+                    progress()
     return results
