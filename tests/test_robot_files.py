@@ -13,6 +13,8 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 import pytest
+import yourdfpy
+from lxml import etree
 
 import mc_pin
 from mc_pin.cli import main
@@ -20,8 +22,12 @@ from mc_pin.exceptions import MeasurementError
 from mc_pin.measurements import read
 from mc_pin.measurements import write as write_measurements
 from mc_pin.mechanism import DEFAULT_WINDOW, LOOP_WINDOW
-from mc_pin.robots import example_robot_data_dir
-from mc_pin.simulation import read_truth, workspace
+from mc_pin.robots import example_robot_data_dir, load_robot
+from mc_pin.estimation import estimate
+from mc_pin.export import calibrated_tool_name, write_urdf
+from mc_pin.parameters import PARALLEL_BOUND, ParameterSet
+from mc_pin.derivatives import observation_jacobian
+from mc_pin.simulation import parameter_errors, reachable_poses, read_truth, simulate, workspace
 
 from conftest import write
 
@@ -238,3 +244,150 @@ def test_reading_far_past_a_limit_is_refused_naming_pose_and_column(tmp_path, ca
     torso = mc_pin.load(path, tool=tool).arm[0]
     assert f"pose p000, column '{torso.name}'" in error and "beyond" in error
     assert not (tmp_path / "c.urdf").exists()
+
+
+# ------------------------------------------------------------------ Hayati's beta
+
+UR10E = Path(__file__).resolve().parent / "models" / "ur10e_on_support.urdf"
+
+
+def _angle_between_axes(mech, first: str, second: str) -> float:
+    """Angle between two arm joints' axes at home, from Pinocchio's joint Jacobians (rad)."""
+    data = mech.model.createData()
+    pin.computeJointJacobians(mech.model, data, mech.q_home)
+    axes = [pin.getJointJacobian(mech.model, data, mech.joints[n].id, pin.WORLD)[3:, mech.joints[n].idx_v] for n in (first, second)]
+    return float(np.arctan2(np.linalg.norm(np.cross(*axes)), np.dot(*axes)))
+
+
+def test_ur10e_parallel_axes_get_hayati_beta_and_30_parameters(tmp_path):
+    mech = mc_pin.load(UR10E, tool="tool0")
+    params = ParameterSet(mech)
+    # Hayati's beta exactly where consecutive axes are parallel (computed here from the axes).
+    parallel = [b.name for a, b in zip(mech.arm, mech.arm[1:]) if _angle_between_axes(mech, a.name, b.name) < PARALLEL_BOUND]
+    assert [n for n in params.names if n.endswith(".beta")] == [f"{n}.beta" for n in parallel] and len(parallel) == 2
+    data, truth, report = tmp_path / "d.csv", tmp_path / "t.json", tmp_path / "r.json"
+    assert run(["simulate", str(UR10E), "--tool", "tool0", "--out", str(data), "--truth", str(truth), "--poses", "25"]) == 0
+    assert run(["calibrate", str(UR10E), str(data), "--tool", "tool0", "--out", str(tmp_path / "c.urdf"), "--report", str(report)]) == 0
+    assert len(json.loads(report.read_text())["estimates"]) == 30
+
+
+def test_tilted_elbow_is_recovered_through_beta():
+    """An elbow axis tilted 1 mrad out of parallel: beta is identified, and the calibrated axes show the tilt."""
+    nominal = mc_pin.load(UR10E, tool="tool0")
+    params = ParameterSet(nominal)
+    beta = next(n for n in params.names if n.endswith(".beta"))  # the first joint parallel to its predecessor
+    elbow = beta.split(".")[0]
+    names = [j.name for j in nominal.arm]
+    previous = names[names.index(elbow) - 1]
+    actual = params.apply(np.where(np.array(params.names) == beta, 1e-3, 0.0))
+    assert _angle_between_axes(actual, previous, elbow) == pytest.approx(1e-3, rel=1e-6)
+    rng = np.random.default_rng(2)
+    space = workspace(nominal)
+    data = simulate(nominal, actual, space, 25, rng).measurements([j.name for j in nominal.actuated], False)
+    result = estimate(nominal, params, data)
+    assert beta in result.params.names
+    assert result.values[result.params.names.index(beta)] == pytest.approx(1e-3, rel=1e-6)
+    assert _angle_between_axes(result.mechanism, previous, elbow) == pytest.approx(1e-3, rel=1e-6)
+
+
+def test_6d_kinds_on_request_on_a_modified_dh_joint():
+    mech = mc_pin.load(UR10E, tool="tool0")
+    params = ParameterSet(mech)
+    elbow = next(n for n in params.names if n.endswith(".beta")).split(".")[0]
+    assert f"{elbow}.rx" not in params.names
+    chosen = params.select(f"{elbow}.r*", f"{elbow}.alpha")
+    assert chosen.names == [f"{elbow}.alpha", f"{elbow}.rx", f"{elbow}.ry", f"{elbow}.rz"]
+    assert params.select(elbow).names == [n for n in params.names if n.startswith(elbow + ".")]  # by owner: the default kinds
+    # A 6D error on the MDH joint moves the tool as the same right-multiplied error of its placement.
+    delta = np.array([0.0, 1e-3, -2e-3, 0.5e-3])
+    moved = chosen.apply(delta)
+    expected = pin.Model(mech.model)
+    joint = mech.joints[elbow].id
+    expected.jointPlacements[joint] = expected.jointPlacements[joint] * pin.exp6(pin.Motion(np.r_[0, 0, 0, delta[1:]]))
+    data = expected.createData()
+    pin.framesForwardKinematics(expected, data, mech.q_home)
+    assert moved.tool_pose_at(mech.q_home).isApprox(data.oMf[mech.tool_frame], 1e-12)
+
+
+def test_beta_columns_agree_four_ways_at_a_tilted_model():
+    """The Jacobian with Hayati's beta, at a model whose beta is not 0: analytic, CasADi and finite differences agree."""
+    nominal = mc_pin.load(UR10E, tool="tool0")
+    params = ParameterSet(nominal)
+    delta = np.where([n.endswith(".beta") for n in params.names], 0.05, 0.0)
+    tilted = params.apply(delta)
+    _, readings = reachable_poses(tilted, workspace(tilted), np.random.default_rng(3), 2)
+    reference = observation_jacobian(tilted, params, readings, "pinocchio", delta)
+    for method in ("paper", "autodiff", "finite_diff"):
+        other = observation_jacobian(tilted, params, readings, method, delta)
+        assert np.abs(other - reference).max() <= 1e-6 * np.abs(reference).max(), method
+
+
+# ------------------------------------------------------------------------ export
+
+
+def _perturbed(mech, seed: int):
+    """``mech`` with every parameter (offsets, base, tool included) perturbed: what a calibration writes."""
+    params = ParameterSet(mech)
+    return params.apply(parameter_errors(params, np.random.default_rng(seed)))
+
+
+def _rising(path: Path) -> dict[str, float]:
+    """``<calibration rising>`` per joint, read with lxml (the ROS convention: true = reading + rising)."""
+    root = etree.parse(str(path)).getroot()
+    return {
+        joint.get("name"): float(joint.find("calibration").get("rising"))
+        for joint in root.findall("joint")
+        if joint.find("calibration") is not None and joint.find("calibration").get("rising") is not None
+    }
+
+
+def _consumers_agree(calibrated, path: Path, tool_link: str, readings: np.ndarray) -> None:
+    """Plain Pinocchio and yourdfpy read ``path`` and give the calibrated mechanism's tool poses to 1e-9 m."""
+    rising = _rising(path)
+    model = pin.buildModelFromUrdf(str(path))
+    data = model.createData()
+    robot = yourdfpy.URDF.load(str(path), load_meshes=False, build_collision_scene_graph=False, load_collision_meshes=False)
+    root_link = robot.base_link
+    names = [j.name for j in calibrated.actuated]
+    for reading in readings:
+        q_mc = calibrated.configuration_from_actuators(reading + calibrated.offsets)
+        expected = calibrated.tool_pose_at(q_mc)
+        # Joint values the ROS way: actuators = reading + rising; the others (passive, ignored) from mc-pin's q.
+        values = {n: float(r) + rising.get(n, 0.0) for n, r in zip(names, reading)}
+        for joint in calibrated.joints.values():
+            if joint.name not in values and joint.nq == 1:
+                values[joint.name] = float(q_mc[joint.idx_q])
+        q = pin.neutral(model)
+        for name, value in values.items():
+            q[model.joints[model.getJointId(name)].idx_q] = value
+        pin.framesForwardKinematics(model, data, q)
+        got = data.oMf[model.getFrameId(tool_link, pin.BODY)]
+        assert np.abs(got.translation - expected.translation).max() < 1e-9
+        assert np.abs(got.rotation - expected.rotation).max() < 1e-9
+        robot.update_cfg({n: v for n, v in values.items() if n in robot.actuated_joint_names})
+        transform = robot.get_transform(frame_to=tool_link, frame_from=root_link)
+        assert np.abs(transform[:3, 3] - expected.translation).max() < 1e-9
+        assert np.abs(transform[:3, :3] - expected.rotation).max() < 1e-9
+
+
+@pytest.mark.parametrize("robot", ["multicraft", "ur10e", "tiago", "ur10e moving tool"])
+def test_export_read_by_plain_pinocchio_and_yourdfpy(robot, tmp_path):
+    if robot == "multicraft":
+        nominal, tool = load_robot("multicraft"), "tool"
+    elif robot == "tiago":
+        path, tool = erd("tiago")
+        nominal = mc_pin.load(path, tool=tool)
+    else:
+        tool = "wrist_3_link" if robot.endswith("moving tool") else "tool0"
+        nominal = mc_pin.load(UR10E, tool=tool)
+    calibrated = _perturbed(nominal, 5)
+    out = write_urdf(calibrated, tmp_path / "calibrated.urdf")
+    tool_link = calibrated_tool_name(pin.buildModelFromUrdf(str(out)), tool)
+    assert (tool_link != tool) == robot.endswith("moving tool")
+    _, readings = reachable_poses(calibrated, workspace(calibrated, calibration=False), np.random.default_rng(6), 4)
+    _consumers_agree(calibrated, out, tool_link, readings)
+    # And mc-pin reads it back with the documented --tool.
+    again = load_robot(str(out), tool_link)
+    for reading in readings:
+        q = again.configuration_from_actuators(reading + again.offsets)
+        assert again.tool_pose_at(q).isApprox(calibrated.tool_pose_at(calibrated.configuration_from_actuators(reading + calibrated.offsets)), 1e-9)

@@ -461,11 +461,12 @@ def calibrate(
     from .diagnostics import diagnostics
     from .estimation import estimate, structural_identification
     from .exceptions import EstimationError
-    from .export import write_urdf
+    from .export import check_tool_exportable, write_urdf
     from .measurements import read
 
     declare([_model_path(model), data], ("--out", out, "urdf"), ("--report", report, "json"), ("--html", html, "html"))
     mech = _load(model, tool)
+    check_tool_exportable(mech)  # before the fit, not after it
     chosen = _parameters(mech, params)
     measurements = read(data, [j.name for j in mech.actuated], ignored=list(mech.ignored))
     beyond = mech.check_readings(measurements.readings, measurements.pose_ids, str(data))
@@ -564,6 +565,7 @@ def validate(
     import numpy as np
 
     from .exceptions import ParameterError
+    from .export import calibrated_tool_name
 
     if (truth is None) == (data is None):
         raise ParameterError("validate", "give exactly one of --truth (simulated) and --data (measured held-out poses)")
@@ -577,7 +579,9 @@ def validate(
     declare([_model_path(model), calibrated, truth], ("--json", json, "json"))
     mech = _load(model, tool)
     # Assemble the calibrated and the actual robot on the nominal's branch.
-    cal = Mechanism(_load(str(calibrated), tool or mech.tool_name).description, mech.tool_name, q_guess=mech.q_home)
+    description = _load(str(calibrated), tool or mech.tool_name).description
+    # A tool on a moving link is written as <tool>_calibrated (export.TOOL_SUFFIX).
+    cal = Mechanism(description, calibrated_tool_name(description.model, mech.tool_name), q_guess=mech.q_home)
     actual, _ = read_truth(truth, mech.tool_name, q_guess=mech.q_home)
     space = workspace(mech, _parse_ranges(ranges), calibration=False, margin=0.05)
     program, _ = reachable_poses(mech, space, np.random.default_rng(seed), poses, TEST_CONDITION)
@@ -597,9 +601,12 @@ def _validate_data(model: str, calibrated: Path, data: Path, training: Path | No
     from .mechanism import Mechanism
     from .validation import validate_measured
 
+    from .export import calibrated_tool_name
+
     declare([_model_path(model), calibrated, data, training], ("--json", json, "json"))
     mech = _load(model, tool)
-    cal = Mechanism(_load(str(calibrated), tool or mech.tool_name).description, mech.tool_name, q_guess=mech.q_home)
+    description = _load(str(calibrated), tool or mech.tool_name).description
+    cal = Mechanism(description, calibrated_tool_name(description.model, mech.tool_name), q_guess=mech.q_home)
     actuated = [j.name for j in mech.actuated]
     held_out = read(data, actuated, ignored=list(mech.ignored))
     train = read(training, actuated, ignored=list(mech.ignored)) if training is not None else None

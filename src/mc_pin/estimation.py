@@ -32,7 +32,7 @@ import pinocchio as pin
 import scipy.optimize
 import scipy.stats
 
-from .derivatives import Linearization, observation_jacobian
+from .derivatives import observation_jacobian, stacked_jacobians
 from .exceptions import EstimationError, KinematicsError
 from .identification import Identification, check_coverage, identify, priority_groups
 from .measurements import Measurements, check_enough
@@ -299,13 +299,13 @@ class Estimate:
         ``readings``: encoder readings (K x m) of the poses to predict at.
         """
         mech, size = self.mechanism, len(self.params)
-        covariance = self.covariance[:size, :size]
-        out, q = [], None
+        solutions, q = [], None
         for reading in np.atleast_2d(readings):
-            q = mech.configuration_from_actuators(reading + mech.offsets, q)
-            jac = Linearization(mech, self.params, self.values, q).pinocchio()[:3]
-            out.append(np.sqrt(max(np.trace(jac @ covariance @ jac.T), 0.0)))
-        return np.array(out)
+            solutions.append(mech.solver.solution_from_actuators(reading + mech.offsets, q))
+            q = solutions[-1].q
+        jac = stacked_jacobians(mech, self.params, self.values, solutions)[:, :3]
+        variances = np.einsum("kip,pq,kiq->k", jac, self.covariance[:size, :size], jac)
+        return np.sqrt(np.clip(variances, 0.0, None))
 
     def report(self) -> dict:
         """The REPORT.json content (non-finite figures, such as a pose a fold's model cannot reach, as null)."""

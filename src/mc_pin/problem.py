@@ -22,8 +22,8 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
-from .derivatives import Linearization, pose_error
-from .exceptions import EstimationError, KinematicsError, RobotFileError
+from . import batched
+from .exceptions import EstimationError, RobotFileError
 from .measurements import Measurements
 from .mechanism import Mechanism
 from .parameters import ParameterSet
@@ -82,6 +82,8 @@ class Problem:
         self.marker_names = [f"marker{m}.{a}" for m in range(2, self.markers + 1) for a in "xyz"]
         self.measured = data.tool_poses()
         self.measured_points = data.marker_positions
+        self._measured_rotation = np.array([pose.rotation for pose in self.measured]).reshape(-1, 3, 3)
+        self._measured_translation = np.array([pose.translation for pose in self.measured]).reshape(-1, 3)
         pos = data.sd_pos if data.sd_pos is not None else np.full(len(data), noise.sd_pos)
         rot = data.sd_rot if data.sd_rot is not None else np.full(len(data), noise.sd_rot)
         blocks = [pos, pos, pos] + ([] if data.position_only else [rot, rot, rot]) + [pos] * (3 * (self.markers - 1))
@@ -147,56 +149,71 @@ class Problem:
                 "the estimate left the range the loops can absorb; check the data or the model",
             ) from error
         mech.arm_limit_margin = ESTIMATION_ARM_MARGIN  # measured poses were reached: limits must not veto them
-        count = len(self.data)
+        count, orientation = len(self.data), not self.data.position_only
+        solutions = self._solve(mech)
         residual = np.empty((count, self.rows))
         matrix = np.zeros((count, self.rows, len(params) + self.extra)) if jacobian else None
         positions = np.empty((count, self.markers, 3))
-        rotations = None if self.data.position_only else np.empty((count, 3))
-        for k, (reading, measured) in enumerate(zip(self.data.readings, self.measured)):
-            where = f"{self.data.source}: pose {self.data.pose_ids[k]}"
-            try:
-                q = mech.configuration_from_actuators(reading + mech.offsets, self._guesses[k], where=where)
-            except KinematicsError as error:
-                raise EstimationError(where, f"the model cannot reach this pose: {error.what}", "check the data or the model") from error
-            self._guesses[k] = q
-            tool = mech.tool_pose_at(q)
-            error = pose_error(tool, measured)
-            points = tool.translation + offsets @ tool.rotation.T
-            positions[k, 0] = error[:3]
-            positions[k, 1:] = points - self.measured_points[k, 1:]
-            row = [error[:3]] + ([] if rotations is None else [error[3:]]) + list(positions[k, 1:])
-            residual[k] = np.concatenate(row)
-            if rotations is not None:
-                rotations[k] = error[3:]
+        rotations = np.empty((count, 3)) if orientation else None
+        # Poses in chunks: each chunk's kinematics (Pinocchio once per pose, the
+        # closure Jacobians of the solves) serve its residual and Jacobian rows.
+        for start in range(0, count, batched.CHUNK):
+            chunk = slice(start, min(start + batched.CHUNK, count))
+            kin = batched.pose_kinematics(mech, [s.q for s in solutions[chunk]], [s.jacobian for s in solutions[chunk]])
+            errors = batched.tool_pose_errors(kin, self._measured_rotation[chunk], self._measured_translation[chunk])
+            arms = np.einsum("kij,mj->kmi", kin.tool_rotation, offsets)  # R_k o_m
+            positions[chunk, 0] = errors[:, :3]
+            positions[chunk, 1:] = kin.tool_translation[:, None, :] + arms - self.measured_points[chunk, 1:]
+            parts = [errors[:, :3]] + ([errors[:, 3:]] if orientation else []) + [positions[chunk, 1:].reshape(errors.shape[0], -1)]
+            residual[chunk] = np.concatenate(parts, axis=1)
+            if orientation:
+                rotations[chunk] = errors[:, 3:]
             if jacobian:
-                twist = Linearization(mech, params, delta, q).pinocchio()
-                if rotations is not None:
-                    # The rotation residual is log3(M), M = R R_meas^T: a world rotation
-                    # omega changes it by Jlog3(M) M^T omega (the identity only at M = I;
-                    # without it the fit converges linearly where the residual is large).
-                    rotation_error = tool.rotation @ measured.rotation.T
-                    twist = np.vstack([twist[:3], pin.Jlog3(rotation_error) @ rotation_error.T @ twist[3:]])
-                matrix[k, :, : len(params)] = _marker_rows(twist, tool.rotation, offsets, rotations is not None)
-                start = 6 if rotations is not None else 3
-                for m in range(self.markers - 1):
-                    matrix[k, start + 3 * m : start + 3 * m + 3, len(params) + 3 * m : len(params) + 3 * m + 3] = tool.rotation
+                matrix[chunk] = self._jacobian_rows(mech, params, delta, kin, arms, chunk)
         scale = self.row_weight / self.row_sd
         weighted = residual.reshape(-1) * scale
         weighted_jacobian = None if matrix is None else matrix.reshape(weighted.size, -1) * scale[:, None]
         return Residuals(mech, weighted, weighted_jacobian, positions, rotations)
 
+    def _jacobian_rows(self, mech: Mechanism, params: ParameterSet, delta: np.ndarray, kin, arms: np.ndarray, chunk: slice) -> np.ndarray:
+        """(chunk, rows, unknowns): tool point, [rotation], other markers (v - skew(R o_m) w), R_k for o_m."""
+        twists = batched.observation_jacobians(mech, params, delta, kin)  # (chunk, 6, P)
+        size, width = len(params), len(params) + self.extra
+        block = np.zeros((twists.shape[0], self.rows, width))
+        block[:, :3, :size] = twists[:, :3]
+        row = 3
+        if not self.data.position_only:
+            # The rotation residual is log3(M), M = R R_meas^T: a world rotation
+            # omega changes it by Jlog3(M) M^T omega (the identity only at M = I;
+            # without it the fit converges linearly where the residual is large).
+            rotation_error = kin.tool_rotation @ self._measured_rotation[chunk].transpose(0, 2, 1)
+            maps = np.array([pin.Jlog3(m) for m in rotation_error]) @ rotation_error.transpose(0, 2, 1)
+            block[:, 3:6, :size] = maps @ twists[:, 3:]
+            row = 6
+        for m in range(self.markers - 1):
+            skew = np.array([pin.skew(arm) for arm in arms[:, m]])
+            block[:, row : row + 3, :size] = twists[:, :3] - skew @ twists[:, 3:]
+            block[:, row : row + 3, size + 3 * m : size + 3 * m + 3] = kin.tool_rotation
+            row += 3
+        return block
+
+    def _solve(self, mech: Mechanism) -> list:
+        """g at every pose, warm-started from the last evaluation's solutions (closure Solutions, in pose order).
+
+        Raises EstimationError naming the first pose the model cannot reach.
+        """
+        wheres = [f"{self.data.source}: pose {pose}" for pose in self.data.pose_ids]
+        solutions, errors = mech.solver.solutions_from_actuators(self.data.readings + mech.offsets, self._guesses, wheres)
+        if errors:
+            k = min(errors)
+            raise EstimationError(wheres[k], f"the model cannot reach this pose: {errors[k].what}", "check the data or the model") from errors[k]
+        self._guesses = [s.q for s in solutions]
+        return solutions
+
     def reject(self, poses: np.ndarray) -> None:
         """Leave these poses out of the fit (weight 0)."""
         for k in poses:
             self.row_weight[k * self.rows : (k + 1) * self.rows] = 0.0
-
-
-def _marker_rows(twist: np.ndarray, rotation: np.ndarray, offsets: np.ndarray, orientation: bool) -> np.ndarray:
-    """Rows of one pose from the tool-point twist Jacobian (6 x P): tool point, [rotation], other markers."""
-    rows = [twist[:3]] + ([twist[3:]] if orientation else [])
-    for offset in offsets:
-        rows.append(twist[:3] - pin.skew(rotation @ offset) @ twist[3:])
-    return np.vstack(rows)
 
 
 __all__ = ["Problem", "Noise", "Residuals", "DEFAULT_SD_POS", "DEFAULT_SD_ROT"]
