@@ -664,7 +664,7 @@ def crossval(
     for column in ("level", "parameters", *(f"fold {k + 1} RMS (mm)" for k in range(min(folds, len(measurements)))), "pooled RMS (mm)", "pooled max (mm)"):
         table.add_column(column)
     for name, validation in levels:
-        per_fold = [f"{1e3 * np.sqrt(np.mean(f.position_errors**2)):.4f}" for f in validation.folds]
+        per_fold = [f"{1e3 * np.sqrt(np.nanmean(f.position_errors**2)):.4f}" for f in validation.folds]
         table.add_row(name, str(len(validation.parameters)), *per_fold, f"{1e3 * validation.rms:.4f}", f"{1e3 * validation.max:.4f}")
     console.print(table)
     if result.chosen_level:

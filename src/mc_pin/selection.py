@@ -51,8 +51,8 @@ class Fold:
         return {
             "fold": self.index,
             "poses": self.pose_ids,
-            "rms_position_m": float(np.sqrt(np.mean(self.position_errors**2))),
-            "max_position_m": float(np.max(self.position_errors)),
+            "rms_position_m": float(np.sqrt(np.nanmean(self.position_errors**2))),
+            "max_position_m": float(np.nanmax(self.position_errors)),
         }
 
 
@@ -74,23 +74,33 @@ class CrossValidation:
 
     @property
     def position_errors(self) -> np.ndarray:
-        return np.concatenate([fold.position_errors for fold in self.folds])
+        """Held-out position errors of the poses the folds' models reach (m)."""
+        errors = np.concatenate([fold.position_errors for fold in self.folds])
+        return errors[np.isfinite(errors)]
+
+    @property
+    def unreached(self) -> int:
+        """Held-out poses a fold's model could not assemble (left out of the figures)."""
+        return int(sum(np.sum(~np.isfinite(fold.position_errors)) for fold in self.folds))
 
     @property
     def rms(self) -> float:
-        """Pooled held-out RMS position error (m)."""
-        return float(np.sqrt(np.mean(self.position_errors**2)))
+        """Pooled held-out RMS position error (m); inf when no pose was reached."""
+        errors = self.position_errors
+        return float(np.sqrt(np.mean(errors**2))) if errors.size else np.inf
 
     @property
     def max(self) -> float:
-        return float(np.max(self.position_errors))
+        errors = self.position_errors
+        return float(np.max(errors)) if errors.size else np.inf
 
     @property
     def rms_rotation(self) -> float | None:
         if any(fold.rotation_errors is None for fold in self.folds):
             return None
         rotations = np.concatenate([fold.rotation_errors for fold in self.folds])
-        return float(np.sqrt(np.mean(rotations**2)))
+        rotations = rotations[np.isfinite(rotations)]
+        return float(np.sqrt(np.mean(rotations**2))) if rotations.size else None
 
     def summary(self) -> dict:
         return {
@@ -100,6 +110,7 @@ class CrossValidation:
             "held_out_max_position_m": self.max,
             "held_out_rms_rotation_rad": self.rms_rotation,
             "train_rms_position_m": self.train_rms,
+            "held_out_unreached": self.unreached,
             "folds": [fold.summary() for fold in self.folds],
         }
 
@@ -148,15 +159,16 @@ def cross_validate(problem: Problem, params: ParameterSet, result, folds: int, l
 
 
 def _held_out(problem: Problem, fold_fit, held: np.ndarray, index: int) -> Fold:
-    """Errors at the held-out poses (inf where the fold's model cannot reach one)."""
+    """Errors at the held-out poses (NaN where the fold's model cannot reach one)."""
     positions, rotations = [], []
     for k in held:
         single = Problem(problem.nominal, problem.params, problem.data.subset([k]), problem.noise)
+        single._guesses = [problem._guesses[k]]  # the all-poses fit's configuration: the same assembly branch
         try:
             residuals = single.evaluate(fold_fit.params, fold_fit.vector, jacobian=False)
         except EstimationError:
-            positions.append(np.inf)
-            rotations.append(np.inf)
+            positions.append(np.nan)
+            rotations.append(np.nan)
             continue
         positions.append(float(np.sqrt(np.mean(np.sum(residuals.position_errors[0] ** 2, axis=1)))))
         rotations.append(np.nan if residuals.rotation_errors is None else float(np.linalg.norm(residuals.rotation_errors[0])))
@@ -196,22 +208,22 @@ def select_level(
         validation = cross_validate(problem, level_params, level_fit, folds, loss)
         evaluations += validation.evaluations
         levels.append(Level(name, validation))
-        fits.append(level_fit)
+        fits.append((level_params, level_fit))
         vector = full_vector(params, level_fit, problem.extra)
-    more = reidentified(problem, params, fits[-1], loss, max_evaluations) if levels else None
+    more = reidentified(problem, params, fits[-1][1], loss, max_evaluations) if levels else None
     if more is not None:
         report("level +re-identified")
         evaluations += more.evaluations
         validation = cross_validate(problem, params, more, folds, loss)
         evaluations += validation.evaluations
         levels.append(Level("+re-identified", validation))
-        fits.append(more)
+        fits.append((params, more))
     chosen = 0
     for k in range(1, len(levels)):
         # a level whose fit did not converge is listed but not chosen
-        if fits[k].converged and levels[k].validation.rms < (1.0 - TIE) * levels[chosen].validation.rms:
+        if fits[k][1].converged and levels[k].validation.rms < (1.0 - TIE) * levels[chosen].validation.rms:
             chosen = k
-    return Selection(fits[chosen], levels, levels[chosen].name, evaluations)
+    return Selection(fits[chosen][1], levels, levels[chosen].name, evaluations)
 
 
 def _levels(problem: Problem, params: ParameterSet, identification: Identification, start: np.ndarray):
