@@ -76,6 +76,10 @@ def observation_jacobian(
         raise ParameterError(method, "unknown Jacobian method", "one of " + ", ".join(METHODS))
     delta = np.zeros(len(params)) if delta is None else np.asarray(delta, dtype=float)
     readings = np.atleast_2d(np.asarray(a_v, dtype=float))
+    if not np.all(np.isfinite(readings)):
+        from .exceptions import NonFiniteInputError
+
+        raise NonFiniteInputError(mech.source, "a_v has NaN or infinite values")
     if method == "autodiff":
         from .autodiff import observation_jacobian as autodiff_jacobian
 

@@ -96,6 +96,10 @@ class ConvergenceError(KinematicsError):
         )
 
 
+class NonFiniteInputError(KinematicsError):
+    """A kinematics function was given NaN or infinite values."""
+
+
 class NotIndependentError(KinematicsError):
     """The arm joints are not independent coordinates, so g^-1 is undefined."""
 

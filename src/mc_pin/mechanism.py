@@ -38,7 +38,17 @@ import pinocchio as pin
 from .closure import Closure, ClosureSystem, solve
 from .description import Description, is_finite_range
 from .relevance import joints_that_matter
-from .exceptions import ActuatorLimitError, ConvergenceError, DegenerateRobotError, KinematicsError, RobotFileError, UnderdeterminedError, UnknownFrameError
+from .exceptions import (
+    ActuatorLimitError,
+    ConvergenceError,
+    DegenerateRobotError,
+    KinematicsError,
+    NonFiniteInputError,
+    RobotFileError,
+    UnderdeterminedError,
+    UnknownFrameError,
+    WorkspaceError,
+)
 from .solvers import (  # noqa: F401  (re-exported: the mechanism's public constants and results)
     LIMIT_SLACK,
     MAX_IK_STEP,
@@ -113,6 +123,23 @@ class Joint:
     def reading_tolerance(self) -> float:
         """How far a reading of this joint may pass its limits (m or rad; 0 without limits)."""
         return max(READING_TOLERANCE * (self.upper - self.lower), READING_FLOOR) if self.has_range else 0.0
+
+
+def _finite(where: str, **arrays) -> None:
+    """Refuse NaN or infinite inputs of a kinematics function (None entries skipped).
+
+    Raises:
+        NonFiniteInputError: naming the argument.
+    """
+    for name, value in arrays.items():
+        if value is None:
+            continue
+        try:
+            finite = bool(np.all(np.isfinite(np.asarray(value, dtype=float))))
+        except (TypeError, ValueError):
+            raise NonFiniteInputError(where, f"{name} is not an array of numbers") from None
+        if not finite:
+            raise NonFiniteInputError(where, f"{name} has NaN or infinite values")
 
 
 def _check_movable(source: str, model: pin.Model, tool: str, arm: list) -> None:
@@ -453,18 +480,41 @@ class Mechanism:
 
     # -------------------------------------------------------------------- f
 
-    def tool_pose(self, j_v: np.ndarray, q: np.ndarray | None = None) -> pin.SE3:
-        """f(j_v): ``tool_to_world`` for arm joints j_v (eq. 1)."""
+    def tool_pose(self, j_v: np.ndarray, q: np.ndarray | None = None, within_limits: bool = False) -> pin.SE3:
+        """f(j_v): ``tool_to_world`` for arm joints j_v (eq. 1).
+
+        With ``within_limits``, arm joints beyond their limits raise WorkspaceError
+        (by default f is evaluated anywhere, as the paper's f is).
+
+        Raises:
+            NonFiniteInputError: NaN or infinite j_v or q.
+        """
+        _finite(self.source, j_v=j_v, q=q)
+        if within_limits:
+            self.check_arm_limits(j_v)
         q = self.with_arm(self.q_home if q is None else q, j_v)
         return self.tool_pose_at(q)
 
+    def check_arm_limits(self, j_v: np.ndarray, where: str = "") -> None:
+        """Raise WorkspaceError naming the arm joints of j_v beyond their limits (m or rad)."""
+        values = np.asarray(j_v, dtype=float).reshape(-1)
+        beyond = [
+            f"{joint.name} = {value:.6g} not in [{joint.lower:.6g}, {joint.upper:.6g}]"
+            for joint, value in zip(self.arm, values)
+            if joint.has_range and not joint.lower - LIMIT_SLACK <= value <= joint.upper + LIMIT_SLACK
+        ]
+        if beyond:
+            raise WorkspaceError(where or self.source, "arm joints beyond their limits: " + "; ".join(beyond))
+
     def tool_pose_at(self, q: np.ndarray) -> pin.SE3:
         """``tool_to_world`` in configuration q."""
+        _finite(self.source, q=q)
         pin.forwardKinematics(self.model, self.scratch().data, q)
         return pin.updateFramePlacement(self.model, self.scratch().data, self.tool_frame).copy()
 
     def tool_jacobian_at(self, q: np.ndarray) -> np.ndarray:
         """Tool-point Jacobian in world axes, [linear; angular] (6 x nv)."""
+        _finite(self.source, q=q)
         pin.computeJointJacobians(self.model, self.scratch().data, q)
         pin.updateFramePlacement(self.model, self.scratch().data, self.tool_frame)
         return pin.getFrameJacobian(self.model, self.scratch().data, self.tool_frame, pin.LOCAL_WORLD_ALIGNED)
@@ -472,28 +522,46 @@ class Mechanism:
     # ------------------------------------------------- solvers (mc_pin.solvers)
 
     def joints_from_tool_pose(self, tool_to_world: pin.SE3, guess: np.ndarray | None = None, position_only: bool = False,
-                              max_iterations: int = 100, rotation_weight: float | None = None) -> tuple[np.ndarray, float]:
-        """f^-1 (eq. 2): arm joints reaching a tool pose; see :meth:`Solver.joints_from_tool_pose`."""
-        return self.solver.joints_from_tool_pose(tool_to_world, guess, position_only, max_iterations, rotation_weight)
+                              max_iterations: int = 100, rotation_weight: float | None = None,
+                              within_limits: bool = False) -> tuple[np.ndarray, float]:
+        """f^-1 (eq. 2): arm joints reaching a tool pose; see :meth:`Solver.joints_from_tool_pose`.
+
+        With ``within_limits``, an answer beyond the arm's joint limits raises
+        WorkspaceError naming the joints (by default it is returned as found).
+
+        Raises:
+            NonFiniteInputError: NaN or infinite pose or guess.
+        """
+        pose = np.concatenate([np.ravel(tool_to_world.translation), np.ravel(tool_to_world.rotation)])
+        _finite(self.source, tool_to_world=pose, guess=guess)
+        j_v, residual = self.solver.joints_from_tool_pose(tool_to_world, guess, position_only, max_iterations, rotation_weight)
+        if within_limits:
+            self.check_arm_limits(j_v, f"{self.source}: f^-1 answer")
+        return j_v, residual
 
     def configuration_from_joints(self, j_v: np.ndarray, guess: np.ndarray | None = None, where: str = "") -> np.ndarray:
         """Assembled configuration with the arm at j_v: the solve behind g^-1."""
+        _finite(self.source, j_v=j_v, guess=guess)
         return self.solver.configuration_from_joints(j_v, guess, where)
 
     def actuators_from_joints(self, j_v: np.ndarray, guess: np.ndarray | None = None, on_error: OnError = "raise"):
         """g^-1 (eq. 4): actuator values for arm joints j_v (n,) or (K, n); see :meth:`Solver.actuators_from_joints`."""
+        _finite(self.source, j_v=j_v, guess=guess)
         return self.solver.actuators_from_joints(j_v, guess, on_error)
 
     def configuration_from_actuators(self, a_v: np.ndarray, guess: np.ndarray | None = None, where: str = "") -> np.ndarray:
         """Assembled configuration with the actuators at a_v: the solve behind g."""
+        _finite(self.source, a_v=a_v, guess=guess)
         return self.solver.configuration_from_actuators(a_v, guess, where)
 
     def joints_from_actuators(self, a_v: np.ndarray, guess: np.ndarray | None = None, on_error: OnError = "raise"):
         """g (eq. 3): arm joints for actuator values a_v (m,) or (K, m); see :meth:`Solver.joints_from_actuators`."""
+        _finite(self.source, a_v=a_v, guess=guess)
         return self.solver.joints_from_actuators(a_v, guess, on_error)
 
     def assemble(self, a_v: np.ndarray | None = None) -> np.ndarray:
         """An assembled configuration (at actuator values a_v when given)."""
+        _finite(self.source, a_v=a_v)
         return self.solver.assemble(a_v)
 
     def inverse_jacobian(self, closure_jacobian: np.ndarray) -> np.ndarray:
