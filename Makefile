@@ -19,7 +19,7 @@ test: $(STAMP)
 	OPENBLAS_NUM_THREADS=1 OMP_NUM_THREADS=1 $(PY) -m pytest -q -n $(JOBS)
 
 fuzz: $(STAMP)
-	MC_PIN_FUZZ_EXAMPLES=3000 $(PY) -m pytest -q -m fuzz tests/test_fuzz.py
+	MC_PIN_FUZZ_EXAMPLES=3000 MC_PIN_FUZZ_CLI_EXAMPLES=400 $(PY) -m pytest -q -m fuzz tests/test_fuzz.py
 
 # Chromium from the Debian packages (as root, or with sudo), then the report page's browser tests.
 browser-test: $(STAMP)

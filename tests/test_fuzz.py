@@ -79,8 +79,12 @@ def fuzz_counts(request: pytest.FixtureRequest):
     (folder / name).write_text(json.dumps(summary, indent=2) + "\n")
     lines = [
         f"fuzz {target}: {c['tried']} tried, {c['valid']} valid, {c['project_error']} project errors"
+        + (f" ({c['usage error']} usage errors)" if "usage error" in c else "")
         for target, c in sorted(totals.items())
+        if "tried" in c
     ]
+    if "cli options" in totals:
+        lines.append(f"fuzz cli options: {len(totals['cli options'])} options fuzzed, {sum(totals['cli options'].values())} values")
     lines.append(f"fuzz counts written to {folder / name}")
     reporter = request.config.pluginmanager.get_plugin("terminalreporter")
     capture = request.config.pluginmanager.get_plugin("capturemanager")
@@ -490,3 +494,119 @@ def test_csv_reader_on_random_bytes(workdir: Path, raw: bytes) -> None:
 def test_codecs_used_exist() -> None:
     for encoding in ENCODINGS:
         codecs.lookup(encoding)
+
+
+# =============================================================== command-line options
+
+#: Examples of the command-line fuzz (each runs a command): few in ``make test``, more in
+#: ``make fuzz`` (MC_PIN_FUZZ_CLI_EXAMPLES).
+CLI_EXAMPLES = int(os.environ.get("MC_PIN_FUZZ_CLI_EXAMPLES", "25"))
+#: Options not fuzzed: a scheduler address makes the run wait for a connection.
+NOT_FUZZED = {("paper-study", "--dask-scheduler")}
+#: Values of a count option that a valid run can afford; others are drawn out of range.
+SMALL = st.integers(-3, 3)
+
+
+@pytest.fixture(scope="module")
+def cli_world(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """Small real inputs for every command (UR5: cheap), made once by the CLI itself."""
+    from mc_pin import cli
+
+    folder = tmp_path_factory.mktemp("cli_fuzz")
+    for argv in (
+        ["simulate", "ur5", "--poses", "12", "--out", folder / "data.csv", "--truth", folder / "truth.json"],
+        ["calibrate", "ur5", folder / "data.csv", "--out", folder / "cal.urdf", "--report", folder / "report.json"],
+    ):
+        with pytest.raises(SystemExit) as exit:
+            cli.main([str(a) for a in argv])
+        assert exit.value.code == 0
+    (folder / "targets.csv").write_text("pose,x,y,z\nt0,0.3,0.2,0.4\n")
+    (folder / "out").mkdir()
+    return folder
+
+
+def cli_base(name: str, w: Path) -> list[str]:
+    """Minimal valid, cheap arguments of each command."""
+    return {
+        "info": ["info", "ur5"],
+        "jacobians": ["jacobians", "ur5", "--poses", "1"],
+        "simulate": ["simulate", "ur5", "--poses", "2", "--out", f"{w}/out/s.csv", "--truth", f"{w}/out/s.json"],
+        "calibrate": ["calibrate", "ur5", f"{w}/data.csv", "--out", f"{w}/out/c.urdf"],
+        "validate": ["validate", "ur5", f"{w}/cal.urdf", "--truth", f"{w}/truth.json", "--poses", "2"],
+        "compensate": ["compensate", f"{w}/cal.urdf", f"{w}/targets.csv", "--out", f"{w}/out/k.csv"],
+        "sensitivity": ["sensitivity", "ur5", "--poses", "2"],
+        "plan": ["plan", "ur5", "--poses", "2", "--candidates", "6"],
+        "report": ["report", f"{w}/report.json", "--html", f"{w}/out/r.html"],
+        "paper-study": ["paper-study", "--no-plan"],
+    }[name]
+
+
+def option_value(option, w: Path):
+    """A strategy of values for one option: valid and cheap, or of the wrong type, not
+    finite, out of range, misspelt."""
+    if option.type is bool:
+        return st.just(None)
+    if option.type is int:
+        if option.name == "--seed":
+            return st.one_of(st.integers(-(2**70), 2**70).map(str), st.sampled_from(["abc", "1.5", "", "nan"]))
+        if option.name in ("--seeds", "--candidates"):  # valid values would run for long
+            return st.sampled_from(["0", "-1", "abc", "1e3", "", str(2**70), "100001"])
+        beyond = [str(int(option.high) + 1)] if option.high is not None else []
+        return st.one_of(SMALL.map(str), st.sampled_from(["abc", "1.5", "", "nan", "0x10", str(2**70), *beyond]))
+    if option.type is float:
+        floats = st.floats(allow_nan=True, allow_infinity=True, width=64).map(repr)
+        return st.one_of(floats, st.floats(0, 0.01).map(repr), st.sampled_from(["abc", "1e999", "-0", "1e-320", "", "1,5"]))
+    if option.type is Path:
+        return st.sampled_from(["-", f"{w}/out/x.json", f"{w}/out/x.png", f"{w}/out/x.pdf", f"{w}/out/x.jpg",
+                                f"{w}/nowhere/x.json", f"{w}/data.csv", f"{w}/out", "/dev/null", "", f"{w}/cal.urdf"])
+    known = {
+        "--tool": ["tool0", "effector", "", "no_frame"],
+        "--method": ["lm", "linear", "LM", ""],
+        "--loss": ["linear", "soft_l1", "huber", "cauchy"],
+        "--criterion": ["O1", "O3", "D", "E"],
+        "--exact": ["base", "tool", "a_v", "a_f", "j_f", "bse"],
+        "--range": ["shoulder_pan_joint=-1:1", "j=1:0", "j=nan:1", "=0:1", "j", "wrist_3_joint=0:1e308"],
+        "--params": ["*", "base.*", "nothing*", "", "[", "tool.rx"],
+    }.get(option.name, [""])
+    return st.one_of(st.sampled_from(known), st.text(max_size=6))
+
+
+@settings(max_examples=CLI_EXAMPLES, deadline=None, suppress_health_check=list(HealthCheck), print_blob=True)
+@given(data=st.data())
+def test_command_line_options(cli_world: Path, capsys, data) -> None:
+    """Every command with random values of up to 4 of its options: exit 0, or exit 2 with
+    one ``mc-pin: error:`` line; never a traceback, never a changed input."""
+    from mc_pin import cli
+    from test_hostile import OPTIONS
+
+    files = {p: p.read_bytes() for p in cli_world.iterdir() if p.is_file()}
+    name = data.draw(st.sampled_from(sorted({o.command for o in OPTIONS})), label="command")
+    options = [o for o in OPTIONS if o.command == name and (o.command, o.name) not in NOT_FUZZED]
+    chosen = data.draw(st.lists(st.sampled_from(options), unique=True, max_size=4), label="options") if options else []
+    if name == "paper-study" and not any(o.name == "--seeds" for o in chosen):
+        chosen.append(next(o for o in options if o.name == "--seeds"))  # the default, 20 seeds, runs for minutes
+    argv = cli_base(name, cli_world)
+    inputs = [p for p in files if str(p) in argv]  # what this command reads
+    for option in chosen:
+        value = data.draw(option_value(option, cli_world), label=option.name)
+        argv += [option.name] if value is None else [option.name, value]
+        COUNTS["cli options"][f"{name} {option.name}"] += 1  # examples per option
+    capsys.readouterr()
+    try:
+        cli.main([str(a) for a in argv])
+        code = 0
+    except SystemExit as exit:
+        code = exit.code
+    err = capsys.readouterr().err
+    assert "Traceback" not in err
+    if code == 0:
+        record("cli", "valid")
+    else:
+        lines = [line for line in err.splitlines() if line.strip()]
+        assert code == 2 and len(lines) == 1 and lines[0].startswith("mc-pin: error: "), (code, lines[-3:])
+        record("cli", "project_error", "usage error" if "--help" in lines[0] else "project error")
+    changed = [p.name for p in inputs if p.read_bytes() != files[p]]
+    for path, content in files.items():  # another command's input may be this one's output
+        if not path.is_file() or path.read_bytes() != content:
+            path.write_bytes(content)
+    assert changed == [], f"inputs changed: {changed}"

@@ -574,3 +574,68 @@ def threading_read(process: subprocess.Popen, timeout: float = 60.0) -> bool:
     for thread in threads:
         thread.join(timeout)
     return len(done) == 2
+
+
+# --- 7. no silent bad result ---------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def ur5_data(tmp_path_factory) -> Path:
+    """30 position-only UR5 poses from ``mc-pin simulate`` (the tool point on the last axis:
+    the last joint's offset has no effect on positions)."""
+    folder = tmp_path_factory.mktemp("ur5_data")
+    with pytest.raises(SystemExit) as exit:
+        cli.main(["simulate", "ur5", "--poses", "30", "--position-only", "--seed", "1",
+                  "--out", str(folder / "d.csv"), "--truth", str(folder / "t.json")])
+    assert exit.value.code == 0
+    return folder / "d.csv"
+
+
+def _copy_with(data: Path, folder: Path, edit) -> Path:
+    """A copy of ``data`` with ``edit(header, rows)`` applied to its cells."""
+    lines = [line.split(",") for line in data.read_text().splitlines()]
+    edit(lines[0], lines[1:])
+    path = folder / "edited.csv"
+    path.write_text("\n".join(",".join(cells) for cells in lines) + "\n")
+    return path
+
+
+class TestSilentBadResults:
+    """What used to give a number without a word: a parameter with no effect estimated from
+    round-off, a sub-normal SD, an outlier ending in a bare 'did not converge'."""
+
+    def test_a_parameter_with_no_effect_alone_is_refused(self, ur5_data, tmp_path, capsys) -> None:
+        (tmp_path / "d.csv").write_bytes(ur5_data.read_bytes())
+        args = ["calibrate", "ur5", tmp_path / "d.csv", "--out", tmp_path / "c.urdf", "--params", "wrist_3_joint.offset"]
+        refused(args, tmp_path, capsys, "wrist_3_joint.offset", "no requested parameter has any effect")
+
+    def test_a_parameter_with_no_effect_mixed_is_dropped(self, ur5_data, tmp_path, capsys) -> None:
+        import json
+
+        args = ["calibrate", "ur5", ur5_data, "--out", tmp_path / "c.urdf", "--report", tmp_path / "r.json",
+                "--params", "wrist_3_joint.offset", "--params", "elbow_joint.offset"]
+        assert run(args, capsys).code == 0
+        report = json.loads((tmp_path / "r.json").read_text())
+        assert list(report["estimates"]) == ["elbow_joint.offset"]
+        assert "no effect" in json.dumps(report)
+
+    @pytest.mark.parametrize("column, value", [("sd_pos", "1e-310"), ("sd_pos", "5.0"), ("sd_pos", "0")])
+    def test_standard_deviations_of_no_sane_size_are_refused(self, ur5_data, tmp_path, capsys, column, value) -> None:
+        def edit(header, rows):
+            header.append(column)
+            for row in rows:
+                row.append("1e-4")
+            rows[3][-1] = value
+
+        data = _copy_with(ur5_data, tmp_path, edit)
+        refused(["calibrate", "ur5", data, "--out", tmp_path / "c.urdf"], tmp_path, capsys, "edited.csv:row 5", column)
+
+    def test_non_convergence_names_the_outlier(self, ur5_data, tmp_path, capsys) -> None:
+        def edit(header, rows):
+            x = header.index("x")
+            rows[7][x] = repr(float(rows[7][x]) + 1.0)  # one reading 1 m off
+
+        data = _copy_with(ur5_data, tmp_path, edit)
+        pose = data.read_text().splitlines()[8].split(",")[0]
+        line = refused(["calibrate", "ur5", data, "--out", tmp_path / "c.urdf", "--max-evaluations", "2"], tmp_path, capsys, "did not converge")
+        assert f"worst poses {pose} (" in line and "outlier" in line

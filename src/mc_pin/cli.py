@@ -482,7 +482,7 @@ def calibrate(
     if not result.converged and not force:
         raise EstimationError(
             str(data),
-            f"lm did not converge after {result.iterations} evaluations (last step {result.last_step:.3g}): {result.message}",
+            f"lm did not converge after {result.iterations} evaluations (last step {result.last_step:.3g}): {result.message}; {result.diagnosis()}",
             "no calibrated file written; use --force to write it anyway",
         )
     write_urdf(result.mechanism, out, inputs=[mech.source, data])

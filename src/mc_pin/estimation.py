@@ -176,6 +176,13 @@ class Problem:
             self.row_weight[k * self.rows : (k + 1) * self.rows] = 0.0
 
 
+#: Poses named when a fit fails; a worst pose this many times the median residual is
+#: an outlier; a median residual above FRAME_SUSPECT (m) suggests a wrong frame or unit.
+WORST_POSES = 3
+OUTLIER_RATIO = 10.0
+FRAME_SUSPECT = 0.05
+
+
 @dataclass
 class Estimate:
     """A calibration result.
@@ -212,6 +219,26 @@ class Estimate:
     message: str = ""
     last_step: float = 0.0
     outliers: list[str] = field(default_factory=list)
+    #: The poses of largest position residual at the estimate: (pose id, m), largest first.
+    worst_poses: list[tuple[str, float]] = field(default_factory=list)
+    #: Median position residual over the poses of the fit (m).
+    median_position_error: float = 0.0
+
+    def diagnosis(self) -> str:
+        """The worst poses and the likely cause of a poor or non-converged fit, in one line."""
+        if not self.worst_poses:
+            return ""
+        shown = ", ".join(f"{pose} ({1e3 * error:.3g} mm)" for pose, error in self.worst_poses)
+        worst, median = self.worst_poses[0][1], self.median_position_error
+        if not np.isfinite(worst):
+            cause = "a pose the model cannot reach (wrong robot file, or readings of another robot)"
+        elif worst > OUTLIER_RATIO * max(median, 1e-12):
+            cause = "an outlier pose (remove it, or use --loss soft_l1)"
+        elif median > FRAME_SUSPECT:
+            cause = "every pose far off: data in another frame or unit, or another tool frame (--tool)"
+        else:
+            cause = "a slow fit (raise --max-evaluations) or too few poses for the parameters"
+        return f"worst poses {shown}; likely cause: {cause}"
 
     def predicted_position_sd(self, readings: np.ndarray) -> np.ndarray:
         """Predicted SD (m, RMS over x, y, z summed: sqrt(trace)) of the calibrated tool position.
@@ -360,6 +387,9 @@ def estimate(
     rot0 = _rms_rotation(residual0 * problem.row_sd, problem.rows)
     rot1 = _rms_rotation((residual * problem.row_sd).reshape(len(data), -1)[inliers].reshape(-1), problem.rows)
     positions = positions[inliers]
+    errors = np.linalg.norm(positions, axis=1)
+    ids = [data.pose_ids[k] for k in np.flatnonzero(inliers)]
+    worst = [(ids[k], float(errors[k])) for k in np.argsort(-np.nan_to_num(errors, nan=np.inf))[:WORST_POSES]]
     return Estimate(
         kept,
         values,
@@ -378,6 +408,8 @@ def estimate(
         message,
         last_step,
         [data.pose_ids[k] for k in np.flatnonzero(~inliers)],
+        worst_poses=worst,
+        median_position_error=float(np.median(errors)) if errors.size else 0.0,
     )
 
 

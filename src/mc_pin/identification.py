@@ -44,6 +44,10 @@ RANK_TOLERANCE = 1e-5
 COVERAGE_SLACK = 1e-2
 #: A column whose norm is below this fraction of the largest has no effect.
 NO_EFFECT = 1e-10
+#: A column whose norm is below this has no effect whatever the others: a unit error
+#: (1 m or 1 rad) of the parameter moves the weighted residual by less than 1e-6
+#: (noise SDs, or m on unweighted rows); alone it would be "estimated" from round-off.
+NO_EFFECT_FLOOR = 1e-6
 
 
 @dataclass
@@ -130,13 +134,14 @@ def identify(
     matrix = np.asarray(weighted_jacobian, dtype=float)
     norms = np.linalg.norm(matrix, axis=0)
     largest = norms.max() if norms.size else 0.0
-    effective = norms > NO_EFFECT * max(largest, 1e-300)
+    effective = norms > max(NO_EFFECT * largest, NO_EFFECT_FLOOR)
     scales = np.where(effective, 1.0 / np.where(effective, norms, 1.0), 0.0)
     scaled = matrix * scales
     dropped: dict[str, str] = {names[k]: "no effect on the measured tool pose" for k in np.flatnonzero(~effective)}
     candidates = np.flatnonzero(effective)
     if candidates.size == 0:
-        raise IdentifiabilityError("parameters", "no requested parameter has any effect on the measurements")
+        shown = ", ".join(names[:5]) + (" ..." if len(names) > 5 else "")
+        raise IdentifiabilityError(f"parameters {shown}", "no requested parameter has any effect on the measurements")
     first = [k for k in (keep or []) if effective[k]]
     rest = np.array([k for k in candidates if k not in first], dtype=int)
     if first:

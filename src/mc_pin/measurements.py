@@ -65,6 +65,26 @@ ORIENTATIONS = {
 }
 #: Optional per-row standard deviations: position (m) and rotation (rad).
 SD_POS, SD_ROT = "sd_pos", "sd_rot"
+
+#: Accepted standard deviations: 1 nm to 1 m, 1 nrad to pi rad.  Smaller ones
+#: overflow the weights (1/SD^2), larger ones are not a measurement.
+SD_LIMITS = {SD_POS: (1e-9, 1.0), SD_ROT: (1e-9, math.pi)}
+
+
+def check_sd(name: str, value: float, where: str) -> None:
+    """Refuse a standard deviation outside :data:`SD_LIMITS` (m or rad).
+
+    Raises:
+        MeasurementError: naming ``where`` and the column.
+    """
+    low, high = SD_LIMITS[name]
+    if not value > 0.0:
+        raise MeasurementError(f"{where}, column '{name}'", f"standard deviation {value:.6g} is not positive")
+    if not low <= value <= high:
+        unit = "m" if name == SD_POS else "rad"
+        raise MeasurementError(
+            f"{where}, column '{name}'", f"standard deviation {value:.6g} {unit} is not in [{low:g}, {high:.6g}] {unit}"
+        )
 RESERVED = (POSE, *POSITION, *(c for cols in ORIENTATIONS.values() for c in cols), SD_POS, SD_ROT)
 #: Numbered marker columns x1, y1, z1, x2, ...
 _MARKER = re.compile(r"([xyz])([1-9][0-9]*)", re.ASCII)
@@ -306,8 +326,8 @@ def _check_row(values: dict[str, list[float]], layout: Layout, where: str) -> No
                     "divide the positions by 1000",
                 )
     for name in (SD_POS, SD_ROT):
-        if name in values and not values[name][-1] > 0.0:
-            raise MeasurementError(f"{where}, column '{name}'", f"standard deviation {values[name][-1]:.6g} is not positive")
+        if name in values:
+            check_sd(name, values[name][-1], where)
 
 
 def _quaternion(layout: str, values: list[float], where: str) -> list[float]:
@@ -674,8 +694,8 @@ def _write(
                 raise MeasurementError(f"{row}, column '{name}'", f"value {value} is not finite")
             if name in position_names and abs(value) > MAX_POSITION:
                 raise MeasurementError(f"{row}, column '{name}'", "looks like millimetres, positions must be in metres")
-            if name in (SD_POS, SD_ROT) and not value > 0.0:
-                raise MeasurementError(f"{row}, column '{name}'", f"standard deviation {value:.6g} is not positive")
+            if name in (SD_POS, SD_ROT):
+                check_sd(name, value, row)
         if quaternions is not None:
             unit_quaternion(list(table[k, header.index("qw") - 1 : header.index("qz")]), row)
         lines.append([pose] + [repr(float(v)) for v in table[k]])
