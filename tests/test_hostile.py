@@ -427,7 +427,7 @@ class TestOptionValues:
         args = [a.format(w=world) for a in OUTPUTS[option.command].args] + good(OUTPUTS[option.command], world, option.name)
         refused(args + [option.name, value], world, capsys, option.name)
 
-    RANGES = ["j=nan:1", "j=1:0", "j=0:inf", "=0:1", "j", "j=a:b", "j=1:1"]
+    RANGES = ["j=nan:1", "j=1:0", "j=0:inf", "=0:1", "j", "j=a:b", "j=1:1", "j=0:1e308"]
 
     @pytest.mark.parametrize("value", RANGES)
     @pytest.mark.parametrize("name", sorted({o.command for o in OPTIONS if o.name == "--range"}))

@@ -54,6 +54,8 @@ MAX_JOBS = 1024
 MAX_LENGTH = 1.0
 MAX_ANGLE = math.pi
 MIN_SD = 1e-9
+#: Largest joint window bound of --range (m or rad).
+MAX_RANGE = 1e3
 
 
 def choice(*names: str) -> Callable:
@@ -89,6 +91,8 @@ def _parse_ranges(items: list[str] | None) -> dict[str, tuple[float, float]]:
             raise ParameterError(f"--range {item}", "expected JOINT=LO:HI (m or rad)") from error
         if not (math.isfinite(lower) and math.isfinite(upper) and lower < upper):
             raise ParameterError(f"--range {item}", "expected finite LO < HI (m or rad)")
+        if max(abs(lower), abs(upper)) > MAX_RANGE:
+            raise ParameterError(f"--range {item}", f"expected LO and HI within +-{MAX_RANGE:g} (m or rad)")
         if not name.strip():
             raise ParameterError(f"--range {item}", "no joint name before '='")
         ranges[name.strip()] = (lower, upper)

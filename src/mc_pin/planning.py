@@ -122,6 +122,13 @@ def plan(
         draws, readings = draws[batch.index], batch.values - mech.offsets
     else:
         readings = draws
+    if len(readings) < poses:
+        from .exceptions import KinematicsError
+
+        raise KinematicsError(
+            "--candidates", f"only {len(readings)} of {candidates} candidate poses could be reached, {poses} needed",
+            "more --candidates, or a --range the robot can reach",
+        )
     measure = Criterion(params, readings, position_only, jobs)
     scaled = measure.blocks(readings)
     rows, size = scaled.shape[1], scaled.shape[2]
