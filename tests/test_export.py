@@ -12,7 +12,7 @@ import yourdfpy
 from lxml import etree
 
 import mc_pin
-from mc_pin.export import check_tool_exportable, to_urdf, write_urdf
+from mc_pin.export import BASE_LINK, check_tool_exportable, to_urdf, write_urdf
 from mc_pin.exceptions import OutputError
 from mc_pin.multicraft import L_RANGE, THETA_MAX, load_multicraft
 from mc_pin.parameters import ParameterSet
@@ -187,8 +187,8 @@ def test_serial_arm_without_transmissions(tmp_path):
     back = mc_pin.load(out)
     readings = np.random.default_rng(10).uniform(-2.0, 2.0, (10, 3))
     assert_same_mechanism(cal, back, readings)
-    camera = cal.model.getFrameId("camera", pin.BODY)
-    assert max_difference(back.model.frames[camera].placement, cal.model.frames[camera].placement) < 1e-15
+    camera_cal, camera_back = (m.model.frames[m.model.getFrameId("camera", pin.BODY)] for m in (cal, back))
+    assert max_difference(camera_back.placement, camera_cal.placement) < 1e-15
 
 
 # ---------------------------------------------------------- what is kept as is
@@ -208,8 +208,12 @@ def test_other_elements_survive(tmp_path, ur5, ur5_cal, multicraft, multicraft_c
         parser = etree.XMLParser(remove_comments=False)
         original = etree.fromstring(nominal.description.urdf.encode(), parser)
         exported = etree.fromstring(to_urdf(cal).encode(), parser)
+        # The base correction is written once, at the root: one new link and fixed joint when the
+        # root link's children are not a single fixed joint (export.BASE_LINK).
+        added = {"link": [BASE_LINK], "joint": [BASE_LINK + "_joint"]}
         for tag in ("link", "joint", "transmission", "loop_closure", "limit", "axis", "visual", "collision", "inertial", "mimic"):
-            assert len(original.findall(f".//{tag}")) == len(exported.findall(f".//{tag}")), tag
+            names = [e.get("name") for e in exported.findall(f".//{tag}") if e.get("name") not in added.get(tag, [])]
+            assert len(original.findall(f".//{tag}")) == len(names), tag
         assert [etree.tostring(e) for e in original.iter("transmission")] == [
             etree.tostring(e) for e in exported.iter("transmission")
         ]

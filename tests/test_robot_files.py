@@ -391,3 +391,21 @@ def test_export_read_by_plain_pinocchio_and_yourdfpy(robot, tmp_path):
     for reading in readings:
         q = again.configuration_from_actuators(reading + again.offsets)
         assert again.tool_pose_at(q).isApprox(calibrated.tool_pose_at(calibrated.configuration_from_actuators(reading + calibrated.offsets)), 1e-9)
+
+
+@pytest.mark.parametrize("robot", ["multicraft", "ur10e"])
+def test_base_correction_is_written_once_at_the_root(robot, tmp_path):
+    nominal = load_robot("multicraft") if robot == "multicraft" else mc_pin.load(UR10E, tool="tool0")
+    params = ParameterSet(nominal).select("base")
+    moved = params.apply(np.array([0.01, -0.02, 0.03, 0.01, 0.02, -0.03]))
+    out = write_urdf(moved, tmp_path / "c.urdf")
+    origins = {}
+    for text in (nominal.description.urdf, out.read_text()):
+        root = etree.fromstring(text.encode())
+        origins[len(origins)] = {j.get("name"): etree.tostring(j.find("origin")) if j.find("origin") is not None else None for j in root.findall("joint")}
+    changed = [name for name in origins[1] if origins[0].get(name, "new") != origins[1][name]]
+    assert len(changed) == 1  # one joint carries the base: the root's only fixed joint, or the new one
+    back = mc_pin.load(out, tool=nominal.tool_name)
+    for k in range(3):
+        q = moved.configuration_from_actuators(back.actuator_values(back.q_home) * (1 + 0.01 * k))
+        assert back.tool_pose_at(back.configuration_from_actuators(moved.actuator_values(q))).isApprox(moved.tool_pose_at(q), 1e-9)

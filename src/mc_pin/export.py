@@ -55,6 +55,10 @@ VERIFY_TOLERANCE = 1e-12
 
 _COMMENT_PREFIX = " Calibrated by mc-pin"
 
+#: An origin that differs from the file's by less than this (homogeneous matrix
+#: entries) is round-off of the composition with a base written at the root: kept as written.
+ROUND_OFF = 1e-14
+
 
 def write_urdf(mech: Mechanism, path: str | Path, inputs: Iterable[str | Path] = ()) -> Path:
     """Write the calibrated URDF of ``mech`` to ``path``, atomically.
@@ -97,6 +101,7 @@ def to_urdf(mech: Mechanism) -> str:
     joints = [e for e in root.findall("joint") if e.get("name")]
     by_name = {e.get("name"): e for e in joints}
     targets, new_tool = _link_targets(mech, nominal, by_name)
+    _write_base(mech, root, joints, targets)
     _rewrite_joint_origins(root, joints, nominal, calibrated, targets, mech.description.rebuilt)
     if new_tool is not None:
         _add_tool_link(root, mech.tool_name, *new_tool, targets)
@@ -224,6 +229,41 @@ def _add_tool_link(root: etree._Element, tool: str, parent_link: str, tool_in_jo
     targets[name] = tool_in_joint.copy()
 
 
+#: A base correction is written once, at the root: into the root link's only
+#: child joint when that joint is fixed, else on a new fixed joint
+#: ``calibrated_base_joint`` from the root link to a new link BASE_LINK that
+#: carries every former child of the root link.
+BASE_LINK = "calibrated_base"
+
+
+def _write_base(mech: Mechanism, root: etree._Element, joints: list[etree._Element], targets: dict[str, pin.SE3]) -> None:
+    """The base correction ``mech.world_to_root`` at the root (see BASE_LINK); nothing when there is none."""
+    if _equal(mech.world_to_root, pin.SE3.Identity()):
+        return
+    children = {e.find("child").get("link") for e in joints}
+    root_link = next(link.get("name") for link in root.findall("link") if link.get("name") not in children)
+    below = [e for e in joints if e.find("parent").get("link") == root_link]
+    if len(below) == 1 and _is_fixed(below[0], mech.description.rebuilt):
+        return  # the walker composes the base into that joint's origin
+    if any(link.get("name") == BASE_LINK for link in root.findall("link")):
+        raise OutputError(f"{mech.source}: link '{BASE_LINK}'", "the base correction's link name is taken", "rename that link")
+    _append_child(root, "link").set("name", BASE_LINK)
+    joint = _append_child(root, "joint")
+    joint.set("name", BASE_LINK + "_joint")
+    joint.set("type", "fixed")
+    _append_child(joint, "parent").set("link", root_link)
+    _append_child(joint, "child").set("link", BASE_LINK)
+    for element in below:
+        element.find("parent").set("link", BASE_LINK)
+    joints.append(joint)
+    targets[BASE_LINK] = mech.world_to_root.copy()
+
+
+def _nominal_link(nominal: pin.Model, link: str) -> pin.SE3 | None:
+    """A link's placement in its joint frame in the nominal model (None for a link the export adds)."""
+    return nominal.frames[_body_frame(nominal, link)].placement if nominal.existFrame(link, pin.BODY) else None
+
+
 def _link_targets(
     mech: Mechanism, nominal: pin.Model, by_name: dict[str, etree._Element]
 ) -> tuple[dict[str, pin.SE3], tuple[str, pin.SE3] | None]:
@@ -283,26 +323,32 @@ def _rewrite_joint_origins(
     roots = [link.get("name") for link in root.findall("link") if link.get("name") not in child_links]
     placement = {name: pin.SE3.Identity() for name in roots}  # link -> placement in the rebuilt model
     unchanged = {name: True for name in roots}  # placement equals the nominal one exactly
+    nominal_at = {name: pin.SE3.Identity() for name in roots}  # link -> its nominal placement (added links: their parent's)
     stack = list(reversed(roots))
     while stack:
         link = stack.pop()
         for element in children.get(link, []):
             name = element.get("name")
             child = element.find("child").get("link")
+            child_nominal = _nominal_link(nominal, child)
             if _is_fixed(element, rebuilt):
-                target = targets[child]
-                keep = unchanged[link] and _equal(target, nominal.frames[_body_frame(nominal, child)].placement)
+                target, before = targets[child], child_nominal
                 child_placement = target
             else:
                 kind = rebuilt.get(name, "")
                 joint_id = calibrated.getJointId(universal_names(name, kind)[0] if kind.startswith("ujoint_") else name)
-                target = calibrated.jointPlacements[joint_id]
-                keep = unchanged[link] and _equal(target, nominal.jointPlacements[joint_id])
+                target, before = calibrated.jointPlacements[joint_id], nominal.jointPlacements[joint_id]
                 child_placement = pin.SE3.Identity()
+            origin = placement[link].inverse() * target
+            # Kept when the placement is the nominal one, or the origin is (below a base written at the root).
+            keep = before is not None and (
+                (unchanged[link] and _equal(target, before)) or _distance(origin, nominal_at[link].inverse() * before) < ROUND_OFF
+            )
             if not keep:
-                _set_origin(element, placement[link].inverse() * target)
+                _set_origin(element, origin)
             placement[child] = child_placement.copy()
-            unchanged[child] = _equal(child_placement, nominal.frames[_body_frame(nominal, child)].placement)
+            unchanged[child] = child_nominal is not None and _equal(child_placement, child_nominal)
+            nominal_at[child] = child_nominal if child_nominal is not None else nominal_at[link]
             stack.append(child)
 
 
@@ -537,7 +583,8 @@ def _verify(mech: Mechanism, text: str, targets: dict[str, pin.SE3], tool_link: 
         if frame.type == pin.BODY:
             check(f"link '{frame.name}'", model.frames[model.getFrameId(frame.name, pin.BODY)].placement, targets[frame.name])
     tool = calibrated.frames[mech.tool_frame].placement
-    written = model.frames[model.getFrameId(tool_link, pin.BODY) if tool_link else mech.tool_frame].placement
+    own = calibrated.frames[mech.tool_frame]
+    written = model.frames[model.getFrameId(tool_link, pin.BODY) if tool_link else model.getFrameId(own.name, own.type)].placement
     check(f"tool frame '{mech.tool_name}'", written, tool)
     exported = {c.name: c for c in description.closures}
     for closure in mech.closures:

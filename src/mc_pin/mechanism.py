@@ -229,6 +229,9 @@ class Mechanism:
         #: the limits still keep g on its assembly branch (a flipped wrist is far
         #: beyond them).
         self.arm_limit_margin = 0.0
+        #: The base correction applied to this model (world to root link, see
+        #: ParameterSet.apply): the export writes it once, at the root.
+        self.world_to_root = pin.SE3.Identity()
 
     # ------------------------------------------------------------------ set-up
 
@@ -544,7 +547,7 @@ class Mechanism:
         Pinocchio's constraint models do not pickle; the model and the
         closures do.
         """
-        return (Mechanism, (self.description, self.tool_name, self.q_home))
+        return (Mechanism, (self.description, self.tool_name, self.q_home), {"world_to_root": self.world_to_root})
 
     def describe(self) -> dict:
         """A summary for ``mc-pin info``: joints by class, closures, mobility."""

@@ -309,6 +309,7 @@ class ParameterSet:
         closures = list(nominal.closures)
         offsets = nominal.offsets.copy()
         owners = self.errors_by_owner(delta)
+        world_to_root = pin.SE3.Identity()
         for (kind, index), values in owners.items():
             if kind == "dh":
                 frame = self.dh_frames[index]
@@ -329,13 +330,21 @@ class ParameterSet:
                 for j in range(1, model.njoints):
                     if model.parents[j] == 0:
                         model.jointPlacements[j] = world_to_root * model.jointPlacements[j]
+                # Links fixed to the root move with it (the root link itself is the world).
+                root_link = _root_link(model)
+                for frame_id, frame in enumerate(model.frames):
+                    if frame_id > 0 and frame.parentJoint == 0 and frame_id != root_link:
+                        frame.placement = world_to_root * frame.placement
+                        model.frames[frame_id] = frame
                 for k, closure in enumerate(closures):
                     if closure.joint1 == 0:
                         closure = _replace_frame1(closure, world_to_root * closure.frame1_to_joint1)
                     if closure.joint2 == 0:
                         closure = closure.with_frame2(world_to_root * closure.frame2_to_joint2)
                     closures[k] = closure
-        return nominal.derived(model, closures, offsets)
+        mech = nominal.derived(model, closures, offsets)
+        mech.world_to_root = world_to_root * nominal.world_to_root
+        return mech
 
     def _check(self, delta: np.ndarray) -> np.ndarray:
         delta = np.asarray(delta, dtype=float).reshape(-1)
@@ -353,6 +362,11 @@ def _ordered(parameters: list[Parameter], extra: list[Parameter]) -> list[Parame
         owners = [k for k, q in enumerate(result) if q.index == p.index and q.kind in ("dh", "joint")]
         result.insert(owners[-1] + 1 if owners else len(result), p)
     return result
+
+
+def _root_link(model: pin.Model) -> int:
+    """Frame id of the root link (the first body frame on the universe), or -1."""
+    return next((k for k, f in enumerate(model.frames) if f.type == pin.BODY and f.parentJoint == 0), -1)
 
 
 def _replace_frame1(closure, frame1_to_joint1: pin.SE3):
