@@ -138,9 +138,9 @@ def diagnostics(
     nominal: Mechanism,
     calibrated: Mechanism,
     data: Measurements,
-    params: ParameterSet,
-    covariance: np.ndarray | None,
-    estimated: list[str],
+    params: ParameterSet | None = None,
+    covariance: np.ndarray | None = None,
+    estimated: list[str] = (),
     outliers: list[str] = (),
     sd_pos: float | None = None,
     sd_rot: float | None = None,
@@ -151,7 +151,7 @@ def diagnostics(
     Args:
         nominal, calibrated: The models before and after calibration.
         data: The measurements (calibration or held-out data).
-        params: Every requested parameter (units and kinds are listed for all).
+        params: Every requested parameter (units and kinds are listed for all; None for held-out data).
         covariance: Covariance of the estimates ``estimated`` (None: no correlation section).
         outliers: Pose ids left out of the fit.
         sd_pos, sd_rot: The stated measurement SDs used where the file has none (m, rad).
@@ -180,7 +180,7 @@ def diagnostics(
             "before": {**before.document(), "model": "nominal" if placement is None else "nominal, best-fit base and tool"},
             "after": after.document(),
         },
-        "parameters": {p.name: {"unit": p.unit, "kind": p.kind, "group": p.group} for p in params.parameters},
+        "parameters": {p.name: {"unit": p.unit, "kind": p.kind, "group": p.group} for p in (params.parameters if params else [])},
         "skeleton": {**skeleton_structure(calibrated), "poses": _skeletons(nominal, calibrated, data, before, after, placement)},
     }
     if covariance is not None:
