@@ -265,3 +265,29 @@ def test_a_leg_spinning_about_its_own_axis_is_internal() -> None:
     tool = mech.tool_jacobian_at(mech.q_home)[:, mech._nonact_v]
     assert np.abs(tool @ null.T).max() < 1e-9
     assert mech.describe()["internal_arm_joints"] == mech.internal_arm_joints
+
+
+# --- every folder: Jacobians two ways ------------------------------------------------
+
+LOOP_ROBOTS = [
+    ("5bar_linkage", "effector"),
+    ("robot_delta", "eff"),
+    ("cassie_like", "foot"),
+    ("digit_like_2legs_6D", "foot"),
+    ("disney_robot", "right_foot"),
+    ("wl16_like", "foot"),
+]
+
+
+@pytest.mark.parametrize(("folder", "tool"), LOOP_ROBOTS)
+def test_observation_jacobians_agree_on_every_loop_robot(folder, tool) -> None:
+    """Implicit function theorem on Pinocchio's Jacobians against CasADi's derivative of its own kinematics."""
+    from mc_pin.derivatives import closable, observation_jacobian
+    from mc_pin.simulation import reachable_poses, workspace
+
+    mech = mc_pin.load(MODELS / folder, tool=tool)
+    params, _ = closable(ParameterSet(mech))
+    _, readings = reachable_poses(mech, workspace(mech, calibration=False), np.random.default_rng(0), 1)
+    reference = observation_jacobian(mech, params, readings[0], "pinocchio")
+    other = observation_jacobian(mech, params, readings[0], "autodiff")
+    assert np.abs(other - reference).max() < 1e-9 * np.abs(reference).max()

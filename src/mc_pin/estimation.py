@@ -52,6 +52,9 @@ REIDENTIFY_VARIANCE = 2.0
 REIDENTIFY_TOLERANCE = 1e-3
 #: ... and keeps the additions only if the refit's RSS falls below this fraction.
 REIDENTIFY_GAIN = 0.8
+#: A fit whose weighted RMS residual is below this (in measurement SDs) has
+#: converged: what is left is far below anything the data can tell.
+NOISE_FLOOR = 1e-2
 #: After a robust fit, poses with a residual beyond this many SDs are left out
 #: and the fit is repeated without them (reported in ``Estimate.outliers``).
 OUTLIER_BOUND = 5.0
@@ -116,7 +119,9 @@ class Problem:
 
     def _evaluate(self, params: ParameterSet, delta: np.ndarray, jacobian: bool):
         try:
-            mech = params.apply(delta) if len(params) else self.nominal
+            # Zero errors: the nominal itself, not a rebuilt copy (round-off in the copy can
+            # move a far pose across the edge of Newton's basin, where the nominal was solved).
+            mech = params.apply(delta) if len(params) and np.any(delta) else self.nominal
         except RobotFileError as error:  # the values tried, not the robot file, are at fault
             raise EstimationError(
                 f"{self.data.source}: parameter values tried by the fit",
@@ -430,7 +435,13 @@ def _least_squares(problem: Problem, kept: ParameterSet, scales: np.ndarray, x0:
         max_nfev=max_evaluations,
     )
     last_step = float(np.linalg.norm((steps[-1] - steps[-2]) * scales)) if len(steps) > 1 else 0.0
-    return solution.x, solution.status > 0, int(solution.nfev), str(solution.message), last_step
+    converged, message = solution.status > 0, str(solution.message)
+    rows = max(int(np.sum(problem.row_weight > 0)), 1)
+    if not converged and float(solution.fun @ solution.fun) < NOISE_FLOOR**2 * rows:
+        # Noise-free data: at a residual this far below the measurement SD the
+        # relative tests (ftol, xtol) wait on round-off, not on the estimate.
+        converged, message = True, f"weighted RMS residual below {NOISE_FLOOR:g} measurement SD"
+    return solution.x, converged, int(solution.nfev), message, last_step
 
 
 def _covariance(weighted_jacobian: np.ndarray, weighted_residual: np.ndarray) -> np.ndarray:
