@@ -159,7 +159,7 @@ class Problem:
         Raises EstimationError naming the first pose the model cannot reach.
         """
         wheres = [f"{self.data.source}: pose {pose}" for pose in self.data.pose_ids]
-        solutions, errors = mech.solver.solutions_from_actuators(self.data.readings + mech.offsets, self._guesses, wheres)
+        solutions, errors = mech.solver.solutions_from_actuators(self.data.readings + mech.offsets, self._guesses, wheres, first_error=True)
         if errors:
             k = min(errors)
             raise EstimationError(wheres[k], f"the model cannot reach this pose: {errors[k].what}", "check the data or the model") from errors[k]

@@ -55,6 +55,9 @@ MAX_IK_STEP = 0.05
 #: Joint limits are enforced with this slack (m or rad), for round-off.
 LIMIT_SLACK = 1e-9
 
+#: Poses per batched Newton when the first failed pose ends the work (Solver.solutions_from_actuators).
+FIRST_ERROR_CHUNK = 64
+
 #: Steps of the continuation from home tried when a closure solve fails from its starts.
 CONTINUATION_STEPS = (4, 16)
 
@@ -233,7 +236,11 @@ class Solver:
         return self._solve_from_actuators(a_v, guess, where)
 
     def solutions_from_actuators(
-        self, a_v: np.ndarray, guesses: list[np.ndarray | None] | None = None, wheres: list[str] | None = None
+        self,
+        a_v: np.ndarray,
+        guesses: list[np.ndarray | None] | None = None,
+        wheres: list[str] | None = None,
+        first_error: bool = False,
     ) -> tuple[list[Solution | None], dict[int, KinematicsError]]:
         """The solves behind g at K poses (K, m), each from its own guess (None: from home), at once.
 
@@ -244,27 +251,52 @@ class Solver:
         :meth:`solution_from_actuators` pose by pose.
 
         Returns the checked solutions in pose order (None where a pose failed)
-        and the error of each failed pose, by row.
+        and the error of each failed pose, by row.  With ``first_error``, the
+        first failed pose (in row order) ends the work: the poses after it are
+        left None, not solved again (a trial point of a fit that leaves many
+        poses unreachable costs one failure, not one per pose).
         """
         a_v = np.atleast_2d(np.asarray(a_v, dtype=float))
         guesses = [None] * len(a_v) if guesses is None else list(guesses)
         wheres = [f"pose {k}" for k in range(len(a_v))] if wheres is None else wheres
         solutions: list[Solution | None] = [None] * len(a_v)
         errors: dict[int, KinematicsError] = {}
-        starts, rows = [], []
+        # With first_error, poses in row-ordered chunks: a failed pose stops the
+        # work within one chunk (an unreachable pose iterates to the limit).
+        size = FIRST_ERROR_CHUNK if first_error else max(len(a_v), 1)
+        for begin in range(0, len(a_v), size):
+            rows = range(begin, min(begin + size, len(a_v)))
+            self._solve_rows(a_v, guesses, wheres, rows, solutions, errors, first_error)
+            if errors and first_error:
+                break
+        return solutions, errors
+
+    def _solve_rows(
+        self,
+        a_v: np.ndarray,
+        guesses: list,
+        wheres: list[str],
+        rows: range,
+        solutions: list[Solution | None],
+        errors: dict[int, KinematicsError],
+        first_error: bool,
+    ) -> None:
+        """:meth:`solutions_from_actuators` on ``rows``: one batched Newton, then each failed pose alone (in place)."""
+        starts, batched = [], []
         inside = (a_v >= self._act_lower) & (a_v <= self._act_upper) if a_v.shape[1] == self.mech.n_actuated else np.zeros(a_v.shape, bool)
-        for k, row in enumerate(a_v):
+        for k in rows:
             if not self.closures or not inside[k].all():
                 continue  # solved alone below (serial arms: nothing to iterate; a bad input: its error)
             guess = guesses[k]
             if guess is None:
-                starts.append(self._predicted(self.mech.q_home, self._home_jacobian, self.actuated, self._act_v, self._nonact_v, row))
+                starts.append(self._predicted(self.mech.q_home, self._home_jacobian, self.actuated, self._act_v, self._nonact_v, a_v[k]))
             else:
                 guess = np.asarray(guess, dtype=float)
-                starts.append(self._with(self.mech.with_arm(self.mech.q_home, guess) if guess.shape == (self.mech.n_arm,) else guess, self.actuated, row))
-            rows.append(k)
-        results = solve_many(self.system, starts, self._nonact_v, wheres=[wheres[k] or "g" for k in rows])
-        converged = [(k, result) for k, result in zip(rows, results) if isinstance(result, Solution)]
+                base = self.mech.with_arm(self.mech.q_home, guess) if guess.shape == (self.mech.n_arm,) else guess
+                starts.append(self._with(base, self.actuated, a_v[k]))
+            batched.append(k)
+        results = solve_many(self.system, starts, self._nonact_v, wheres=[wheres[k] or "g" for k in batched])
+        converged = [(k, result) for k, result in zip(batched, results) if isinstance(result, Solution)]
         passed = self._passes_checks([result for _, result in converged])
         for (k, result), ok in zip(converged, passed):
             if not ok:  # the single-pose check: a revolute angle a turn away, a margin, or the error
@@ -273,13 +305,14 @@ class Solver:
                 except KinematicsError:
                     continue  # solved again alone below, from every start
             solutions[k] = result
-        for k in range(len(a_v)):
+        for k in rows:
             if solutions[k] is None:
                 try:
                     solutions[k] = self._solve_from_actuators(a_v[k], guesses[k], wheres[k])
                 except KinematicsError as error:
                     errors[k] = error
-        return solutions, errors
+                    if first_error:
+                        return
 
     def _solve_from_actuators(
         self, a_v: np.ndarray, guess: np.ndarray | None, where: str, previous: Solution | None = None
