@@ -42,6 +42,9 @@ from .registration import Registration, register
 
 #: Robust losses treat residuals beyond this many SDs as outliers.
 ROBUST_SCALE = 3.0
+#: A fit whose weighted RMS residual is below this (in measurement SDs) has
+#: converged: what is left is far below anything the data can tell.
+NOISE_FLOOR = 1e-2
 #: After a robust fit, poses with a residual beyond this many SDs are left out
 #: and the fit is repeated without them (reported in ``Estimate.outliers``).
 OUTLIER_BOUND = 5.0
@@ -139,6 +142,13 @@ class Evaluation:
             "variance_factor": self.variance_factor,
             "dof": self.dof,
         }
+
+
+#: Poses named when a fit fails; a worst pose this many times the median residual is
+#: an outlier; a median residual above FRAME_SUSPECT (m) suggests a wrong frame or unit.
+WORST_POSES = 3
+OUTLIER_RATIO = 10.0
+FRAME_SUSPECT = 0.05
 
 
 @dataclass
@@ -242,6 +252,33 @@ class Estimate:
     loss: str = "linear"
     iterations: int = 0
     outliers: list[str] = field(default_factory=list)
+    @property
+    def worst_poses(self) -> list[tuple[str, float]]:
+        """The poses of largest position residual at the estimate: (pose id, m), largest first."""
+        errors = self.after.position_errors
+        order = np.argsort(-np.nan_to_num(errors, nan=np.inf))[:WORST_POSES]
+        return [(self.after.pose_ids[k], float(errors[k])) for k in order]
+
+    @property
+    def median_position_error(self) -> float:
+        """Median position residual over the poses of the fit (m)."""
+        return float(np.median(self.after.position_errors)) if self.after.position_errors.size else 0.0
+
+    def diagnosis(self) -> str:
+        """The worst poses and the likely cause of a poor or non-converged fit, in one line."""
+        if not self.worst_poses:
+            return ""
+        shown = ", ".join(f"{pose} ({1e3 * error:.3g} mm)" for pose, error in self.worst_poses)
+        worst, median = self.worst_poses[0][1], self.median_position_error
+        if not np.isfinite(worst):
+            cause = "a pose the model cannot reach (wrong robot file, or readings of another robot)"
+        elif worst > OUTLIER_RATIO * max(median, 1e-12):
+            cause = "an outlier pose (remove it, or use --loss soft_l1)"
+        elif median > FRAME_SUSPECT:
+            cause = "every pose far off: data in another frame or unit, or another tool frame (--tool)"
+        else:
+            cause = "a slow fit (raise --max-evaluations) or too few poses for the parameters"
+        return f"worst poses {shown}; likely cause: {cause}"
 
     @property
     def params(self) -> ParameterSet:
@@ -713,7 +750,14 @@ def _least_squares(problem: Problem, kept: ParameterSet, scales: np.ndarray, x0:
     )
     last_step = float(np.linalg.norm((steps[-1] - steps[-2]) * scales)) if len(steps) > 1 else 0.0
     status = int(solution.status)
-    return solution.x, status > 0, status, int(solution.nfev), str(solution.message), last_step
+    converged, message = status > 0, str(solution.message)
+    rows = max(int(np.sum(problem.row_weight > 0)), 1)
+    if not converged and float(solution.fun @ solution.fun) < NOISE_FLOOR**2 * rows:
+        # Noise-free data: at a residual this far below the measurement SD the
+        # relative tests (ftol, xtol) wait on round-off, not on the estimate
+        # (the status stays least_squares' own, in Fit.status).
+        converged, message = True, f"weighted RMS residual below {NOISE_FLOOR:g} measurement SD"
+    return solution.x, converged, status, int(solution.nfev), message, last_step
 
 
 def _covariance(weighted_jacobian: np.ndarray, weighted_residual: np.ndarray) -> np.ndarray:

@@ -141,7 +141,9 @@ class Problem:
     def _evaluate(self, params: ParameterSet, vector: np.ndarray, jacobian: bool) -> Residuals:
         delta, offsets = vector[: len(params)], vector[len(params) :].reshape(-1, 3)
         try:
-            mech = params.apply(delta) if len(params) else self.nominal
+            # Zero errors: the nominal itself, not a rebuilt copy (round-off in the copy can
+            # move a far pose across the edge of Newton's basin, where the nominal was solved).
+            mech = params.apply(delta) if len(params) and np.any(delta) else self.nominal
         except RobotFileError as error:  # the values tried, not the robot file, are at fault
             raise EstimationError(
                 f"{self.data.source}: parameter values tried by the fit",
@@ -203,7 +205,7 @@ class Problem:
         Raises EstimationError naming the first pose the model cannot reach.
         """
         wheres = [f"{self.data.source}: pose {pose}" for pose in self.data.pose_ids]
-        solutions, errors = mech.solver.solutions_from_actuators(self.data.readings + mech.offsets, self._guesses, wheres)
+        solutions, errors = mech.solver.solutions_from_actuators(self.data.readings + mech.offsets, self._guesses, wheres, first_error=True)
         if errors:
             k = min(errors)
             raise EstimationError(wheres[k], f"the model cannot reach this pose: {errors[k].what}", "check the data or the model") from errors[k]
