@@ -497,7 +497,10 @@ def fit_test(problem: Problem, result: Fit) -> FitTest:
         bound = None
         rotation = evaluation.rms_rotation
         poor = evaluation.rms_position > UNSTATED_BOUND_POS or (rotation is not None and rotation > UNSTATED_BOUND_ROT)
-    implausible = implausible_estimates(result)
+    # Implausible robot estimates make a poor fit where the noise is stated (with
+    # the defaults a noise-free simulation's weak directions may wander).
+    implausible = implausible_estimates(result) if problem.noise.stated else []
+    noise_poor = bool(poor)
     poor = poor or bool(implausible)
     causes = []
     if implausible:
@@ -508,7 +511,7 @@ def fit_test(problem: Problem, result: Fit) -> FitTest:
     if poor or unreached:
         from .causes import likely_causes
 
-        causes += likely_causes(problem, result, unreached, bool(poor))
+        causes += likely_causes(problem, result, unreached, noise_poor)
     return FitTest(evaluation.variance_factor, dof, bound, problem.noise.stated, bool(poor or unreached), unreached, causes)
 
 

@@ -14,12 +14,13 @@ and all its markers are held out together; pose k is in fold k mod folds):
   warm-started there, and scored by the pooled held-out position RMS;
 - the best level is kept; a larger level must beat every smaller one by more
   than TIE (relative), so ties go to the smaller set; a level whose fit on
-  all poses did not converge (least_squares' status) is listed, not chosen.
+  all poses did not converge makes the estimate "not converged" (the
+  comparison is then not finished).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -220,10 +221,14 @@ def select_level(
         fits.append((params, more))
     chosen = 0
     for k in range(1, len(levels)):
-        # a level whose fit did not converge is listed but not chosen
-        if fits[k][1].converged and levels[k].validation.rms < (1.0 - TIE) * levels[chosen].validation.rms:
+        if levels[k].validation.rms < (1.0 - TIE) * levels[chosen].validation.rms:
             chosen = k
-    return Selection(fits[chosen][1], levels, levels[chosen].name, evaluations)
+    result = fits[chosen][1]
+    failed = [(level.name, f) for level, (_, f) in zip(levels, fits) if not f.converged]
+    if failed:  # a comparison with an unfinished fit is not a selection: say so
+        name, other = failed[0]
+        result = replace(result, converged=False, message=f"level {name}: {other.message}", last_step=other.last_step)
+    return Selection(result, levels, levels[chosen].name, evaluations)
 
 
 def _levels(problem: Problem, params: ParameterSet, identification: Identification, start: np.ndarray):
