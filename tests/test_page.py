@@ -85,7 +85,10 @@ def test_diagnostics_agree_with_the_estimator(calibration):
         predicted_minus_measured = np.array(poses[which]["predicted_m"]) - np.array(poses["measured_m"])
         np.testing.assert_allclose(residual, predicted_minus_measured, atol=1e-12)
         rows = residual[inliers] if which == "after" else residual
-        assert np.sqrt(np.mean(np.sum(rows**2, axis=1))) == pytest.approx(report[key], rel=1e-9)
+        expected = report[key]
+        if which == "before" and poses["before"]["model"] == "nominal" and "before_raw" in report:
+            expected = report["before_raw"]["rms_position_m"]  # the report's before is then the placed nominal
+        assert np.sqrt(np.mean(np.sum(rows**2, axis=1))) == pytest.approx(expected, rel=1e-9)
 
 
 def test_summary_shows_the_largest_residual(calibration):

@@ -475,7 +475,7 @@ def calibrate(
     if report is not None or html is not None:
         document["diagnostics"] = diagnostics(
             mech, result.mechanism, measurements, chosen, result.covariance[: len(result.params), : len(result.params)],
-            result.params.names, result.outliers, sd_pos, sd_rot
+            result.params.names, result.outliers, sd_pos, sd_rot, _placement(result),
         )
     _write_json(report, document)
     _write_html(html, document)
@@ -486,6 +486,16 @@ def calibrate(
             "no calibrated file written; use --force to write it anyway",
         )
     write_urdf(result.mechanism, out, inputs=[mech.source, data])
+
+
+def _placement(result):
+    """The nominal model's best-fit base and tool of an estimate that has one (its "before"), else None."""
+    from .diagnostics import Placement
+
+    registration = getattr(result, "registration", None)
+    if registration is None:
+        return None
+    return Placement(registration.world_to_measurement, registration.tool_offset)
 
 
 def _print_estimate(result) -> None:

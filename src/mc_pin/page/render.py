@@ -123,6 +123,8 @@ def _summary(report: dict, diag: dict | None) -> str:
         if diag:
             norms = _norms(diag, which, slice(0, 3), inliers=which == "after")
             largest = f" <small>max {format_number(1e3 * norms.max())}</small>" if norms.size else ""
+            if which == "before":
+                largest += f"<br><small>{_e(diag['poses']['before'].get('model', 'nominal'))} model</small>"
         items.append((f"RMS position {label}", f"{value} mm{largest}"))
     if report.get("rms_rotation_before_rad") is not None:
         rotation = " → ".join(_number([key], report.get(key), 1e3) for key in ("rms_rotation_before_rad", "rms_rotation_after_rad"))
