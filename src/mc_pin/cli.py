@@ -494,7 +494,7 @@ def calibrate(
     if report is not None or html is not None:
         document["diagnostics"] = diagnostics(
             mech, result.mechanism, measurements, chosen, result.covariance[: len(result.params), : len(result.params)],
-            result.params.names, result.outliers, sd_pos, sd_rot
+            result.params.names, result.outliers, sd_pos, sd_rot, _placement(result),
         )
     _write_json(report, document)
     _write_html(html, document)
@@ -516,6 +516,16 @@ def _poor_fit_line(result) -> str:
     else:
         what = f"poor fit: {1e3 * result.rms_position_after:.4g} mm RMS"
     return what + "; likely causes: " + " | ".join(test.causes or ["none found by the tests"])
+
+
+def _placement(result):
+    """The nominal model's best-fit base and tool of an estimate that has one (its "before"), else None."""
+    from .diagnostics import Placement
+
+    registration = getattr(result, "registration", None)
+    if registration is None:
+        return None
+    return Placement(registration.world_to_measurement, registration.tool_offset)
 
 
 def _print_estimate(result) -> None:
