@@ -13,9 +13,10 @@ and all its markers are held out together; pose k is in fold k mod folds):
 - each level is fitted on all poses, then on each fold's training poses
   warm-started there, and scored by the pooled held-out position RMS;
 - the best level is kept; a larger level must beat every smaller one by more
-  than TIE (relative), so ties go to the smaller set; a level whose fit on
-  all poses did not converge makes the estimate "not converged" (the
-  comparison is then not finished).
+  than TIE (relative), so ties go to the smaller set; a nested level whose
+  fit on all poses did not converge makes the estimate "not converged" (the
+  comparison is then not finished); an unfinished ``+re-identified`` is
+  listed, not chosen.
 """
 
 from __future__ import annotations
@@ -221,10 +222,11 @@ def select_level(
         fits.append((params, more))
     chosen = 0
     for k in range(1, len(levels)):
-        if levels[k].validation.rms < (1.0 - TIE) * levels[chosen].validation.rms:
+        optional = levels[k].name == "+re-identified"  # an unfinished addition is listed, not chosen
+        if (fits[k][1].converged or not optional) and levels[k].validation.rms < (1.0 - TIE) * levels[chosen].validation.rms:
             chosen = k
     result = fits[chosen][1]
-    failed = [(level.name, f) for level, (_, f) in zip(levels, fits) if not f.converged]
+    failed = [(level.name, f) for level, (_, f) in zip(levels, fits) if not f.converged and level.name != "+re-identified"]
     if failed:  # a comparison with an unfinished fit is not a selection: say so
         name, other = failed[0]
         result = replace(result, converged=False, message=f"level {name}: {other.message}", last_step=other.last_step)
