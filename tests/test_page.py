@@ -80,7 +80,7 @@ def test_diagnostics_agree_with_the_estimator(calibration):
     report = calibration["report"]
     poses = report["diagnostics"]["poses"]
     inliers = ~np.array(poses["outlier"])
-    for which, key in (("before", "rms_position_nominal_m"), ("after", "rms_position_after_m")):
+    for which, key in (("before", "rms_position_before_m"), ("after", "rms_position_after_m")):
         residual = np.array(poses[which]["residual"])[:, :3]
         predicted_minus_measured = np.array(poses[which]["predicted_m"]) - np.array(poses["measured_m"])
         np.testing.assert_allclose(residual, predicted_minus_measured, atol=1e-12)
