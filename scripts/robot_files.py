@@ -1,12 +1,13 @@
 """Robot files written by others, unchanged: simulate -> calibrate -> validate with ``--tool`` only.
 
-One row per robot of example-robot-data (the installed files, not copies) and,
-when given with ``--ur10e FILE``, FIGAROH's UR10e: does it load, how many
-joints matter and how many are ignored, how many parameters calibrate
-identifies, the reduction of the section 5.2 test (noise-free simulation), and
-the seconds each command takes (in-process, after imports).
+One row per robot of example-robot-data (the installed files, not copies) and
+FIGAROH's UR10e (tests/models/ur10e_on_support.urdf, tools tool0 and
+wrist_3_link): does it load, how many joints matter and how many are ignored,
+how many parameters calibrate identifies, the reduction of the section 5.2
+test (noise-free simulation), and the seconds each command takes (in-process,
+after imports).
 
-    python scripts/robot_files.py [--poses 35] [--ur10e PATH] [--only NAME]
+    python scripts/robot_files.py [--poses 35] [--only NAME]
 """
 
 from __future__ import annotations
@@ -56,7 +57,7 @@ def command(argv: list[str]) -> tuple[float, str | None]:
 
 def row(label: str, path: Path, tool: str, poses: int, folder: Path) -> dict:
     """Load, simulate, calibrate and validate one robot file."""
-    files = {name: folder / f"{label}_{name}" for name in ("info.json", "data.csv", "truth.json", "cal.urdf", "report.json", "v.json")}
+    files = {name: folder / f"{label.split()[0]}_{tool}_{name}" for name in ("info.json", "data.csv", "truth.json", "cal.urdf", "report.json", "v.json")}
     result: dict = {"robot": label, "tool": tool}
     steps = [
         ("info", ["info", str(path), "--tool", tool, "--json", str(files["info.json"])]),
@@ -72,7 +73,8 @@ def row(label: str, path: Path, tool: str, poses: int, folder: Path) -> dict:
             break
     if files["info.json"].is_file():
         info = json.loads(files["info.json"].read_text())
-        result["matter"] = len(info["arm_joints"]) + len(info["passive_joints"]) + len([j for j in info["actuated_joints"] if j["name"] not in {a["name"] for a in info["arm_joints"]}])
+        arm = {a["name"] for a in info["arm_joints"]}
+        result["matter"] = len(arm) + len(info["passive_joints"]) + len([j for j in info["actuated_joints"] if j["name"] not in arm])
         result["ignored"] = len(info["ignored_joints"])
     if files["report.json"].is_file():
         result["identified"] = len(json.loads(files["report.json"].read_text())["estimates"])
@@ -102,12 +104,11 @@ def markdown(rows: list[dict]) -> str:
 def main_script() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--poses", type=int, default=35)
-    parser.add_argument("--ur10e", type=Path, help="FIGAROH's ur10e_on_support.urdf (tool tool0)")
     parser.add_argument("--only", action="append", help="Run only these robots (labels).")
     args = parser.parse_args()
     robots = [(label, example_robot_data_dir() / relative, tool) for label, relative, tool in ROBOTS]
-    if args.ur10e is not None:
-        robots.append(("ur10e (FIGAROH)", args.ur10e, "tool0"))
+    ur10e = Path(__file__).resolve().parents[1] / "tests" / "models" / "ur10e_on_support.urdf"
+    robots += [("ur10e (FIGAROH)", ur10e, "tool0"), ("ur10e (FIGAROH)", ur10e, "wrist_3_link")]
     if args.only:
         robots = [r for r in robots if r[0] in args.only]
     rows = []
