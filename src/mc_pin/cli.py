@@ -54,6 +54,8 @@ MAX_JOBS = 1024
 MAX_LENGTH = 1.0
 MAX_ANGLE = math.pi
 MIN_SD = 1e-9
+#: Largest joint window bound of --range (m or rad).
+MAX_RANGE = 1e3
 
 
 def choice(*names: str) -> Callable:
@@ -89,6 +91,8 @@ def _parse_ranges(items: list[str] | None) -> dict[str, tuple[float, float]]:
             raise ParameterError(f"--range {item}", "expected JOINT=LO:HI (m or rad)") from error
         if not (math.isfinite(lower) and math.isfinite(upper) and lower < upper):
             raise ParameterError(f"--range {item}", "expected finite LO < HI (m or rad)")
+        if max(abs(lower), abs(upper)) > MAX_RANGE:
+            raise ParameterError(f"--range {item}", f"expected LO and HI within +-{MAX_RANGE:g} (m or rad)")
         if not name.strip():
             raise ParameterError(f"--range {item}", "no joint name before '='")
         ranges[name.strip()] = (lower, upper)
@@ -475,17 +479,27 @@ def calibrate(
     if report is not None or html is not None:
         document["diagnostics"] = diagnostics(
             mech, result.mechanism, measurements, chosen, result.covariance[: len(result.params), : len(result.params)],
-            result.params.names, result.outliers, sd_pos, sd_rot
+            result.params.names, result.outliers, sd_pos, sd_rot, _placement(result),
         )
     _write_json(report, document)
     _write_html(html, document)
     if not result.converged and not force:
         raise EstimationError(
             str(data),
-            f"lm did not converge after {result.iterations} evaluations (last step {result.last_step:.3g}): {result.message}",
+            f"lm did not converge after {result.iterations} evaluations (last step {result.last_step:.3g}): {result.message}; {result.diagnosis()}",
             "no calibrated file written; use --force to write it anyway",
         )
     write_urdf(result.mechanism, out, inputs=[mech.source, data])
+
+
+def _placement(result):
+    """The nominal model's best-fit base and tool of an estimate that has one (its "before"), else None."""
+    from .diagnostics import Placement
+
+    registration = getattr(result, "registration", None)
+    if registration is None:
+        return None
+    return Placement(registration.world_to_measurement, registration.tool_offset)
 
 
 def _print_estimate(result) -> None:
