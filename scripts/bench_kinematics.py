@@ -34,7 +34,7 @@ import time
 import numpy as np
 import pinocchio as pin
 
-from mc_pin.multicraft import L_RANGE, THETA_MAX, load_multicraft
+from mc_pin.paper.multicraft import L_RANGE, THETA_MAX, load_multicraft
 
 TARGET_G_US = 200.0
 TARGET_GINV_US = 100.0

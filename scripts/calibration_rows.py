@@ -57,11 +57,13 @@ def main() -> None:
                 mc_pin("validate", args.model, str(cal), "--truth", str(truth), "--seed", str(100 + seed), "--json", str(check))
                 result = json.loads(check.read_text())
                 identified = len(json.loads(report.read_text())["identified"])
-                figures.append([*(1e3 * result[k] for k in ("mean_error_before_m", "max_error_before_m", "mean_error_after_m", "max_error_after_m")), result["reduction_percent"], identified, seconds])
+                errors = ("mean_error_before_m", "max_error_before_m", "mean_error_after_m", "max_error_after_m")
+                figures.append([*(1e3 * result[k] for k in errors), result["reduction_percent"], identified, seconds])
             mean = np.mean(figures, axis=0)
             poses = options[options.index("--poses") + 1]
             print(
-                f"| {label} | {poses} | {mean[0]:.4f} | {mean[1]:.4f} | {mean[2]:.6f} | {mean[3]:.6f} | {mean[4]:.3f} | {mean[5]:.0f} | {mean[6]:.2f} |"
+                f"| {label} | {poses} | {mean[0]:.4f} | {mean[1]:.4f} | {mean[2]:.6f} | {mean[3]:.6f} "
+                f"| {mean[4]:.3f} | {mean[5]:.0f} | {mean[6]:.2f} |"
             )
     print(f"means over {args.seeds} seeds; the calibrate time includes Python start-up and imports")
 

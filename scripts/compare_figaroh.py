@@ -187,7 +187,7 @@ def simulate(seed: int, urdf: Path) -> dict:
     }
 
 
-def true_ranks(actual, tool_id: int, q: np.ndarray, step: float = 1e-6, tolerance: float = 1e-7) -> dict:
+def true_ranks(actual, tool_id: int, q: np.ndarray, step: float = 1e-6, tolerance: float = 1e-7) -> dict:  # noqa: C901 (to split)
     """Rank of the identification Jacobian at the actual robot, position-only and full pose.
 
     Parameters: a 6D error [v; w] of every joint placement (P exp6), of the
@@ -351,7 +351,10 @@ def run_figaroh(sim: dict, urdf: Path, folder: Path, repeat: int) -> dict:
                 label = f"N{count}-{'pos' if position_only else 'pose'}-{method}"
                 runs.append({"name": label, "data": f"N{count}", "position_only": position_only, "method": method})
     np.savez(folder / "data.npz", **arrays)
-    spec = {"urdf": str(urdf), "tool_frame": TOOL_FRAME, "joints": sim["joints"], "sd_pos": NOISE_POS, "sd_rot": NOISE_ROT, "repeat": repeat, "runs": runs}
+    spec = {
+        "urdf": str(urdf), "tool_frame": TOOL_FRAME, "joints": sim["joints"],
+        "sd_pos": NOISE_POS, "sd_rot": NOISE_ROT, "repeat": repeat, "runs": runs,
+    }
     (folder / "spec.json").write_text(json.dumps(spec, indent=1), encoding="utf-8")
     out = folder / "figaroh_results.json"
     start = time.perf_counter()
@@ -453,7 +456,10 @@ def print_table(rows: list[dict], checks: list[dict]) -> None:
         "evals: FIGAROH cost-function calls in its fit (finite-difference Jacobian included); "
         "mc-pin residual + analytic Jacobian evaluations"
     )
-    print(f"targets: mc-pin (defaults) validation RMS <= FIGAROH's better method (ties within {TIE:.1%} count), solve >= {TARGET_SPEEDUP:g}x faster than it")
+    print(
+        f"targets: mc-pin (defaults) validation RMS <= FIGAROH's better method (ties within {TIE:.1%} count), "
+        f"solve >= {TARGET_SPEEDUP:g}x faster than it"
+    )
     for check in checks:
         if "accuracy_ok" not in check:
             print(f"  {check['row']:<15} no comparison (a run failed)")

@@ -49,7 +49,7 @@ import pinocchio as pin
 
 from mc_pin.exceptions import KinematicsError
 from mc_pin.mechanism import SINGULARITY_BOUND
-from mc_pin.multicraft import load_multicraft
+from mc_pin.paper.multicraft import load_multicraft
 
 # --- DESIGN.md geometry and the robot file's limits, written out independently ----------
 
@@ -202,7 +202,7 @@ class Checker:
         if [j.name for j in mech.arm][:5] != ["arm_theta1", "arm_theta2", "arm_l", "arm_theta4", "arm_theta5"]:
             raise SystemExit("not the MultiCraft arm")
 
-    def configuration(self, q: np.ndarray, j_v: np.ndarray, a_v: np.ndarray) -> list[str]:
+    def configuration(self, q: np.ndarray, j_v: np.ndarray, a_v: np.ndarray) -> list[str]:  # noqa: C901 (to split)
         """Problems of a returned configuration q said to hold arm joints j_v and actuators a_v."""
         problems = []
         if not (np.all(np.isfinite(q)) and np.all(np.isfinite(j_v)) and np.all(np.isfinite(a_v))):

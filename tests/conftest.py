@@ -15,7 +15,7 @@ import pytest
 import mc_pin
 from mc_pin.description import expand_xacro
 from mc_pin.mechanism import Mechanism
-from mc_pin.multicraft import XACRO, load_multicraft
+from mc_pin.paper.multicraft import XACRO, load_multicraft
 
 REPO = Path(__file__).resolve().parents[1]
 FIVEBAR = REPO / "tests" / "models" / "5bar_linkage"

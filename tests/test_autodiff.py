@@ -18,7 +18,6 @@ from decimal import Decimal, getcontext
 import numpy as np
 import pinocchio as pin
 import pytest
-from conftest import paper_poses
 
 from mc_pin import autodiff, derivatives
 from mc_pin.closure import Closure
@@ -27,6 +26,8 @@ from mc_pin.exceptions import ConvergenceError, KinematicsError, ParameterError
 from mc_pin.mechanism import Mechanism
 from mc_pin.parameters import ParameterSet
 from mc_pin.robots import load_robot
+
+from conftest import paper_poses
 
 TOLERANCE = 1e-9
 

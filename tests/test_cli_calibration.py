@@ -16,8 +16,8 @@ import pytest
 
 from mc_pin.cli import main
 from mc_pin.derivatives import closable
-from mc_pin.mechanism import Mechanism
 from mc_pin.measurements import read
+from mc_pin.mechanism import Mechanism
 from mc_pin.parameters import ParameterSet
 from mc_pin.robots import load_robot
 from mc_pin.simulation import read_truth

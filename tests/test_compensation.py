@@ -19,7 +19,7 @@ from mc_pin.compensation import (
 )
 from mc_pin.exceptions import KinematicsError, MeasurementError, OutputError, WorkspaceError
 from mc_pin.export import write_urdf
-from mc_pin.multicraft import L_RANGE, THETA_MAX
+from mc_pin.paper.multicraft import L_RANGE, THETA_MAX
 from mc_pin.parameters import ParameterSet
 
 

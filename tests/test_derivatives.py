@@ -23,7 +23,7 @@ import pytest
 
 from mc_pin.derivatives import Linearization, closable, observation_jacobian, pose_error
 from mc_pin.exceptions import ParameterError
-from mc_pin.multicraft import load_multicraft
+from mc_pin.paper.multicraft import load_multicraft
 from mc_pin.parameters import ParameterSet
 from mc_pin.robots import load_robot
 from mc_pin.simulation import parameter_errors, workspace

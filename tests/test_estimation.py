@@ -20,7 +20,7 @@ from mc_pin.derivatives import closable, observation_jacobian
 from mc_pin.estimation import Problem, estimate
 from mc_pin.exceptions import EstimationError, IdentifiabilityError, MeasurementError
 from mc_pin.identification import identify
-from mc_pin.multicraft import load_multicraft
+from mc_pin.paper.multicraft import load_multicraft
 from mc_pin.parameters import ParameterSet
 from mc_pin.robots import load_robot
 from mc_pin.simulation import TEST_CONDITION, parameter_errors, reachable_poses, simulate, workspace

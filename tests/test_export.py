@@ -12,9 +12,9 @@ import yourdfpy
 from lxml import etree
 
 import mc_pin
-from mc_pin.export import to_urdf, write_urdf
 from mc_pin.exceptions import OutputError
-from mc_pin.multicraft import L_RANGE, THETA_MAX, load_multicraft
+from mc_pin.export import to_urdf, write_urdf
+from mc_pin.paper.multicraft import L_RANGE, THETA_MAX, load_multicraft
 from mc_pin.parameters import ParameterSet
 from mc_pin.robots import load_robot, resolve
 
@@ -172,7 +172,10 @@ def test_serial_arm_without_transmissions(tmp_path):
     )
     tool = '<joint name="tool_mount" type="fixed"><parent link="l3"/><child link="tool"/><origin xyz="0.1 0 0"/></joint>'
     # a camera on the tool: the calibrated tool frame moves, the camera stays (the mechanism says so)
-    tool += '<link name="camera"/><joint name="camera_mount" type="fixed"><parent link="tool"/><child link="camera"/><origin xyz="0 0.05 0" rpy="0.1 0 0"/></joint>'
+    tool += (
+        '<link name="camera"/><joint name="camera_mount" type="fixed"><parent link="tool"/><child link="camera"/>'
+        '<origin xyz="0 0.05 0" rpy="0.1 0 0"/></joint>'
+    )
     source = tmp_path / "arm.urdf"
     source.write_text(f'<robot name="arm">{links}{joints}{tool}</robot>')
     nominal = mc_pin.load(source)

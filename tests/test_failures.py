@@ -47,12 +47,12 @@ from mc_pin.exceptions import (
 )
 from mc_pin.measurements import read
 from mc_pin.mechanism import SINGULARITY_BOUND
-from mc_pin.multicraft import load_multicraft
+from mc_pin.paper.multicraft import load_multicraft
 from mc_pin.parameters import ParameterSet
 
 from conftest import REPO, write
 
-URDF_DIR = REPO / "urdf"
+URDF_DIR = REPO / "src" / "mc_pin" / "urdf"
 XACRO_FILES = sorted(URDF_DIR.glob("*.xacro"))
 ENV = {**os.environ, "OPENBLAS_NUM_THREADS": "1"}
 SPECIFIC = (WorkspaceError, ActuatorLimitError, SingularityError, ConvergenceError)

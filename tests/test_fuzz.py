@@ -16,8 +16,8 @@ from __future__ import annotations
 import codecs
 import copy
 import csv
-import io
 import functools
+import io
 import json
 import os
 import time
@@ -35,7 +35,7 @@ from mc_pin import measurements
 from mc_pin.description import expand_xacro
 from mc_pin.exceptions import McPinError, MeasurementError
 from mc_pin.mechanism import Mechanism
-from mc_pin.multicraft import XACRO
+from mc_pin.paper.multicraft import XACRO
 
 pytestmark = [
     pytest.mark.fuzz,
@@ -360,7 +360,7 @@ def _unit_quaternion(rng_values: list[float]) -> list[str]:
 
 
 @st.composite
-def tables(draw) -> tuple[list[str], list[list[str]]]:
+def tables(draw) -> tuple[list[str], list[list[str]]]:  # noqa: C901 (to split)
     """A valid measurement table (header and rows of cells), then up to 4 mutations."""
     orientation = draw(st.booleans(), label="orientation")
     header = ["pose", *ACTUATED, "x", "y", "z"]

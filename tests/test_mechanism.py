@@ -186,7 +186,7 @@ def test_sanity_figures_of_the_design(multicraft) -> None:
     columns = leg_columns(mech)
     worst_base = worst_wrist = worst_gap = 0.0
     for j_v, q in zip(poses, result.configurations):
-        numeric = central_differences(lambda x: mech.actuators_from_joints(x, guess=q)[columns], j_v, 1e-5)
+        numeric = central_differences(lambda x, q=q: mech.actuators_from_joints(x, guess=q)[columns], j_v, 1e-5)
         worst_base = max(worst_base, np.linalg.cond(numeric[:3, :3]))
         worst_wrist = max(worst_wrist, np.linalg.cond(numeric[3:, 3:]))
         analytic = mech.inverse_jacobian(mech.system.residual_and_jacobian(q)[1])[columns]
@@ -205,7 +205,7 @@ def test_dg_da_is_the_inverse_of_dginv_dj(multicraft6) -> None:
         dginv = mech.inverse_jacobian(mech.system.residual_and_jacobian(q)[1])
         theta6 = [j.name for j in mech.actuated].index("arm_theta6")
         np.testing.assert_array_equal(dginv[theta6], np.eye(6)[5])
-        numeric = central_differences(lambda a: mech.joints_from_actuators(a, guess=q), mech.actuator_values(q), 1e-6)
+        numeric = central_differences(lambda a, q=q: mech.joints_from_actuators(a, guess=q), mech.actuator_values(q), 1e-6)
         np.testing.assert_allclose(numeric @ dginv, np.eye(6), atol=1e-6)
 
 
@@ -257,7 +257,7 @@ def test_fivebar_derivatives(fivebar) -> None:
     for a_v in fivebar_box_points(fivebar, 4, seed=7)[::2]:
         q = fivebar.configuration_from_actuators(a_v)
         j_v = fivebar.arm_values(q)
-        numeric = central_differences(lambda x: fivebar.actuators_from_joints(x, guess=q), j_v, 1e-6)
+        numeric = central_differences(lambda x, q=q: fivebar.actuators_from_joints(x, guess=q), j_v, 1e-6)
         analytic = fivebar.inverse_jacobian(fivebar.system.residual_and_jacobian(q)[1])
         np.testing.assert_allclose(analytic, numeric, atol=1e-6)
         np.testing.assert_array_equal(analytic[1], [1.0, 0.0])  # mot2 is an arm joint

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from mc_pin.study import ROWS, paper_set, run_seeds
+from mc_pin.paper.study import ROWS, paper_set, run_seeds
 
 ROW = ROWS[:1]  # the noise-free row: enough to compare backends
 

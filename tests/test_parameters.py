@@ -16,7 +16,7 @@ import pinocchio as pin
 import pytest
 
 from mc_pin.exceptions import ParameterError
-from mc_pin.multicraft import load_multicraft
+from mc_pin.paper.multicraft import load_multicraft
 from mc_pin.parameters import AXES_6D, ParameterSet, decompose_mdh, mdh_placement
 from mc_pin.robots import load_robot
 from mc_pin.simulation import parameter_errors, workspace
@@ -208,7 +208,8 @@ def test_apply_never_mutates_the_nominal_mechanism(robot):
     _assert_same_snapshot(before, _snapshot(mech))
     # Not vacuous: the new mechanism differs where the errors are.
     assert changed.model is not mech.model
-    moved = [not np.allclose(changed.model.jointPlacements[j].homogeneous, mech.model.jointPlacements[j].homogeneous) for j in range(1, mech.model.njoints)]
+    placements = zip(changed.model.jointPlacements[1:], mech.model.jointPlacements[1:])
+    moved = [not np.allclose(new.homogeneous, old.homogeneous) for new, old in placements]
     assert any(moved)
     assert not np.allclose(changed.model.frames[mech.tool_frame].placement.homogeneous, before["tool"])
     for k, p in enumerate(params.parameters):

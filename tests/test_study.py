@@ -17,12 +17,12 @@ import numpy as np
 import pytest
 
 from mc_pin.derivatives import closable
-from mc_pin.multicraft import load_multicraft, paper_parameters
+from mc_pin.paper.multicraft import load_multicraft, paper_parameters
+from mc_pin.paper.study import ROWS, paper_set, run_seed
 from mc_pin.parameters import ParameterSet
 from mc_pin.planning import plan
 from mc_pin.sensitivity import sensitivity
 from mc_pin.simulation import workspace
-from mc_pin.study import ROWS, paper_set, run_seed
 
 
 @pytest.fixture(scope="module")

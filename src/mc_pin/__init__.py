@@ -2,37 +2,37 @@
 
 from __future__ import annotations
 
-import os
+from importlib import metadata as _metadata
+from pathlib import Path
 
-# mc-pin's matrices are small (at most a few hundred rows): a multi-threaded
-# BLAS only adds overhead, and on a loaded machine its spinning threads make
-# one SVD a hundred times slower (2.6 s instead of 7 ms measured here).  This
-# takes effect when mc_pin is imported before numpy (the command line, joblib
-# workers); users may still set the variables themselves.
-for _variable in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ.setdefault(_variable, "1")
+from .exceptions import McPinError
+from .mechanism import Mechanism
 
-from pathlib import Path  # noqa: E402
-
-from .description import read  # noqa: E402
-from .exceptions import McPinError  # noqa: E402
-from .mechanism import Mechanism  # noqa: E402
-
-__version__ = "0.1.0"
+try:
+    __version__ = _metadata.version("mc-pin")
+except _metadata.PackageNotFoundError:  # pragma: no cover - running from a source tree that is not installed
+    __version__ = "0+unknown"
 
 
-def load(path: str | Path, tool: str = "tool", xacro_args: dict[str, str] | None = None) -> Mechanism:
-    """Load a robot: a ``.urdf``, a ``.urdf.xacro``, or a folder with robot.urdf + robot.yaml.
+def load(path: str | Path, tool: str | None = None, xacro_args: dict[str, str] | None = None) -> Mechanism:
+    """Load a robot: a ``.urdf``, a ``.urdf.xacro``, a folder with robot.urdf + robot.yaml, or a name.
 
     Args:
-        path: The robot file or folder.
-        tool: Name of the tool frame (a link or frame of the model).
-        xacro_args: xacro arguments (strings), for ``.xacro`` files.
+        path: The robot file or folder, or one of the names the command line
+            takes (``multicraft``, ``multicraft6``, ``hexapod``, ``tricept``,
+            ``ur5``, ``ur10``, ``panda``).
+        tool: Name of the tool frame (a link or frame of the model); by
+            default the named robot's, else the first of ``tool``, ``tool0``,
+            ``flange`` the model has.
+        xacro_args: xacro arguments (strings), for ``.xacro`` files; they
+            complete a named robot's own.
 
     Raises:
         McPinError: a subclass naming the file and element at fault.
     """
-    return Mechanism(read(path, xacro_args), tool=tool)
+    from .robots import load_robot
+
+    return load_robot(path, tool, xacro_args)
 
 
 __all__ = ["load", "Mechanism", "McPinError", "__version__"]

@@ -68,6 +68,7 @@ from __future__ import annotations
 import math
 import weakref
 from dataclasses import dataclass
+from typing import cast
 
 import numpy as np
 import pinocchio as pin
@@ -372,7 +373,7 @@ class SymbolicMechanism:
     Jacobian function J(p, r, z0, qref) -> 6 x P, r the readings.
     """
 
-    def __init__(self, params: ParameterSet) -> None:
+    def __init__(self, params: ParameterSet) -> None:  # noqa: C901 (to split)
         cs = casadi()
         self.names = list(params.names)
         self.nominal = params.mech
@@ -435,7 +436,7 @@ class SymbolicMechanism:
             self.charts[j] = chart
             iv, iq = joint.idx_v, joint.idx_q
             if chart.kind == "revolute":
-                motion = (_axis_rotation(chart.axis, z[iv]), cs.SX.zeros(3))
+                motion = (_axis_rotation(cast(np.ndarray, chart.axis), z[iv]), cs.SX.zeros(3))
             elif chart.kind == "prismatic":
                 motion = (cs.SX.eye(3), cs.SX(chart.axis) * z[iv])
             elif chart.kind == "spherical":
@@ -568,7 +569,7 @@ class SymbolicMechanism:
             out = np.array(jac)
             for i, k in enumerate(members):  # map() concatenates the 6 x P blocks horizontally
                 blocks[k] = out[:, i * P : (i + 1) * P]
-        return blocks
+        return cast(list[np.ndarray], blocks)  # every pose is in one group
 
     # ---------------------------------------------------------- construction
 

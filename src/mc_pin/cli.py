@@ -10,8 +10,8 @@ MultiCraft.  A user's mistake ends as one line on stderr,
 from __future__ import annotations
 
 import sys
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Optional
 
 import numpy as np
 import typer
@@ -29,8 +29,18 @@ app = typer.Typer(
 console = Console()
 
 
+def _print_version(value: bool) -> None:
+    if value:
+        from . import __version__
+
+        print(f"mc-pin {__version__}")
+        raise typer.Exit()
+
+
 @app.callback()
-def _root() -> None:
+def _root(
+    version: bool = typer.Option(False, "--version", callback=_print_version, is_eager=True, help="Print the version and exit."),
+) -> None:
     """Kinematic calibration of parallel, parallel-serial and serial manipulators."""
 
 ModelArg = typer.Argument("multicraft", help="Robot file or folder, or a name: multicraft, multicraft6, ur5, ur10, panda.")
@@ -43,6 +53,9 @@ def main(argv: list[str] | None = None) -> None:
 
     Usage errors already exit with status 2 (the CLI library's convention).
     """
+    from .threads import single_blas_thread
+
+    single_blas_thread()
     try:
         app(args=argv, prog_name="mc-pin")
     except McPinError as error:
@@ -56,7 +69,7 @@ def _load(model: str, tool: str | None):
     return load_robot(model, tool)
 
 
-def _write_json(path: Path | None, data: dict, inputs: list = ()) -> None:
+def _write_json(path: Path | None, data: dict, inputs: Sequence = ()) -> None:
     if path is not None:
         from .outputs import write_json
 
@@ -69,7 +82,7 @@ def _fmt(value: float | None) -> str:
 
 
 @app.command()
-def info(model: str = ModelArg, tool: Optional[str] = ToolOpt, json: Optional[Path] = JsonOpt) -> None:
+def info(model: str = ModelArg, tool: str | None = ToolOpt, json: Path | None = JsonOpt) -> None:
     """Joints by class with ranges, closures, mobility and actuator ranges."""
     mech = _load(model, tool)
     summary = mech.describe()
@@ -157,12 +170,12 @@ def _progress():
 @app.command()
 def jacobians(
     model: str = ModelArg,
-    tool: Optional[str] = ToolOpt,
-    params: Optional[list[str]] = typer.Option(None, "--params", help="Parameter globs (default: all)."),
+    tool: str | None = ToolOpt,
+    params: list[str] | None = typer.Option(None, "--params", help="Parameter globs (default: all)."),
     poses: int = typer.Option(10, "--poses", min=1, help="Random poses."),
     seed: int = typer.Option(0, "--seed"),
-    ranges: Optional[list[str]] = typer.Option(None, "--range", help="JOINT=LO:HI where limits are missing."),
-    json: Optional[Path] = JsonOpt,
+    ranges: list[str] | None = typer.Option(None, "--range", help="JOINT=LO:HI where limits are missing."),
+    json: Path | None = JsonOpt,
 ) -> None:
     """Observation Jacobians four ways: paper (eqs. 8-10, 31-33), pinocchio, autodiff, finite differences."""
     import time
@@ -175,7 +188,8 @@ def jacobians(
     chosen = _parameters(mech, params)
     rng = np.random.default_rng(seed)
     _, readings = reachable_poses(mech, workspace(mech, _parse_ranges(ranges), calibration=False), rng, poses)
-    results, seconds = {}, {}
+    results: dict[str, np.ndarray | None] = {}
+    seconds: dict[str, float] = {}
     for method in METHODS:
         blocks, times = [], []
         try:
@@ -188,13 +202,15 @@ def jacobians(
             continue
         results[method], seconds[method] = np.vstack(blocks), float(np.median(times))
     reference = results["pinocchio"]
-    diff = {}
+    assert reference is not None  # the pinocchio method works on every mechanism
+    diff: dict[str, float | None] = {}
     for method in ("paper", "autodiff", "finite_diff"):
-        if results[method] is None:
+        result = results[method]
+        if result is None:
             diff[method] = None
             continue
-        blocks = zip(np.split(results[method], poses), np.split(reference, poses))
-        diff[method] = float(max(np.abs(a - b).max() / np.abs(b).max() for a, b in blocks))
+        pairs = zip(np.split(result, poses), np.split(reference, poses))
+        diff[method] = float(max(np.abs(a - b).max() / np.abs(b).max() for a, b in pairs))
     table = Table(title=f"{mech.source}: {len(chosen)} parameters, {poses} poses")
     for column in ("method", "max rel. diff. vs pinocchio", "median time per pose (ms)", "time / pinocchio"):
         table.add_column(column)
@@ -220,22 +236,23 @@ def simulate(
     model: str = ModelArg,
     out: Path = typer.Option(..., "--out", help="Measurement CSV to write."),
     truth: Path = typer.Option(..., "--truth", help="TRUTH.json to write: true errors and the actual robot."),
-    poses: Optional[int] = typer.Option(None, "--poses", min=1, help="Poses (default 35, 70 position-only)."),
+    poses: int | None = typer.Option(None, "--poses", min=1, help="Poses (default 35, 70 position-only)."),
     noise_pos: float = typer.Option(0.0, "--noise-pos", min=0.0, help="Position noise SD (m)."),
     noise_rot: float = typer.Option(0.0, "--noise-rot", min=0.0, help="Rotation noise SD (rad)."),
     position_only: bool = typer.Option(False, "--position-only", help="Write positions only (laser tracker)."),
     seed: int = typer.Option(0, "--seed"),
-    ranges: Optional[list[str]] = typer.Option(None, "--range", help="JOINT=LO:HI where limits are missing."),
-    tool: Optional[str] = ToolOpt,
+    ranges: list[str] | None = typer.Option(None, "--range", help="JOINT=LO:HI where limits are missing."),
+    tool: str | None = ToolOpt,
     sd_length: float = typer.Option(1e-4, "--sd-length", min=0.0, help="Length error SD (m)."),
     sd_angle: float = typer.Option(float(np.deg2rad(0.1)), "--sd-angle", min=0.0, help="Angle error SD (rad)."),
     sd_offset: float = typer.Option(1e-4, "--sd-offset", min=0.0, help="Encoder offset SD (m; revolute actuators use --sd-angle)."),
-    exact: Optional[list[str]] = typer.Option(None, "--exact", help="Groups kept exact: base, tool, a_v, a_f, j_f."),
+    exact: list[str] | None = typer.Option(None, "--exact", help="Groups kept exact: base, tool, a_v, a_f, j_f."),
 ) -> None:
     """Simulate a calibration data set by the paper's protocol (section 5.1)."""
     from .measurements import save
     from .outputs import check_not_input, write_json
-    from .simulation import parameter_errors, simulate as run, truth_document, workspace
+    from .simulation import parameter_errors, truth_document, workspace
+    from .simulation import simulate as run
 
     mech = _load(model, tool)
     # Both outputs checked before any work: no CSV left behind by a refused truth file.
@@ -261,16 +278,16 @@ def calibrate(
     model: str = typer.Argument(..., help="Robot file or folder, or a name."),
     data: Path = typer.Argument(..., help="Measurement CSV."),
     out: Path = typer.Option(..., "--out", help="Calibrated URDF to write."),
-    params: Optional[list[str]] = typer.Option(None, "--params", help="Parameter globs (default: all, reduced to the identifiable set)."),
+    params: list[str] | None = typer.Option(None, "--params", help="Parameter globs (default: all, reduced to the identifiable set)."),
     method: str = typer.Option("lm", "--method", help="lm (iterated) or linear (the paper's one-shot)."),
     loss: str = typer.Option("linear", "--loss", help="linear, soft_l1 or huber."),
-    report: Optional[Path] = typer.Option(None, "--report", help="REPORT.json to write."),
-    tool: Optional[str] = ToolOpt,
+    report: Path | None = typer.Option(None, "--report", help="REPORT.json to write."),
+    tool: str | None = ToolOpt,
     sd_pos: float = typer.Option(1e-4, "--sd-pos", min=1e-12, help="Position SD (m) when the file has no sd_pos."),
     sd_rot: float = typer.Option(float(np.deg2rad(0.01)), "--sd-rot", min=1e-12, help="Rotation SD (rad) when the file has no sd_rot."),
     force: bool = typer.Option(False, "--force", help="Write the calibrated file even if lm did not converge."),
     max_evaluations: int = typer.Option(60, "--max-evaluations", min=1, help="lm evaluations before giving up."),
-    ranges: Optional[list[str]] = typer.Option(None, "--range", help="JOINT=LO:HI where limits are missing (structural check)."),
+    ranges: list[str] | None = typer.Option(None, "--range", help="JOINT=LO:HI where limits are missing (structural check)."),
 ) -> None:
     """Calibrate from measurements and write a calibrated URDF."""
     from .estimation import estimate, structural_identification
@@ -331,9 +348,9 @@ def validate(
     truth: Path = typer.Option(..., "--truth", help="TRUTH.json from mc-pin simulate."),
     poses: int = typer.Option(20, "--poses", min=1),
     seed: int = typer.Option(1, "--seed"),
-    tool: Optional[str] = ToolOpt,
-    ranges: Optional[list[str]] = typer.Option(None, "--range", help="JOINT=LO:HI where limits are missing."),
-    json: Optional[Path] = JsonOpt,
+    tool: str | None = ToolOpt,
+    ranges: list[str] | None = typer.Option(None, "--range", help="JOINT=LO:HI where limits are missing."),
+    json: Path | None = JsonOpt,
 ) -> None:
     """The paper's test (section 5.2): position errors of the uncalibrated and calibrated controllers on fresh poses."""
     from .mechanism import Mechanism
@@ -361,8 +378,8 @@ def compensate(
     calibrated: str = typer.Argument(..., help="Calibrated robot file (from mc-pin calibrate), or a name."),
     targets: Path = typer.Argument(..., help="CSV: pose, then x,y,z[,qw,qx,qy,qz] (world, m) or one column per arm joint."),
     out: Path = typer.Option(..., "--out", help="Commands CSV to write: pose, one column per actuator, ik_residual."),
-    tool: Optional[str] = ToolOpt,
-    json: Optional[Path] = JsonOpt,
+    tool: str | None = ToolOpt,
+    json: Path | None = JsonOpt,
 ) -> None:
     """Actuator commands of the calibrated controller for target tool poses or arm joints (the paper's step 3)."""
     from .compensation import compensate_file
@@ -384,16 +401,16 @@ def compensate(
 @app.command("sensitivity")
 def sensitivity_command(
     model: str = ModelArg,
-    tool: Optional[str] = ToolOpt,
+    tool: str | None = ToolOpt,
     poses: int = typer.Option(50, "--poses", min=1, help="Workspace poses to average over."),
     seed: int = typer.Option(0, "--seed"),
     top: int = typer.Option(30, "--top", min=1, help="Rows to print."),
-    plot: Optional[Path] = typer.Option(None, "--plot", help="Bar plot (PNG)."),
-    ranges: Optional[list[str]] = typer.Option(None, "--range", help="JOINT=LO:HI where limits are missing."),
-    json: Optional[Path] = JsonOpt,
+    plot: Path | None = typer.Option(None, "--plot", help="Bar plot (PNG)."),
+    ranges: list[str] | None = typer.Option(None, "--range", help="JOINT=LO:HI where limits are missing."),
+    json: Path | None = JsonOpt,
 ) -> None:
     """Rank every parameter by its effect on the tool position (RMS |J column| x tolerance)."""
-    from .report import sensitivity_plot
+    from .plots import sensitivity_plot
     from .sensitivity import sensitivity
 
     mech = _load(model, tool)
@@ -418,12 +435,12 @@ def plan_command(
     candidates: int = typer.Option(300, "--candidates", min=1, help="Random candidate poses."),
     criterion: str = typer.Option("O1", "--criterion", help="O1, O3 or D."),
     position_only: bool = typer.Option(False, "--position-only", help="Plan for position-only measurements."),
-    out: Optional[Path] = typer.Option(None, "--out", help="POSES.csv: arm joints and commanded actuators."),
+    out: Path | None = typer.Option(None, "--out", help="POSES.csv: arm joints and commanded actuators."),
     seed: int = typer.Option(0, "--seed"),
-    tool: Optional[str] = ToolOpt,
-    ranges: Optional[list[str]] = typer.Option(None, "--range", help="JOINT=LO:HI where limits are missing."),
+    tool: str | None = ToolOpt,
+    ranges: list[str] | None = typer.Option(None, "--range", help="JOINT=LO:HI where limits are missing."),
     jobs: int = typer.Option(1, "--jobs", min=1, help="Candidates' Jacobians computed in parallel (joblib)."),
-    json: Optional[Path] = JsonOpt,
+    json: Path | None = JsonOpt,
 ) -> None:
     """Choose calibration poses: greedy then DETMAX exchange on an observability criterion."""
     from .outputs import write_text
@@ -436,7 +453,8 @@ def plan_command(
     rng = np.random.default_rng(seed)
     with _progress() as progress:
         task = progress.add_task("choosing poses", total=poses)
-        result = plan(params, space, poses, candidates, criterion, rng, position_only, progress=lambda n: progress.update(task, completed=n), jobs=jobs)
+        advance = lambda n: progress.update(task, completed=n)  # noqa: E731
+        result = plan(params, space, poses, candidates, criterion, rng, position_only, progress=advance, jobs=jobs)
     random = space.sample(np.random.default_rng(seed + 1), poses)
     random_readings = mech.actuators_from_joints(random).values - mech.offsets if space.space == "arm" else random
     random_observability = result.measure.observability(random_readings)
@@ -459,22 +477,22 @@ def plan_command(
 
 
 @app.command("paper-study")
-def paper_study(
+def paper_study(  # noqa: C901 (to split)
     seeds: int = typer.Option(20, "--seeds", min=1, help="Seeds (actual robots) to average over."),
-    json: Optional[Path] = JsonOpt,
-    plots: Optional[Path] = typer.Option(None, "--plots", help="Folder for the PNG plots."),
-    out: Optional[Path] = typer.Option(None, "--out", help="Folder for everything: table.md, table.json, plots, a calibrated URDF and its report."),
+    json: Path | None = JsonOpt,
+    plots: Path | None = typer.Option(None, "--plots", help="Folder for the PNG plots."),
+    out: Path | None = typer.Option(None, "--out", help="Folder for everything: table.md, table.json, plots, a calibrated URDF and its report."),
     jobs: int = typer.Option(1, "--jobs", min=1, help="Seeds run in parallel (joblib)."),
-    dask_scheduler: Optional[str] = typer.Option(None, "--dask-scheduler", help="Run the seeds on this Dask cluster."),
+    dask_scheduler: str | None = typer.Option(None, "--dask-scheduler", help="Run the seeds on this Dask cluster."),
     plan_poses: bool = typer.Option(True, "--plan/--no-plan", help="Add row 3 with planned poses versus random ones."),
 ) -> None:
     """Reproduce the paper's section 5 on MultiCraft (Table II), paper mode against mc-pin mode."""
     import time
 
     from .outputs import write_json, write_text
+    from .paper.study import ROWS, aggregate, markdown, paper_set, run_seeds
     from .planning import plan
-    from .report import pose_errors_plot, reduction_plot, singular_values_plot
-    from .study import ROWS, aggregate, markdown, paper_set, run_seeds
+    from .plots import pose_errors_plot, reduction_plot, singular_values_plot
     from .simulation import workspace
 
     start = time.perf_counter()
@@ -494,7 +512,7 @@ def paper_study(
     console.print("paper mode: 5 offsets + 10 critical a_f (" + ", ".join(paper.critical_a_f) + ") + 15 j_f")
     planned = None
     if plan_poses:
-        from .multicraft import load_multicraft
+        from .paper.multicraft import load_multicraft
         from .parameters import ParameterSet
 
         nominal = load_multicraft()
@@ -524,7 +542,8 @@ def paper_study(
         written = [reduction_plot(table, plots / "reduction.png")]
         for index, detail in first.items():
             label = ("row1_no_noise", "row2_noise", "row3_position_only")[index]
-            written.append(pose_errors_plot({"paper": detail["paper_errors"], "mc-pin": detail["mcpin_errors"]}, plots / f"errors_{label}.png", f"seed 0, {label.replace('_', ' ')}"))
+            errors = {"paper": detail["paper_errors"], "mc-pin": detail["mcpin_errors"]}
+            written.append(pose_errors_plot(errors, plots / f"errors_{label}.png", f"seed 0, {label.replace('_', ' ')}"))
             written.append(
                 singular_values_plot(
                     {

@@ -39,8 +39,8 @@ import numpy as np
 import pinocchio as pin
 
 from .exceptions import KinematicsError, MeasurementError, NotIndependentError, OutputError, WorkspaceError
-from .mechanism import LIMIT_SLACK, Mechanism
 from .measurements import MAX_POSITION, POSE, POSITION, QUATERNION, column_index, parse_number, read_table, unit_quaternion
+from .mechanism import LIMIT_SLACK, Mechanism
 from .outputs import check_not_input, write_text
 
 RESIDUAL = "ik_residual"
@@ -135,7 +135,7 @@ def _inverse_tool_pose(
     "Best" prefers a solution within the arm limits, then a reached target,
     then the smaller residual.
     """
-    best = None
+    best: tuple[tuple[bool, bool, float], np.ndarray, float] | None = None
     for start in starts:
         j_v, residual = mech.joints_from_tool_pose(target, start, position_only)
         inside = bool(np.all((j_v >= ranges[:, 0] - LIMIT_SLACK) & (j_v <= ranges[:, 1] + LIMIT_SLACK)))
@@ -144,6 +144,8 @@ def _inverse_tool_pose(
             best = (key, j_v, residual)
         if inside and residual <= REACHED:
             break
+    if best is None:
+        raise ValueError("no start pose given")
     return best[1], best[2]
 
 
@@ -238,7 +240,7 @@ class Targets:
         return [f"{self.source}:row {row}, pose '{pose}'" for row, pose in zip(self.rows, self.pose_ids)]
 
 
-def read_targets(path: str | Path, arm_joints: Sequence[str]) -> Targets:
+def read_targets(path: str | Path, arm_joints: Sequence[str]) -> Targets:  # noqa: C901 (to split)
     """Read a target CSV (see the module docstring).
 
     Args:
@@ -258,7 +260,10 @@ def read_targets(path: str | Path, arm_joints: Sequence[str]) -> Targets:
     columns = _header(header, source, header_row, arm_joints)
     joint_mode = arm_joints and arm_joints[0] in columns
     numeric = list(arm_joints) if joint_mode else [n for n in (*POSITION, *QUATERNION) if n in columns]
-    pose_ids, rows, values, first = [], [], [], {}
+    pose_ids: list[str] = []
+    rows: list[int] = []
+    values: list[list[float]] = []
+    first: dict[str, int] = {}
     for row, cells in records:
         if len(cells) != len(header):
             raise MeasurementError(f"{source}:row {row}", f"{len(cells)} cells, but the header has {len(header)} columns")
@@ -368,6 +373,7 @@ def compensate_file(
         residuals = np.zeros(len(targets))
         kind = "arm joints"
     else:
+        assert targets.poses is not None  # a file has either joints or poses (read_targets)
         commands, residuals = commands_for_poses(mech, targets.poses, targets.position_only, targets.labels)
         kind = "tool positions" if targets.position_only else "tool poses"
     write_commands(out, targets.pose_ids, [j.name for j in mech.actuated], commands, residuals, refused)

@@ -246,7 +246,7 @@ def _check_link_numbers(link: etree._Element, where: str) -> None:
             origin_placement(element.find("origin"), f"{where} <{tag}><origin>")
 
 
-def _joints(root: etree._Element, source: str, links: list[str]) -> dict[str, dict]:
+def _joints(root: etree._Element, source: str, links: list[str]) -> dict[str, dict]:  # noqa: C901 (to split)
     joints: dict[str, dict] = {}
     for element in root.findall("joint"):
         name = _attribute(element, "name", f"{source}: <joint>")
@@ -382,7 +382,7 @@ def _sidecar_closures(
         raise MalformedXMLError(where, "closed_loop, type and name_mot must be lists")
     if len(kinds) != len(pairs):
         raise MalformedXMLError(where, f"{len(pairs)} closed_loop pairs but {len(kinds)} types")
-    joints = {name: {} for name in model.names[1:]}
+    joints: dict[str, dict] = {name: {} for name in model.names[1:]}
     closures = []
     for index, (pair, kind) in enumerate(zip(pairs, kinds), start=1):
         name = f"loop{index}"

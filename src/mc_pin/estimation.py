@@ -121,11 +121,11 @@ class Problem:
             except KinematicsError as error:
                 raise EstimationError(where, f"the model cannot reach this pose: {error.what}", "check the data or the model") from error
             self._guesses[k] = q
-            error = pose_error(mech.tool_pose_at(q), measured)
+            pose_residual = pose_error(mech.tool_pose_at(q), measured)
             rows = slice(k * self.rows, (k + 1) * self.rows)
-            residual[rows] = error[: self.rows]
-            positions[k] = error[:3]
-            if jacobian:
+            residual[rows] = pose_residual[: self.rows]
+            positions[k] = pose_residual[:3]
+            if matrix is not None:
                 matrix[rows] = Linearization(mech, params, delta, q).pinocchio()[: self.rows]
         residual *= self.row_weight / self.row_sd
         if jacobian:
@@ -211,7 +211,7 @@ class Estimate:
         }
 
 
-def estimate(
+def estimate(  # noqa: C901 (#10 splits it into stages)
     nominal: Mechanism,
     params: ParameterSet,
     data: Measurements,
@@ -246,8 +246,7 @@ def estimate(
     zero = np.zeros(len(params))
     _, residual0, matrix0, positions0 = problem.evaluate(params, zero)
     automatic = identification is None
-    if automatic:
-        identification = identify(matrix0, params.names, len(data))
+    identification = identify(matrix0, params.names, len(data)) if identification is None else identification
     check_enough(data, len(identification.kept))
     if isinstance(structural, str):
         structural = structural_identification(nominal, params, data.position_only)
@@ -292,7 +291,8 @@ def estimate(
             full = np.zeros(len(params))
             full[identification.kept] = x * scales
             _, residual, matrix, _ = problem.evaluate(params, full, trial=True)
-            if not np.all(np.isfinite(residual)) or residual @ residual <= REIDENTIFY_VARIANCE * max(int(np.sum(problem.row_weight > 0)) - len(kept), 1):
+            dof = max(int(np.sum(problem.row_weight > 0)) - len(kept), 1)
+            if not np.all(np.isfinite(residual)) or residual @ residual <= REIDENTIFY_VARIANCE * dof:
                 break
             # Only clearly identifiable additions: the model's near-symmetries
             # make other parameters independent by a hair once errors are in.

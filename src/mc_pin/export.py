@@ -385,7 +385,8 @@ def _serialise(root: etree._Element) -> str:
     tree = root.getroottree()
     if tree.docinfo.internalDTD is not None or tree.docinfo.doctype:  # rare in URDF: let lxml write it all
         return etree.tostring(tree, xml_declaration=True, encoding="UTF-8").decode("utf-8") + "\n"
-    before, after = [], []
+    before: list[float] = []
+    after: list[float] = []
     node = root.getprevious()
     while node is not None:
         before.insert(0, node)
@@ -420,7 +421,7 @@ def _distance(a: pin.SE3, b: pin.SE3) -> float:
 # ------------------------------------------------------------------- checking
 
 
-def _verify(mech: Mechanism, text: str, targets: dict[str, pin.SE3]) -> None:
+def _verify(mech: Mechanism, text: str, targets: dict[str, pin.SE3]) -> None:  # noqa: C901 (to split)
     """Read the exported text back as mc_pin.load would and compare with the calibrated mechanism."""
     source = mech.source
     try:

@@ -148,7 +148,7 @@ class Measurements:
 # ----------------------------------------------------------------------- read
 
 
-def read(path: str | Path, actuated: Sequence[str], arm_joints: Sequence[str] = ()) -> Measurements:
+def read(path: str | Path, actuated: Sequence[str], arm_joints: Sequence[str] = ()) -> Measurements:  # noqa: C901 (to split)
     """Read and validate a measurement CSV.
 
     Args:
@@ -184,7 +184,7 @@ def read(path: str | Path, actuated: Sequence[str], arm_joints: Sequence[str] = 
     pose_ids: list[str] = []
     first_row: dict[str, int] = {}
     numeric = [c for c in columns if c != POSE]
-    values = {c: [] for c in numeric}
+    values: dict[str, list[float]] = {c: [] for c in numeric}
     quaternions = []
     for row, cells in records:
         if len(cells) != len(header):
@@ -473,7 +473,7 @@ def save(path: str | Path, measurements: Measurements, inputs: Iterable[str | Pa
     )
 
 
-def _write(
+def _write(  # noqa: C901 (to split)
     path: str | Path,
     pose_ids: Sequence[str],
     actuated: Sequence[str],

@@ -571,10 +571,12 @@ class Mechanism:
         return self.configuration_from_actuators(a_v)
 
     def _batch(self, solver, inputs: np.ndarray, output, on_error: OnError, guess) -> BatchResult:
-        values, index, configurations, errors = [], [], [], {}
+        values, index, configurations = [], [], []
+        errors: dict[int, McPinError] = {}
         # The inputs at home: arm joints for g^-1 (whose output is actuators), actuators for g.
         home_values = self.arm_values(self.q_home) if output == self.actuator_values else self.actuator_values(self.q_home)
         q, previous, previous_row = guess, None, None
+        prior: Solution | None
         for k, row in enumerate(inputs):
             start, prior = q, previous
             if previous_row is not None and 16.0 * _squares(row - previous_row) > _squares(row - home_values):

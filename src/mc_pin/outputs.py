@@ -16,7 +16,6 @@ from pathlib import Path
 
 from .exceptions import OutputError
 
-
 #: A xacro include with a relative file name (``$(find ...)`` names are not followed).
 _INCLUDE = re.compile(r"""<xacro:include\s[^>]*filename\s*=\s*["']([^"'$]+)["']""")
 

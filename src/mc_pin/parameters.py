@@ -265,7 +265,7 @@ class ParameterSet:
             owners[key] = values
         return owners
 
-    def apply(self, delta: np.ndarray) -> Mechanism:
+    def apply(self, delta: np.ndarray) -> Mechanism:  # noqa: C901 (to split)
         """A new mechanism with the parameter errors ``delta`` (m, rad) applied.
 
         DH errors add to the DH values; 6D errors right-multiply exp6(delta);

@@ -50,8 +50,10 @@ class Criterion:
         if self.jobs > 1 and len(readings) > 1:
             from joblib import Parallel, delayed
 
+            from .threads import single_threaded
+
             chunks = np.array_split(readings, min(self.jobs, len(readings)))
-            parts = Parallel(n_jobs=self.jobs)(delayed(observation_jacobian)(params.mech, params, c) for c in chunks)
+            parts = Parallel(n_jobs=self.jobs)(delayed(single_threaded)(observation_jacobian, params.mech, params, c) for c in chunks)
             jacobian = np.vstack(parts)
         else:
             jacobian = observation_jacobian(params.mech, params, readings)

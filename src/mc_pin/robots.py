@@ -1,19 +1,22 @@
-"""Robots known by name: the bundled MultiCraft and serial arms of example-robot-data.
+"""Robots known by name: the bundled models and serial arms of example-robot-data.
 
-``mc-pin COMMAND MODEL`` takes a file or folder, or one of these names.
-example-robot-data ships data only (no Python module): its URDFs are found in
-the ``share/example-robot-data`` folder of the installed package.  Mesh URIs
-are ignored: mc-pin builds kinematic models only.
+``mc-pin COMMAND MODEL`` takes a file or folder, or one of these names.  The
+bundled xacro files are package data (``mc_pin/urdf``), found through
+:mod:`importlib.resources` in an editable install and in a wheel alike; xacro
+needs them as files on disk (its includes are relative paths), so mc-pin does
+not run from a zip.  example-robot-data ships data only (no Python module):
+its URDFs are found in the ``share/example-robot-data`` folder of the installed
+package.  Mesh URIs are ignored: mc-pin builds kinematic models only.
 """
 
 from __future__ import annotations
 
 import sys
 from dataclasses import dataclass, field
+from importlib import resources
 from pathlib import Path
 
 from .exceptions import MissingFileError
-from .multicraft import XACRO
 
 
 @dataclass(frozen=True)
@@ -37,15 +40,23 @@ def example_robot_data_dir() -> Path:
     raise MissingFileError("example-robot-data", "the package's robots folder was not found", "pip install example-robot-data")
 
 
+def bundled(name: str) -> Path:
+    """The path of a robot file shipped with mc-pin (``mc_pin/urdf/NAME``)."""
+    resource = resources.files("mc_pin") / "urdf" / name
+    if not isinstance(resource, Path) or not resource.is_file():
+        raise MissingFileError(str(resource), "bundled robot file not found", "reinstall mc-pin (pip install mc-pin)")
+    return resource
+
+
 def _erd(relative: str, tool: str) -> NamedRobot:
     return NamedRobot(example_robot_data_dir() / relative, tool)
 
 
 NAMES = {
-    "multicraft": lambda: NamedRobot(XACRO, "tool", {"wrist_rotation": "false"}),
-    "multicraft6": lambda: NamedRobot(XACRO, "tool", {"wrist_rotation": "true"}),
-    "hexapod": lambda: NamedRobot(XACRO.parent / "hexapod.urdf.xacro", "tool"),
-    "tricept": lambda: NamedRobot(XACRO.parent / "tricept.urdf.xacro", "tool"),
+    "multicraft": lambda: NamedRobot(bundled("multicraft.urdf.xacro"), "tool", {"wrist_rotation": "false"}),
+    "multicraft6": lambda: NamedRobot(bundled("multicraft.urdf.xacro"), "tool", {"wrist_rotation": "true"}),
+    "hexapod": lambda: NamedRobot(bundled("hexapod.urdf.xacro"), "tool"),
+    "tricept": lambda: NamedRobot(bundled("tricept.urdf.xacro"), "tool"),
     "ur5": lambda: _erd("ur_description/urdf/ur5_robot.urdf", "tool0"),
     "ur10": lambda: _erd("ur_description/urdf/ur10_robot.urdf", "tool0"),
     "panda": lambda: _erd("panda_description/urdf/panda.urdf", "panda_link8"),
@@ -66,25 +77,26 @@ def resolve(spec: str | Path | None) -> NamedRobot:
 DEFAULT_TOOLS = ("tool", "tool0", "flange")
 
 
-def load_robot(spec: str | Path | None, tool: str | None = None):
+def load_robot(spec: str | Path | None, tool: str | None = None, xacro_args: dict[str, str] | None = None):
     """Load a robot given by name or path; ``tool`` overrides the default tool frame.
 
     A file without ``--tool`` gets the first of DEFAULT_TOOLS it has (a
-    calibrated UR file has ``tool0``).
+    calibrated UR file has ``tool0``).  ``xacro_args`` complete a named
+    robot's own.
     """
-    from . import Mechanism, load
+    import pinocchio as pin
+
     from .description import read
     from .exceptions import UnknownFrameError
+    from .mechanism import Mechanism
 
     robot = resolve(spec)
+    description = read(robot.path, {**robot.xacro_args, **(xacro_args or {})} or None)
     if tool is not None or robot.tool != "tool":
-        return load(robot.path, tool=tool or robot.tool, xacro_args=robot.xacro_args or None)
-    description = read(robot.path, robot.xacro_args or None)
+        return Mechanism(description, tool=tool or robot.tool)
     for candidate in DEFAULT_TOOLS:
         if description.model.existFrame(candidate):
             return Mechanism(description, tool=candidate)
-    import pinocchio as pin
-
     links = [f.name for f in description.model.frames if f.type == pin.BODY][-5:]
     raise UnknownFrameError(
         str(robot.path),

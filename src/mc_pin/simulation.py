@@ -25,7 +25,7 @@ import pinocchio as pin
 from .exceptions import KinematicsError, ParameterError
 from .measurements import Measurements
 from .mechanism import Mechanism
-from .multicraft import L_RANGE, THETA_MAX
+from .paper.multicraft import L_RANGE, THETA_MAX
 from .parameters import TOLERANCE, ParameterSet
 
 #: The paper's calibration poses exclude |theta| < 25 deg ("extreme poses").
@@ -189,7 +189,11 @@ def simulate(
     poses, e.g. a planned pose set; an unreachable one is then left out.
     ``progress``, when given, is called with the number of poses done.
     """
-    commanded, readings, actual_poses, measured, configurations = [], [], [], [], []
+    commanded: list[np.ndarray] = []
+    readings: list[np.ndarray] = []
+    actual_poses: list[pin.SE3] = []
+    measured: list[pin.SE3] = []
+    configurations: list[np.ndarray] = []
     redrawn, attempts = 0, 0
     q_nominal, q_actual = None, None
     while len(readings) < count:
@@ -287,7 +291,8 @@ def reachable_poses(
     so are those whose arm tool Jacobian has a condition number above
     ``max_condition`` when given.
     """
-    draws, readings = [], []
+    draws: list[np.ndarray] = []
+    readings: list[np.ndarray] = []
     for _ in range(50):
         batch_draws = space.sample(rng, 2 * (count - len(draws)) + 1)
         if space.space == "arm":

@@ -26,15 +26,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .derivatives import observation_jacobian
-from .estimation import Problem, estimate
-from .export import to_urdf
-from .identification import reduce_by_angles
+from ..derivatives import observation_jacobian
+from ..estimation import Problem, estimate
+from ..export import to_urdf
+from ..identification import reduce_by_angles
+from ..parameters import ParameterSet
+from ..sensitivity import sensitivity
+from ..simulation import parameter_errors, simulate, workspace
+from ..validation import validate
 from .multicraft import load_multicraft, paper_parameters
-from .parameters import ParameterSet
-from .sensitivity import sensitivity
-from .simulation import parameter_errors, simulate, workspace
-from .validation import validate
 
 #: Rows of Table II: (position SD m, rotation SD rad, poses, position only).
 ROWS = (
@@ -235,12 +235,14 @@ def run_seeds(
     """
     from joblib import Parallel, delayed, parallel_backend
 
-    tasks = [delayed(run_seed)(seed, paper, rows, planned, seed == 0) for seed in range(seeds)]
+    from ..threads import single_threaded
+
+    tasks = [delayed(single_threaded)(run_seed, seed, paper, rows, planned, seed == 0) for seed in range(seeds)]
     results = []
     if scheduler is not None:
         from distributed import Client
 
-        from .exceptions import McPinError
+        from ..exceptions import McPinError
 
         try:
             client = Client(scheduler)

@@ -1,13 +1,12 @@
-"""The bundled MultiCraft model (urdf/multicraft.urdf.xacro) and the paper's parameter groups."""
+"""The bundled MultiCraft model (package data ``mc_pin/urdf/multicraft.urdf.xacro``) and the paper's parameter groups."""
 
 from __future__ import annotations
 
-from pathlib import Path
-
-from .mechanism import Mechanism
+from ..mechanism import Mechanism
+from ..robots import bundled
 
 #: The bundled xacro file.
-XACRO = Path(__file__).resolve().parents[2] / "urdf" / "multicraft.urdf.xacro"
+XACRO = bundled("multicraft.urdf.xacro")
 
 #: The paper's workspace (section 5): theta in [-45, 45] deg, l in [0.8, 1.4] m.
 THETA_MAX = 0.7853981633974483
@@ -16,7 +15,7 @@ L_RANGE = (0.8, 1.4)
 
 def load_multicraft(wrist_rotation: bool = False) -> Mechanism:
     """MultiCraft with n = 5 (the paper's simulation) or n = 6 (``wrist_rotation``)."""
-    from . import load
+    from .. import load
 
     return load(XACRO, tool="tool", xacro_args={"wrist_rotation": "true" if wrist_rotation else "false"})
 
@@ -30,7 +29,7 @@ def paper_parameters(mech: Mechanism | None = None) -> dict:
     - ``a_f``: every leg parameter (leg joint placements, distal attachments);
     - ``a_v``: the encoder offsets of the actuators.
     """
-    from .parameters import ParameterSet
+    from ..parameters import ParameterSet
 
     mech = mech or load_multicraft()
     full = ParameterSet(mech)
