@@ -30,7 +30,8 @@ from mc_pin import cli
 
 from conftest import FIVEBAR, REPO
 
-BUNDLED = sorted((REPO / "src" / "mc_pin" / "urdf").glob("*.xacro"))
+URDF_DIR = REPO / "src" / "mc_pin" / "urdf"
+BUNDLED = sorted(URDF_DIR.glob("*.xacro"))
 
 
 @dataclass
@@ -228,7 +229,7 @@ class TestOutputsOntoInputs:
     @pytest.mark.parametrize("option", ["--json", "--out", "--plots"])
     def test_paper_study_onto_the_bundled_robot(self, world, capsys, option) -> None:
         for name in ("multicraft.urdf.xacro", "mdh_link.xacro"):  # the robot and an include
-            refused(argv("paper-study", world, option, REPO / "src" / "mc_pin" / "urdf" / name), world, capsys, option, "refusing to overwrite an input file")
+            refused(argv("paper-study", world, option, URDF_DIR / name), world, capsys, option, "refusing to overwrite an input file")
 
 
 # --- 2. outputs that cannot be written ---------------------------------------------------
