@@ -8,7 +8,7 @@ JOBS ?= 2
 PIP_INSTALL := $(PY) -m pip install --progress-bar off --disable-pip-version-check
 LINTED := src tests scripts
 
-.PHONY: demo test lint fuzz bench lock wheel-round clean
+.PHONY: demo test lint fuzz bench browser-test lock wheel-round clean
 
 $(STAMP): pyproject.toml constraints.txt
 	@echo "mc-pin: creating $(VENV) and installing mc-pin (editable) with its test and lint tools at the versions of constraints.txt (about 2 minutes the first time)"
@@ -30,6 +30,11 @@ lint: $(STAMP)
 
 fuzz: $(STAMP)
 	MC_PIN_FUZZ_EXAMPLES=3000 $(PY) -m pytest -q -m fuzz tests/test_fuzz.py
+
+# Chromium from the Debian packages (as root, or with sudo), then the report page's browser tests.
+browser-test: $(STAMP)
+	command -v chromium >/dev/null || { $(if $(filter 0,$(shell id -u)),,sudo) apt-get update && $(if $(filter 0,$(shell id -u)),,sudo) apt-get install -y chromium; }
+	$(PY) -m pytest -q -m browser tests/test_browser.py
 
 bench: $(STAMP)
 	$(PY) -m pytest -q -m bench -p no:xdist
