@@ -337,6 +337,7 @@ def test_unsupported_joint_type():
 # ---------------------------------------------------------------------- speed
 
 
+@pytest.mark.bench
 def test_speed(multicraft):
     """Per-pose evaluation (cached functions) is well below a millisecond of CasADi work."""
     params = ParameterSet(multicraft)
