@@ -170,25 +170,48 @@ def info(model: str = ModelArg, tool: str | None = ToolOpt, json: Path | None = 
     summary = mech.describe()
     summary["actuator_ranges_over_arm_limits"] = _actuator_ranges(mech)
     console.print(f"[bold]{summary['source']}[/bold]  tool frame: {summary['tool']}")
-    console.print(
-        f"mobility {summary['mobility']}, {len(mech.actuated)} actuators, "
-        + ("arm joints are independent coordinates" if mech.independent else "arm joints are constrained by the loops")
-    )
-    for kind in ("arm_joints", "actuated_joints", "passive_joints"):
-        table = Table(title=kind.replace("_", " "))
-        table.add_column("joint")
-        table.add_column("lower")
-        table.add_column("upper")
+    if summary["tree"]:
+        console.print(f"a tree (no loops): {mech.n_arm} arm joints, each read by its encoder")
+    else:
+        console.print(
+            f"mobility {summary['mobility']}, {len(mech.actuated)} actuators, "
+            + ("arm joints are independent coordinates" if mech.independent else "arm joints are constrained by the loops")
+        )
+    for kind in ("arm_joints",) if summary["tree"] else ("arm_joints", "actuated_joints", "passive_joints"):
+        console.print(_joint_table(kind, summary[kind], summary["actuator_ranges_over_arm_limits"]))
+    _print_info_notes(summary)
+    _write_json(json, summary)
+
+
+def _joint_table(kind: str, rows: list[dict], reached: dict[str, list[float]]) -> Table:
+    """One joint class with its limits; actuators also with the range g^-1 reaches over the arm limits."""
+    table = Table(title=kind.replace("_", " "))
+    table.add_column("joint")
+    table.add_column("lower")
+    table.add_column("upper")
+    if kind == "actuated_joints":
+        table.add_column("min over arm limits")
+        table.add_column("max over arm limits")
+    for row in rows:
+        cells = [row["name"], _fmt(row["lower"]), _fmt(row["upper"])]
         if kind == "actuated_joints":
-            table.add_column("min over arm limits")
-            table.add_column("max over arm limits")
-        for row in summary[kind]:
-            cells = [row["name"], _fmt(row["lower"]), _fmt(row["upper"])]
-            if kind == "actuated_joints":
-                reach = summary["actuator_ranges_over_arm_limits"].get(row["name"])
-                cells += [_fmt(reach[0]), _fmt(reach[1])] if reach else ["-", "-"]
-            table.add_row(*cells)
+            reach = reached.get(row["name"])
+            cells += [_fmt(reach[0]), _fmt(reach[1])] if reach else ["-", "-"]
+        table.add_row(*cells)
+    return table
+
+
+def _print_info_notes(summary: dict) -> None:
+    """Ignored and rebuilt joints, ignored closures, notes and the loop closures of ``info``."""
+    if summary["ignored_joints"]:
+        table = Table(title="ignored joints (they cannot move the tool)")
+        table.add_column("joint")
+        table.add_column("why")
+        for row in summary["ignored_joints"]:
+            table.add_row(row["name"], row["reason"])
         console.print(table)
+    if summary["ignored_closures"]:
+        console.print("ignored loop closures (not coupled to the tool's path): " + ", ".join(summary["ignored_closures"]))
     for note in summary["notes"]:
         console.print(f"note: {note}")
     if summary["rebuilt_joints"]:
@@ -200,7 +223,6 @@ def info(model: str = ModelArg, tool: str | None = ToolOpt, json: Path | None = 
         for row in summary["closures"]:
             table.add_row(row["name"], row["type"], row["frame1"], row["frame2"])
         console.print(table)
-    _write_json(json, summary)
 
 
 def _actuator_ranges(mech, samples: int = 400, seed: int = 0) -> dict[str, list[float]]:
@@ -395,7 +417,7 @@ def calibrate(
     declare([_model_path(model), data], ("--out", out, "urdf"), ("--report", report, "json"), ("--html", html, "html"))
     mech = _load(model, tool)
     chosen = _parameters(mech, params)
-    measurements = read(data, [j.name for j in mech.actuated])
+    measurements = read(data, [j.name for j in mech.actuated], ignored=list(mech.ignored))
     _workspace(mech, ranges, calibration=False)  # says which joints take the default window
     structural = structural_identification(mech, chosen, measurements.position_only, _parse_ranges(ranges))
     result = estimate(mech, chosen, measurements, method, loss, sd_pos, sd_rot, max_evaluations, structural=structural)

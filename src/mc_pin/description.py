@@ -71,6 +71,9 @@ class Description:
             lower case (:data:`mc_pin.rebuild.REBUILD_TYPES`).
         notes: What was read but not used (a sidecar entry naming a joint the
             URDF does not have, which Gepetto's loader passes over too).
+        fixed_transmissions: Joints named by a transmission (or ``name_mot``)
+            but fixed, or rebuilt as fixed (a gripper's transmission on a fixed
+            finger joint): not actuated, listed as ignored.
     """
 
     source: str
@@ -82,6 +85,7 @@ class Description:
     named_closures: bool = False
     rebuilt: dict[str, str] = field(default_factory=dict)
     notes: tuple[str, ...] = ()
+    fixed_transmissions: tuple[str, ...] = ()
 
 
 def read(path: str | Path, xacro_args: dict[str, str] | None = None) -> Description:
@@ -157,9 +161,12 @@ def parse(text: str, source: str, sidecar: dict | None = None) -> Description:
     for name in names:
         if names.count(name) > 1:
             raise MalformedXMLError(f"{source}: loop_closure '{name}'", "duplicate closure name")
-    offsets = _offsets(root, source, actuated)
+    fixed = tuple(name for name in actuated if name not in movable)
+    actuated = [name for name in actuated if name in movable]
+    offsets = _offsets(root, source, movable)
     return Description(
-        source, text, model, closures, actuated, offsets, named_closures=sidecar is not None, rebuilt=rebuilt, notes=notes
+        source, text, model, closures, actuated, offsets, named_closures=sidecar is not None, rebuilt=rebuilt, notes=notes,
+        fixed_transmissions=fixed,
     )
 
 
@@ -434,19 +441,22 @@ def _transmissions(root: etree._Element, source: str, joints: dict[str, dict], m
         name = element.get("name", "?")
         for joint in element.findall("joint"):
             joint_name = _attribute(joint, "name", f"{source}: transmission '{name}' <joint>")
-            _check_actuated(joint_name, f"{source}: transmission '{name}'", joints, movable)
+            _check_actuated(joint_name, f"{source}: transmission '{name}'", joints, movable, fixed_ok=True)
             if joint_name in actuated:
                 raise MalformedXMLError(f"{source}: transmission '{name}'", f"joint '{joint_name}' is actuated twice")
             actuated.append(joint_name)
     return actuated
 
 
-def _check_actuated(joint: str, where: str, joints: dict[str, dict], movable: set[str]) -> None:
+def _check_actuated(joint: str, where: str, joints: dict[str, dict], movable: set[str], fixed_ok: bool = False) -> None:
+    """An actuated joint must exist and move; with ``fixed_ok`` (a URDF transmission) a fixed one is
+    kept for the caller to set apart (a gripper's transmission on a fixed finger joint)."""
     if joint in movable:
         return
     if joint not in joints:
         raise UnknownJointError(where, f"unknown actuated joint '{joint}'")
-    raise UnknownJointError(where, f"actuated joint '{joint}' is fixed, or rebuilt as fixed or as a universal joint")
+    if not (fixed_ok and joints[joint].get("type") == "fixed"):
+        raise UnknownJointError(where, f"actuated joint '{joint}' is rebuilt as fixed or as a universal joint")
 
 
 def _sidecar_closures(
@@ -480,12 +490,13 @@ def _sidecar_closures(
     return closures, [str(m) for m in motors]
 
 
-def _offsets(root: etree._Element, source: str, actuated: list[str]) -> dict[str, float]:
+def _offsets(root: etree._Element, source: str, movable: set[str]) -> dict[str, float]:
+    """``<calibration rising>`` of every movable joint (the mechanism takes those of its actuators)."""
     offsets = {}
     for element in root.findall("joint"):
         name = element.get("name")
         calibration = element.find("calibration")
-        if name in actuated and calibration is not None and calibration.get("rising") is not None:
+        if name in movable and calibration is not None and calibration.get("rising") is not None:
             value = floats(calibration.get("rising"), 1, f"{source}: joint '{name}' <calibration rising>")[0]
             offsets[name] = float(value)
     return offsets
