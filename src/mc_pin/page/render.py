@@ -27,6 +27,17 @@ VECTOR_FRACTION = 0.12
 CORRELATED_PAIRS = 10
 
 _SCALE = {"m": (1e3, "mm"), "rad": (1e3, "mrad")}
+_NAV = "".join(
+    f'<a href="#{anchor}">{label}</a>'
+    for anchor, label in (
+        ("summary", "Summary"),
+        ("residuals", "Residuals"),
+        ("parameters", "Parameters"),
+        ("cross-validation", "Cross-validation"),
+        ("correlation", "Correlation"),
+        ("robot", "Robot in 3D"),
+    )
+)
 
 
 def page(report: dict, title: str = "mc-pin calibration report") -> str:
@@ -48,7 +59,7 @@ def page(report: dict, title: str = "mc-pin calibration report") -> str:
         "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">"
         '<meta name="viewport" content="width=device-width, initial-scale=1">'
         f"<title>{_e(title)}</title><style>{style}</style></head><body>"
-        f'<header><h1>{_e(title)}</h1><p class="sub">mc-pin {_e(__version__)}</p></header><main>'
+        f'<header><h1>{_e(title)}</h1><p class="sub">mc-pin {_e(__version__)}</p><nav>{_NAV}</nav></header><main>'
         + "".join(sections)
         + f'</main><script type="application/json" id="scene-data">{island}</script><script>{script}</script></body></html>\n'
     )
@@ -105,12 +116,12 @@ def _summary(report: dict, diag: dict | None) -> str:
     items = []
     if diag:
         data = diag["data"]
-        items.append(("robot", f"{_e(diag['robot']['source'])} <small>tool {_e(diag['robot']['tool'])}</small>"))
-        items.append(("data", f"{_e(data['source'])} <small>{data['poses']} poses, {data['measured_dof']} DOF measured</small>"))
+        items.append(("robot", f"{_file(diag['robot']['source'])} <small>tool {_e(diag['robot']['tool'])}</small>"))
+        items.append(("data", f"{_file(data['source'])} <small>{data['poses']} poses, {data['measured_dof']} DOF measured</small>"))
         noise = [f"{format_number(1e3 * v)} mm" for v in [_sd(diag, "sd_pos_m")] if v is not None]
         noise += [f"{format_number(1e3 * v)} mrad" for v in [_sd(diag, "sd_rot_rad")] if v is not None]
         items.append(("stated noise (SD)", ", ".join(noise) or "n/a"))
-    items.append(("variance factor", _optional_number(report, "variance_factor")))
+    items.append(("variance factor s²", _variance_factor(report)))
     for label, key, which in (("before", "rms_position_before_m", "before"), ("after", "rms_position_after_m", "after")):
         value = _number([key], report.get(key), 1e3)
         largest = ""
@@ -118,16 +129,22 @@ def _summary(report: dict, diag: dict | None) -> str:
             norms = _norms(diag, which, slice(0, 3), inliers=which == "after")
             largest = f" <small>max {format_number(1e3 * norms.max())}</small>" if norms.size else ""
         items.append((f"RMS position {label}", f"{value} mm{largest}"))
+    if report.get("rms_rotation_before_rad") is not None:
+        rotation = " → ".join(_number([key], report.get(key), 1e3) for key in ("rms_rotation_before_rad", "rms_rotation_after_rad"))
+        items.append(("RMS rotation before → after", f"{rotation} mrad"))
     items.append(("fit versus noise", _verdict(report)))
     solver = f"{_e(report.get('method', '?'))}, loss {_e(report.get('loss', '?'))}, {report.get('iterations', '?')} evaluations, " + (
         "converged" if report.get("converged") else '<b class="bad">not converged</b>'
     )
     items.append(("solver", solver))
-    cards = "".join(f'<div class="card"><div class="label">{_e(k)}</div><div class="value">{v}</div></div>' for k, v in items)
+    cards = "".join(
+        f'<div class="card{" wide" if k in ("robot", "data") else ""}"><div class="label">{_e(k)}</div><div class="value">{v}</div></div>'
+        for k, v in items
+    )
     line = ""
     if diag:
         line = (
-            f'<p class="summary-line" id="summary-line">{_e(diag["robot"]["source"])} on {_e(diag["data"]["source"])}: '
+            f'<p class="summary-line" id="summary-line">{_file(diag["robot"]["source"])} on {_file(diag["data"]["source"])}: '
             f'{diag["data"]["poses"]} poses, {len(report.get("estimates", {}))} parameters estimated, RMS position '
             f'{_number(["rms_position_before_m"], report.get("rms_position_before_m"), 1e3)} mm before, '
             f'{_number(["rms_position_after_m"], report.get("rms_position_after_m"), 1e3)} mm after.</p>'
@@ -135,18 +152,39 @@ def _summary(report: dict, diag: dict | None) -> str:
     return f'<section id="summary">{line}<div class="cards">{cards}</div></section>'
 
 
-def _optional_number(report: dict, key: str) -> str:
-    value = report.get(key)
-    if isinstance(value, (int, float)) and not isinstance(value, bool):
-        return _number([key], value)
-    return '<span class="na">not available</span>'
+def _file(path: str) -> str:
+    """A file's name, its full path on hover."""
+    name = str(path).replace("\\", "/").rstrip("/").rsplit("/", 1)[-1] or str(path)
+    return f'<span title="{_e(path)}">{_e(name)}</span>'
+
+
+_NOT_AVAILABLE = '<span class="na">not available</span>'
+
+
+def _is_number(value: object) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
+def _variance_factor(report: dict) -> str:
+    """s² = RSS / dof in units of the stated variance: the fit test's, else the after-evaluation's."""
+    for key in (["fit_test", "variance_factor"], ["after", "variance_factor"]):
+        holder = report.get(key[0])
+        if isinstance(holder, dict) and _is_number(holder.get(key[1])):
+            return _number(key, holder[key[1]], 1.0, 3) + f" <small>(fitted noise {format_number(np.sqrt(holder[key[1]]), 3)} × stated)</small>"
+    return _NOT_AVAILABLE
 
 
 def _verdict(report: dict) -> str:
-    verdict = report.get("fit_test")
-    if isinstance(verdict, dict) and "verdict" in verdict:
-        return _e(verdict["verdict"])
-    return '<span class="na">not available</span>'
+    """The fit-versus-noise test: poor or consistent, with its bound and likely causes."""
+    test = report.get("fit_test")
+    if not isinstance(test, dict) or "poor" not in test:
+        return _NOT_AVAILABLE
+    bound = test.get("bound")
+    limit = f" (bound {_number(['fit_test', 'bound'], bound, 1.0, 3)})" if _is_number(bound) else ""
+    if not test["poor"]:
+        return f'<span class="good">consistent with the noise</span>{limit}'
+    causes = "".join(f"<li>{_e(c)}</li>" for c in test.get("causes") or [])
+    return f'<b class="bad">poor fit</b>{limit}' + (f'<ul class="causes">{causes}</ul>' if causes else "")
 
 
 # ------------------------------------------------------------------ residuals
@@ -195,13 +233,7 @@ def _parameter_section(report: dict, diag: dict | None) -> str:
         "<th>SD</th><th>unit</th><th>|value| / SD</th></tr></thead><tbody>" + "".join(rows) + "</tbody></table>"
     )
     dropped = report.get("dropped") or {}
-    dropped_html = (
-        '<h3>Not identifiable from these data</h3><table class="data" id="dropped"><thead><tr><th>parameter</th><th>reason</th></tr></thead><tbody>'
-        + "".join(f"<tr><td>{_e(n)}</td><td>{_e(r)}</td></tr>" for n, r in dropped.items())
-        + "</tbody></table>"
-        if dropped
-        else "<p>Every requested parameter is identifiable from these data.</p>"
-    )
+    dropped_html = _dropped(dropped)
     observability = report.get("observability") or {}
     indices = ", ".join(f"{_e(k)} {_number(['observability', k], v, 1.0, 3)}" for k, v in observability.items())
     facts = (
@@ -214,25 +246,48 @@ def _parameter_section(report: dict, diag: dict | None) -> str:
     return _section("parameters", "Parameters", facts + '<div class="scroll">' + table + "</div>" + dropped_html, note)
 
 
+def _dropped(dropped: dict) -> str:
+    """The parameters left out and why: counted by reason, listed in a collapsed table."""
+    if not dropped:
+        return "<p>Every requested parameter is identifiable from these data.</p>"
+    kinds: dict[str, int] = {}
+    for reason in dropped.values():
+        kind = "depend on estimated parameters" if reason.startswith("depends on") else reason
+        kinds[kind] = kinds.get(kind, 0) + 1
+    counts = "; ".join(f"{count} {_e(kind)}" for kind, count in kinds.items())
+    rows = "".join(f"<tr><td>{_e(n)}</td><td>{_e(r)}</td></tr>" for n, r in dropped.items())
+    return (
+        f'<details class="dropped"><summary><b>{len(dropped)} not identifiable from these data</b>: {counts} (show)</summary>'
+        '<table class="data" id="dropped"><thead><tr><th>parameter</th><th>reason</th></tr></thead><tbody>'
+        + rows
+        + "</tbody></table></details>"
+    )
+
+
 def _cross_validation_section(report: dict) -> str:
-    levels = report.get("cross_validation")
-    if not isinstance(levels, dict) or not levels.get("levels"):
-        return _section("cross-validation", "Model level chosen by cross-validation", _not_available("cross-validation levels"))
+    """Each model level's held-out error (k-fold cross-validation), the chosen one marked."""
+    levels = report.get("levels")
+    title = "Model level chosen by cross-validation"
+    if not isinstance(levels, list) or not levels:
+        return _section("cross-validation", title, _not_available("cross-validation levels"))
+    chosen = report.get("chosen_level")
+    worst = max((lv.get("held_out_rms_position_m") or 0.0 for lv in levels), default=0.0) or 1.0
     rows = []
-    chosen = levels.get("chosen")
-    for k, level in enumerate(levels["levels"]):
-        mark = ' class="chosen"' if level.get("name") == chosen else ""
+    for k, level in enumerate(levels):
+        rms = level.get("held_out_rms_position_m")
+        bar = f'<span class="bar" style="width:{100 * (rms or 0.0) / worst:.1f}%"></span>' if _is_number(rms) else ""
+        mark = ' class="chosen"' if level.get("level") == chosen else ""
         rows.append(
-            f"<tr{mark}><td>{_e(level.get('name', k))}</td><td>{level.get('parameters', '')}</td>"
-            + _number(["cross_validation", "levels", k, "held_out_rms_m"], level.get("held_out_rms_m"), 1e3, 4, "td")
-            + "</tr>"
+            f"<tr{mark}><td>{_e(level.get('level', k))}{' (chosen)' if mark else ''}</td><td class=\"num\">{_e(level.get('count', ''))}</td>"
+            + _number(["levels", k, "held_out_rms_position_m"], rms, 1e3, 4, "td")
+            + _number(["levels", k, "held_out_max_position_m"], level.get("held_out_max_position_m"), 1e3, 4, "td")
+            + f'<td class="barcell">{bar}</td></tr>'
         )
     table = (
-        '<table class="data"><thead><tr><th>level</th><th>parameters</th><th>held-out RMS (mm)</th></tr></thead><tbody>'
-        + "".join(rows)
-        + "</tbody></table>"
+        '<table class="data" id="levels"><thead><tr><th>level</th><th>parameters</th><th>held-out RMS (mm)</th>'
+        "<th>held-out max (mm)</th><th></th></tr></thead><tbody>" + "".join(rows) + "</tbody></table>"
     )
-    return _section("cross-validation", "Model level chosen by cross-validation", table)
+    return _section("cross-validation", title, table, "Position errors on poses left out of each fold's fit.")
 
 
 def _correlation_section(report: dict) -> str:
@@ -268,9 +323,11 @@ def _view_section(diag: dict | None) -> str:
     legend = "".join(
         f'<span class="key"><i style="background:{colour}"></i>{_e(label)}</span>'
         for label, colour in (
-            ("measured tool point", palette.MEASURED),
-            ("calibrated model: skeleton, predicted point, error ×m", palette.AFTER),
-            ("nominal model", palette.BEFORE),
+            ("measured tool point (ringed: the skeleton's pose)", palette.MEASURED),
+            ("calibrated skeleton: joints, links, tool", palette.SKELETON),
+            ("calibrated prediction: error vector, magnified", palette.AFTER),
+            ("outlier left out of the fit", palette.OUTLIER),
+            ("nominal skeleton and prediction (true scale)", palette.BEFORE),
             ("loop closure", palette.NOISE),
         )
     )
@@ -286,8 +343,8 @@ def _view_section(diag: dict | None) -> str:
         + f'<div class="legend">{legend}</div>'
     )
     note = (
-        "Drag to rotate, wheel to zoom, hover a tool point for its pose.  "
-        "Skeleton: Pinocchio joint origins (oMi) joined parent to child, tool point, loop-closure frames."
+        "Drag to rotate, wheel to zoom, hover a tool point for its pose.  Skeleton: the joint origins of the "
+        "Pinocchio model joined parent to child, the tool point and the loop-closure frames (dashed), in the world frame."
     )
     return _section("robot", "The robot in 3D", body, note)
 
