@@ -1,12 +1,19 @@
-"""mc-pin: kinematic calibration of closed-loop and serial manipulators on Pinocchio."""
+"""mc-pin: kinematic calibration of closed-loop and serial manipulators on Pinocchio.
+
+Importing mc_pin has no process-wide effect: the BLAS thread limit is set where
+the command line and the parallel workers start (:mod:`mc_pin.threads`).
+"""
 
 from __future__ import annotations
 
 from importlib import metadata as _metadata
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from .exceptions import McPinError
-from .mechanism import Mechanism
+
+if TYPE_CHECKING:
+    from .mechanism import Mechanism
 
 try:
     __version__ = _metadata.version("mc-pin")
@@ -33,6 +40,16 @@ def load(path: str | Path, tool: str | None = None, xacro_args: dict[str, str] |
     from .robots import load_robot
 
     return load_robot(path, tool, xacro_args)
+
+
+def __getattr__(name: str):
+    """``mc_pin.Mechanism`` imported on first use: ``import mc_pin`` (the command line's
+    ``--help``) does not load Pinocchio and numpy."""
+    if name == "Mechanism":
+        from .mechanism import Mechanism
+
+        return Mechanism
+    raise AttributeError(f"module 'mc_pin' has no attribute {name!r}")
 
 
 __all__ = ["load", "Mechanism", "McPinError", "__version__"]
