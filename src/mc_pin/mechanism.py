@@ -19,11 +19,17 @@ continuous); their values are in rad or m.  Passive joints may be of any type.
 The mechanism classifies the joints and holds the state (home configuration,
 limits, margins); the solvers behind g, g^-1 and f^-1, their checks and
 batches are in :mod:`mc_pin.solvers`, which the methods here call.
+
+Threads: a mechanism may be used from several threads at once.  Everything a
+call writes into (Pinocchio ``Data``, the closure system's constraint data,
+the solver's warm-start caches) is per thread, behind one accessor,
+:meth:`Mechanism.scratch`, built on a thread's first call.
 """
 
 from __future__ import annotations
 
 import math
+import threading
 from dataclasses import dataclass
 
 import numpy as np
@@ -31,7 +37,15 @@ import pinocchio as pin
 
 from .closure import Closure, ClosureSystem, solve
 from .description import Description, is_finite_range
-from .exceptions import ActuatorLimitError, ConvergenceError, KinematicsError, RobotFileError, UnderdeterminedError, UnknownFrameError
+from .exceptions import (
+    ActuatorLimitError,
+    ConvergenceError,
+    DegenerateRobotError,
+    KinematicsError,
+    RobotFileError,
+    UnderdeterminedError,
+    UnknownFrameError,
+)
 from .relevance import joints_that_matter
 from .solvers import (  # noqa: F401  (re-exported: the mechanism's public constants and results)
     LIMIT_SLACK,
@@ -109,6 +123,23 @@ class Joint:
         return max(READING_TOLERANCE * (self.upper - self.lower), READING_FLOOR) if self.has_range else 0.0
 
 
+def _check_movable(source: str, model: pin.Model, tool: str, arm: list) -> None:
+    """Refuse, at load, a robot nothing can be computed on: no movable joint, or a tool
+    frame no joint moves (fixed to the base).
+
+    Raises:
+        DegenerateRobotError: naming the file and the tool frame.
+    """
+    if model.nv == 0:
+        raise DegenerateRobotError(source, "the robot has no movable joint (only fixed joints)", "nothing to calibrate")
+    if not arm:
+        raise DegenerateRobotError(
+            f"{source}: tool frame '{tool}'",
+            "no joint moves the tool frame (it is fixed to the base)",
+            "choose a tool frame on a moving link with --tool",
+        )
+
+
 class Mechanism:
     """A robot with (or without) closed kinematic loops.
 
@@ -159,6 +190,7 @@ class Mechanism:
         #: The joints that matter, by name (arm, actuated and passive joints).
         self.joints = joints
         self.arm = [joints[model.names[j]] for j in relevance.path]
+        _check_movable(self.source, model, tool, self.arm)
         if self.closures:
             self.actuated = [joints[n] for n in description.actuated if n in joints]
         else:  # a tree: its arm joints are the motors (transmissions elsewhere move no tool)
@@ -195,10 +227,7 @@ class Mechanism:
         for optional_index in (self._arm_q, self._act_q):
             if optional_index is not None:
                 optional_index.flags.writeable = False
-        self.system = ClosureSystem(model, self.closures)
-        self._data = model.createData()
-        #: Scratch data of mc_pin.derivatives.Linearization (one at a time).
-        self.linearization_data = model.createData()
+        self._local = threading.local()
         self.q_home = self._assemble_home(q_guess)
         self.mobility, self.independent = self._analyse()
         #: Arm joints may leave their limits by this fraction of their range in
@@ -208,7 +237,6 @@ class Mechanism:
         #: the limits still keep g on its assembly branch (a flipped wrist is far
         #: beyond them).
         self.arm_limit_margin = 0.0
-        self._solver = Solver(self)
 
     # ------------------------------------------------------------------ set-up
 
@@ -355,7 +383,7 @@ class Mechanism:
     @property
     def solver(self) -> Solver:
         """The solvers of g, g^-1 and f^-1 on this mechanism (:mod:`mc_pin.solvers`)."""
-        return self._solver
+        return self.scratch().solver
 
     @property
     def n_arm(self) -> int:
@@ -441,45 +469,63 @@ class Mechanism:
 
     def tool_pose_at(self, q: np.ndarray) -> pin.SE3:
         """``tool_to_world`` in configuration q."""
-        pin.forwardKinematics(self.model, self._data, q)
-        return pin.updateFramePlacement(self.model, self._data, self.tool_frame).copy()
+        pin.forwardKinematics(self.model, self.scratch().data, q)
+        return pin.updateFramePlacement(self.model, self.scratch().data, self.tool_frame).copy()
 
     def tool_jacobian_at(self, q: np.ndarray) -> np.ndarray:
         """Tool-point Jacobian in world axes, [linear; angular] (6 x nv)."""
-        pin.computeJointJacobians(self.model, self._data, q)
-        pin.updateFramePlacement(self.model, self._data, self.tool_frame)
-        return pin.getFrameJacobian(self.model, self._data, self.tool_frame, pin.LOCAL_WORLD_ALIGNED)
+        pin.computeJointJacobians(self.model, self.scratch().data, q)
+        pin.updateFramePlacement(self.model, self.scratch().data, self.tool_frame)
+        return pin.getFrameJacobian(self.model, self.scratch().data, self.tool_frame, pin.LOCAL_WORLD_ALIGNED)
 
     # ------------------------------------------------- solvers (mc_pin.solvers)
 
     def joints_from_tool_pose(self, tool_to_world: pin.SE3, guess: np.ndarray | None = None, position_only: bool = False,
                               max_iterations: int = 100, rotation_weight: float | None = None) -> tuple[np.ndarray, float]:
         """f^-1 (eq. 2): arm joints reaching a tool pose; see :meth:`Solver.joints_from_tool_pose`."""
-        return self._solver.joints_from_tool_pose(tool_to_world, guess, position_only, max_iterations, rotation_weight)
+        return self.solver.joints_from_tool_pose(tool_to_world, guess, position_only, max_iterations, rotation_weight)
 
     def configuration_from_joints(self, j_v: np.ndarray, guess: np.ndarray | None = None, where: str = "") -> np.ndarray:
         """Assembled configuration with the arm at j_v: the solve behind g^-1."""
-        return self._solver.configuration_from_joints(j_v, guess, where)
+        return self.solver.configuration_from_joints(j_v, guess, where)
 
     def actuators_from_joints(self, j_v: np.ndarray, guess: np.ndarray | None = None, on_error: OnError = "raise"):
         """g^-1 (eq. 4): actuator values for arm joints j_v (n,) or (K, n); see :meth:`Solver.actuators_from_joints`."""
-        return self._solver.actuators_from_joints(j_v, guess, on_error)
+        return self.solver.actuators_from_joints(j_v, guess, on_error)
 
     def configuration_from_actuators(self, a_v: np.ndarray, guess: np.ndarray | None = None, where: str = "") -> np.ndarray:
         """Assembled configuration with the actuators at a_v: the solve behind g."""
-        return self._solver.configuration_from_actuators(a_v, guess, where)
+        return self.solver.configuration_from_actuators(a_v, guess, where)
 
     def joints_from_actuators(self, a_v: np.ndarray, guess: np.ndarray | None = None, on_error: OnError = "raise"):
         """g (eq. 3): arm joints for actuator values a_v (m,) or (K, m); see :meth:`Solver.joints_from_actuators`."""
-        return self._solver.joints_from_actuators(a_v, guess, on_error)
+        return self.solver.joints_from_actuators(a_v, guess, on_error)
 
     def assemble(self, a_v: np.ndarray | None = None) -> np.ndarray:
         """An assembled configuration (at actuator values a_v when given)."""
-        return self._solver.assemble(a_v)
+        return self.solver.assemble(a_v)
 
     def inverse_jacobian(self, closure_jacobian: np.ndarray) -> np.ndarray:
         """dg^-1/dj_v (m x n) from the closure Jacobian at an assembled configuration."""
-        return self._solver.inverse_jacobian(closure_jacobian)
+        return self.solver.inverse_jacobian(closure_jacobian)
+
+    def scratch(self) -> Scratch:
+        """This thread's scratch objects (made on the thread's first call)."""
+        try:
+            return self._local.scratch
+        except AttributeError:
+            self._local.scratch = Scratch(self)
+            return self._local.scratch
+
+    @property
+    def system(self) -> ClosureSystem:
+        """The loop closures' residual and Jacobian (this thread's: it holds Pinocchio data)."""
+        return self.scratch().system
+
+    @property
+    def linearization_data(self) -> pin.Data:
+        """Scratch data of mc_pin.derivatives.Linearization (this thread's, one at a time)."""
+        return self.scratch().linearization
 
     def __reduce__(self):
         """Pickle by rebuilding from the description (for joblib workers).
@@ -524,3 +570,21 @@ def _rank(matrix: np.ndarray) -> int:
         return 0
     s = np.linalg.svd(matrix, compute_uv=False)
     return int(np.sum(s > max(matrix.shape) * np.finfo(float).eps * s[0] * 1e3)) if s[0] > 0 else 0
+
+
+class Scratch:
+    """What the calls of one thread write into: Pinocchio data for f and the
+    linearizations, the closure system, and the solver (built on first use)."""
+
+    def __init__(self, mech: Mechanism) -> None:
+        self.mech = mech
+        self.system = ClosureSystem(mech.model, mech.closures)
+        self.data = mech.model.createData()
+        self.linearization = mech.model.createData()
+        self._solver: Solver | None = None
+
+    @property
+    def solver(self) -> Solver:
+        if self._solver is None:
+            self._solver = Solver(self.mech)
+        return self._solver
