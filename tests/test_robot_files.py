@@ -16,14 +16,14 @@ import pytest
 
 import mc_pin
 from mc_pin.cli import main
+from mc_pin.derivatives import observation_jacobian
+from mc_pin.estimation import estimate
 from mc_pin.exceptions import MeasurementError
 from mc_pin.measurements import read
 from mc_pin.measurements import write as write_measurements
 from mc_pin.mechanism import DEFAULT_WINDOW, LOOP_WINDOW
-from mc_pin.robots import example_robot_data_dir
-from mc_pin.estimation import estimate
 from mc_pin.parameters import PARALLEL_BOUND, ParameterSet
-from mc_pin.derivatives import observation_jacobian
+from mc_pin.robots import example_robot_data_dir
 from mc_pin.simulation import reachable_poses, read_truth, simulate, workspace
 
 from conftest import write

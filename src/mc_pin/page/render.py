@@ -138,7 +138,11 @@ def _summary(report: dict, diag: dict | None) -> str:
     solver = f"{_e(report.get('method', '?'))} (loss {_e(report.get('loss', '?'))}, {_e(report.get('iterations', '?'))} evaluations, " + (
         "converged)" if report.get("converged") else '<b class="bad">not converged</b>)'
     )
-    what = "held-out data, calibrated model" if report.get("kind") == "validation" else f'{len(report.get("estimates", {}))} parameters estimated by {solver}'
+    what = (
+        "held-out data, calibrated model"
+        if report.get("kind") == "validation"
+        else f"{len(report.get('estimates', {}))} parameters estimated by {solver}"
+    )
     line = (
         f'<p class="summary-line" id="summary-line">{where}{what}; '
         f'RMS position {_number(["rms_position_before_m"], report.get("rms_position_before_m"), 1e3)} mm before, '
@@ -348,7 +352,8 @@ def _view_section(diag: dict | None) -> str:
     )
     body = (
         controls
-        + '<div class="view-wrap"><canvas id="view3d" width="960" height="560" tabindex="0" aria-label="the robot in 3D: drag or arrow keys to rotate"></canvas><div id="view-tip" hidden></div></div>'
+        + '<div class="view-wrap"><canvas id="view3d" width="960" height="560" tabindex="0" '
+        'aria-label="the robot in 3D: drag or arrow keys to rotate"></canvas><div id="view-tip" hidden></div></div>'
         + f'<div class="legend">{legend}</div>'
     )
     note = (
