@@ -26,8 +26,9 @@ import numpy as np
 import pinocchio as pin
 import scipy.optimize
 
-from .derivatives import Linearization, observation_jacobian, pose_error
-from .exceptions import EstimationError, KinematicsError, RobotFileError
+from . import batched
+from .derivatives import observation_jacobian, stacked_jacobians
+from .exceptions import EstimationError, RobotFileError
 from .identification import Identification, check_coverage, identify
 from .measurements import Measurements, check_enough
 from .mechanism import Mechanism
@@ -72,6 +73,8 @@ class Problem:
             raise EstimationError(data.source, "several markers per pose are read but not estimated yet", "use one marker")
         self.rows = data.rows_per_pose
         self.measured = data.tool_poses()
+        self._measured_rotation = np.array([pose.rotation for pose in self.measured]).reshape(-1, 3, 3)
+        self._measured_translation = np.array([pose.translation for pose in self.measured]).reshape(-1, 3)
         pos = data.sd_pos if data.sd_pos is not None else np.full(len(data), sd_pos)
         rot = data.sd_rot if data.sd_rot is not None else np.full(len(data), sd_rot)
         per_pose = np.column_stack([pos, pos, pos, rot, rot, rot])[:, : self.rows]
@@ -121,34 +124,47 @@ class Problem:
                 "the estimate left the range the loops can absorb; check the data or the model",
             ) from error
         mech.arm_limit_margin = ESTIMATION_ARM_MARGIN  # measured poses were reached: arm limits must not veto them
-        residual = np.empty(len(self.data) * self.rows)
+        count = len(self.data)
+        solutions = self._solve(mech)
+        residual = np.empty(count * self.rows)
         matrix = np.empty((residual.size, len(params))) if jacobian else None
-        positions = np.empty((len(self.data), 3))
-        for k, (reading, measured) in enumerate(zip(self.data.readings, self.measured)):
-            where = f"{self.data.source}: pose {self.data.pose_ids[k]}"
-            try:
-                q = mech.configuration_from_actuators(reading + mech.offsets, self._guesses[k], where=where)
-            except KinematicsError as error:
-                raise EstimationError(where, f"the model cannot reach this pose: {error.what}", "check the data or the model") from error
-            self._guesses[k] = q
-            tool_to_world = mech.tool_pose_at(q)
-            pose_residual = pose_error(tool_to_world, measured)
-            rows = slice(k * self.rows, (k + 1) * self.rows)
-            residual[rows] = pose_residual[: self.rows]
-            positions[k] = pose_residual[:3]
+        positions = np.empty((count, 3))
+        # Poses in chunks: each chunk's kinematics (Pinocchio once per pose, the
+        # closure Jacobians of the solves) serve its residual and Jacobian rows.
+        for start in range(0, count, batched.CHUNK):
+            chunk = slice(start, min(start + batched.CHUNK, count))
+            kin = batched.pose_kinematics(mech, [s.q for s in solutions[chunk]], [s.jacobian for s in solutions[chunk]])
+            errors = batched.tool_pose_errors(kin, self._measured_rotation[chunk], self._measured_translation[chunk])
+            rows = slice(chunk.start * self.rows, chunk.stop * self.rows)
+            residual[rows] = errors[:, : self.rows].reshape(-1)
+            positions[chunk] = errors[:, :3]
             if matrix is not None:
-                block = Linearization(mech, params, delta, q).pinocchio()[: self.rows]
+                blocks = batched.observation_jacobians(mech, params, delta, kin)
                 if self.rows == 6:
                     # The rotation residual is log3(M), M = R R_meas^T: a world rotation
                     # omega changes it by Jlog3(M) M^T omega (the identity only at M = I;
                     # without it the fit converges linearly where the residual is large).
-                    rotation_error = tool_to_world.rotation @ measured.rotation.T
-                    block[3:] = pin.Jlog3(rotation_error) @ rotation_error.T @ block[3:]
-                matrix[rows] = block
+                    rotation_error = kin.tool_rotation @ self._measured_rotation[chunk].transpose(0, 2, 1)
+                    maps = np.array([pin.Jlog3(m) for m in rotation_error]) @ rotation_error.transpose(0, 2, 1)
+                    blocks[:, 3:] = maps @ blocks[:, 3:]
+                matrix[rows] = blocks[:, : self.rows].reshape(-1, len(params))
         residual *= self.row_weight / self.row_sd
-        if jacobian:
+        if matrix is not None:
             matrix *= (self.row_weight / self.row_sd)[:, None]
         return mech, residual, matrix, positions
+
+    def _solve(self, mech: Mechanism) -> list:
+        """g at every pose, warm-started from the last evaluation's solutions (closure Solutions, in pose order).
+
+        Raises EstimationError naming the first pose the model cannot reach.
+        """
+        wheres = [f"{self.data.source}: pose {pose}" for pose in self.data.pose_ids]
+        solutions, errors = mech.solver.solutions_from_actuators(self.data.readings + mech.offsets, self._guesses, wheres)
+        if errors:
+            k = min(errors)
+            raise EstimationError(wheres[k], f"the model cannot reach this pose: {errors[k].what}", "check the data or the model") from errors[k]
+        self._guesses = [s.q for s in solutions if s is not None]  # none is None: no errors
+        return solutions
 
     def outliers(self, residual: np.ndarray, bound: float) -> np.ndarray:
         """Poses with a weighted residual row beyond ``bound`` SDs."""
@@ -203,13 +219,14 @@ class Estimate:
         ``readings``: encoder readings (K x m) of the poses to predict at.
         """
         mech = self.mechanism
-        out = []
+        solutions = []
         q = None
         for reading in np.atleast_2d(readings):
-            q = mech.configuration_from_actuators(reading + mech.offsets, q)
-            jac = Linearization(mech, self.params, self.values, q).pinocchio()[:3]
-            out.append(np.sqrt(max(np.trace(jac @ self.covariance @ jac.T), 0.0)))
-        return np.array(out)
+            solutions.append(mech.solver.solution_from_actuators(reading + mech.offsets, q))
+            q = solutions[-1].q
+        jac = stacked_jacobians(mech, self.params, self.values, solutions)[:, :3]
+        variances = np.einsum("kip,pq,kiq->k", jac, self.covariance, jac)
+        return np.sqrt(np.clip(variances, 0.0, None))
 
     def report(self) -> dict:
         """The REPORT.json content."""

@@ -51,9 +51,11 @@ class Criterion:
             from joblib import Parallel, delayed
 
             from .threads import single_threaded
+            from .workers import parallel
 
             chunks = np.array_split(readings, min(self.jobs, len(readings)))
-            parts = Parallel(n_jobs=self.jobs)(delayed(single_threaded)(observation_jacobian, params.mech, params, c) for c in chunks)
+            with parallel():
+                parts = Parallel(n_jobs=self.jobs)(delayed(single_threaded)(observation_jacobian, params.mech, params, c) for c in chunks)
             jacobian = np.vstack(parts)
         else:
             jacobian = observation_jacobian(params.mech, params, readings)
