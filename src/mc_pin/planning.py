@@ -95,7 +95,7 @@ def _score(information: np.ndarray, criterion: str) -> float:
     return float(logdet) if sign > 0 else -np.inf
 
 
-def plan(
+def plan(  # noqa: C901 (to split)
     params: ParameterSet,
     space: Workspace,
     poses: int,
@@ -123,6 +123,13 @@ def plan(
         draws, readings = draws[batch.index], batch.values - mech.offsets
     else:
         readings = draws
+    if len(readings) < poses:
+        from .exceptions import KinematicsError
+
+        raise KinematicsError(
+            "--candidates", f"only {len(readings)} of {candidates} candidate poses could be reached, {poses} needed",
+            "more --candidates, or a --range the robot can reach",
+        )
     measure = Criterion(params, readings, position_only, jobs)
     scaled = measure.blocks(readings)
     rows, size = scaled.shape[1], scaled.shape[2]
