@@ -9,7 +9,7 @@ import pytest
 
 from mc_pin import batched
 from mc_pin.derivatives import Linearization, closable, pose_error, stacked_jacobians
-from mc_pin.multicraft import load_multicraft
+from mc_pin.paper.multicraft import load_multicraft
 from mc_pin.parameters import ParameterSet
 from mc_pin.robots import load_robot
 from mc_pin.simulation import workspace

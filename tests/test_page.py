@@ -188,7 +188,7 @@ def test_paper_study_plots_take_the_mode_colours(tmp_path):
     """The reduction plot colours each mode's bars with its palette colour and names it in the legend."""
     import matplotlib
 
-    from mc_pin.report import reduction_plot
+    from mc_pin.plots import reduction_plot
 
     rows = [
         {"noise_pos_m": 1e-4, "position_only": False, "mode": mode, "reduction_percent": 50.0 + k}

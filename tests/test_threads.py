@@ -13,7 +13,7 @@ import numpy as np
 
 import mc_pin
 from mc_pin.derivatives import closable, observation_jacobian
-from mc_pin.multicraft import load_multicraft
+from mc_pin.paper.multicraft import load_multicraft
 from mc_pin.parameters import ParameterSet
 
 from conftest import paper_poses
@@ -50,7 +50,7 @@ def test_observation_jacobians_from_8_threads_equal_the_serial_ones() -> None:
 
 
 def test_g_f_and_f_inverse_from_8_threads_equal_the_serial_answers() -> None:
-    mech = mc_pin.load(mc_pin.multicraft.XACRO, xacro_args={"wrist_rotation": "false"})
+    mech = mc_pin.load(mc_pin.paper.multicraft.XACRO, xacro_args={"wrist_rotation": "false"})
     poses = paper_poses(40, seed=4)
     readings = mech.actuators_from_joints(poses).values
 
