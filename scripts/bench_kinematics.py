@@ -51,7 +51,7 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 import numpy as np
 import pinocchio as pin
 
-from mc_pin.multicraft import L_RANGE, THETA_MAX, load_multicraft
+from mc_pin.paper.multicraft import L_RANGE, THETA_MAX, load_multicraft
 
 TARGET_G_US = 200.0
 TARGET_GINV_US = 100.0
@@ -172,7 +172,7 @@ def jacobian_us(mech, params, configurations: list, repeat: int) -> dict[str, fl
     return results
 
 
-def main(argv: list[str] | None = None) -> int:
+def main(argv: list[str] | None = None) -> int:  # noqa: C901 (a script's report, one check after another)
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--poses", type=int, default=500)
     parser.add_argument("--repeat", type=int, default=3, help="passes; the best is reported")
@@ -248,7 +248,10 @@ def main(argv: list[str] | None = None) -> int:
         print(f"  {label:38s} {value:8.1f} us {value / floor:6.1f} floors  target <= {TARGET_G_FLOORS:g} floors  {verdict}{failed}")
     for name, value in figures["jacobian_us"].items():
         verdict = "ok" if value <= TARGET_JACOBIAN_FLOORS * floor else "MISSED"
-        print(f"  {'observation Jacobian, ' + name:38s} {value:8.1f} us {value / floor:6.1f} floors  target <= {TARGET_JACOBIAN_FLOORS:g} floors  {verdict}")
+        print(
+            f"  {'observation Jacobian, ' + name:38s} {value:8.1f} us {value / floor:6.1f} floors  "
+            f"target <= {TARGET_JACOBIAN_FLOORS:g} floors  {verdict}"
+        )
     print("floor, one call on the same model (us):")
     for name, value in figures["floor_us"].items():
         print(f"  {name:44s} {value:8.2f}")

@@ -52,18 +52,28 @@ def command(argv: list[str]) -> tuple[float, str | None]:
         except SystemExit as exit_info:
             code = 0 if exit_info.code is None else int(exit_info.code)
     seconds = time.perf_counter() - start
-    return seconds, (err.getvalue().strip().splitlines() or ["exit status %d" % code])[-1] if code else None
+    return seconds, (err.getvalue().strip().splitlines() or [f"exit status {code}"])[-1] if code else None
 
 
 def row(label: str, path: Path, tool: str, poses: int, folder: Path) -> dict:
     """Load, simulate, calibrate and validate one robot file."""
-    files = {name: folder / f"{label.split()[0]}_{tool}_{name}" for name in ("info.json", "data.csv", "truth.json", "cal.urdf", "report.json", "v.json")}
+    names = ("info.json", "data.csv", "truth.json", "cal.urdf", "report.json", "v.json")
+    files = {name: folder / f"{label.split()[0]}_{tool}_{name}" for name in names}
     result: dict = {"robot": label, "tool": tool}
     steps = [
         ("info", ["info", str(path), "--tool", tool, "--json", str(files["info.json"])]),
-        ("simulate", ["simulate", str(path), "--tool", tool, "--out", str(files["data.csv"]), "--truth", str(files["truth.json"]), "--poses", str(poses)]),
-        ("calibrate", ["calibrate", str(path), str(files["data.csv"]), "--tool", tool, "--out", str(files["cal.urdf"]), "--report", str(files["report.json"])]),
-        ("validate", ["validate", str(path), str(files["cal.urdf"]), "--tool", tool, "--truth", str(files["truth.json"]), "--json", str(files["v.json"])]),
+        (
+            "simulate",
+            ["simulate", str(path), "--tool", tool, "--out", str(files["data.csv"]), "--truth", str(files["truth.json"]), "--poses", str(poses)],
+        ),
+        (
+            "calibrate",
+            ["calibrate", str(path), str(files["data.csv"]), "--tool", tool, "--out", str(files["cal.urdf"]), "--report", str(files["report.json"])],
+        ),
+        (
+            "validate",
+            ["validate", str(path), str(files["cal.urdf"]), "--tool", tool, "--truth", str(files["truth.json"]), "--json", str(files["v.json"])],
+        ),
     ]
     for name, argv in steps:
         seconds, error = command(argv)
@@ -74,7 +84,8 @@ def row(label: str, path: Path, tool: str, poses: int, folder: Path) -> dict:
     if files["info.json"].is_file():
         info = json.loads(files["info.json"].read_text())
         arm = {a["name"] for a in info["arm_joints"]}
-        result["matter"] = len(arm) + len(info["passive_joints"]) + len([j for j in info["actuated_joints"] if j["name"] not in arm])
+        actuated_only = [j for j in info["actuated_joints"] if j["name"] not in arm]
+        result["matter"] = len(arm) + len(info["passive_joints"]) + len(actuated_only)
         result["ignored"] = len(info["ignored_joints"])
     if files["report.json"].is_file():
         result["identified"] = len(json.loads(files["report.json"].read_text())["estimates"])

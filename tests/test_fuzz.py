@@ -16,8 +16,8 @@ from __future__ import annotations
 import codecs
 import copy
 import csv
-import io
 import functools
+import io
 import json
 import os
 import time
@@ -35,7 +35,7 @@ from mc_pin import measurements
 from mc_pin.description import expand_xacro
 from mc_pin.exceptions import McPinError, MeasurementError
 from mc_pin.mechanism import Mechanism
-from mc_pin.multicraft import XACRO
+from mc_pin.paper.multicraft import XACRO
 
 pytestmark = [
     pytest.mark.fuzz,
@@ -364,7 +364,7 @@ def _unit_quaternion(rng_values: list[float]) -> list[str]:
 
 
 @st.composite
-def tables(draw) -> tuple[list[str], list[list[str]]]:
+def tables(draw) -> tuple[list[str], list[list[str]]]:  # noqa: C901 (to split)
     """A valid measurement table (header and rows of cells), then up to 4 mutations."""
     orientation = draw(st.booleans(), label="orientation")
     header = ["pose", *ACTUATED, "x", "y", "z"]
@@ -576,8 +576,9 @@ def option_value(option, w: Path):
 def test_command_line_options(cli_world: Path, capsys, data) -> None:
     """Every command with random values of up to 4 of its options: exit 0, or exit 2 with
     one ``mc-pin: error:`` line; never a traceback, never a changed input."""
-    from mc_pin import cli
     from test_hostile import OPTIONS
+
+    from mc_pin import cli
 
     files = {p: p.read_bytes() for p in cli_world.iterdir() if p.is_file()}
     name = data.draw(st.sampled_from(sorted({o.command for o in OPTIONS})), label="command")

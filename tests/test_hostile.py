@@ -30,7 +30,8 @@ from mc_pin import cli
 
 from conftest import FIVEBAR, REPO
 
-BUNDLED = sorted((REPO / "urdf").glob("*.xacro"))
+URDF_DIR = REPO / "src" / "mc_pin" / "urdf"
+BUNDLED = sorted(URDF_DIR.glob("*.xacro"))
 
 
 @dataclass
@@ -209,7 +210,9 @@ def cli_options() -> list[Option]:
             kind = hints[parameter]
             inner = [a for a in typing.get_args(kind) if a is not type(None)]
             kind = inner[0] if inner else kind
-            found.append(Option(name, max(declared, key=len).split("/")[0], kind, spec.default.min, spec.default.max, spec.default.callback is not None))
+            found.append(
+                Option(name, max(declared, key=len).split("/")[0], kind, spec.default.min, spec.default.max, spec.default.callback is not None)
+            )
     return found
 
 
@@ -265,7 +268,7 @@ class TestOutputsOntoInputs:
     @pytest.mark.parametrize("option", ["--json", "--out", "--plots"])
     def test_paper_study_onto_the_bundled_robot(self, world, capsys, option) -> None:
         for name in ("multicraft.urdf.xacro", "mdh_link.xacro"):  # the robot and an include
-            refused(argv("paper-study", world, option, REPO / "urdf" / name), world, capsys, option, "refusing to overwrite an input file")
+            refused(argv("paper-study", world, option, URDF_DIR / name), world, capsys, option, "refusing to overwrite an input file")
 
 
 # --- 2. outputs that cannot be written ---------------------------------------------------

@@ -13,14 +13,14 @@ from __future__ import annotations
 import json
 import re
 from html.parser import HTMLParser
-from pathlib import Path
 
 import numpy as np
 import pytest
 
-from conftest import run_cli
 from mc_pin import palette
 from mc_pin.page.render import format_number, page
+
+from conftest import run_cli
 
 
 class Numbers(HTMLParser):
@@ -188,7 +188,7 @@ def test_paper_study_plots_take_the_mode_colours(tmp_path):
     """The reduction plot colours each mode's bars with its palette colour and names it in the legend."""
     import matplotlib
 
-    from mc_pin.report import reduction_plot
+    from mc_pin.plots import reduction_plot
 
     rows = [
         {"noise_pos_m": 1e-4, "position_only": False, "mode": mode, "reduction_percent": 50.0 + k}
@@ -209,7 +209,9 @@ def test_before_with_a_best_fit_base_and_tool_is_the_placed_nominal(multicraft):
     from mc_pin.measurements import Measurements
 
     rng = np.random.default_rng(4)
-    readings = multicraft.actuators_from_joints(multicraft.arm_ranges().mean(axis=1)[None, :] + 0.05 * rng.standard_normal((3, multicraft.n_arm))).values
+    readings = multicraft.actuators_from_joints(
+        multicraft.arm_ranges().mean(axis=1)[None, :] + 0.05 * rng.standard_normal((3, multicraft.n_arm))
+    ).values
     readings -= multicraft.offsets
     data = Measurements(source="d", pose_ids=["a", "b", "c"], readings=readings, positions=rng.normal(size=(3, 3)))
     placement = Placement(pin.SE3.Random(), pin.SE3(np.eye(3), np.array([0.01, -0.02, 0.03])))

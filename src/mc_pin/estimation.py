@@ -143,7 +143,7 @@ class Problem:
             rows = slice(chunk.start * self.rows, chunk.stop * self.rows)
             residual[rows] = errors[:, : self.rows].reshape(-1)
             positions[chunk] = errors[:, :3]
-            if jacobian:
+            if matrix is not None:
                 blocks = batched.observation_jacobians(mech, params, delta, kin)
                 if self.rows == 6:
                     # The rotation residual is log3(M), M = R R_meas^T: a world rotation
@@ -154,7 +154,7 @@ class Problem:
                     blocks[:, 3:] = maps @ blocks[:, 3:]
                 matrix[rows] = blocks[:, : self.rows].reshape(-1, len(params))
         residual *= self.row_weight / self.row_sd
-        if jacobian:
+        if matrix is not None:
             matrix *= (self.row_weight / self.row_sd)[:, None]
         return mech, residual, matrix, positions
 
@@ -168,7 +168,7 @@ class Problem:
         if errors:
             k = min(errors)
             raise EstimationError(wheres[k], f"the model cannot reach this pose: {errors[k].what}", "check the data or the model") from errors[k]
-        self._guesses = [s.q for s in solutions]
+        self._guesses = [s.q for s in solutions if s is not None]  # none is None: no errors
         return solutions
 
     def outliers(self, residual: np.ndarray, bound: float) -> np.ndarray:
@@ -278,7 +278,7 @@ class Estimate:
         }
 
 
-def estimate(
+def estimate(  # noqa: C901 (#10 splits it into stages)
     nominal: Mechanism,
     params: ParameterSet,
     data: Measurements,
@@ -313,8 +313,7 @@ def estimate(
     zero = np.zeros(len(params))
     _, residual0, matrix0, positions0 = problem.evaluate(params, zero)
     automatic = identification is None
-    if automatic:
-        identification = identify(matrix0, params.names, len(data))
+    identification = identify(matrix0, params.names, len(data)) if identification is None else identification
     check_enough(data, len(identification.kept))
     if isinstance(structural, str):
         structural = structural_identification(nominal, params, data.position_only)
@@ -359,7 +358,8 @@ def estimate(
             full = np.zeros(len(params))
             full[identification.kept] = x * scales
             _, residual, matrix, _ = problem.evaluate(params, full, trial=True)
-            if not np.all(np.isfinite(residual)) or residual @ residual <= REIDENTIFY_VARIANCE * max(int(np.sum(problem.row_weight > 0)) - len(kept), 1):
+            dof = max(int(np.sum(problem.row_weight > 0)) - len(kept), 1)
+            if not np.all(np.isfinite(residual)) or residual @ residual <= REIDENTIFY_VARIANCE * dof:
                 break
             # Only clearly identifiable additions: the model's near-symmetries
             # make other parameters independent by a hair once errors are in.

@@ -9,6 +9,11 @@ exception is a bug and keeps its traceback.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    import numpy as np
+
 
 class McPinError(Exception):
     """Base class of every mc-pin error.
@@ -88,7 +93,7 @@ class ConvergenceError(KinematicsError):
     def __init__(self, where: str, residual: float, iterations: int, hint: str = "") -> None:
         self.residual = float(residual)
         self.iterations = int(iterations)
-        self.q = None
+        self.q: np.ndarray | None = None
         super().__init__(
             where,
             f"closure solver did not converge: residual {residual:.3g} after {iterations} iterations",

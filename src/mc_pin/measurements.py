@@ -223,7 +223,7 @@ class Layout:
     has_pose: bool
 
 
-def read(
+def read(  # noqa: C901 (to split)
     path: str | Path, actuated: Sequence[str], arm_joints: Sequence[str] = (), ignored: Sequence[str] = ()
 ) -> Measurements:
     """Read and validate a measurement CSV.
@@ -283,8 +283,8 @@ def read(
             values[name].append(parse_number(cell[name], f"{source}:row {row}, column '{name}'"))
         _check_row(values, layout, f"{source}:row {row}")
         if layout.orientation is not None:
-            names = ORIENTATIONS[layout.orientation]
-            quaternions.append(_quaternion(layout.orientation, [values[n][-1] for n in names], f"{source}:row {row}"))
+            components = ORIENTATIONS[layout.orientation]
+            quaternions.append(_quaternion(layout.orientation, [values[n][-1] for n in components], f"{source}:row {row}"))
 
     def column(names: Sequence[str], width: int) -> np.ndarray:
         return np.array([values[n] for n in names], dtype=float).T.reshape(len(pose_ids), width)
@@ -473,7 +473,7 @@ def _markers(columns: dict[str, int], numbered: list[str], source: str, expected
             if name not in columns:
                 raise MeasurementError(f"{source}: column '{name}'", f"missing column '{name}'", f"expected {expected}")
         return [POSITION]
-    count = max(int(_MARKER.fullmatch(name).group(2)) for name in numbered)
+    count = max(int(match.group(2)) for match in map(_MARKER.fullmatch, numbered) if match is not None)
     markers = []
     for k in range(1, count + 1):
         names = (f"x{k}", f"y{k}", f"z{k}")
@@ -630,7 +630,7 @@ def save(path: str | Path, measurements: Measurements, inputs: Iterable[str | Pa
     )
 
 
-def _write(
+def _write(  # noqa: C901 (to split)
     path: str | Path,
     pose_ids: Sequence[str],
     actuated: Sequence[str],

@@ -294,7 +294,8 @@ class Outputs:
             raise RuntimeError(f"output {path} written before the command's outputs were checked")
         with self._lock:
             for item in self.declared:
-                if not item.folder and (item.path == path or (str(path) != STDOUT and str(item.path) != STDOUT and _resolved(item.path) == _resolved(path))):
+                same = item.path == path or (str(path) != STDOUT and str(item.path) != STDOUT and _resolved(item.path) == _resolved(path))
+                if not item.folder and same:
                     item.data = bytes(data)
                     return path
         raise RuntimeError(f"output {path} was not declared on the command's Outputs (so it was not checked)")
@@ -303,7 +304,7 @@ class Outputs:
         for item in self.declared:
             item.data = None
 
-    def commit(self) -> list[Path]:
+    def commit(self) -> list[Path]:  # noqa: C901 (to split)
         """Make the declared folders, then write every staged file: temporary files first, renames last.
 
         Raises:

@@ -50,11 +50,12 @@ class Criterion:
         if self.jobs > 1 and len(readings) > 1:
             from joblib import Parallel, delayed
 
+            from .threads import single_threaded
             from .workers import parallel
 
             chunks = np.array_split(readings, min(self.jobs, len(readings)))
             with parallel():
-                parts = Parallel(n_jobs=self.jobs)(delayed(observation_jacobian)(params.mech, params, c) for c in chunks)
+                parts = Parallel(n_jobs=self.jobs)(delayed(single_threaded)(observation_jacobian, params.mech, params, c) for c in chunks)
             jacobian = np.vstack(parts)
         else:
             jacobian = observation_jacobian(params.mech, params, readings)
@@ -94,7 +95,7 @@ def _score(information: np.ndarray, criterion: str) -> float:
     return float(logdet) if sign > 0 else -np.inf
 
 
-def plan(
+def plan(  # noqa: C901 (to split)
     params: ParameterSet,
     space: Workspace,
     poses: int,

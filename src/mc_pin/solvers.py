@@ -271,7 +271,7 @@ class Solver:
                 break
         return solutions, errors
 
-    def _solve_rows(
+    def _solve_rows(  # noqa: C901 (to split)
         self,
         a_v: np.ndarray,
         guesses: list,
@@ -452,10 +452,12 @@ class Solver:
         return self.configuration_from_actuators(a_v)
 
     def _batch(self, solver, inputs: np.ndarray, output, on_error: OnError, guess) -> BatchResult:
-        values, index, configurations, errors = [], [], [], {}
+        values, index, configurations = [], [], []
+        errors: dict[int, McPinError] = {}
         # The inputs at home: arm joints for g^-1 (whose output is actuators), actuators for g.
         home_values = self.mech.arm_values(self.mech.q_home) if output == self.mech.actuator_values else self.mech.actuator_values(self.mech.q_home)
         q, previous, previous_row = guess, None, None
+        prior: Solution | None
         for k, row in enumerate(inputs):
             start, prior = q, previous
             if previous_row is not None and 16.0 * squares(row - previous_row) > squares(row - home_values):
@@ -540,7 +542,7 @@ class Solver:
             return np.zeros(0, dtype=bool)
         q = np.array([solution.q for solution in solutions])
         values = q[:, self._ranged_q]
-        ok = ((values >= self._ranged_lower) & (values <= self._ranged_upper)).all(axis=1)
+        ok = np.asarray(((values >= self._ranged_lower) & (values <= self._ranged_upper)).all(axis=1))
         if not (self.mech.independent and self.closures) or not ok.any():
             return ok
         both = np.array([solutions[k].jacobian for k in np.flatnonzero(ok)])[:, :, self._nonarm_arm_v]

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import io
 import re
+from typing import Any
 
 import numpy as np
 
@@ -23,7 +24,8 @@ LABELLED_POSES = 60
 LABELLED_PARAMETERS = 90
 
 _DECIMALS = re.compile(r"(\d\.\d\d)\d+")
-_RC = {"svg.fonttype": "none", "font.family": "sans-serif", "font.size": 9, "axes.spines.top": False, "axes.spines.right": False}
+# Any: matplotlib types the rcParams keys as literals.
+_RC: Any = {"svg.fonttype": "none", "font.family": "sans-serif", "font.size": 9, "axes.spines.top": False, "axes.spines.right": False}
 
 
 def figure(width: float, height: float):
@@ -87,7 +89,9 @@ def residual_bars(poses: dict, sd_pos: float | None, sd_rot: float | None) -> st
             if outlier.any():
                 ax.bar([], [], color=palette.OUTLIER, label="after, outlier left out of the fit")
             if sd:
-                ax.axhline(factor * sd * np.sqrt(3), color=palette.NOISE, ls="--", lw=1, label=f"stated noise: RMS = {factor * sd * np.sqrt(3):.3g} {unit}")
+                ax.axhline(
+                    factor * sd * np.sqrt(3), color=palette.NOISE, ls="--", lw=1, label=f"stated noise: RMS = {factor * sd * np.sqrt(3):.3g} {unit}"
+                )
             ax.set_yscale("log")
             ax.set_ylabel(f"|{label} residual| ({unit})")
             ax.set_xlim(-0.7, len(ids) - 0.3)
@@ -155,9 +159,24 @@ def residuals_vs_readings(poses: dict, sd_pos: float | None) -> str:
         for k, (ax, name, unit) in enumerate(zip(axes, names, units)):
             for component, marker in zip("xyz", "o^s"):
                 index = "xyz".index(component)
-                ax.scatter(readings[~outlier, k], after[~outlier, index], s=12, marker=marker, color=palette.AFTER, alpha=0.6, label=f"{component}" if k == 0 else None)
+                ax.scatter(
+                    readings[~outlier, k],
+                    after[~outlier, index],
+                    s=12,
+                    marker=marker,
+                    color=palette.AFTER,
+                    alpha=0.6,
+                    label=f"{component}" if k == 0 else None,
+                )
                 if outlier.any():
-                    ax.scatter(readings[outlier, k], after[outlier, index], s=14, marker=marker, color=palette.OUTLIER, label="outlier" if k == 0 and component == "x" else None)
+                    ax.scatter(
+                        readings[outlier, k],
+                        after[outlier, index],
+                        s=14,
+                        marker=marker,
+                        color=palette.OUTLIER,
+                        label="outlier" if k == 0 and component == "x" else None,
+                    )
             if sd_pos:
                 ax.axhspan(-2e3 * sd_pos, 2e3 * sd_pos, color=palette.NOISE, alpha=0.15, lw=0, label="±2 SD stated" if k == 0 else None)
             ax.set_xlabel(f"{name} ({unit})" if unit else name)

@@ -14,6 +14,7 @@ from __future__ import annotations
 import html
 import json
 from importlib import resources
+from typing import Any
 
 import numpy as np
 
@@ -139,7 +140,11 @@ def _summary(report: dict, diag: dict | None) -> str:
     solver = f"{_e(report.get('method', '?'))} (loss {_e(report.get('loss', '?'))}, {_e(report.get('iterations', '?'))} evaluations, " + (
         "converged)" if report.get("converged") else '<b class="bad">not converged</b>)'
     )
-    what = "held-out data, calibrated model" if report.get("kind") == "validation" else f'{len(report.get("estimates", {}))} parameters estimated by {solver}'
+    what = (
+        "held-out data, calibrated model"
+        if report.get("kind") == "validation"
+        else f"{len(report.get('estimates', {}))} parameters estimated by {solver}"
+    )
     line = (
         f'<p class="summary-line" id="summary-line">{where}{what}; '
         f'RMS position {_number(["rms_position_before_m"], report.get("rms_position_before_m"), 1e3)} mm before, '
@@ -313,8 +318,15 @@ def _correlation_section(report: dict) -> str:
         + "</tr>"
         for k in order
     )
-    table = '<div><h3>Most correlated pairs</h3><table class="data" id="pairs"><thead><tr><th>parameter</th><th>parameter</th><th>correlation</th></tr></thead><tbody>' + pairs + "</tbody></table></div>"
-    return _section("correlation", "Correlation of the estimates", '<div class="split">' + figures.correlation_heatmap(names, corr["matrix"]) + table + "</div>")
+    table = (
+        '<div><h3>Most correlated pairs</h3><table class="data" id="pairs">'
+        "<thead><tr><th>parameter</th><th>parameter</th><th>correlation</th></tr></thead><tbody>"
+        + pairs
+        + "</tbody></table></div>"
+    )
+    return _section(
+        "correlation", "Correlation of the estimates", '<div class="split">' + figures.correlation_heatmap(names, corr["matrix"]) + table + "</div>"
+    )
 
 
 # ------------------------------------------------------------------ 3D view
@@ -342,7 +354,8 @@ def _view_section(diag: dict | None) -> str:
     )
     body = (
         controls
-        + '<div class="view-wrap"><canvas id="view3d" width="960" height="560" tabindex="0" aria-label="the robot in 3D: drag or arrow keys to rotate"></canvas><div id="view-tip" hidden></div></div>'
+        + '<div class="view-wrap"><canvas id="view3d" width="960" height="560" tabindex="0" '
+        'aria-label="the robot in 3D: drag or arrow keys to rotate"></canvas><div id="view-tip" hidden></div></div>'
         + f'<div class="legend">{legend}</div>'
     )
     note = (
@@ -422,7 +435,7 @@ def read_report(path) -> dict:
     return report
 
 
-def check_diagnostics(diag: object, source: str) -> None:
+def check_diagnostics(diag: Any, source: str) -> None:
     """Refuse diagnostics whose per-pose arrays do not match the pose count (or are missing)."""
     from ..exceptions import ReportError
 
@@ -447,4 +460,6 @@ def check_diagnostics(diag: object, source: str) -> None:
             raise ReportError(f"{source}: diagnostics.poses.outlier", f"expected {count} flags")
         diag["skeleton"]["parents"], diag["robot"]["source"], diag["data"]["source"]
     except (KeyError, TypeError) as error:
-        raise ReportError(f"{source}: diagnostics", f"missing or malformed field {error}", "write the report again with mc-pin calibrate --report") from error
+        raise ReportError(
+            f"{source}: diagnostics", f"missing or malformed field {error}", "write the report again with mc-pin calibrate --report"
+        ) from error
