@@ -69,7 +69,24 @@ if __name__ == "__main__":
     with tempfile.TemporaryDirectory() as scratch:
         folder = Path(scratch)
         data = folder / "multicraft.csv"
-        run(["simulate", "multicraft", "--out", data, "--truth", folder / "truth.json", "--poses", arguments.poses, "--seed", "1", "--noise-pos", "1e-4", "--noise-rot", "1.7e-4"])
+        run(
+            [
+                "simulate",
+                "multicraft",
+                "--out",
+                data,
+                "--truth",
+                folder / "truth.json",
+                "--poses",
+                arguments.poses,
+                "--seed",
+                "1",
+                "--noise-pos",
+                "1e-4",
+                "--noise-rot",
+                "1.7e-4",
+            ]
+        )
         calibrate(f"multicraft_k{arguments.poses}", "multicraft", data, folder, arguments.out)
         if arguments.real:
             name, robot, csv = arguments.real

@@ -15,7 +15,7 @@ import pytest
 import mc_pin
 from mc_pin.description import expand_xacro
 from mc_pin.mechanism import Mechanism
-from mc_pin.multicraft import XACRO, load_multicraft
+from mc_pin.paper.multicraft import XACRO, load_multicraft
 
 REPO = Path(__file__).resolve().parents[1]
 FIVEBAR = REPO / "tests" / "models" / "5bar_linkage"
@@ -91,7 +91,9 @@ def calibration(tmp_path_factory) -> dict:
     files = {name: folder / name for name in ("d.csv", "t.json", "cal.urdf", "r.json", "r.html", "again.html")}
     simulate = ["simulate", "multicraft", "--out", files["d.csv"], "--truth", files["t.json"], "--seed", "2"]
     assert run_cli(simulate + ["--noise-pos", "1e-4", "--noise-rot", "1.7e-4"]) == 0
-    assert run_cli(["calibrate", "multicraft", files["d.csv"], "--out", files["cal.urdf"], "--report", files["r.json"], "--html", files["r.html"]]) == 0
+    assert (
+        run_cli(["calibrate", "multicraft", files["d.csv"], "--out", files["cal.urdf"], "--report", files["r.json"], "--html", files["r.html"]]) == 0
+    )
     files["report"] = json.loads(files["r.json"].read_text(encoding="utf-8"))
     files["text"] = files["r.html"].read_text(encoding="utf-8")
     return files

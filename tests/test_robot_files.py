@@ -18,15 +18,15 @@ from lxml import etree
 
 import mc_pin
 from mc_pin.cli import main
+from mc_pin.derivatives import observation_jacobian
+from mc_pin.estimation import estimate
 from mc_pin.exceptions import MeasurementError
+from mc_pin.export import calibrated_tool_name, write_urdf
 from mc_pin.measurements import read
 from mc_pin.measurements import write as write_measurements
 from mc_pin.mechanism import DEFAULT_WINDOW, LOOP_WINDOW
-from mc_pin.robots import example_robot_data_dir, load_robot
-from mc_pin.estimation import estimate
-from mc_pin.export import calibrated_tool_name, write_urdf
 from mc_pin.parameters import PARALLEL_BOUND, ParameterSet
-from mc_pin.derivatives import observation_jacobian
+from mc_pin.robots import example_robot_data_dir, load_robot
 from mc_pin.simulation import parameter_errors, reachable_poses, read_truth, simulate, workspace
 
 from conftest import write
@@ -402,7 +402,9 @@ def test_base_correction_is_written_once_at_the_root(robot, tmp_path):
     origins = {}
     for text in (nominal.description.urdf, out.read_text()):
         root = etree.fromstring(text.encode())
-        origins[len(origins)] = {j.get("name"): etree.tostring(j.find("origin")) if j.find("origin") is not None else None for j in root.findall("joint")}
+        origins[len(origins)] = {
+            j.get("name"): etree.tostring(j.find("origin")) if j.find("origin") is not None else None for j in root.findall("joint")
+        }
     changed = [name for name in origins[1] if origins[0].get(name, "new") != origins[1][name]]
     assert len(changed) == 1  # one joint carries the base: the root's only fixed joint, or the new one
     back = mc_pin.load(out, tool=nominal.tool_name)

@@ -17,6 +17,7 @@ twists at the tool point in world axes, [linear; angular] (m, rad).
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -60,7 +61,9 @@ class PoseKinematics:
     tool_jacobian: np.ndarray
 
 
-def pose_kinematics(mech: Mechanism, configurations: np.ndarray, closure_jacobians: list[np.ndarray] | None = None) -> PoseKinematics:
+def pose_kinematics(
+    mech: Mechanism, configurations: Sequence[np.ndarray] | np.ndarray, closure_jacobians: list[np.ndarray] | None = None
+) -> PoseKinematics:
     """Pinocchio's placements and Jacobians at K configurations (one pass per pose, own scratch data).
 
     ``closure_jacobians``: the closure Jacobians at these configurations when

@@ -89,7 +89,8 @@ def _orientations(problem: Problem, model: list[pin.SE3]) -> list[str]:
     (Y^T R_i^T X^T X R_j Y): their rotation vectors differ by Y alone, found by Kabsch.
     """
     data = problem.data
-    if data.quaternions is None or len(data) < 3:
+    quaternions_read = data.quaternions
+    if quaternions_read is None or len(data) < 3:
         return []
     model_vectors = _relative_rotations(np.array([p.rotation for p in model]))
 
@@ -98,7 +99,7 @@ def _orientations(problem: Problem, model: list[pin.SE3]) -> list[str]:
         _, rssd = Rotation.align_vectors(_relative_rotations(rotations), model_vectors)
         return float(rssd / np.sqrt(len(model_vectors)))
 
-    own = mismatch(data.quaternions)
+    own = mismatch(quaternions_read)
     if own < 0.02:
         return []
     if data.orientation_layout == "quaternion":
@@ -106,8 +107,8 @@ def _orientations(problem: Problem, model: list[pin.SE3]) -> list[str]:
         # Only the scalar's place is testable (a permutation of x, y, z is a
         # conjugation or an inversion of the rotations): try the cyclic orders.
         orders = [tuple(np.roll(np.arange(4), k)) for k in range(4)]
-        best = min(orders, key=lambda order: mismatch(data.quaternions[:, order]))
-        if best != (0, 1, 2, 3) and mismatch(data.quaternions[:, best]) < ORDER_GAIN * own:
+        best = min(orders, key=lambda order: mismatch(quaternions_read[:, order]))
+        if best != (0, 1, 2, 3) and mismatch(quaternions_read[:, best]) < ORDER_GAIN * own:
             order = ", ".join(names[k] for k in np.argsort(best))
             return [f"the quaternion columns fit the model only read in another order: the file's columns look like ({order})"]
     return [
@@ -150,4 +151,7 @@ def _noise(problem: Problem, result) -> list[str]:
             f"the residual is {factor:.3g} times the stated noise: if the noise is larger, state it "
             "(--sd-pos, --sd-rot or sd_pos, sd_rot columns)"
         ]
-    return [f"the fit leaves {1e3 * evaluation.rms_position:.3g} mm RMS, beyond a measurement system's noise; state the noise (--sd-pos) if it is that large"]
+    return [
+        f"the fit leaves {1e3 * evaluation.rms_position:.3g} mm RMS, beyond a measurement system's noise; "
+        "state the noise (--sd-pos) if it is that large"
+    ]

@@ -25,7 +25,7 @@ import math
 import sys
 from collections.abc import Callable, Iterable
 from pathlib import Path
-from typing import Optional
+from typing import Any
 
 import typer
 from rich.console import Console
@@ -43,8 +43,18 @@ app = typer.Typer(
 console = Console()
 
 
+def _print_version(value: bool) -> None:
+    if value:
+        from . import __version__
+
+        print(f"mc-pin {__version__}")
+        raise typer.Exit()
+
+
 @app.callback()
-def _root() -> None:
+def _root(
+    version: bool = typer.Option(False, "--version", callback=_print_version, is_eager=True, help="Print the version and exit."),
+) -> None:
     """Kinematic calibration of parallel, parallel-serial and serial manipulators."""
 
 #: Option ranges: counts (poses, seeds, evaluations), parallel jobs, lengths (m), angles
@@ -161,20 +171,25 @@ def _model_path(model: str | Path | None) -> Path:
 def main(argv: list[str] | None = None) -> None:
     """Entry point: run the app; a project error or a usage error (an unknown option, a
     bad option value) ends as one line ``mc-pin: error: ...`` and exit status 2."""
+    from .threads import single_blas_thread
+
+    single_blas_thread()
     try:
         code = app(args=argv, prog_name="mc-pin", standalone_mode=False)
     except McPinError as error:
         _fail(str(error))
-    except Exception as error:
-        kinds = {cls.__name__ for cls in type(error).__mro__}
+    except Exception as caught:
+        # The CLI library's exceptions, known by name (their module differs between versions).
+        failure: Any = caught
+        kinds = {cls.__name__ for cls in type(failure).__mro__}
         if "NoArgsIsHelpError" in kinds:
-            print(error.ctx.get_help() if getattr(error, "ctx", None) else "", file=sys.stderr)
+            print(failure.ctx.get_help() if getattr(failure, "ctx", None) else "", file=sys.stderr)
             sys.exit(2)
         if "UsageError" in kinds:
-            path = error.ctx.command_path if getattr(error, "ctx", None) else "mc-pin"
-            _fail(f"{error.format_message()} (usage: see '{path} --help')")
+            path = failure.ctx.command_path if getattr(failure, "ctx", None) else "mc-pin"
+            _fail(f"{failure.format_message()} (usage: see '{path} --help')")
         if "ClickException" in kinds:
-            _fail(error.format_message())
+            _fail(failure.format_message())
         if "Abort" in kinds:
             print("mc-pin: interrupted", file=sys.stderr)
             sys.exit(130)
@@ -233,7 +248,7 @@ def _fmt(value: float | None) -> str:
 
 
 @command()
-def info(model: str = ModelArg, tool: Optional[str] = ToolOpt, json: Optional[Path] = JsonOpt) -> None:
+def info(model: str = ModelArg, tool: str | None = ToolOpt, json: Path | None = JsonOpt) -> None:
     """Joints by class with ranges, closures, mobility and actuator ranges."""
     declare([_model_path(model)], ("--json", json, "json"))
     mech = _load(model, tool)
@@ -248,20 +263,31 @@ def info(model: str = ModelArg, tool: Optional[str] = ToolOpt, json: Optional[Pa
             + ("arm joints are independent coordinates" if mech.independent else "arm joints are constrained by the loops")
         )
     for kind in ("arm_joints",) if summary["tree"] else ("arm_joints", "actuated_joints", "passive_joints"):
-        table = Table(title=kind.replace("_", " "))
-        table.add_column("joint")
-        table.add_column("lower")
-        table.add_column("upper")
+        console.print(_joint_table(kind, summary[kind], summary["actuator_ranges_over_arm_limits"]))
+    _print_info_notes(summary)
+    _write_json(json, summary)
+
+
+def _joint_table(kind: str, rows: list[dict], reached: dict[str, list[float]]) -> Table:
+    """One joint class with its limits; actuators also with the range g^-1 reaches over the arm limits."""
+    table = Table(title=kind.replace("_", " "))
+    table.add_column("joint")
+    table.add_column("lower")
+    table.add_column("upper")
+    if kind == "actuated_joints":
+        table.add_column("min over arm limits")
+        table.add_column("max over arm limits")
+    for row in rows:
+        cells = [row["name"], _fmt(row["lower"]), _fmt(row["upper"])]
         if kind == "actuated_joints":
-            table.add_column("min over arm limits")
-            table.add_column("max over arm limits")
-        for row in summary[kind]:
-            cells = [row["name"], _fmt(row["lower"]), _fmt(row["upper"])]
-            if kind == "actuated_joints":
-                reach = summary["actuator_ranges_over_arm_limits"].get(row["name"])
-                cells += [_fmt(reach[0]), _fmt(reach[1])] if reach else ["-", "-"]
-            table.add_row(*cells)
-        console.print(table)
+            reach = reached.get(row["name"])
+            cells += [_fmt(reach[0]), _fmt(reach[1])] if reach else ["-", "-"]
+        table.add_row(*cells)
+    return table
+
+
+def _print_info_notes(summary: dict) -> None:
+    """Ignored and rebuilt joints, ignored closures, notes and the loop closures of ``info``."""
     if summary["ignored_joints"]:
         table = Table(title="ignored joints (they cannot move the tool)")
         table.add_column("joint")
@@ -282,7 +308,6 @@ def info(model: str = ModelArg, tool: Optional[str] = ToolOpt, json: Optional[Pa
         for row in summary["closures"]:
             table.add_row(row["name"], row["type"], row["frame1"], row["frame2"])
         console.print(table)
-    _write_json(json, summary)
 
 
 def _actuator_ranges(mech, samples: int = 400, seed: int = 0) -> dict[str, list[float]]:
@@ -336,17 +361,17 @@ def _progress():
 @command()
 def jacobians(
     model: str = ModelArg,
-    tool: Optional[str] = ToolOpt,
-    params: Optional[list[str]] = typer.Option(None, "--params", help="Parameter globs (default: all)."),
+    tool: str | None = ToolOpt,
+    params: list[str] | None = typer.Option(None, "--params", help="Parameter globs (default: all)."),
     poses: int = typer.Option(10, "--poses", min=1, max=MAX_COUNT, help="Random poses."),
     seed: int = typer.Option(0, "--seed", min=0, max=2**63 - 1),
-    ranges: Optional[list[str]] = typer.Option(None, "--range", callback=joint_ranges, help="JOINT=LO:HI where limits are missing."),
-    json: Optional[Path] = JsonOpt,
+    ranges: list[str] | None = typer.Option(None, "--range", callback=joint_ranges, help="JOINT=LO:HI where limits are missing."),
+    json: Path | None = JsonOpt,
 ) -> None:
     """Observation Jacobians four ways: paper (eqs. 8-10, 31-33), pinocchio, autodiff, finite differences."""
-    import numpy as np
-
     import time
+
+    import numpy as np
 
     from .derivatives import METHODS, observation_jacobian
     from .exceptions import NotIndependentError
@@ -357,7 +382,8 @@ def jacobians(
     chosen = _parameters(mech, params)
     rng = np.random.default_rng(seed)
     _, readings = reachable_poses(mech, _workspace(mech, ranges, calibration=False), rng, poses)
-    results, seconds = {}, {}
+    results: dict[str, np.ndarray | None] = {}
+    seconds: dict[str, float] = {}
     for method in METHODS:
         blocks, times = [], []
         try:
@@ -370,13 +396,15 @@ def jacobians(
             continue
         results[method], seconds[method] = np.vstack(blocks), float(np.median(times))
     reference = results["pinocchio"]
-    diff = {}
+    assert reference is not None  # the pinocchio method works on every mechanism
+    diff: dict[str, float | None] = {}
     for method in ("paper", "autodiff", "finite_diff"):
-        if results[method] is None:
+        result = results[method]
+        if result is None:
             diff[method] = None
             continue
-        blocks = zip(np.split(results[method], poses), np.split(reference, poses))
-        diff[method] = float(max(np.abs(a - b).max() / np.abs(b).max() for a, b in blocks))
+        pairs = zip(np.split(result, poses), np.split(reference, poses))
+        diff[method] = float(max(np.abs(a - b).max() / np.abs(b).max() for a, b in pairs))
     table = Table(title=f"{mech.source}: {len(chosen)} parameters, {poses} poses")
     for column in ("method", "max rel. diff. vs pinocchio", "median time per pose (ms)", "time / pinocchio"):
         table.add_column(column)
@@ -402,24 +430,27 @@ def simulate(
     model: str = ModelArg,
     out: Path = typer.Option(..., "--out", help="Measurement CSV to write."),
     truth: Path = typer.Option(..., "--truth", help="TRUTH.json to write: true errors and the actual robot."),
-    poses: Optional[int] = typer.Option(None, "--poses", min=1, max=MAX_COUNT, help="Poses (default 35, 70 position-only)."),
+    poses: int | None = typer.Option(None, "--poses", min=1, max=MAX_COUNT, help="Poses (default 35, 70 position-only)."),
     noise_pos: float = typer.Option(0.0, "--noise-pos", min=0.0, max=MAX_LENGTH, help="Position noise SD (m)."),
     noise_rot: float = typer.Option(0.0, "--noise-rot", min=0.0, max=MAX_ANGLE, help="Rotation noise SD (rad)."),
     position_only: bool = typer.Option(False, "--position-only", help="Write positions only (laser tracker)."),
     seed: int = typer.Option(0, "--seed", min=0, max=2**63 - 1),
-    ranges: Optional[list[str]] = typer.Option(None, "--range", callback=joint_ranges, help="JOINT=LO:HI where limits are missing."),
-    tool: Optional[str] = ToolOpt,
+    ranges: list[str] | None = typer.Option(None, "--range", callback=joint_ranges, help="JOINT=LO:HI where limits are missing."),
+    tool: str | None = ToolOpt,
     sd_length: float = typer.Option(1e-4, "--sd-length", min=0.0, max=MAX_LENGTH, help="Length error SD (m)."),
     sd_angle: float = typer.Option(math.radians(0.1), "--sd-angle", min=0.0, max=MAX_ANGLE, help="Angle error SD (rad)."),
     sd_offset: float = typer.Option(1e-4, "--sd-offset", min=0.0, max=MAX_LENGTH, help="Encoder offset SD (m; revolute actuators use --sd-angle)."),
-    exact: Optional[list[str]] = typer.Option(None, "--exact", callback=choice("base", "tool", "a_v", "a_f", "j_f"), help="Groups kept exact: base, tool, a_v, a_f, j_f."),
+    exact: list[str] | None = typer.Option(
+        None, "--exact", callback=choice("base", "tool", "a_v", "a_f", "j_f"), help="Groups kept exact: base, tool, a_v, a_f, j_f."
+    ),
 ) -> None:
     """Simulate a calibration data set by the paper's protocol (section 5.1)."""
     import numpy as np
 
     from .measurements import save
     from .outputs import write_json
-    from .simulation import parameter_errors, simulate as run, truth_document
+    from .simulation import parameter_errors, truth_document
+    from .simulation import simulate as run
 
     declare([_model_path(model)], ("--out", out, "csv"), ("--truth", truth, "json"))
     mech = _load(model, tool)
@@ -438,8 +469,12 @@ def simulate(
     console.print(f"{count} poses, {data.redrawn} redrawn")
 
 
-SdPosOpt = typer.Option(None, "--sd-pos", min=MIN_SD, max=MAX_LENGTH, help="Position SD (m) where the file has no sd_pos (default 0.1 mm, not stated).")
-SdRotOpt = typer.Option(None, "--sd-rot", min=MIN_SD, max=MAX_ANGLE, help="Rotation SD (rad) where the file has no sd_rot (default 0.01 deg, not stated).")
+SdPosOpt = typer.Option(
+    None, "--sd-pos", min=MIN_SD, max=MAX_LENGTH, help="Position SD (m) where the file has no sd_pos (default 0.1 mm, not stated)."
+)
+SdRotOpt = typer.Option(
+    None, "--sd-rot", min=MIN_SD, max=MAX_ANGLE, help="Rotation SD (rad) where the file has no sd_rot (default 0.01 deg, not stated)."
+)
 FoldsOpt = typer.Option(5, "--folds", min=2, max=MAX_COUNT, help="Folds of the cross-validation over poses.")
 
 
@@ -448,18 +483,18 @@ def calibrate(
     model: str = typer.Argument(..., help="Robot file or folder, or a name."),
     data: Path = typer.Argument(..., help="Measurement CSV."),
     out: Path = typer.Option(..., "--out", help="Calibrated URDF to write."),
-    params: Optional[list[str]] = typer.Option(None, "--params", help="Parameter globs (default: the level cross-validation chooses)."),
+    params: list[str] | None = typer.Option(None, "--params", help="Parameter globs (default: the level cross-validation chooses)."),
     method: str = typer.Option("lm", "--method", callback=choice("lm", "linear"), help="lm (iterated) or linear (the paper's one-shot)."),
     loss: str = typer.Option("linear", "--loss", callback=choice("linear", "soft_l1", "huber"), help="linear, soft_l1 or huber."),
-    report: Optional[Path] = typer.Option(None, "--report", help="REPORT.json to write."),
-    tool: Optional[str] = ToolOpt,
-    sd_pos: Optional[float] = SdPosOpt,
-    sd_rot: Optional[float] = SdRotOpt,
+    report: Path | None = typer.Option(None, "--report", help="REPORT.json to write."),
+    tool: str | None = ToolOpt,
+    sd_pos: float | None = SdPosOpt,
+    sd_rot: float | None = SdRotOpt,
     folds: int = FoldsOpt,
     force: bool = typer.Option(False, "--force", help="Write the calibrated file even after no convergence or a poor fit."),
     max_evaluations: int = typer.Option(100, "--max-evaluations", min=1, max=MAX_COUNT, help="lm evaluations before giving up."),
-    ranges: Optional[list[str]] = typer.Option(None, "--range", callback=joint_ranges, help="JOINT=LO:HI where limits are missing (structural check)."),
-    html: Optional[Path] = HtmlOpt,
+    ranges: list[str] | None = typer.Option(None, "--range", callback=joint_ranges, help="JOINT=LO:HI where limits are missing (structural check)."),
+    html: Path | None = HtmlOpt,
 ) -> None:
     """Calibrate from measurements and write a calibrated URDF."""
     from .diagnostics import diagnostics
@@ -476,7 +511,9 @@ def calibrate(
     beyond = mech.check_readings(measurements.readings, measurements.pose_ids, str(data))
     if beyond:
         shown = ", ".join(beyond[:8]) + (" ..." if len(beyond) > 8 else "")
-        console.print(f"[yellow]warning: {len(beyond)} poses read a little beyond a joint limit (within tolerance, kept): {shown}[/yellow]", soft_wrap=True)
+        console.print(
+            f"[yellow]warning: {len(beyond)} poses read a little beyond a joint limit (within tolerance, kept): {shown}[/yellow]", soft_wrap=True
+        )
     _workspace(mech, ranges, calibration=False)  # says which joints take the default window
     structural = structural_identification(mech, chosen, measurements.position_only, _parse_ranges(ranges))
     if structural is None:
@@ -504,7 +541,7 @@ def calibrate(
             f"lm did not converge after {result.iterations} evaluations (last step {result.last_step:.3g}): {result.message}; {result.diagnosis()}",
             "no calibrated file written; use --force to write it anyway",
         )
-    if result.test.poor and not force:
+    if result.test is not None and result.test.poor and not force:
         raise EstimationError(str(data), _poor_fit_line(result), "no calibrated file written; use --force to write it anyway")
     write_urdf(result.mechanism, out, inputs=[mech.source, data])
 
@@ -566,14 +603,14 @@ def _print_estimate(result) -> None:
 def validate(
     model: str = typer.Argument(..., help="Nominal robot file or folder, or a name."),
     calibrated: Path = typer.Argument(..., help="Calibrated URDF."),
-    truth: Optional[Path] = typer.Option(None, "--truth", help="TRUTH.json from mc-pin simulate (the paper's test)."),
-    data: Optional[Path] = typer.Option(None, "--data", help="Held-out measurement CSV (validation on measured data)."),
-    training: Optional[Path] = typer.Option(None, "--training", help="The calibration CSV, to flag held-out poses outside its joint ranges."),
+    truth: Path | None = typer.Option(None, "--truth", help="TRUTH.json from mc-pin simulate (the paper's test)."),
+    data: Path | None = typer.Option(None, "--data", help="Held-out measurement CSV (validation on measured data)."),
+    training: Path | None = typer.Option(None, "--training", help="The calibration CSV, to flag held-out poses outside its joint ranges."),
     poses: int = typer.Option(20, "--poses", min=1, max=MAX_COUNT),
     seed: int = typer.Option(1, "--seed", min=0, max=2**63 - 1),
-    tool: Optional[str] = ToolOpt,
-    ranges: Optional[list[str]] = typer.Option(None, "--range", callback=joint_ranges, help="JOINT=LO:HI where limits are missing."),
-    json: Optional[Path] = JsonOpt,
+    tool: str | None = ToolOpt,
+    ranges: list[str] | None = typer.Option(None, "--range", callback=joint_ranges, help="JOINT=LO:HI where limits are missing."),
+    json: Path | None = JsonOpt,
 ) -> None:
     """Held-out measured data (--data) or the paper's test on fresh simulated poses (--truth)."""
     import numpy as np
@@ -611,11 +648,10 @@ def validate(
 
 
 def _validate_data(model: str, calibrated: Path, data: Path, training: Path | None, tool: str | None, json: Path | None) -> None:
+    from .export import calibrated_tool_name
     from .measurements import read
     from .mechanism import Mechanism
     from .validation import validate_measured
-
-    from .export import calibrated_tool_name
 
     declare([_model_path(model), calibrated, data, training], ("--json", json, "json"))
     mech = _load(model, tool)
@@ -646,11 +682,11 @@ def crossval(
     model: str = typer.Argument(..., help="Robot file or folder, or a name."),
     data: Path = typer.Argument(..., help="Measurement CSV."),
     folds: int = FoldsOpt,
-    params: Optional[list[str]] = typer.Option(None, "--params", help="Parameter globs (default: the level cross-validation chooses)."),
-    tool: Optional[str] = ToolOpt,
-    sd_pos: Optional[float] = SdPosOpt,
-    sd_rot: Optional[float] = SdRotOpt,
-    json: Optional[Path] = JsonOpt,
+    params: list[str] | None = typer.Option(None, "--params", help="Parameter globs (default: the level cross-validation chooses)."),
+    tool: str | None = ToolOpt,
+    sd_pos: float | None = SdPosOpt,
+    sd_rot: float | None = SdRotOpt,
+    json: Path | None = JsonOpt,
 ) -> None:
     """k-fold held-out error over poses: per fold and pooled (of every level, or of --params)."""
     import numpy as np
@@ -666,7 +702,8 @@ def crossval(
     with _progress() as progress:
         task = progress.add_task("cross-validating", total=None)
         report = lambda text: progress.update(task, description=text)  # noqa: E731
-        result = estimate(mech, chosen, measurements, sd_pos=sd_pos, sd_rot=sd_rot, select="all" if params else "crossval", folds=folds, progress=report)
+        select = "all" if params else "crossval"
+        result = estimate(mech, chosen, measurements, sd_pos=sd_pos, sd_rot=sd_rot, select=select, folds=folds, progress=report)
         if params:
             from .problem import Problem
 
@@ -675,7 +712,8 @@ def crossval(
         else:
             levels = [(level.name, level.validation) for level in result.levels]
     table = Table(title=f"{folds}-fold held-out position error over {len(measurements)} poses")
-    for column in ("level", "parameters", *(f"fold {k + 1} RMS (mm)" for k in range(min(folds, len(measurements)))), "pooled RMS (mm)", "pooled max (mm)"):
+    fold_columns = [f"fold {k + 1} RMS (mm)" for k in range(min(folds, len(measurements)))]
+    for column in ("level", "parameters", *fold_columns, "pooled RMS (mm)", "pooled max (mm)"):
         table.add_column(column)
     for name, validation in levels:
         per_fold = [f"{1e3 * np.sqrt(np.nanmean(f.position_errors**2)):.4f}" for f in validation.folds]
@@ -703,8 +741,8 @@ def compensate(
     calibrated: str = typer.Argument(..., help="Calibrated robot file (from mc-pin calibrate), or a name."),
     targets: Path = typer.Argument(..., help="CSV: pose, then x,y,z[,qw,qx,qy,qz] (world, m) or one column per arm joint."),
     out: Path = typer.Option(..., "--out", help="Commands CSV to write: pose, one column per actuator, ik_residual."),
-    tool: Optional[str] = ToolOpt,
-    json: Optional[Path] = JsonOpt,
+    tool: str | None = ToolOpt,
+    json: Path | None = JsonOpt,
 ) -> None:
     """Actuator commands of the calibrated controller for target tool poses or arm joints (the paper's step 3)."""
     from .compensation import compensate_file
@@ -726,16 +764,16 @@ def compensate(
 @command("sensitivity")
 def sensitivity_command(
     model: str = ModelArg,
-    tool: Optional[str] = ToolOpt,
+    tool: str | None = ToolOpt,
     poses: int = typer.Option(50, "--poses", min=1, max=MAX_COUNT, help="Workspace poses to average over."),
     seed: int = typer.Option(0, "--seed", min=0, max=2**63 - 1),
     top: int = typer.Option(30, "--top", min=1, help="Rows to print."),
-    plot: Optional[Path] = typer.Option(None, "--plot", help="Bar plot (PNG)."),
-    ranges: Optional[list[str]] = typer.Option(None, "--range", callback=joint_ranges, help="JOINT=LO:HI where limits are missing."),
-    json: Optional[Path] = JsonOpt,
+    plot: Path | None = typer.Option(None, "--plot", help="Bar plot (PNG)."),
+    ranges: list[str] | None = typer.Option(None, "--range", callback=joint_ranges, help="JOINT=LO:HI where limits are missing."),
+    json: Path | None = JsonOpt,
 ) -> None:
     """Rank every parameter by its effect on the tool position (RMS |J column| x tolerance)."""
-    from .report import sensitivity_plot
+    from .plots import sensitivity_plot
     from .sensitivity import sensitivity
 
     declare([_model_path(model)], ("--plot", plot, "plot"), ("--json", json, "json"))
@@ -760,12 +798,12 @@ def plan_command(
     candidates: int = typer.Option(300, "--candidates", min=1, max=MAX_COUNT, help="Random candidate poses."),
     criterion: str = typer.Option("O1", "--criterion", callback=choice("O1", "O3", "D"), help="O1, O3 or D."),
     position_only: bool = typer.Option(False, "--position-only", help="Plan for position-only measurements."),
-    out: Optional[Path] = typer.Option(None, "--out", help="POSES.csv: arm joints and commanded actuators."),
+    out: Path | None = typer.Option(None, "--out", help="POSES.csv: arm joints and commanded actuators."),
     seed: int = typer.Option(0, "--seed", min=0, max=2**63 - 1),
-    tool: Optional[str] = ToolOpt,
-    ranges: Optional[list[str]] = typer.Option(None, "--range", callback=joint_ranges, help="JOINT=LO:HI where limits are missing."),
+    tool: str | None = ToolOpt,
+    ranges: list[str] | None = typer.Option(None, "--range", callback=joint_ranges, help="JOINT=LO:HI where limits are missing."),
     jobs: int = typer.Option(1, "--jobs", min=1, max=MAX_JOBS, help="Candidates' Jacobians computed in parallel (joblib)."),
-    json: Optional[Path] = JsonOpt,
+    json: Path | None = JsonOpt,
 ) -> None:
     """Choose calibration poses: greedy then DETMAX exchange on an observability criterion."""
     import numpy as np
@@ -781,7 +819,8 @@ def plan_command(
     rng = np.random.default_rng(seed)
     with _progress() as progress:
         task = progress.add_task("choosing poses", total=poses)
-        result = plan(params, space, poses, candidates, criterion, rng, position_only, progress=lambda n: progress.update(task, completed=n), jobs=jobs)
+        advance = lambda n: progress.update(task, completed=n)  # noqa: E731
+        result = plan(params, space, poses, candidates, criterion, rng, position_only, progress=advance, jobs=jobs)
     _, random_readings = reachable_poses(mech, space, np.random.default_rng(seed + 1), poses)
     random_observability = result.measure.observability(random_readings)
     table = Table(title=f"{poses} poses of {candidates} candidates, criterion {criterion}")
@@ -804,23 +843,23 @@ def plan_command(
 @command("paper-study")
 def paper_study(
     seeds: int = typer.Option(20, "--seeds", min=1, max=MAX_COUNT, help="Seeds (actual robots) to average over."),
-    json: Optional[Path] = JsonOpt,
-    plots: Optional[Path] = typer.Option(None, "--plots", help="Folder for the PNG plots."),
-    out: Optional[Path] = typer.Option(None, "--out", help="Folder for everything: table.md, table.json, plots, a calibrated URDF and its report."),
+    json: Path | None = JsonOpt,
+    plots: Path | None = typer.Option(None, "--plots", help="Folder for the PNG plots."),
+    out: Path | None = typer.Option(None, "--out", help="Folder for everything: table.md, table.json, plots, a calibrated URDF and its report."),
     jobs: int = typer.Option(1, "--jobs", min=1, max=MAX_JOBS, help="Seeds run in parallel (joblib)."),
-    dask_scheduler: Optional[str] = typer.Option(None, "--dask-scheduler", help="Run the seeds on this Dask cluster."),
+    dask_scheduler: str | None = typer.Option(None, "--dask-scheduler", help="Run the seeds on this Dask cluster."),
     plan_poses: bool = typer.Option(True, "--plan/--no-plan", help="Add row 3 with planned poses versus random ones."),
 ) -> None:
     """Reproduce the paper's section 5 on MultiCraft (Table II), paper mode against mc-pin mode."""
-    import numpy as np
-
     import time
 
-    from .multicraft import XACRO
+    import numpy as np
+
     from .outputs import write_json, write_text
+    from .paper.multicraft import XACRO
+    from .paper.study import ROWS, aggregate, markdown, paper_set, run_seeds
     from .planning import plan
-    from .report import pose_errors_plot, reduction_plot, singular_values_plot
-    from .study import ROWS, aggregate, markdown, paper_set, run_seeds
+    from .plots import pose_errors_plot, reduction_plot, singular_values_plot
     from .simulation import workspace
 
     start = time.perf_counter()
@@ -843,7 +882,7 @@ def paper_study(
     console.print("paper mode: 5 offsets + 10 critical a_f (" + ", ".join(paper.critical_a_f) + ") + 15 j_f")
     planned = None
     if plan_poses:
-        from .multicraft import load_multicraft
+        from .paper.multicraft import load_multicraft
         from .parameters import ParameterSet
 
         nominal = load_multicraft()
@@ -869,7 +908,8 @@ def paper_study(
         reduction_plot(table, plots / "reduction.png")
         for index, detail in first.items():
             label = labels[index]
-            pose_errors_plot({"paper": detail["paper_errors"], "mc-pin": detail["mcpin_errors"]}, plots / f"errors_{label}.png", f"seed 0, {label.replace('_', ' ')}")
+            errors = {"paper": detail["paper_errors"], "mc-pin": detail["mcpin_errors"]}
+            pose_errors_plot(errors, plots / f"errors_{label}.png", f"seed 0, {label.replace('_', ' ')}")
             singular_values_plot(
                 {
                     "paper, 30 parameters": detail["paper_singular_values"][0],

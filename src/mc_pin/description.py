@@ -36,7 +36,6 @@ import yaml
 from lxml import etree
 
 from .closure import Closure
-from .rebuild import REBUILD_TYPES, rebuild_joints, universal_names
 from .exceptions import (
     ClosureTypeError,
     MalformedXMLError,
@@ -46,6 +45,7 @@ from .exceptions import (
     UnknownFrameError,
     UnknownJointError,
 )
+from .rebuild import REBUILD_TYPES, rebuild_joints, universal_names
 
 #: A decimal number as urdfdom reads it (no hex, underscores or non-ASCII digits).
 _NUMBER = re.compile(r"[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?|[+-]?(?:nan|inf|infinity)", re.ASCII | re.IGNORECASE)
@@ -177,7 +177,7 @@ def build_model(text: str, rebuilt: dict[str, str]) -> pin.Model:
     return rebuild_joints(pin.buildModelFromXML(text), rebuilt)
 
 
-def _rebuild_kinds(
+def _rebuild_kinds(  # noqa: C901 (to split)
     root: etree._Element, sidecar: dict | None, joints: dict[str, dict], source: str
 ) -> tuple[dict[str, str], tuple[str, ...]]:
     """Joints to rebuild, name -> type in lower case, from the sidecar's joint_name / joint_type or ``<joint_type>``.
@@ -333,7 +333,7 @@ def _check_link_numbers(link: etree._Element, where: str) -> None:
             origin_placement(element.find("origin"), f"{where} <{tag}><origin>")
 
 
-def _joints(root: etree._Element, source: str, links: list[str]) -> dict[str, dict]:
+def _joints(root: etree._Element, source: str, links: list[str]) -> dict[str, dict]:  # noqa: C901 (to split)
     joints: dict[str, dict] = {}
     for element in root.findall("joint"):
         name = _attribute(element, "name", f"{source}: <joint>")
@@ -475,6 +475,7 @@ def _sidecar_closures(
         raise MalformedXMLError(where, "closed_loop, type and name_mot must be lists")
     if len(kinds) != len(pairs):
         raise MalformedXMLError(where, f"{len(pairs)} closed_loop pairs but {len(kinds)} types")
+    joints = {name: {} for name in model.names[1:]}
     closures = []
     for index, (pair, kind) in enumerate(zip(pairs, kinds), start=1):
         name = f"loop{index}"

@@ -15,6 +15,7 @@ assemble), so a saved report redraws the page on its own.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -140,8 +141,8 @@ def diagnostics(
     data: Measurements,
     params: ParameterSet | None = None,
     covariance: np.ndarray | None = None,
-    estimated: list[str] = (),
-    outliers: list[str] = (),
+    estimated: Sequence[str] = (),
+    outliers: Sequence[str] = (),
     sd_pos: float | None = None,
     sd_rot: float | None = None,
     placement: Placement | None = None,

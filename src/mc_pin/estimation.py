@@ -33,7 +33,7 @@ import scipy.stats
 
 from .derivatives import observation_jacobian, stacked_jacobians
 from .exceptions import EstimationError, KinematicsError
-from .identification import Identification, check_coverage, identify, priority_groups
+from .identification import RANK_TOLERANCE, Identification, check_coverage, identify, priority_groups
 from .measurements import Measurements, check_enough
 from .mechanism import Mechanism
 from .parameters import ParameterSet
@@ -402,14 +402,14 @@ def identify_set(problem: Problem, params: ParameterSet, start: np.ndarray, tole
         residuals = problem.evaluate(params, np.zeros(len(params) + problem.extra))
     size = len(params)
     markers = list(range(size, size + problem.extra))
-    options = {} if tolerance is None else {"tolerance": tolerance}
+    assert residuals.jacobian is not None
     return identify(
         residuals.jacobian,
         problem.names(params),
         len(problem.data),
         keep=markers + list(keep or []),
         priority=priority_groups(params.groups),
-        **options,
+        tolerance=RANK_TOLERANCE if tolerance is None else tolerance,
     )
 
 
@@ -452,6 +452,7 @@ def fit(
     unknowns = x * scales
     residuals = problem.evaluate(kept, unknowns)
     mechanism = residuals.mechanism
+    assert mechanism is not None
     mechanism.arm_limit_margin = 0.0  # the calibrated robot, for users: every check on
     return Fit(
         params=kept,
@@ -596,6 +597,7 @@ def estimate(
     automatic = identification is None
     if automatic:
         identification = identify_set(problem, params, start)
+    assert identification is not None
     check_enough(data, len(identification.kept))
     if isinstance(structural, str):
         structural = structural_identification(nominal, params, data.position_only)
@@ -615,11 +617,12 @@ def estimate(
         if automatic and method == "lm":
             result, more = _widened(problem, params, result, loss, max_evaluations)
             iterations += more
-    outliers = []
+    outliers: list[str] = []
     if loss != "linear" and method == "lm":
         result, outliers, more = _reject_outliers(problem, params, result, max_evaluations)
         iterations += more
     final = problem.evaluate(result.params, result.vector)
+    assert final.jacobian is not None
     used = problem.row_weight > 0
     covariance = _covariance(final.jacobian[used], final.weighted[used])
     return Estimate(
@@ -725,7 +728,9 @@ def structural_identification(
     return identify(blocks.reshape(-1, len(params)), params.names, poses, pairs=0, reasons=False)
 
 
-def _least_squares(problem: Problem, kept: ParameterSet, scales: np.ndarray, x0: np.ndarray, loss: str, max_evaluations: int, tolerance: float = 1e-12):
+def _least_squares(
+    problem: Problem, kept: ParameterSet, scales: np.ndarray, x0: np.ndarray, loss: str, max_evaluations: int, tolerance: float = 1e-12
+):
     """scipy's trust-region least squares in scaled coordinates x = unknowns / scales.
 
     Returns (x, converged, status, evaluations, message, last step norm (m, rad)).

@@ -37,7 +37,6 @@ import pinocchio as pin
 
 from .closure import Closure, ClosureSystem, solve
 from .description import Description, is_finite_range
-from .relevance import joints_that_matter
 from .exceptions import (
     ActuatorLimitError,
     ConvergenceError,
@@ -49,6 +48,7 @@ from .exceptions import (
     UnknownFrameError,
     WorkspaceError,
 )
+from .relevance import joints_that_matter
 from .solvers import (  # noqa: F401  (re-exported: the mechanism's public constants and results)
     LIMIT_SLACK,
     MAX_IK_STEP,
@@ -243,9 +243,9 @@ class Mechanism:
         self._act_q = np.array([j.idx_q for j in self.actuated], dtype=int) if all(j.nq == 1 for j in self.actuated) else None
         for index in (self._arm_v, self._act_v, self._nonact_v, self._nonarm_v, self._act_in_nonarm, self._act_in_arm):
             index.flags.writeable = False  # shared through the read-only properties below
-        for index in (self._arm_q, self._act_q):
-            if index is not None:
-                index.flags.writeable = False
+        for optional_index in (self._arm_q, self._act_q):
+            if optional_index is not None:
+                optional_index.flags.writeable = False
         self._local = threading.local()
         self.q_home = self._assemble_home(q_guess)
         self.mobility, self.independent = self._analyse()
@@ -309,6 +309,7 @@ class Mechanism:
                 except ConvergenceError as error:
                     if best is None or error.residual < best.residual:
                         best = error
+        assert best is not None and best.q is not None  # every start failed, and the solver records where it stopped
         closure, residual = self.system.worst_closure(best.q)
         raise RobotFileError(
             self.source,

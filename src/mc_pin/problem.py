@@ -168,9 +168,9 @@ class Problem:
             positions[chunk, 1:] = kin.tool_translation[:, None, :] + arms - self.measured_points[chunk, 1:]
             parts = [errors[:, :3]] + ([errors[:, 3:]] if orientation else []) + [positions[chunk, 1:].reshape(errors.shape[0], -1)]
             residual[chunk] = np.concatenate(parts, axis=1)
-            if orientation:
+            if rotations is not None:
                 rotations[chunk] = errors[:, 3:]
-            if jacobian:
+            if matrix is not None:
                 matrix[chunk] = self._jacobian_rows(mech, params, delta, kin, arms, chunk)
         scale = self.row_weight / self.row_sd
         weighted = residual.reshape(-1) * scale
@@ -209,7 +209,7 @@ class Problem:
         if errors:
             k = min(errors)
             raise EstimationError(wheres[k], f"the model cannot reach this pose: {errors[k].what}", "check the data or the model") from errors[k]
-        self._guesses = [s.q for s in solutions]
+        self._guesses = [None if s is None else s.q for s in solutions]
         return solutions
 
     def reject(self, poses: np.ndarray) -> None:

@@ -22,6 +22,7 @@ and all its markers are held out together; pose k is in fold k mod folds):
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -29,6 +30,9 @@ from .exceptions import EstimationError
 from .identification import Identification
 from .parameters import ParameterSet
 from .problem import Problem
+
+if TYPE_CHECKING:
+    from .estimation import Fit
 
 #: A larger level is chosen only if its held-out RMS is below (1 - TIE) times the smaller's.
 TIE = 0.02
@@ -132,7 +136,7 @@ class Level:
 class Selection:
     """The chosen fit (on all poses), every level scored, the chosen level's name."""
 
-    fit: object
+    fit: Fit
     levels: list[Level] = field(default_factory=list)
     chosen: str = ""
     evaluations: int = 0
@@ -236,9 +240,9 @@ def select_level(
 def _levels(problem: Problem, params: ParameterSet, identification: Identification, start: np.ndarray):
     """(name, parameters, identification or None) of the nested levels present in ``params``."""
     groups = params.groups
+    out: list[tuple[str, ParameterSet, Identification | None]] = []
     base_tool = [k for k, g in enumerate(groups) if g in ("base", "tool")]
     offsets = base_tool + [k for k, g in enumerate(groups) if g == "a_v"]
-    out = []
     for name, columns in (("base+tool", base_tool), ("+offsets", offsets)):
         if columns and len(columns) < len(params):
             out.append((name, params.subset(columns), None))

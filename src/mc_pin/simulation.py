@@ -27,7 +27,7 @@ import pinocchio as pin
 from .exceptions import KinematicsError, ParameterError, WorkspaceError
 from .measurements import Measurements
 from .mechanism import DEFAULT_WINDOW, LOOP_WINDOW, Mechanism
-from .multicraft import L_RANGE, THETA_MAX
+from .paper.multicraft import L_RANGE, THETA_MAX
 from .parameters import TOLERANCE, ParameterSet
 
 #: Two closure solutions whose tool poses are this close (homogeneous matrix entries, m or 1) are one.
@@ -212,7 +212,11 @@ def simulate(
     poses, e.g. a planned pose set; an unreachable one is then left out.
     ``progress``, when given, is called with the number of poses done.
     """
-    commanded, readings, actual_poses, measured, configurations = [], [], [], [], []
+    commanded: list[np.ndarray] = []
+    readings: list[np.ndarray] = []
+    actual_poses: list[pin.SE3] = []
+    measured: list[pin.SE3] = []
+    configurations: list[np.ndarray] = []
     redrawn, attempts = 0, 0
     q_nominal, q_actual = None, None
     while len(readings) < count:
@@ -325,7 +329,8 @@ def reachable_poses(
     so are those whose arm tool Jacobian has a condition number above
     ``max_condition`` when given.
     """
-    draws, readings = [], []
+    draws: list[np.ndarray] = []
+    readings: list[np.ndarray] = []
     unreached, ill_conditioned = 0, 0
     for _ in range(50):
         batch_draws = space.sample(rng, 2 * (count - len(draws)) + 1)

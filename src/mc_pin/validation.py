@@ -77,7 +77,7 @@ def validate_measured(nominal: Mechanism, calibrated: Mechanism, held_out: Measu
     nominal_errors, calibrated_errors, rotations = [], [], []
     predicted = calibrated.tool_pose_from_readings(held_out.readings, where=f"{held_out.source}: calibrated model")
     reference = nominal.tool_pose_from_readings(held_out.readings, where=f"{held_out.source}: nominal model")
-    for k, (cal, nom, measured) in enumerate(zip(predicted, reference, held_out.tool_poses())):
+    for cal, nom, measured in zip(predicted, reference, held_out.tool_poses()):
         point = moved.act(nom.act(registration.tool_offset.translation))
         nominal_errors.append(np.linalg.norm(point - measured.translation))
         calibrated_errors.append(np.linalg.norm(cal.translation - measured.translation))

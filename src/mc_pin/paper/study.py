@@ -26,15 +26,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .derivatives import observation_jacobian
-from .estimation import Problem, estimate
-from .export import to_urdf
-from .identification import reduce_by_angles
+from ..derivatives import observation_jacobian
+from ..estimation import Problem, estimate
+from ..export import to_urdf
+from ..identification import reduce_by_angles
+from ..parameters import ParameterSet
+from ..sensitivity import sensitivity
+from ..simulation import parameter_errors, simulate, workspace
+from ..validation import validate
 from .multicraft import load_multicraft, paper_parameters
-from .parameters import ParameterSet
-from .sensitivity import sensitivity
-from .simulation import parameter_errors, simulate, workspace
-from .validation import validate
 
 #: Rows of Table II: (position SD m, rotation SD rad, poses, position only).
 ROWS = (
@@ -92,6 +92,7 @@ def run_seed(seed: int, paper: PaperSet, rows=ROWS, planned_poses: np.ndarray | 
         base = {"noise_pos_m": noise_pos, "noise_rot_rad": noise_rot, "poses": poses, "position_only": position_only, "seed": seed}
         # --- paper mode: 30 parameters, angle reduction, one-shot pseudo-inverse
         weighted = Problem(nominal, paper_params, data).evaluate(paper_params, np.zeros(len(paper_params))).jacobian
+        assert weighted is not None
         reduction = reduce_by_angles(weighted, paper_params.names, poses, PAPER_MIN_ANGLE)
         raw = observation_jacobian(nominal, paper_params, data.readings)[_rows(poses, position_only)]
         paper_estimate = estimate(nominal, paper_params, data, "linear", identification=reduction, structural=None)
@@ -235,12 +236,14 @@ def run_seeds(
     """
     from joblib import Parallel, delayed, parallel_backend
 
-    tasks = [delayed(run_seed)(seed, paper, rows, planned, seed == 0) for seed in range(seeds)]
+    from ..threads import single_threaded
+
+    tasks = [delayed(single_threaded)(run_seed, seed, paper, rows, planned, seed == 0) for seed in range(seeds)]
     results = []
     if scheduler is not None:
         from distributed import Client
 
-        from .exceptions import McPinError
+        from ..exceptions import McPinError
 
         try:
             client = Client(scheduler)
@@ -252,7 +255,7 @@ def run_seeds(
                 if progress is not None:
                     progress()
     else:
-        from .workers import parallel
+        from ..workers import parallel
 
         with parallel():
             for result in Parallel(n_jobs=jobs, return_as="generator")(tasks):
