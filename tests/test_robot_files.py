@@ -411,3 +411,24 @@ def test_base_correction_is_written_once_at_the_root(robot, tmp_path):
     for k in range(3):
         q = moved.configuration_from_actuators(back.actuator_values(back.q_home) * (1 + 0.01 * k))
         assert back.tool_pose_at(back.configuration_from_actuators(moved.actuator_values(q))).isApprox(moved.tool_pose_at(q), 1e-9)
+
+
+def test_planar_base_on_the_path_is_held_at_neutral(tmp_path):
+    """A mobile base joint (planar) from an odometry frame: not measured, the base parameters take its place."""
+    path, tool = erd("tiago")
+    root = etree.parse(str(path)).getroot()
+    children = {j.find("child").get("link") for j in root.findall("joint")}
+    first = next(link.get("name") for link in root.findall("link") if link.get("name") not in children)
+    planar = f'<joint name="odom_joint" type="planar"><parent link="odom"/><child link="{first}"/></joint>'
+    root.insert(0, etree.fromstring(planar))
+    root.insert(0, etree.fromstring('<link name="odom"/>'))
+    edited = tmp_path / "mobile.urdf"
+    edited.write_bytes(etree.tostring(root))
+    mech = mc_pin.load(edited, tool=tool)
+    assert "odom_joint" in mech.ignored and "odom_joint" not in [j.name for j in mech.arm]
+    assert [j.name for j in mech.arm] == [j.name for j in mc_pin.load(path, tool=tool).arm]
+    data, truth, cal, report = (tmp_path / n for n in ("d.csv", "t.json", "c.urdf", "v.json"))
+    assert run(["simulate", str(edited), "--tool", tool, "--out", str(data), "--truth", str(truth), "--poses", "20"]) == 0
+    assert run(["calibrate", str(edited), str(data), "--tool", tool, "--out", str(cal)]) == 0
+    assert run(["validate", str(edited), str(cal), "--tool", tool, "--truth", str(truth), "--poses", "10", "--json", str(report)]) == 0
+    assert json.loads(report.read_text())["reduction_percent"] > 99.9

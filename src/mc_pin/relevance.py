@@ -22,6 +22,11 @@ import pinocchio as pin
 
 from .closure import Closure
 
+#: Joints of a floating or mobile base: on the path to the tool, but no encoder
+#: reads them during a calibration.  They are held at their neutral value;
+#: their pose is the base's (the ``base.*`` parameters).
+BASE_JOINT_TYPES = ("JointModelFreeFlyer", "JointModelPlanar")
+
 
 @dataclass(frozen=True)
 class Relevance:
@@ -58,7 +63,9 @@ def loop_joints(model: pin.Model, closure: Closure) -> frozenset[int]:
 
 def joints_that_matter(model: pin.Model, closures: list[Closure], tool_frame: int) -> Relevance:
     """The joints and closures that can move the tool frame ``tool_frame`` (a Pinocchio frame id)."""
-    path = tuple(reversed(ancestors(model, model.frames[tool_frame].parentJoint)))
+    full_path = tuple(reversed(ancestors(model, model.frames[tool_frame].parentJoint)))
+    bases = {j for j in full_path if model.joints[j].shortname() in BASE_JOINT_TYPES}
+    path = tuple(j for j in full_path if j not in bases)
     matter = set(path)
     loops = [loop_joints(model, closure) for closure in closures]
     coupled = [False] * len(closures)
@@ -73,7 +80,11 @@ def joints_that_matter(model: pin.Model, closures: list[Closure], tool_frame: in
     tool = model.frames[tool_frame].name
     ignored = {
         model.names[j]: (
-            "in a loop not coupled to the tool's path" if j in in_loops else f"not on the path to the tool '{tool}'"
+            "a floating or planar base: held at neutral, its pose is the base (base.* parameters)"
+            if j in bases
+            else "in a loop not coupled to the tool's path"
+            if j in in_loops
+            else f"not on the path to the tool '{tool}'"
         )
         for j in range(1, model.njoints)
         if j not in matter and model.joints[j].nv > 0
