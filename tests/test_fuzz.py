@@ -533,6 +533,7 @@ def cli_base(name: str, w: Path) -> list[str]:
         "simulate": ["simulate", "ur5", "--poses", "2", "--out", f"{w}/out/s.csv", "--truth", f"{w}/out/s.json"],
         "calibrate": ["calibrate", "ur5", f"{w}/data.csv", "--out", f"{w}/out/c.urdf"],
         "validate": ["validate", "ur5", f"{w}/cal.urdf", "--truth", f"{w}/truth.json", "--poses", "2"],
+        "crossval": ["crossval", "ur5", f"{w}/data.csv", "--folds", "2"],
         "compensate": ["compensate", f"{w}/cal.urdf", f"{w}/targets.csv", "--out", f"{w}/out/k.csv"],
         "sensitivity": ["sensitivity", "ur5", "--poses", "2"],
         "plan": ["plan", "ur5", "--poses", "2", "--candidates", "6"],
