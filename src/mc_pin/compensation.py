@@ -239,11 +239,7 @@ def _actuator_pose_error(mech: Mechanism, q: np.ndarray, target: pin.SE3, rows: 
     tool = mech.tool_jacobian_at(q).copy()
     rotation_error = pose.rotation @ target.rotation.T
     tool[3:] = weight * pin.Jlog3(rotation_error) @ rotation_error.T @ tool[3:]  # d log3(exp(w) M)
-    _, closure = mech.system.residual_and_jacobian(q)
-    dq_da = np.zeros((mech.model.nv, mech.n_actuated))
-    dq_da[mech._act_v, np.arange(mech.n_actuated)] = 1.0
-    if closure.shape[0]:
-        dq_da[mech._nonact_v] = -np.linalg.lstsq(closure[:, mech._nonact_v], closure[:, mech._act_v], rcond=1e-10)[0]
+    dq_da = mech.configuration_from_actuator_tangent(q)
     error = np.concatenate([pose.translation - target.translation, weight * pin.log3(rotation_error)])
     return error[rows], (tool @ dq_da)[rows]
 

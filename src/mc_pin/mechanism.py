@@ -605,6 +605,20 @@ class Mechanism:
         """dg^-1/dj_v (m x n) from the closure Jacobian at an assembled configuration."""
         return self.solver.inverse_jacobian(closure_jacobian)
 
+    def configuration_from_actuator_tangent(self, q: np.ndarray) -> np.ndarray:
+        """dq/da (nv x m) at an assembled configuration q: the implicit function theorem on the closures.
+
+        The actuated velocity columns are the identity; the other joints that
+        matter follow -[dphi/dq_rest]^+ dphi/dq_act (least squares, so a
+        redundant closure set is fine); joints that do not matter stay 0.
+        """
+        dq_da = np.zeros((self.model.nv, self.n_actuated))
+        dq_da[self._act_v, np.arange(self.n_actuated)] = 1.0
+        _, closure = self.system.residual_and_jacobian(q)
+        if closure.shape[0]:
+            dq_da[self._nonact_v] = -np.linalg.lstsq(closure[:, self._nonact_v], closure[:, self._act_v], rcond=1e-10)[0]
+        return dq_da
+
     def scratch(self) -> Scratch:
         """This thread's scratch objects (made on the thread's first call)."""
         try:

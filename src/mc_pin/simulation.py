@@ -366,11 +366,7 @@ def _well_conditioned(mech: Mechanism, q: np.ndarray, max_condition: float) -> b
     if mech.independent:
         jacobian = tool[:, [j.idx_v for j in mech.arm]]
     else:
-        _, closure = mech.system.residual_and_jacobian(q)
-        dq_da = np.zeros((mech.model.nv, mech.n_actuated))
-        dq_da[mech._act_v, np.arange(mech.n_actuated)] = 1.0
-        dq_da[mech._nonact_v] = -np.linalg.lstsq(closure[:, mech._nonact_v], closure[:, mech._act_v], rcond=1e-10)[0]
-        jacobian = tool @ dq_da
+        jacobian = tool @ mech.configuration_from_actuator_tangent(q)
     for part in (jacobian, jacobian[:3]):
         s = np.linalg.svd(part, compute_uv=False)
         s = s[: min(part.shape)]
