@@ -347,7 +347,7 @@ class Targets:
         return [f"{self.source}:row {row}, pose '{pose}'" for row, pose in zip(self.rows, self.pose_ids)]
 
 
-def read_targets(path: str | Path, arm_joints: Sequence[str]) -> Targets:  # noqa: C901 (to split)
+def read_targets(path: str | Path, arm_joints: Sequence[str]) -> Targets:
     """Read a target CSV (see the module docstring).
 
     Args:
@@ -365,7 +365,7 @@ def read_targets(path: str | Path, arm_joints: Sequence[str]) -> Targets:  # noq
             raise MeasurementError(f"{source}: column '{name}'", f"arm joint '{name}' has the name of a reserved column")
     header_row, header, records = read_table(path)
     columns = _header(header, source, header_row, arm_joints)
-    joint_mode = arm_joints and arm_joints[0] in columns
+    joint_mode = bool(arm_joints) and arm_joints[0] in columns
     numeric = list(arm_joints) if joint_mode else [n for n in (*POSITION, *QUATERNION) if n in columns]
     pose_ids: list[str] = []
     rows: list[int] = []
@@ -374,29 +374,44 @@ def read_targets(path: str | Path, arm_joints: Sequence[str]) -> Targets:  # noq
     for row, cells in records:
         if len(cells) != len(header):
             raise MeasurementError(f"{source}:row {row}", f"{len(cells)} cells, but the header has {len(header)} columns")
-        pose = cells[columns[POSE]].strip()
-        if not pose:
-            raise MeasurementError(f"{source}:row {row}, column '{POSE}'", "blank pose id")
-        if pose in first:
-            raise MeasurementError(f"{source}:row {row}, column '{POSE}'", f"duplicate pose id '{pose}' (first in row {first[pose]})")
+        pose = _pose_id(cells[columns[POSE]], f"{source}:row {row}, column '{POSE}'", first)
         first[pose] = row
         numbers = [parse_number(cells[columns[name]], f"{source}:row {row}, column '{name}'") for name in numeric]
-        if not joint_mode:
-            for name, value in zip(POSITION, numbers):
-                if abs(value) > MAX_POSITION:
-                    raise MeasurementError(
-                        f"{source}:row {row}, column '{name}'",
-                        f"{name} = {value:.6g} looks like millimetres, positions must be in metres",
-                        "divide the positions by 1000",
-                    )
-            if len(numbers) == 7:
-                numbers[3:] = unit_quaternion(numbers[3:], f"{source}:row {row}")
         pose_ids.append(pose)
         rows.append(row)
-        values.append(numbers)
+        values.append(numbers if joint_mode else _pose_numbers(numbers, f"{source}:row {row}"))
     table = np.array(values, dtype=float).reshape(len(rows), len(numeric))
     if joint_mode:
         return Targets(source, pose_ids, rows, arm_joints=list(arm_joints), joints=table)
+    return Targets(source, pose_ids, rows, poses=_poses(table), position_only=table.shape[1] == 3)
+
+
+def _pose_id(cell: str, where: str, first: dict[str, int]) -> str:
+    """The pose id of a row: not blank, not seen before (``first``: id -> its row)."""
+    pose = cell.strip()
+    if not pose:
+        raise MeasurementError(where, "blank pose id")
+    if pose in first:
+        raise MeasurementError(where, f"duplicate pose id '{pose}' (first in row {first[pose]})")
+    return pose
+
+
+def _pose_numbers(numbers: list[float], where: str) -> list[float]:
+    """A pose target row, x y z (m) [qw qx qy qz]: positions in metres, the quaternion normalized."""
+    for name, value in zip(POSITION, numbers):
+        if abs(value) > MAX_POSITION:
+            raise MeasurementError(
+                f"{where}, column '{name}'",
+                f"{name} = {value:.6g} looks like millimetres, positions must be in metres",
+                "divide the positions by 1000",
+            )
+    if len(numbers) == 7:
+        numbers[3:] = unit_quaternion(numbers[3:], where)
+    return numbers
+
+
+def _poses(table: np.ndarray) -> list[pin.SE3]:
+    """Target tool poses of rows x y z [qw qx qy qz] (identity rotation for positions only)."""
     poses = []
     for line in table:
         rotation = np.eye(3)
@@ -404,7 +419,7 @@ def read_targets(path: str | Path, arm_joints: Sequence[str]) -> Targets:  # noq
             w, x, y, z = line[3:]
             rotation = pin.Quaternion(w, x, y, z).toRotationMatrix()
         poses.append(pin.SE3(rotation, line[:3].copy()))
-    return Targets(source, pose_ids, rows, poses=poses, position_only=table.shape[1] == 3)
+    return poses
 
 
 def _header(header: list[str], source: str, row: int, arm_joints: list[str]) -> dict[str, int]:

@@ -304,7 +304,7 @@ class Outputs:
         for item in self.declared:
             item.data = None
 
-    def commit(self) -> list[Path]:  # noqa: C901 (to split)
+    def commit(self) -> list[Path]:
         """Make the declared folders, then write every staged file: temporary files first, renames last.
 
         Raises:
@@ -315,33 +315,47 @@ class Outputs:
         files = [item for item in staged if str(item.path) != STDOUT]
         temporaries: list[str] = []
         made: list[Path] = []
-        current: _Declared | None = None
         try:
-            for current in [item for item in self.declared if item.folder] + files:
-                made += _make_folders(current.path if current.folder else current.path.parent, f"{current.option} {current.path}")
-            for current in files:
-                temporaries.append(_temporary(current.path, current.data))
+            for item in [item for item in self.declared if item.folder] + files:
+                with _naming(item):
+                    made += _make_folders(item.path if item.folder else item.path.parent, f"{item.option} {item.path}")
+            for item in files:
+                with _naming(item):
+                    temporaries.append(_temporary(item.path, item.data))
             with _signals_held():
-                for current, temporary in zip(files, temporaries):
-                    os.replace(temporary, current.path)
+                for item, temporary in zip(files, temporaries):
+                    with _naming(item):
+                        os.replace(temporary, item.path)
                 temporaries.clear()
-        except BaseException as error:
-            for temporary in temporaries:
-                _unlink(temporary)
-            for folder in reversed(made):
-                try:
-                    folder.rmdir()
-                except OSError:
-                    pass
+        except BaseException:
+            _roll_back(temporaries, made)
             self.discard()
-            if isinstance(error, OSError) and current is not None:
-                raise OutputError(f"{current.option} {current.path}", f"cannot write: {error.strerror or error}") from None
             raise
         for item in staged:
             if str(item.path) == STDOUT:
                 _to_stdout(item.data or b"")
         self.discard()
         return [item.path for item in files]
+
+
+@contextlib.contextmanager
+def _naming(item: _Declared) -> Iterator[None]:
+    """An OS error while writing ``item`` becomes an OutputError naming its option and path."""
+    try:
+        yield
+    except OSError as error:
+        raise OutputError(f"{item.option} {item.path}", f"cannot write: {error.strerror or error}") from None
+
+
+def _roll_back(temporaries: list[str], made: list[Path]) -> None:
+    """Remove the temporary files written and the folders made (innermost first) of a failed commit."""
+    for temporary in temporaries:
+        _unlink(temporary)
+    for folder in reversed(made):
+        try:
+            folder.rmdir()
+        except OSError:
+            pass
 
 
 def _existing_ancestor(path: Path) -> Path:

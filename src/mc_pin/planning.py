@@ -95,7 +95,7 @@ def _score(information: np.ndarray, criterion: str) -> float:
     return float(logdet) if sign > 0 else -np.inf
 
 
-def plan(  # noqa: C901 (to split)
+def plan(
     params: ParameterSet,
     space: Workspace,
     poses: int,
@@ -107,7 +107,7 @@ def plan(  # noqa: C901 (to split)
     progress=None,
     jobs: int = 1,
 ) -> Plan:
-    """Choose ``poses`` of ``candidates`` random poses of ``space``.
+    """Choose ``poses`` of ``candidates`` random poses of ``space``: greedy, then DETMAX exchanges.
 
     ``jobs`` > 1 computes the candidates' Jacobians in parallel (joblib).
     """
@@ -115,8 +115,18 @@ def plan(  # noqa: C901 (to split)
         raise ParameterError(criterion, "unknown criterion", "O1, O3 or D")
     if poses > candidates:
         raise ParameterError("--poses", f"cannot choose {poses} of {candidates} candidates")
-    mech = params.mech
-    rng = rng or np.random.default_rng(0)
+    draws, readings = _candidates(params.mech, space, rng or np.random.default_rng(0), candidates, poses)
+    measure = Criterion(params, readings, position_only, jobs)
+    scaled = measure.blocks(readings)
+    infos = np.einsum("kri,krj->kij", scaled, scaled)
+    chosen, information = _greedy(infos, scaled.shape[1], poses, criterion, progress)
+    chosen = _exchanged(infos, chosen, information, criterion, exchange_passes)
+    index = np.array(chosen, dtype=int)
+    return Plan(index, draws[index], readings[index], criterion, measure, measure.observability(readings[index]))
+
+
+def _candidates(mech, space: Workspace, rng: np.random.Generator, candidates: int, poses: int) -> tuple[np.ndarray, np.ndarray]:
+    """``candidates`` draws of ``space`` and their encoder readings, those the mechanism cannot reach left out."""
     draws = space.sample(rng, candidates)
     if space.space == "arm":
         batch = mech.actuators_from_joints(draws, on_error="skip")
@@ -130,30 +140,41 @@ def plan(  # noqa: C901 (to split)
             "--candidates", f"only {len(readings)} of {candidates} candidate poses could be reached, {poses} needed",
             "more --candidates, or a --range the robot can reach",
         )
-    measure = Criterion(params, readings, position_only, jobs)
-    scaled = measure.blocks(readings)
-    rows, size = scaled.shape[1], scaled.shape[2]
-    infos = np.einsum("kri,krj->kij", scaled, scaled)
+    return draws, readings
+
+
+def _greedy(infos: np.ndarray, rows: int, poses: int, criterion: str, progress=None) -> tuple[list[int], np.ndarray]:
+    """Add the candidate that most improves the criterion, ``poses`` times (D-optimal until the information has full rank).
+
+    Returns the chosen candidates and their information matrix (sum of ``infos``).
+    """
+    size = infos.shape[1]
     chosen: list[int] = []
     information = 1e-9 * np.eye(size)
     for step in range(poses):
         rule = "D" if len(chosen) * rows < size else criterion
-        scores = [(_score(information + infos[k], rule), k) for k in range(len(readings)) if k not in chosen]
+        scores = [(_score(information + infos[k], rule), k) for k in range(len(infos)) if k not in chosen]
         best = max(scores)[1]
         chosen.append(best)
         information = information + infos[best]
         if progress is not None:
             progress(step + 1)
     information -= 1e-9 * np.eye(size)
+    return chosen, information
+
+
+def _exchanged(infos: np.ndarray, chosen: list[int], information: np.ndarray, criterion: str, passes: int) -> list[int]:
+    """DETMAX: swap a chosen pose (``information``: of the chosen) for the best candidate while the
+    criterion improves, at most ``passes`` sweeps."""
+    chosen = list(chosen)
     current = _score(information, criterion)
-    for _ in range(exchange_passes):
+    for _ in range(passes):
         improved = False
         for position, k in enumerate(list(chosen)):
             without = information - infos[k]
-            score, candidate = max((_score(without + infos[c], criterion), c) for c in range(len(readings)) if c not in chosen)
+            score, candidate = max((_score(without + infos[c], criterion), c) for c in range(len(infos)) if c not in chosen)
             if score > current + 1e-12 * max(1.0, abs(current)):
                 chosen[position], information, current, improved = candidate, without + infos[candidate], score, True
         if not improved:
             break
-    index = np.array(chosen, dtype=int)
-    return Plan(index, draws[index], readings[index], criterion, measure, measure.observability(readings[index]))
+    return chosen
