@@ -30,7 +30,7 @@ The tools:
   ``calib_config``), once with its default ``structural`` parameter selection
   and once with ``estimation.method: excitation``; ``solve()`` (scipy ``lm``,
   finite-difference Jacobian).
-- mc-pin, defaults: ``load_robot("ur10")``, ``closable(ParameterSet(mech))[0]``
+- mc-pin, defaults: ``load_robot("ur10")``, ``mc_pin.pipeline.parameters(mech)``
   (what ``mc-pin calibrate`` uses), ``estimate(mech, params, data, "lm")``
   with sd_pos = 5e-5, sd_rot = 1e-4, from the nominal (mc-pin's base.* are
   right-multiplied exp6 errors of a nominally known base).  If lm fails or
@@ -263,17 +263,16 @@ def run_mcpin(sim: dict, count: int, position_only: bool, prealign: bool) -> dic
     """mc-pin with its defaults on one row; optionally on measurements registered to the nominal model."""
     import pinocchio as pin
 
-    from mc_pin.derivatives import closable
     from mc_pin.estimation import estimate
     from mc_pin.exceptions import McPinError
     from mc_pin.measurements import Measurements
-    from mc_pin.parameters import ParameterSet
+    from mc_pin.pipeline import parameters
     from mc_pin.robots import load_robot
 
     q, positions, quaternions = sim["q"][:count], sim["positions"][:count], sim["quaternions"][:count]
     start = time.perf_counter()
     mech = load_robot("ur10")
-    params = closable(ParameterSet(mech))[0]
+    params = parameters(mech)
     registration = None
     if prealign:
         nominal = np.array([mech.tool_pose_at(mech.configuration_from_actuators(row)).translation for row in q])

@@ -13,17 +13,13 @@ draws poses in a box around its home pose (its joints have no limits).
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 
-from mc_pin.derivatives import METHODS, closable, observation_jacobian
-from mc_pin.estimation import estimate
+from mc_pin.derivatives import METHODS, observation_jacobian
 from mc_pin.exceptions import NotIndependentError
-from mc_pin.parameters import ParameterSet
+from mc_pin.pipeline import parameters, round_trip
 from mc_pin.robots import load_robot
-from mc_pin.simulation import TEST_CONDITION, parameter_errors, reachable_poses, simulate, workspace
-from mc_pin.validation import validate
+from mc_pin.simulation import reachable_poses, workspace
 
 CASES = (
     ("multicraft", None, None, ()),
@@ -42,9 +38,9 @@ def main() -> None:
     print("|---|---|---|---|---|---|---|---|---|---|")
     for model, tool, ranges, exact in CASES:
         mech = load_robot(model, tool)
-        params, _ = closable(ParameterSet(mech))
+        params = parameters(mech)
         rng = np.random.default_rng(5)
-        _, readings = reachable_poses(mech, workspace(mech, ranges, calibration=False), rng, 5)
+        _, readings = reachable_poses(mech, workspace(mech, ranges), rng, 5)
         reference = observation_jacobian(mech, params, readings)
         scale = np.abs(reference).max()
         diffs = []
@@ -53,17 +49,12 @@ def main() -> None:
                 diffs.append(f"{np.abs(observation_jacobian(mech, params, readings, method) - reference).max() / scale:.1e}")
             except NotIndependentError:
                 diffs.append("n/a")
-        actual = params.apply(parameter_errors(params, rng, exact=exact))
-        data = simulate(mech, actual, workspace(mech, ranges), 35, rng).measurements([j.name for j in mech.actuated], False)
-        start = time.perf_counter()
-        result = estimate(mech, params, data, "lm")
-        seconds = time.perf_counter() - start
-        program, _ = reachable_poses(mech, workspace(mech, ranges, calibration=False, margin=0.05), rng, 20, TEST_CONDITION)
-        check = validate(mech, result.mechanism, actual, program).summary()
+        result = round_trip(mech, rng, params=params, exact=exact, ranges=ranges)
+        check = result.summary()
         print(
-            f"| {model} | {len(params)} | {len(result.params)} | {' | '.join(diffs)} | "
+            f"| {model} | {len(params)} | {check['identified']} | {' | '.join(diffs)} | "
             f"{1e3 * check['mean_error_before_m']:.4f} | {1e3 * check['mean_error_after_m']:.7f} | "
-            f"{check['reduction_percent']:.4f} | {seconds:.2f} |"
+            f"{check['reduction_percent']:.4f} | {result.seconds['calibrate']:.2f} |"
         )
 
 

@@ -16,10 +16,9 @@ import collections
 
 import numpy as np
 
-from mc_pin.derivatives import closable
 from mc_pin.estimation import estimate
 from mc_pin.measurements import read
-from mc_pin.parameters import ParameterSet
+from mc_pin.pipeline import parameters
 from mc_pin.robots import load_robot
 
 
@@ -41,7 +40,7 @@ def main() -> None:
     parser.add_argument("--tool", default=None)
     args = parser.parse_args()
     mech = load_robot(args.robot, args.tool)
-    params, _ = closable(ParameterSet(mech))
+    params = parameters(mech)
     data = read(args.data, [j.name for j in mech.actuated], ignored=list(mech.ignored))
     rows = [("defaults (cross-validated level)", params, {})]
     groups = params.groups

@@ -82,6 +82,26 @@ def run_cli(argv: list) -> int:
     return 0
 
 
+def simulate_paper(data: Path, truth: Path, seed: int, poses: int = 35, noise_pos: float = 0.0, noise_rot: float = 0.0) -> None:
+    """``mc-pin simulate multicraft`` on the paper's calibration poses (extreme angles, section 5.1): the data set and TRUTH.json.
+
+    The command line draws within the model's joint limits; the paper's window
+    and its |theta| >= 25 deg bands are :func:`mc_pin.paper.multicraft.paper_workspace`.
+    """
+    from mc_pin.measurements import save
+    from mc_pin.outputs import write_json
+    from mc_pin.paper.multicraft import paper_workspace
+    from mc_pin.pipeline import draw_truth, parameters, simulate_measurements
+
+    nominal = load_multicraft()
+    rng = np.random.default_rng(seed)
+    drawn = draw_truth(parameters(nominal), rng)
+    _, measurements = simulate_measurements(nominal, drawn, paper_workspace(nominal), poses, rng, noise_pos, noise_rot, source=str(data))
+    save(data, measurements, inputs=[nominal.source])
+    settings = {"seed": seed, "poses": poses, "noise_pos_m": noise_pos, "noise_rot_rad": noise_rot, "position_only": False}
+    write_json(truth, drawn.document(**settings), inputs=[nominal.source])
+
+
 @pytest.fixture(scope="session")
 def calibration(tmp_path_factory) -> dict:
     """A noisy MultiCraft calibration through the command line, with its REPORT.json and HTML page."""
@@ -89,8 +109,7 @@ def calibration(tmp_path_factory) -> dict:
 
     folder = tmp_path_factory.mktemp("page")
     files = {name: folder / name for name in ("d.csv", "t.json", "cal.urdf", "r.json", "r.html", "again.html")}
-    simulate = ["simulate", "multicraft", "--out", files["d.csv"], "--truth", files["t.json"], "--seed", "2"]
-    assert run_cli(simulate + ["--noise-pos", "1e-4", "--noise-rot", "1.7e-4"]) == 0
+    simulate_paper(files["d.csv"], files["t.json"], 2, noise_pos=1e-4, noise_rot=1.7e-4)
     assert (
         run_cli(["calibrate", "multicraft", files["d.csv"], "--out", files["cal.urdf"], "--report", files["r.json"], "--html", files["r.html"]]) == 0
     )

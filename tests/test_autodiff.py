@@ -29,7 +29,8 @@ from mc_pin.robots import load_robot
 
 from conftest import paper_poses
 
-TOLERANCE = 1e-9
+#: Two Jacobians agree when their largest relative difference is below this (no unit).
+AGREEMENT = 1e-9
 
 
 def relative(a: np.ndarray, b: np.ndarray) -> float:
@@ -107,7 +108,7 @@ def test_multicraft_all_parameters(name, request):
     readings = multicraft_readings(mech, 4, seed=11)
     a, b = both(mech, params, readings)
     assert a.shape == (6 * len(readings), len(params))
-    assert relative(a, b) < TOLERANCE
+    assert relative(a, b) < AGREEMENT
 
 
 @pytest.mark.parametrize("name", ["multicraft", "multicraft6"])
@@ -118,7 +119,7 @@ def test_multicraft_at_nonzero_delta(name, request):
     actual = params.apply(delta)
     readings = multicraft_readings(mech, 3, seed=12)
     a, b = both(actual, params, readings, delta)
-    assert relative(a, b) < TOLERANCE
+    assert relative(a, b) < AGREEMENT
 
 
 def test_single_pose_and_cache(multicraft):
@@ -160,7 +161,7 @@ def test_guess_from_another_version(multicraft):
     delta[params.names.index("leg1_length.offset")] = 1e-3
     a = autodiff.observation_jacobian(multicraft, params, reading, delta)[0]
     b = derivatives.observation_jacobian(params.apply(delta), params, reading, "pinocchio", delta)
-    assert relative(a, b) < TOLERANCE
+    assert relative(a, b) < AGREEMENT
 
 
 def test_errors(multicraft, fivebar, capfd):
@@ -187,10 +188,10 @@ def test_ur5_all_parameters():
     rng = np.random.default_rng(5)
     readings = rng.uniform(-2.0, 2.0, (3, mech.n_actuated))
     a, b = both(mech, params, readings)
-    assert relative(a, b) < TOLERANCE
+    assert relative(a, b) < AGREEMENT
     delta = rng.normal(0.0, 1e-3, len(params))
     a, b = both(params.apply(delta), params, readings, delta)
-    assert relative(a, b) < TOLERANCE
+    assert relative(a, b) < AGREEMENT
 
 
 # ---------------------------------------------------------------------- 5-bar
@@ -224,11 +225,11 @@ def test_fivebar_in_plane_parameters(fivebar):
     subset = params.subset(np.flatnonzero(mask))
     readings = fivebar_readings(fivebar, 3, seed=6)
     a, b = both(fivebar, subset, readings)
-    assert relative(a, b) < TOLERANCE
+    assert relative(a, b) < AGREEMENT
     # Out-of-plane columns: the dropped closure rows (z, rx, ry) have zero Jacobian, so the
     # pinocchio method's least squares solves only the in-plane rows too, and the two agree.
     a, b = both(fivebar, params, readings)
-    assert relative(a, b) < TOLERANCE
+    assert relative(a, b) < AGREEMENT
 
 
 def test_fivebar_at_nonzero_delta(fivebar):
@@ -244,7 +245,7 @@ def test_fivebar_at_nonzero_delta(fivebar):
     actual = subset.apply(delta)
     readings = fivebar_readings(fivebar, 3, seed=8)
     a, b = both(actual, subset, readings, delta)
-    assert relative(a, b) < TOLERANCE
+    assert relative(a, b) < AGREEMENT
 
 
 def test_fivebar_square_subsystem(fivebar):
@@ -315,10 +316,10 @@ def test_spherical_free_flyer_continuous():
     params = ParameterSet(mech)
     readings = spatial_readings(mech, 3, seed=9)
     a, b = both(mech, params, readings)
-    assert relative(a, b) < TOLERANCE
+    assert relative(a, b) < AGREEMENT
     delta = np.random.default_rng(10).normal(0.0, 1e-3, len(params))
     a, b = both(params.apply(delta), params, readings, delta)
-    assert relative(a, b) < TOLERANCE
+    assert relative(a, b) < AGREEMENT
     # 3 + 3 + 6 closure rows, all independent; 14 non-actuated coordinates, the two leg spins held.
     symbolic = autodiff.symbolic_mechanism(params)
     assert [(len(rows), len(cols)) for rows, cols in symbolic._selections] == [(12, 12)]

@@ -19,7 +19,7 @@ FIVE_BAR = Path(__file__).resolve().parent / "models" / "5bar_linkage"
 
 def _readings(mech, count: int, seed: int, spread: float | None = None) -> np.ndarray:
     if spread is None:
-        draws = workspace(mech, calibration=False).sample(np.random.default_rng(seed), count)
+        draws = workspace(mech).sample(np.random.default_rng(seed), count)
     else:  # no joint limits: near the assembled home pose
         draws = mech.arm_values(mech.q_home) + np.random.default_rng(seed).uniform(-spread, spread, (3 * count, mech.n_arm))
     batch = mech.actuators_from_joints(draws, on_error="skip")

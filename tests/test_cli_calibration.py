@@ -3,7 +3,10 @@
 Each command runs in-process through ``mc_pin.cli.main`` in a temporary
 folder.  The figures it writes are checked against independent computations:
 the report's estimates rebuild the calibrated robot, which must agree with the
-calibrated URDF and reproduce the simulated measurements.
+calibrated URDF and reproduce the simulated measurements.  The shared data set
+is the paper's MultiCraft protocol (``conftest.simulate_paper``: what
+``mc-pin simulate`` writes, on the paper's extreme poses); the other data sets
+come from ``mc-pin simulate`` itself.
 """
 
 from __future__ import annotations
@@ -21,6 +24,8 @@ from mc_pin.mechanism import Mechanism
 from mc_pin.parameters import ParameterSet
 from mc_pin.robots import load_robot
 from mc_pin.simulation import read_truth
+
+from conftest import simulate_paper
 
 
 def run(argv: list[str]) -> int:
@@ -42,7 +47,7 @@ def nominal():
 def pipeline(tmp_path_factory) -> dict[str, Path]:
     folder = tmp_path_factory.mktemp("calibration")
     files = {name: folder / name for name in ("d.csv", "t.json", "cal.urdf", "r.json", "v.json")}
-    assert run(["simulate", "multicraft", "--out", str(files["d.csv"]), "--truth", str(files["t.json"]), "--poses", "35", "--seed", "3"]) == 0
+    simulate_paper(files["d.csv"], files["t.json"], 3)
     assert run(["calibrate", "multicraft", str(files["d.csv"]), "--out", str(files["cal.urdf"]), "--report", str(files["r.json"])]) == 0
     assert run(["validate", "multicraft", str(files["cal.urdf"]), "--truth", str(files["t.json"]), "--json", str(files["v.json"])]) == 0
     return files

@@ -14,7 +14,7 @@ import pinocchio as pin
 import pytest
 
 import mc_pin
-from mc_pin.closure import TOLERANCE, Closure, ClosureSystem, solve
+from mc_pin.closure import RESIDUAL_TOLERANCE, Closure, ClosureSystem, solve
 from mc_pin.description import parse
 from mc_pin.exceptions import ConvergenceError
 
@@ -155,7 +155,7 @@ def test_solver_moves_a_free_flyer_along_pin_integrate(three_ups) -> None:
     np.testing.assert_array_equal(q[lengths], 1.0)  # fixed coordinates do not move
     for m1, m2 in closure_points(three_ups, q):
         assert np.linalg.norm(m1.translation - m2.translation) < 1e-11
-    assert np.abs(solution.residual).max() < TOLERANCE
+    assert np.abs(solution.residual).max() < RESIDUAL_TOLERANCE
 
 
 def spherical_model() -> tuple[pin.Model, list[Closure]]:
@@ -241,7 +241,7 @@ def test_solver_keeps_fixed_coordinates(multicraft) -> None:
     q0 = mech.with_arm(mech.q_home, np.array([0.3, -0.2, 1.2, 0.1, 0.4]))
     solution = solve(mech.system, q0, mech.nonarm_v)
     np.testing.assert_array_equal(mech.arm_values(solution.q), [0.3, -0.2, 1.2, 0.1, 0.4])
-    assert np.abs(mech.system.residual(solution.q)).max() < TOLERANCE
+    assert np.abs(mech.system.residual(solution.q)).max() < RESIDUAL_TOLERANCE
     np.testing.assert_allclose(solution.jacobian, mech.system.residual_and_jacobian(solution.q)[1], atol=1e-14)
 
 
@@ -264,5 +264,5 @@ def test_iteration_limit_is_a_convergence_error(multicraft) -> None:
     with pytest.raises(ConvergenceError) as caught:
         solve(mech.system, q0, mech.nonarm_v, max_iterations=1)
     assert caught.value.iterations == 1
-    assert caught.value.residual > TOLERANCE
+    assert caught.value.residual > RESIDUAL_TOLERANCE
     assert solve(mech.system, q0, mech.nonarm_v).iterations > 1

@@ -33,8 +33,8 @@ POSES = 10
 
 
 def _workspace_readings(mech, count: int, seed: int) -> np.ndarray:
-    """Encoder readings a_v = g^-1(j_v) - offsets at j_v drawn in the (test) workspace."""
-    draws = workspace(mech, calibration=False).sample(np.random.default_rng(seed), count)
+    """Encoder readings a_v = g^-1(j_v) - offsets at j_v drawn in the (test) workspace, away from the limits."""
+    draws = workspace(mech, margin=0.1).sample(np.random.default_rng(seed), count)
     return mech.actuators_from_joints(draws).values - mech.offsets
 
 
@@ -111,7 +111,7 @@ H = 1e-6
 def multicraft_points(robots):
     """Three assembled MultiCraft configurations with their Linearization (all parameters)."""
     mech, params, _ = robots["multicraft"]
-    draws = workspace(mech, calibration=False).sample(np.random.default_rng(7), 3)
+    draws = workspace(mech, margin=0.1).sample(np.random.default_rng(7), 3)
     points = []
     for draw in draws:
         q = mech.configuration_from_joints(draw)

@@ -20,7 +20,7 @@ from mc_pin.derivatives import closable, observation_jacobian
 from mc_pin.estimation import Problem, estimate
 from mc_pin.exceptions import EstimationError, IdentifiabilityError, KinematicsError, MeasurementError
 from mc_pin.identification import identify
-from mc_pin.paper.multicraft import load_multicraft
+from mc_pin.paper.multicraft import load_multicraft, paper_workspace
 from mc_pin.parameters import ParameterSet
 from mc_pin.robots import load_robot
 from mc_pin.simulation import TEST_CONDITION, parameter_errors, reachable_poses, simulate, workspace
@@ -40,14 +40,16 @@ class Scenario:
         if well_conditioned:
             # Serial arms: test poses inside the limits and away from arm singularities, where no
             # controller can compensate (what ``mc-pin validate`` draws).
-            space = workspace(nominal, calibration=False, margin=0.05)
+            space = workspace(nominal, margin=0.05)
             self.program, _ = reachable_poses(nominal, space, self.rng, TEST_POSES, TEST_CONDITION)
-        else:  # MultiCraft: the paper's test distribution (section 5.2)
-            self.program = workspace(nominal, calibration=False).sample(self.rng, TEST_POSES)
+            self.space = workspace(nominal)
+        else:  # MultiCraft: the paper's test and calibration distributions (section 5)
+            self.program = paper_workspace(nominal, calibration=False).sample(self.rng, TEST_POSES)
+            self.space = paper_workspace(nominal)
         self.actuated = [j.name for j in nominal.actuated]
 
     def data(self, poses: int, position_only: bool, noise_pos: float = 0.0, noise_rot: float = 0.0):
-        sim = simulate(self.nominal, self.actual, workspace(self.nominal), poses, self.rng, noise_pos, noise_rot)
+        sim = simulate(self.nominal, self.actual, self.space, poses, self.rng, noise_pos, noise_rot)
         return sim.measurements(self.actuated, position_only)
 
     def validate(self, calibrated):

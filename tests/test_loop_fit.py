@@ -131,7 +131,7 @@ def test_constrained_commands_reach_targets_of_the_true_model(cassie) -> None:
     assert not cassie.independent and cassie.n_actuated < 6
     params, _ = closable(ParameterSet(cassie))
     actual = params.apply(parameter_errors(params, np.random.default_rng(4)))
-    _, readings = reachable_poses(cassie, workspace(cassie, calibration=False, margin=0.05), np.random.default_rng(5), 4, TEST_CONDITION)
+    _, readings = reachable_poses(cassie, workspace(cassie, margin=0.05), np.random.default_rng(5), 4, TEST_CONDITION)
     starts = [cassie.configuration_from_actuators(r + cassie.offsets) for r in readings]
     targets = [cassie.tool_pose_at(q) for q in starts]
     commands, residuals = commands_for_poses(actual, targets, guess=np.array(starts))
@@ -145,7 +145,7 @@ def test_conditioning_filter_uses_the_actuators_of_a_constrained_arm_and_names_i
     from mc_pin.exceptions import KinematicsError
     from mc_pin.simulation import TEST_CONDITION, reachable_poses
 
-    space = workspace(cassie, calibration=False, margin=0.05)
+    space = workspace(cassie, margin=0.05)
     draws, _ = reachable_poses(cassie, space, np.random.default_rng(7), 5, TEST_CONDITION)
     assert len(draws) == 5
     with pytest.raises(KinematicsError) as caught:

@@ -47,7 +47,7 @@ def test_noise_free_calibration_removes_the_error(case):
     )
     result = estimate(nominal, params, data, "lm")
     assert result.converged
-    program, _ = reachable_poses(nominal, workspace(nominal, ranges, calibration=False, margin=0.05), rng, 10, TEST_CONDITION)
+    program, _ = reachable_poses(nominal, workspace(nominal, ranges, margin=0.05), rng, 10, TEST_CONDITION)
     check = validate(nominal, result.mechanism, actual, program)
     assert np.mean(check.before) > 1e-5  # the errors were real
     assert check.reduction_percent > 99.9, check.summary()
@@ -58,7 +58,7 @@ def test_jacobian_methods_agree(case):
     model, tool, ranges, _, _ = CASES[case]
     mech = load_robot(model, tool)
     params, _ = closable(ParameterSet(mech))
-    _, readings = reachable_poses(mech, workspace(mech, ranges, calibration=False), np.random.default_rng(3), 2)
+    _, readings = reachable_poses(mech, workspace(mech, ranges), np.random.default_rng(3), 2)
     reference = observation_jacobian(mech, params, readings, "pinocchio")
     scale = np.abs(reference).max()
     for method, tolerance in (("paper", 1e-9), ("autodiff", 1e-9), ("finite_diff", 1e-6)):

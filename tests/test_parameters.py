@@ -228,7 +228,7 @@ def _assert_same_snapshot_placements(a, b) -> None:
 
 def _arm_configuration(mech, seed: int) -> np.ndarray:
     """An assembled nominal configuration at a random workspace pose."""
-    draw = workspace(mech, calibration=False).sample(np.random.default_rng(seed), 1)[0]
+    draw = workspace(mech).sample(np.random.default_rng(seed), 1)[0]
     return mech.configuration_from_joints(draw)
 
 

@@ -38,7 +38,7 @@ def ur5():
 def measure(nominal, actual, count: int, seed: int, markers: np.ndarray = MARKERS, orientation: bool = False, noise: float = NOISE) -> Measurements:
     """Readings of random well-conditioned poses and what motion capture sees in FRAME (noise SD ``noise``)."""
     rng = np.random.default_rng(seed)
-    _, readings = reachable_poses(nominal, workspace(nominal, calibration=False, margin=0.05), rng, count, TEST_CONDITION)
+    _, readings = reachable_poses(nominal, workspace(nominal, margin=0.05), rng, count, TEST_CONDITION)
     readings = readings - nominal.offsets
     actual.arm_limit_margin = 0.05  # a reading at +-2 pi plus an offset error: the actual robot still gets there
     points, quaternions = [], []

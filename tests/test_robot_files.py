@@ -384,7 +384,7 @@ def test_export_read_by_plain_pinocchio_and_yourdfpy(robot, tmp_path):
     out = write_urdf(calibrated, tmp_path / "calibrated.urdf")
     tool_link = calibrated_tool_name(pin.buildModelFromUrdf(str(out)), tool)
     assert (tool_link != tool) == robot.endswith("moving tool")
-    _, readings = reachable_poses(calibrated, workspace(calibrated, calibration=False), np.random.default_rng(6), 4)
+    _, readings = reachable_poses(calibrated, workspace(calibrated), np.random.default_rng(6), 4)
     _consumers_agree(calibrated, out, tool_link, readings)
     # And mc-pin reads it back with the documented --tool.
     again = load_robot(str(out), tool_link)

@@ -287,7 +287,7 @@ def test_observation_jacobians_agree_on_every_loop_robot(folder, tool) -> None:
 
     mech = mc_pin.load(MODELS / folder, tool=tool)
     params, _ = closable(ParameterSet(mech))
-    _, readings = reachable_poses(mech, workspace(mech, calibration=False), np.random.default_rng(0), 1)
+    _, readings = reachable_poses(mech, workspace(mech), np.random.default_rng(0), 1)
     reference = observation_jacobian(mech, params, readings[0], "pinocchio")
     other = observation_jacobian(mech, params, readings[0], "autodiff")
     assert np.abs(other - reference).max() < 1e-9 * np.abs(reference).max()

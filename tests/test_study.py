@@ -17,12 +17,11 @@ import numpy as np
 import pytest
 
 from mc_pin.derivatives import closable
-from mc_pin.paper.multicraft import load_multicraft, paper_parameters
+from mc_pin.paper.multicraft import load_multicraft, paper_parameters, paper_workspace
 from mc_pin.paper.study import ROWS, paper_set, run_seed
 from mc_pin.parameters import ParameterSet
 from mc_pin.planning import plan
 from mc_pin.sensitivity import sensitivity
-from mc_pin.simulation import workspace
 
 
 @pytest.fixture(scope="module")
@@ -101,7 +100,7 @@ def test_mcpin_mode_beats_paper_mode_on_noise_free_data(noise_free_row):
 @pytest.fixture(scope="module")
 def planning_setup(nominal):
     params = closable(ParameterSet(nominal))[0]
-    space = workspace(nominal)
+    space = paper_workspace(nominal)
     draws = space.sample(np.random.default_rng(101), 30)
     batch = nominal.actuators_from_joints(draws, on_error="skip")
     random_readings = batch.values - nominal.offsets

@@ -14,6 +14,7 @@ from .exceptions import McPinError
 
 if TYPE_CHECKING:
     from .mechanism import Mechanism
+    from .pipeline import RoundResult, round_trip
 
 try:
     __version__ = _metadata.version("mc-pin")
@@ -42,14 +43,18 @@ def load(path: str | Path, tool: str | None = None, xacro_args: dict[str, str] |
     return load_robot(path, tool, xacro_args)
 
 
-def __getattr__(name: str):
-    """``mc_pin.Mechanism`` imported on first use: ``import mc_pin`` (the command line's
-    ``--help``) does not load Pinocchio and numpy."""
-    if name == "Mechanism":
-        from .mechanism import Mechanism
+#: Public names imported on first use (module of each): ``import mc_pin`` (the
+#: command line's ``--help``) does not load Pinocchio and numpy.
+_LAZY = {"Mechanism": "mechanism", "round_trip": "pipeline", "RoundResult": "pipeline"}
 
-        return Mechanism
+
+def __getattr__(name: str):
+    """``mc_pin.Mechanism``, ``mc_pin.round_trip``... imported on first use (:data:`_LAZY`)."""
+    if name in _LAZY:
+        from importlib import import_module
+
+        return getattr(import_module(f".{_LAZY[name]}", __name__), name)
     raise AttributeError(f"module 'mc_pin' has no attribute {name!r}")
 
 
-__all__ = ["load", "Mechanism", "McPinError", "__version__"]
+__all__ = ["load", "Mechanism", "McPinError", "round_trip", "RoundResult", "__version__"]

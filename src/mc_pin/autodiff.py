@@ -73,19 +73,17 @@ from typing import cast
 import numpy as np
 import pinocchio as pin
 
+from .closure import RCOND, RESIDUAL_TOLERANCE
 from .exceptions import ConvergenceError, KinematicsError, ParameterError
 from .mechanism import Mechanism
 from .parameters import AXES_DH, ParameterSet
 
-#: Relative threshold of the pivoted QR used to pick the square subsystem
-#: (the ``rcond`` of the ``pinocchio`` method's least squares).
-RANK_TOLERANCE = 1e-10
-
-#: Newton tolerance of the root-finder (max |residual|, m and rad).
-ROOT_TOLERANCE = 1e-12
+#: The pivoted QR that picks the square subsystem keeps pivots above
+#: closure.RCOND times the largest (the ``pinocchio`` method's least squares');
+#: the root-finder's Newton stops at closure.RESIDUAL_TOLERANCE.
 
 #: Largest closure residual accepted after the root-finder (its Newton may stop
-#: on a step-size test just above ROOT_TOLERANCE).
+#: on a step-size test just above RESIDUAL_TOLERANCE; m and rad).
 CONVERGED = 1e-10
 
 _CASADI = None
@@ -373,7 +371,7 @@ class SymbolicMechanism:
     Jacobian function J(p, r, z0, qref) -> 6 x P, r the readings.
     """
 
-    def __init__(self, params: ParameterSet) -> None:  # noqa: C901 (to split)
+    def __init__(self, params: ParameterSet) -> None:
         cs = casadi()
         self.names = list(params.names)
         self.nominal = params.mech
@@ -389,94 +387,15 @@ class SymbolicMechanism:
         z = cs.SX.sym("z", model.nv)
         qref = cs.SX.sym("qref", model.nq)
         p = cs.SX.sym("p", len(params))
-
-        # Parameter errors by owner, as in ParameterSet.errors_by_owner (symbols or exact zeros).
-        owners: dict[tuple[str, int], list] = {}
-        offset_of: dict[int, int] = {}
-        for k, par in enumerate(params.parameters):
-            key = (par.kind, par.index if par.kind not in ("base", "tool") else 0)
-            if par.kind == "offset":
-                offset_of[par.index] = k
-                continue
-            entries = owners.setdefault(key, [0.0] * (len(AXES_DH) if par.kind == "dh" else 6))
-            entries[par.axis] = p[k]
-        xi = {key: cs.vertcat(*entries) for key, entries in owners.items()}
-        self.offset_params = np.array([offset_of.get(i, -1) for i in range(mech.n_actuated)], dtype=int)
-
-        # Which joints matter: ancestors of the tool and of every closure frame.
-        tool = model.frames[mech.tool_frame]
-        needed = set(model.supports[tool.parentJoint].tolist())
-        for closure in mech.closures:
-            needed |= set(model.supports[closure.joint1].tolist()) | set(model.supports[closure.joint2].tolist())
-        needed.discard(0)
-
-        # Joint placements, in apply()'s order: DH, right 6D errors, left base error.
+        xi, self.offset_params = _symbolic_errors(params, p)
+        needed = _needed_joints(mech)
         base = _exp6(xi[("base", 0)]) if ("base", 0) in xi else None
-        placements = {}
-        for j in sorted(needed):
-            if ("dh", j) in xi:
-                frame = params.dh_frames[j]
-                values = [float(frame.values[i]) + xi[("dh", j)][i] for i in range(len(AXES_DH))]
-                placement = _compose(_constant(frame.prefix), _mdh(*values))
-            else:
-                placement = _constant(model.jointPlacements[j])
-            if ("joint", j) in xi:
-                placement = _compose(placement, _exp6(xi[("joint", j)]))
-            if base is not None and model.parents[j] == 0:
-                placement = _compose(base, placement)
-            placements[j] = placement
-
-        # Forward kinematics over the charts.
-        self.charts = {}
-        world = (cs.SX.eye(3), cs.SX.zeros(3))
-        frames = {0: world}
-        for j in sorted(needed):
-            joint = model.joints[j]
-            chart = _chart(model, j, mech.source)
-            self.charts[j] = chart
-            iv, iq = joint.idx_v, joint.idx_q
-            if chart.kind == "revolute":
-                motion = (_axis_rotation(cast(np.ndarray, chart.axis), z[iv]), cs.SX.zeros(3))
-            elif chart.kind == "prismatic":
-                motion = (cs.SX.eye(3), cs.SX(chart.axis) * z[iv])
-            elif chart.kind == "spherical":
-                motion = (_quaternion_rotation(qref[iq : iq + 4]) @ _exp3(z[iv : iv + 3]), cs.SX.zeros(3))
-            elif chart.kind == "spherical_zyx":  # Rz(q0) Ry(q1) Rx(q2); a vector space: z = q
-                rotation = _axis_rotation(np.array([0.0, 0.0, 1.0]), z[iv])
-                rotation = rotation @ _axis_rotation(np.array([0.0, 1.0, 0.0]), z[iv + 1])
-                motion = (rotation @ _axis_rotation(np.array([1.0, 0.0, 0.0]), z[iv + 2]), cs.SX.zeros(3))
-            else:  # free-flyer: M0 exp6(v)
-                reference = (_quaternion_rotation(qref[iq + 3 : iq + 7]), qref[iq : iq + 3])
-                motion = _compose(reference, _exp6(z[iv : iv + 6]))
-            frames[j] = _compose(_compose(frames[model.parents[j]], placements[j]), motion)
-
-        # Closures.
-        residuals = []
-        for index, closure in enumerate(mech.closures):
-            frame1 = _constant(closure.frame1_to_joint1)
-            frame2 = _constant(closure.frame2_to_joint2)
-            if ("frame2", index) in xi:
-                frame2 = _compose(frame2, _exp6(xi[("frame2", index)]))
-            if base is not None and closure.joint1 == 0:
-                frame1 = _compose(base, frame1)
-            if base is not None and closure.joint2 == 0:
-                frame2 = _compose(base, frame2)
-            r1, p1 = _compose(frames[closure.joint1], frame1)
-            r2, p2 = _compose(frames[closure.joint2], frame2)
-            position = r1.T @ (p2 - p1)
-            if closure.kind == "3d":
-                residuals.append(position)
-            else:
-                residuals += [position, _log3(r1.T @ r2)]
-        residual = cs.vertcat(*residuals) if residuals else cs.SX.zeros(0)
+        placements = _placements(params, xi, base, needed)
+        self.charts = {j: _chart(model, j, mech.source) for j in sorted(needed)}
+        frames = _forward(model, self.charts, placements, z, qref)
+        residual = _closure_residual(mech, frames, xi, base)
         self.n_residual = residual.numel()
-
-        # Tool pose.
-        tool_placement = _constant(tool.placement)
-        if ("tool", 0) in xi:
-            tool_placement = _compose(tool_placement, _exp6(xi[("tool", 0)]))
-        rotation, position = _compose(frames[tool.parentJoint], tool_placement)
-        pose = cs.vertcat(position, cs.reshape(rotation, 9, 1))
+        pose = _tool_pose(mech, frames, xi)
 
         self.residual_fun = cs.Function("closure", [z, qref, p], [residual])
         self.residual_jacobian_fun = cs.Function("closure_jacobian", [z, qref, p], [cs.jacobian(residual, z)])
@@ -521,7 +440,7 @@ class SymbolicMechanism:
         """Independent closure rows and non-actuated columns (velocity indices) of a closure Jacobian.
 
         Column-pivoted QR (LAPACK dgeqp3) of the transpose picks the rows, of
-        those rows the columns; rank at RANK_TOLERANCE relative to the largest pivot.
+        those rows the columns; rank at RCOND relative to the largest pivot.
         """
         if self.n_residual == 0 or self.nonact_v.size == 0:
             return (), ()
@@ -632,7 +551,7 @@ class SymbolicMechanism:
                 closure,
                 # Failure is detected from the residual output below: error_on_fail
                 # would also dump every input on stderr.
-                {"abstol": ROOT_TOLERANCE, "abstolStep": 1e-15, "max_iter": 20, "error_on_fail": False},
+                {"abstol": RESIDUAL_TOLERANCE, "abstolStep": 1e-15, "max_iter": 20, "error_on_fail": False},
             )
             solution = solver(cs.vertcat(*[zm[v] for v in cols]), pars)
             remaining = cs.mmax(cs.fabs(closure(solution, pars)))
@@ -660,5 +579,117 @@ def _independent_columns(matrix: np.ndarray) -> np.ndarray:
     if info != 0:  # pragma: no cover - LAPACK argument error
         raise KinematicsError("autodiff", f"dgeqp3 failed (info {info})")
     diagonal = np.abs(np.diag(qr))
-    rank = int(np.sum(diagonal > RANK_TOLERANCE * diagonal[0])) if diagonal.size and diagonal[0] > 0 else 0
+    rank = int(np.sum(diagonal > RCOND * diagonal[0])) if diagonal.size and diagonal[0] > 0 else 0
     return np.sort(pivots[:rank] - 1)
+
+
+# ------------------------------------------------------- symbolic model parts
+
+
+def _symbolic_errors(params: ParameterSet, p) -> tuple[dict, np.ndarray]:
+    """The parameter errors by owner, as in ParameterSet.errors_by_owner (symbols or exact zeros),
+    and per actuator the index of its offset parameter in ``p`` (-1: none)."""
+    cs = casadi()
+    owners: dict[tuple[str, int], list] = {}
+    offset_of: dict[int, int] = {}
+    for k, par in enumerate(params.parameters):
+        key = (par.kind, par.index if par.kind not in ("base", "tool") else 0)
+        if par.kind == "offset":
+            offset_of[par.index] = k
+            continue
+        entries = owners.setdefault(key, [0.0] * (len(AXES_DH) if par.kind == "dh" else 6))
+        entries[par.axis] = p[k]
+    xi = {key: cs.vertcat(*entries) for key, entries in owners.items()}
+    return xi, np.array([offset_of.get(i, -1) for i in range(params.mech.n_actuated)], dtype=int)
+
+
+def _needed_joints(mech: Mechanism) -> set[int]:
+    """The joints that matter: ancestors of the tool and of every closure frame."""
+    model = mech.model
+    needed = set(model.supports[model.frames[mech.tool_frame].parentJoint].tolist())
+    for closure in mech.closures:
+        needed |= set(model.supports[closure.joint1].tolist()) | set(model.supports[closure.joint2].tolist())
+    needed.discard(0)
+    return needed
+
+
+def _placements(params: ParameterSet, xi: dict, base, needed: set[int]) -> dict:
+    """Joint placements with symbolic errors, in apply()'s order: DH, right 6D errors, left base error."""
+    model = params.mech.model
+    placements = {}
+    for j in sorted(needed):
+        if ("dh", j) in xi:
+            frame = params.dh_frames[j]
+            values = [float(frame.values[i]) + xi[("dh", j)][i] for i in range(len(AXES_DH))]
+            placement = _compose(_constant(frame.prefix), _mdh(*values))
+        else:
+            placement = _constant(model.jointPlacements[j])
+        if ("joint", j) in xi:
+            placement = _compose(placement, _exp6(xi[("joint", j)]))
+        if base is not None and model.parents[j] == 0:
+            placement = _compose(base, placement)
+        placements[j] = placement
+    return placements
+
+
+def _motion(chart: _Chart, joint, z, qref) -> tuple:
+    """The joint's motion (rotation, translation) in its chart coordinates z (qref: multi-DoF references)."""
+    cs = casadi()
+    iv, iq = joint.idx_v, joint.idx_q
+    if chart.kind == "revolute":
+        return _axis_rotation(cast(np.ndarray, chart.axis), z[iv]), cs.SX.zeros(3)
+    if chart.kind == "prismatic":
+        return cs.SX.eye(3), cs.SX(chart.axis) * z[iv]
+    if chart.kind == "spherical":
+        return _quaternion_rotation(qref[iq : iq + 4]) @ _exp3(z[iv : iv + 3]), cs.SX.zeros(3)
+    if chart.kind == "spherical_zyx":  # Rz(q0) Ry(q1) Rx(q2); a vector space: z = q
+        rotation = _axis_rotation(np.array([0.0, 0.0, 1.0]), z[iv])
+        rotation = rotation @ _axis_rotation(np.array([0.0, 1.0, 0.0]), z[iv + 1])
+        return rotation @ _axis_rotation(np.array([1.0, 0.0, 0.0]), z[iv + 2]), cs.SX.zeros(3)
+    # free-flyer: M0 exp6(v)
+    reference = (_quaternion_rotation(qref[iq + 3 : iq + 7]), qref[iq : iq + 3])
+    return _compose(reference, _exp6(z[iv : iv + 6]))
+
+
+def _forward(model: pin.Model, charts: dict, placements: dict, z, qref) -> dict:
+    """Forward kinematics over the charts: joint id -> its frame in the world (0: the world)."""
+    cs = casadi()
+    frames = {0: (cs.SX.eye(3), cs.SX.zeros(3))}
+    for j in sorted(charts):
+        motion = _motion(charts[j], model.joints[j], z, qref)
+        frames[j] = _compose(_compose(frames[model.parents[j]], placements[j]), motion)
+    return frames
+
+
+def _closure_residual(mech: Mechanism, frames: dict, xi: dict, base):
+    """The loop constraints: per closure the position of frame2 in frame1 (and the log3 of their rotation for 6D)."""
+    cs = casadi()
+    residuals = []
+    for index, closure in enumerate(mech.closures):
+        frame1 = _constant(closure.frame1_to_joint1)
+        frame2 = _constant(closure.frame2_to_joint2)
+        if ("frame2", index) in xi:
+            frame2 = _compose(frame2, _exp6(xi[("frame2", index)]))
+        if base is not None and closure.joint1 == 0:
+            frame1 = _compose(base, frame1)
+        if base is not None and closure.joint2 == 0:
+            frame2 = _compose(base, frame2)
+        r1, p1 = _compose(frames[closure.joint1], frame1)
+        r2, p2 = _compose(frames[closure.joint2], frame2)
+        position = r1.T @ (p2 - p1)
+        if closure.kind == "3d":
+            residuals.append(position)
+        else:
+            residuals += [position, _log3(r1.T @ r2)]
+    return cs.vertcat(*residuals) if residuals else cs.SX.zeros(0)
+
+
+def _tool_pose(mech: Mechanism, frames: dict, xi: dict):
+    """The tool pose [position; vec(R)] (12) with its symbolic error."""
+    cs = casadi()
+    tool = mech.model.frames[mech.tool_frame]
+    tool_placement = _constant(tool.placement)
+    if ("tool", 0) in xi:
+        tool_placement = _compose(tool_placement, _exp6(xi[("tool", 0)]))
+    rotation, position = _compose(frames[tool.parentJoint], tool_placement)
+    return cs.vertcat(position, cs.reshape(rotation, 9, 1))

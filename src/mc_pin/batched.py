@@ -24,6 +24,8 @@ from typing import TYPE_CHECKING
 import numpy as np
 import pinocchio as pin
 
+from .closure import RCOND
+
 if TYPE_CHECKING:
     from .mechanism import Mechanism
     from .parameters import ParameterSet
@@ -186,7 +188,7 @@ def _six_effect(rot1: np.ndarray, p1: np.ndarray, rot2: np.ndarray, p2: np.ndarr
     return out
 
 
-def implicit_solve(matrices: np.ndarray, rhs: np.ndarray, rcond: float = 1e-10) -> np.ndarray:
+def implicit_solve(matrices: np.ndarray, rhs: np.ndarray, rcond: float = RCOND) -> np.ndarray:
     """Minimum-norm solutions X_k of A_k X_k = B_k for stacked A (K, r, c) and B (K, r, P).
 
     Square systems by one batched inverse (the closure blocks are small, the

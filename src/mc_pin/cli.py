@@ -343,11 +343,9 @@ def _workspace(mech, ranges: list[str] | None, **options):
 
 def _parameters(mech, patterns: list[str] | None):
     """The requested parameters: globs over all parameters the loops can absorb."""
-    from .derivatives import closable
-    from .parameters import ParameterSet
+    from .pipeline import parameters
 
-    params, _ = closable(ParameterSet(mech))
-    return params.select(*patterns) if patterns else params
+    return parameters(mech, patterns)
 
 
 def _progress():
@@ -381,7 +379,7 @@ def jacobians(
     mech = _load(model, tool)
     chosen = _parameters(mech, params)
     rng = np.random.default_rng(seed)
-    _, readings = reachable_poses(mech, _workspace(mech, ranges, calibration=False), rng, poses)
+    _, readings = reachable_poses(mech, _workspace(mech, ranges), rng, poses)
     results: dict[str, np.ndarray | None] = {}
     seconds: dict[str, float] = {}
     for method in METHODS:
@@ -449,24 +447,24 @@ def simulate(
 
     from .measurements import save
     from .outputs import write_json
-    from .simulation import parameter_errors, truth_document
-    from .simulation import simulate as run
+    from .pipeline import LIMIT_MARGIN, draw_truth, simulate_measurements
 
     declare([_model_path(model)], ("--out", out, "csv"), ("--truth", truth, "json"))
     mech = _load(model, tool)
     count = poses or (70 if position_only else 35)
-    params = _parameters(mech, None)
     rng = np.random.default_rng(seed)
-    delta = parameter_errors(params, rng, sd_length, sd_angle, sd_offset, tuple(exact or ()))
-    actual = params.apply(delta)
-    space = _workspace(mech, ranges)
+    drawn = draw_truth(_parameters(mech, None), rng, sd_length, sd_angle, sd_offset, exact or ())
+    space = _workspace(mech, ranges, margin=LIMIT_MARGIN)
     with _progress() as progress:
         task = progress.add_task("simulating poses", total=count)
-        data = run(mech, actual, space, count, rng, noise_pos, noise_rot, lambda done: progress.update(task, completed=done))
-    save(out, data.measurements([j.name for j in mech.actuated], position_only, str(out)), inputs=[mech.source])
+        advance = lambda done: progress.update(task, completed=done)  # noqa: E731
+        simulated, data = simulate_measurements(
+            mech, drawn, space, count, rng, noise_pos, noise_rot, position_only, progress=advance, source=str(out)
+        )
+    save(out, data, inputs=[mech.source])
     settings = {"seed": seed, "poses": count, "noise_pos_m": noise_pos, "noise_rot_rad": noise_rot, "position_only": position_only}
-    write_json(truth, truth_document(mech, params, delta, actual, **settings), inputs=[mech.source])
-    console.print(f"{count} poses, {data.redrawn} redrawn")
+    write_json(truth, drawn.document(**settings), inputs=[mech.source])
+    console.print(f"{count} poses, {simulated.redrawn} redrawn")
 
 
 SdPosOpt = typer.Option(
@@ -514,7 +512,7 @@ def calibrate(
         console.print(
             f"[yellow]warning: {len(beyond)} poses read a little beyond a joint limit (within tolerance, kept): {shown}[/yellow]", soft_wrap=True
         )
-    _workspace(mech, ranges, calibration=False)  # says which joints take the default window
+    _workspace(mech, ranges)  # says which joints take the default window
     structural = structural_identification(mech, chosen, measurements.position_only, _parse_ranges(ranges))
     if structural is None:
         console.print("[yellow]no joint limits to draw poses from: the structural identifiability check is skipped (--range)[/yellow]")
@@ -624,7 +622,8 @@ def validate(
         _validate_data(model, calibrated, data, training, tool, json)
         return
     from .mechanism import Mechanism
-    from .simulation import TEST_CONDITION, reachable_poses, read_truth, workspace
+    from .pipeline import draw_test_program
+    from .simulation import read_truth
     from .validation import validate as run
 
     declare([_model_path(model), calibrated, truth], ("--json", json, "json"))
@@ -634,8 +633,7 @@ def validate(
     # A tool on a moving link is written as <tool>_calibrated (export.TOOL_SUFFIX).
     cal = Mechanism(description, calibrated_tool_name(description.model, mech.tool_name), q_guess=mech.q_home)
     actual, _ = read_truth(truth, mech.tool_name, q_guess=mech.q_home)
-    space = workspace(mech, _parse_ranges(ranges), calibration=False, margin=0.05)
-    program, _ = reachable_poses(mech, space, np.random.default_rng(seed), poses, TEST_CONDITION)
+    program = draw_test_program(mech, np.random.default_rng(seed), poses, _parse_ranges(ranges))
     summary = run(mech, cal, actual, program).summary()
     table = Table(title=f"section 5.2 test on {poses} fresh poses")
     for column in ("", "mean (mm)", "max (mm)"):
@@ -853,14 +851,10 @@ def paper_study(
     """Reproduce the paper's section 5 on MultiCraft (Table II), paper mode against mc-pin mode."""
     import time
 
-    import numpy as np
-
     from .outputs import write_json, write_text
     from .paper.multicraft import XACRO
-    from .paper.study import ROWS, aggregate, markdown, paper_set, run_seeds
-    from .planning import plan
+    from .paper.study import aggregate, markdown, paper_set, planned_poses, run_seeds
     from .plots import pose_errors_plot, reduction_plot, singular_values_plot
-    from .simulation import workspace
 
     start = time.perf_counter()
     if out is not None:
@@ -880,13 +874,7 @@ def paper_study(
     )
     paper = paper_set()
     console.print("paper mode: 5 offsets + 10 critical a_f (" + ", ".join(paper.critical_a_f) + ") + 15 j_f")
-    planned = None
-    if plan_poses:
-        from .paper.multicraft import load_multicraft
-        from .parameters import ParameterSet
-
-        nominal = load_multicraft()
-        planned = plan(ParameterSet(nominal), workspace(nominal), ROWS[2][2], 300, "O1", np.random.default_rng(12345), True).draws
+    planned = planned_poses() if plan_poses else None
     with _progress() as progress:
         task = progress.add_task("seeds", total=seeds)
         results = run_seeds(seeds, paper, planned, jobs, dask_scheduler, progress=lambda: progress.advance(task))

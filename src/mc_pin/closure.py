@@ -34,8 +34,13 @@ import pinocchio as pin
 
 from .exceptions import ConvergenceError
 
-#: Convergence threshold on the infinity norm of the residual (m and rad).
-TOLERANCE = 1e-12
+#: Convergence threshold of a closure solve: the largest |residual| of the loop
+#: constraints (m for position rows, rad for rotation rows).
+RESIDUAL_TOLERANCE = 1e-12
+#: Minimum-norm least squares with a closure Jacobian (Gauss-Newton steps,
+#: dq/dp, dq/da): singular values below RCOND times the largest are dropped
+#: (relative, no unit; ``numpy.linalg.lstsq``'s ``rcond``).
+RCOND = 1e-10
 
 
 @dataclass(frozen=True)
@@ -201,7 +206,7 @@ def solve(
     q0: np.ndarray,
     free: np.ndarray,
     *,
-    tol: float = TOLERANCE,
+    tol: float = RESIDUAL_TOLERANCE,
     max_iterations: int = 50,
     where: str = "",
 ) -> Solution:
@@ -265,7 +270,7 @@ def solve_many(
     starts: list[np.ndarray],
     free: np.ndarray,
     *,
-    tol: float = TOLERANCE,
+    tol: float = RESIDUAL_TOLERANCE,
     max_iterations: int = 50,
     wheres: list[str] | None = None,
 ) -> list[Solution | ConvergenceError]:
@@ -387,7 +392,7 @@ def lapack():
 
 
 def _least_squares_step(jacobian: np.ndarray, residual: np.ndarray) -> np.ndarray:
-    """Minimum-norm Gauss-Newton step -J^+ r (singular values below 1e-10 s_max dropped).
+    """Minimum-norm Gauss-Newton step -J^+ r (singular values below RCOND s_max dropped).
 
     A square system is first solved by LU (3-4 times faster); that step is
     kept only when it is not blown up by a (numerically) singular matrix:
@@ -404,4 +409,4 @@ def _least_squares_step(jacobian: np.ndarray, residual: np.ndarray) -> np.ndarra
             entries = jacobian.ravel(order="K")  # no copy for C- or F-ordered arrays
             if (step @ step) * (entries @ entries) <= 1e16 * (residual @ residual):
                 return -step
-    return -np.linalg.lstsq(jacobian, residual, rcond=1e-10)[0]
+    return -np.linalg.lstsq(jacobian, residual, rcond=RCOND)[0]

@@ -36,7 +36,7 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
-from .closure import polish
+from .closure import RCOND, polish
 from .exceptions import McPinError, NotIndependentError, ParameterError
 from .mechanism import Mechanism
 from .parameters import ParameterSet, mdh_placement
@@ -138,7 +138,7 @@ class Linearization:
         mech = self.mech
         free = mech.nonactuated_v
         if self.closure_jacobian.shape[0]:
-            dq_free = -np.linalg.lstsq(self.closure_jacobian[:, free], self.closure_effect, rcond=1e-10)[0]
+            dq_free = -np.linalg.lstsq(self.closure_jacobian[:, free], self.closure_effect, rcond=RCOND)[0]
         else:
             dq_free = np.zeros((free.size, len(self.params)))
         return self.tool_effect + self.tool_jacobian[:, free] @ dq_free
@@ -172,7 +172,7 @@ class Linearization:
         """
         mech = self.mech
         nonarm = mech.nonarm_v
-        dq = -np.linalg.lstsq(self.closure_jacobian[:, nonarm], self.closure_effect, rcond=1e-10)[0]
+        dq = -np.linalg.lstsq(self.closure_jacobian[:, nonarm], self.closure_effect, rcond=RCOND)[0]
         dginv_dp = np.zeros((mech.n_actuated, len(self.params)))
         for row in range(mech.n_actuated):
             if mech.actuated_in_nonarm[row] >= 0:

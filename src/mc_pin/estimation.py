@@ -35,7 +35,7 @@ from .derivatives import observation_jacobian, stacked_jacobians
 from .exceptions import EstimationError, KinematicsError
 from .identification import RANK_TOLERANCE, Identification, check_coverage, identify, priority_groups
 from .measurements import Measurements, check_enough
-from .mechanism import Mechanism
+from .mechanism import READING_TOLERANCE, Mechanism
 from .parameters import ParameterSet
 from .problem import DEFAULT_SD_POS, DEFAULT_SD_ROT, Noise, Problem, Residuals
 from .registration import Registration, register
@@ -66,10 +66,6 @@ PLAUSIBLE_ERROR = {"m": 0.05, "rad": 0.2}
 #: lm starts from the registration only when it cuts the nominal's RMS position
 #: error below this fraction (a measurement frame away from the model's world).
 REGISTRATION_GAIN = 0.1
-#: A training pose the calibrated model puts beyond a joint limit by more than
-#: this fraction of the range is "not reproduced" (a reading recorded at its
-#: limit may pass it by the estimated offset's error).
-LIMIT_TOLERANCE = 0.01
 #: With ``select="all"`` the parameters a re-identification at the estimate
 #: adds are kept only if the refit's RSS falls below this fraction.
 REIDENTIFY_GAIN = 0.8
@@ -526,9 +522,9 @@ def implausible_estimates(result: Fit) -> list[str]:
 
 
 def unreached_poses(mech: Mechanism, data: Measurements) -> list[str]:
-    """Poses whose readings the (calibrated) model cannot assemble within its limits (LIMIT_TOLERANCE of each range)."""
+    """Poses whose readings the (calibrated) model cannot assemble within its limits (READING_TOLERANCE of each range)."""
     missed, q = [], None
-    mech.arm_limit_margin = LIMIT_TOLERANCE
+    mech.arm_limit_margin = READING_TOLERANCE
     try:
         for reading, pose in zip(data.readings, data.pose_ids):
             try:
@@ -719,7 +715,7 @@ def structural_identification(
     from .simulation import reachable_poses, workspace
 
     try:
-        space = workspace(mech, ranges, calibration=False)
+        space = workspace(mech, ranges)
     except ParameterError:
         return None
     _, readings = reachable_poses(mech, space, np.random.default_rng(seed), poses)

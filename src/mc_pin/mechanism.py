@@ -35,7 +35,7 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
-from .closure import Closure, ClosureSystem, solve
+from .closure import RCOND, Closure, ClosureSystem, solve
 from .description import Description, is_finite_range
 from .exceptions import (
     ActuatorLimitError,
@@ -72,8 +72,8 @@ DEFAULT_WINDOW = {"rad": math.pi, "m": 0.1}
 LOOP_WINDOW = {"rad": 0.5, "m": 0.1}
 
 
-#: An encoder reading may pass its joint's limit by this fraction of the range,
-#: and at least by READING_FLOOR (m or rad): a reading a little beyond a limit
+#: An encoder reading may pass its joint's limit by this fraction of the range
+#: (no unit), and at least by READING_FLOOR (m or rad): a reading a little beyond a limit
 #: is a measurement (a real torso read 0.18 mm above its upper limit), not a
 #: user error.  See :attr:`Joint.reading_tolerance` and :meth:`Mechanism.check_readings`.
 READING_TOLERANCE = 0.01
@@ -616,7 +616,7 @@ class Mechanism:
         dq_da[self._act_v, np.arange(self.n_actuated)] = 1.0
         _, closure = self.system.residual_and_jacobian(q)
         if closure.shape[0]:
-            dq_da[self._nonact_v] = -np.linalg.lstsq(closure[:, self._nonact_v], closure[:, self._act_v], rcond=1e-10)[0]
+            dq_da[self._nonact_v] = -np.linalg.lstsq(closure[:, self._nonact_v], closure[:, self._act_v], rcond=RCOND)[0]
         return dq_da
 
     def scratch(self) -> Scratch:

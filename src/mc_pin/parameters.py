@@ -52,9 +52,9 @@ AXES_DH = ("alpha", "a", "theta", "d", "beta")
 #: ill-conditioned there).
 PARALLEL_BOUND = np.deg2rad(5.0)
 
-#: Nominal manufacturing tolerances (standard deviations) by unit, DESIGN.md:
-#: lengths 0.1 mm, angles 0.1 deg (encoder offsets: 0.1 mm or 0.1 deg).
-TOLERANCE = {"m": 1e-4, "rad": np.deg2rad(0.1)}
+#: Manufacturing tolerance of a parameter: the standard deviation of its error, by
+#: unit (m, rad): lengths 0.1 mm, angles 0.1 deg (encoder offsets: 0.1 mm or 0.1 deg).
+MANUFACTURING_SD = {"m": 1e-4, "rad": np.deg2rad(0.1)}
 
 
 @dataclass(frozen=True)
@@ -229,7 +229,7 @@ class ParameterSet:
     @property
     def tolerances(self) -> np.ndarray:
         """DESIGN.md's manufacturing standard deviations: 0.1 mm, 0.1 deg."""
-        return np.array([TOLERANCE[p.unit] for p in self.parameters])
+        return np.array([MANUFACTURING_SD[p.unit] for p in self.parameters])
 
     def moves_body(self, joint: int) -> np.ndarray:
         """Mask of the parameters whose error moves the bodies carried by ``joint``.
@@ -298,7 +298,7 @@ class ParameterSet:
             owners[key] = values
         return owners
 
-    def apply(self, delta: np.ndarray) -> Mechanism:  # noqa: C901 (to split)
+    def apply(self, delta: np.ndarray) -> Mechanism:
         """A new mechanism with the parameter errors ``delta`` (m, rad) applied.
 
         DH errors add to the DH values; 6D errors right-multiply exp6(delta);
@@ -327,21 +327,7 @@ class ParameterSet:
                 model.frames[nominal.tool_frame] = frame
             elif kind == "base":
                 world_to_root = pin.exp6(values)
-                for j in range(1, model.njoints):
-                    if model.parents[j] == 0:
-                        model.jointPlacements[j] = world_to_root * model.jointPlacements[j]
-                # Links fixed to the root move with it (the root link itself is the world).
-                root_link = _root_link(model)
-                for frame_id, frame in enumerate(model.frames):
-                    if frame_id > 0 and frame.parentJoint == 0 and frame_id != root_link:
-                        frame.placement = world_to_root * frame.placement
-                        model.frames[frame_id] = frame
-                for k, closure in enumerate(closures):
-                    if closure.joint1 == 0:
-                        closure = _replace_frame1(closure, world_to_root * closure.frame1_to_joint1)
-                    if closure.joint2 == 0:
-                        closure = closure.with_frame2(world_to_root * closure.frame2_to_joint2)
-                    closures[k] = closure
+                _move_base(model, closures, world_to_root)
         mech = nominal.derived(model, closures, offsets)
         mech.world_to_root = world_to_root * nominal.world_to_root
         return mech
@@ -362,6 +348,26 @@ def _ordered(parameters: list[Parameter], extra: list[Parameter]) -> list[Parame
         owners = [k for k, q in enumerate(result) if q.index == p.index and q.kind in ("dh", "joint")]
         result.insert(owners[-1] + 1 if owners else len(result), p)
     return result
+
+
+def _move_base(model: pin.Model, closures: list, world_to_root: pin.SE3) -> None:
+    """Left-multiply what hangs on the world by ``world_to_root`` (in place): the root joints'
+    placements, the frames of links fixed to the root (the root link itself is the world),
+    and the closure frames on the world."""
+    for j in range(1, model.njoints):
+        if model.parents[j] == 0:
+            model.jointPlacements[j] = world_to_root * model.jointPlacements[j]
+    root_link = _root_link(model)
+    for frame_id, frame in enumerate(model.frames):
+        if frame_id > 0 and frame.parentJoint == 0 and frame_id != root_link:
+            frame.placement = world_to_root * frame.placement
+            model.frames[frame_id] = frame
+    for k, closure in enumerate(closures):
+        if closure.joint1 == 0:
+            closure = _replace_frame1(closure, world_to_root * closure.frame1_to_joint1)
+        if closure.joint2 == 0:
+            closure = closure.with_frame2(world_to_root * closure.frame2_to_joint2)
+        closures[k] = closure
 
 
 def _root_link(model: pin.Model) -> int:

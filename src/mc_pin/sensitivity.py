@@ -40,7 +40,7 @@ def sensitivity(
 ) -> Sensitivity:
     """Rank ``params`` by RMS |J_pos column| x tolerance over ``poses`` random workspace poses."""
     mech = params.mech
-    _, readings = reachable_poses(mech, workspace(mech, ranges, calibration=False), np.random.default_rng(seed), poses)
+    _, readings = reachable_poses(mech, workspace(mech, ranges), np.random.default_rng(seed), poses)
     jacobian = observation_jacobian(mech, params, readings).reshape(poses, 6, len(params))[:, :3]
     effect = np.sqrt(np.mean(np.sum(jacobian**2, axis=1), axis=0)) * params.tolerances
     order = np.argsort(-effect, kind="stable")

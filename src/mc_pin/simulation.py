@@ -4,11 +4,11 @@
    lengths SD 0.1 mm, angles SD 0.1 deg, encoder offsets SD 0.1 mm (or 0.1 deg
    for revolute actuators), seeded.
 2. Calibration poses: drawn in arm-joint space when the arm joints are
-   independent coordinates, otherwise in actuator space.  MultiCraft: the
-   paper's distribution (theta in [-45, -25] U [25, 45] deg, l in [0.8, 1.4] m);
-   other models: uniform within the URDF limits, ``ranges`` where given, and
-   the default window around home for joints without limits
-   (:meth:`Mechanism.sampling_range`).
+   independent coordinates, otherwise in actuator space: uniform within the
+   URDF limits, ``ranges`` where given, and the default window around home
+   for joints without limits (:meth:`Mechanism.sampling_range`); ``bands``
+   leave out the values near zero of a joint (the paper's "extreme poses" on
+   MultiCraft, :func:`mc_pin.paper.multicraft.paper_workspace`).
 3. The controller commands the nominal actuators a_v^N = g^-1_N(j_v) (encoder
    readings); the actual robot reaches f_A(g_A(a_v^N + offsets_A)).  Poses the
    actual robot cannot reach are redrawn.
@@ -27,14 +27,10 @@ import pinocchio as pin
 from .exceptions import KinematicsError, ParameterError, WorkspaceError
 from .measurements import Measurements
 from .mechanism import DEFAULT_WINDOW, LOOP_WINDOW, Mechanism
-from .paper.multicraft import L_RANGE, THETA_MAX
-from .parameters import TOLERANCE, ParameterSet
+from .parameters import MANUFACTURING_SD, ParameterSet
 
 #: Two closure solutions whose tool poses are this close (homogeneous matrix entries, m or 1) are one.
 SAME_CONFIGURATION = 1e-6
-
-#: The paper's calibration poses exclude |theta| < 25 deg ("extreme poses").
-THETA_INNER = np.deg2rad(25.0)
 
 
 @dataclass(frozen=True)
@@ -74,56 +70,52 @@ class Workspace:
         return values
 
 
-def is_multicraft(mech: Mechanism) -> bool:
-    """True for the bundled MultiCraft model (file or its expanded URDF)."""
-    names = [j.name for j in mech.arm]
-    return names[:5] == ["arm_theta1", "arm_theta2", "arm_l", "arm_theta4", "arm_theta5"]
-
-
 def workspace(
-    mech: Mechanism, ranges: dict[str, tuple[float, float]] | None = None, calibration: bool = True, margin: float = 0.0
+    mech: Mechanism,
+    ranges: dict[str, tuple[float, float]] | None = None,
+    margin: float = 0.0,
+    bands: dict[str, float] | None = None,
 ) -> Workspace:
-    """The default pose distribution of a mechanism.
+    """The pose distribution of a mechanism: its joint limits, completed or overridden by ``ranges``.
 
     Args:
         mech: The nominal mechanism.
-        ranges: Per joint name, (lower, upper) overriding or completing the limits.
-        calibration: MultiCraft only: the paper's calibration distribution
-            (extreme poses) rather than its test distribution (section 5.2).
-        margin: Fraction of each range left out at both ends, for joint
-            limits (not MultiCraft's paper ranges): test poses of a calibrated
-            controller must stay inside the limits of the calibrated arm.
+        ranges: Per joint name, (lower, upper) (m or rad) overriding or
+            completing the limits; joints with neither take the default
+            window around home (:meth:`Mechanism.sampling_range`).
+        margin: Fraction of each joint-limit range left out at both ends (not
+            of ``ranges``): test poses of a calibrated controller must stay
+            inside the limits of the calibrated arm.
+        bands: Per joint name, values with |x| below this (m or rad) are not
+            drawn (the paper's "extreme poses").
+
+    Raises:
+        ParameterError: a name of ``ranges`` or ``bands`` that is not a drawn
+            joint, or an empty range.
     """
-    ranges = dict(ranges or {})
+    ranges, bands = dict(ranges or {}), dict(bands or {})
     joints = mech.arm if mech.independent else mech.actuated
     known = {j.name for j in joints}
-    for name in ranges:
+    for name in [*ranges, *bands]:
         if name not in known:
             raise ParameterError(
                 f"--range {name}", f"not an {'arm' if mech.independent else 'actuated'} joint", "one of " + ", ".join(sorted(known))
             )
-    lower, upper, inner, defaulted = [], [], [], []
+    lower, upper, defaulted = [], [], []
     for joint in joints:
-        if mech.independent and is_multicraft(mech) and joint.name not in ranges:
-            if joint.name == "arm_l":
-                bounds, band = L_RANGE, 0.0
-            elif joint.name == "arm_theta6":
-                bounds, band = (-np.pi / 2, np.pi / 2), 0.0
-            else:
-                bounds, band = (-THETA_MAX, THETA_MAX), (THETA_INNER if calibration else 0.0)
-        elif joint.name in ranges:
-            bounds, band = ranges[joint.name], 0.0
+        if joint.name in ranges:
+            bounds = ranges[joint.name]
         elif joint.has_range:
             shrink = margin * (joint.upper - joint.lower)
-            bounds, band = (joint.lower + shrink, joint.upper - shrink), 0.0
+            bounds = (joint.lower + shrink, joint.upper - shrink)
         else:
-            bounds, band = mech.sampling_range(joint), 0.0
+            bounds = mech.sampling_range(joint)
             defaulted.append(joint.name)
         if not bounds[0] < bounds[1]:
             raise ParameterError(f"--range {joint.name}", f"empty range {bounds[0]}:{bounds[1]}")
         lower.append(bounds[0])
         upper.append(bounds[1])
-        inner.append(band)
+    inner = [bands.get(joint.name, 0.0) for joint in joints]
     half = LOOP_WINDOW if mech.closures else DEFAULT_WINDOW
     return Workspace(
         "arm" if mech.independent else "actuators",
@@ -138,8 +130,8 @@ def workspace(
 def parameter_errors(
     params: ParameterSet,
     rng: np.random.Generator,
-    sd_length: float = TOLERANCE["m"],
-    sd_angle: float = TOLERANCE["rad"],
+    sd_length: float = MANUFACTURING_SD["m"],
+    sd_angle: float = MANUFACTURING_SD["rad"],
     sd_offset: float | None = None,
     exact: tuple[str, ...] = (),
 ) -> np.ndarray:

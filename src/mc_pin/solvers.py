@@ -31,7 +31,7 @@ from typing import TYPE_CHECKING, Literal
 import numpy as np
 import pinocchio as pin
 
-from .closure import Solution, lapack, solve, solve_many
+from .closure import RCOND, Solution, lapack, solve, solve_many
 from .exceptions import (
     ActuatorLimitError,
     KinematicsError,
@@ -632,7 +632,7 @@ def _tangent(jacobian: np.ndarray, free_v: np.ndarray, fixed_v: np.ndarray) -> n
         _, _, solution, info = lapack().dgesv(free, fixed)
         if info == 0 and abs(solution).max() < 1e6:  # False for NaN too
             return -solution
-    return -np.linalg.lstsq(free, fixed, rcond=1e-10)[0]
+    return -np.linalg.lstsq(free, fixed, rcond=RCOND)[0]
 
 
 def _vector(values: np.ndarray, size: int, what: str) -> np.ndarray:

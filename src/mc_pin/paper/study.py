@@ -23,6 +23,7 @@ A fourth comparison (``planned``): row 3 with K poses planned by
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -31,10 +32,10 @@ from ..estimation import Problem, estimate
 from ..export import to_urdf
 from ..identification import reduce_by_angles
 from ..parameters import ParameterSet
+from ..pipeline import RoundResult, draw_truth, round_trip
 from ..sensitivity import sensitivity
-from ..simulation import parameter_errors, simulate, workspace
-from ..validation import validate
-from .multicraft import load_multicraft, paper_parameters
+from ..validation import Validation, validate
+from .multicraft import load_multicraft, paper_parameters, paper_ranges, paper_workspace
 
 #: Rows of Table II: (position SD m, rotation SD rad, poses, position only).
 ROWS = (
@@ -64,14 +65,22 @@ def paper_set(seed: int = 0, poses: int = 50) -> PaperSet:
     """
     mech = load_multicraft()
     groups = paper_parameters(mech)
-    ranking = sensitivity(ParameterSet(mech), poses, seed)
+    ranking = sensitivity(ParameterSet(mech), poses, seed, paper_ranges(mech))
     duplicates = {name.replace(".offset", ".z") for name in groups["a_v"].names}
     critical = [n for n in ranking.top(len(ranking.names), "a_f") if n not in duplicates][:10]
     return PaperSet(groups["a_v"].names + critical + groups["j_f"].names, critical)
 
 
+def planned_poses(candidates: int = 300, seed: int = 12345) -> np.ndarray:
+    """Row 3's planned pose set: K arm poses of the calibration distribution chosen on O1 (position only)."""
+    from ..planning import plan
+
+    nominal = load_multicraft()
+    return plan(ParameterSet(nominal), paper_workspace(nominal), ROWS[2][2], candidates, "O1", np.random.default_rng(seed), True).draws
+
+
 def run_seed(seed: int, paper: PaperSet, rows=ROWS, planned_poses: np.ndarray | None = None, keep: bool = False) -> dict:
-    """All rows and modes for one seed.
+    """All rows and modes for one seed: one actual robot and one test set, a data set per row.
 
     Returns ``{"rows": [...], "details": {...}}``; details (per-pose errors,
     singular values, one calibrated mechanism) only when ``keep``.
@@ -79,65 +88,75 @@ def run_seed(seed: int, paper: PaperSet, rows=ROWS, planned_poses: np.ndarray | 
     nominal = load_multicraft()
     everything = ParameterSet(nominal)
     rng = np.random.default_rng(seed)
-    delta = parameter_errors(everything, rng, exact=("base", "tool"))
-    actual = everything.apply(delta)
-    test = workspace(nominal, calibration=False).sample(rng, TEST_POSES)
-    calibration = workspace(nominal)
-    actuated = [j.name for j in nominal.actuated]
+    truth = draw_truth(everything, rng, exact=("base", "tool"))
+    test = paper_workspace(nominal, calibration=False).sample(rng, TEST_POSES)
+    calibration = paper_workspace(nominal)
     paper_params = ParameterSet.from_names(nominal, paper.names)
     results, details = [], {}
     for index, (noise_pos, noise_rot, poses, position_only) in enumerate(rows):
-        sim = simulate(nominal, actual, calibration, poses, rng, noise_pos, noise_rot)
-        data = sim.measurements(actuated, position_only)
         base = {"noise_pos_m": noise_pos, "noise_rot_rad": noise_rot, "poses": poses, "position_only": position_only, "seed": seed}
-        # --- paper mode: 30 parameters, angle reduction, one-shot pseudo-inverse
-        weighted = Problem(nominal, paper_params, data).evaluate(paper_params, np.zeros(len(paper_params))).jacobian
-        assert weighted is not None
-        reduction = reduce_by_angles(weighted, paper_params.names, poses, PAPER_MIN_ANGLE)
-        raw = observation_jacobian(nominal, paper_params, data.readings)[_rows(poses, position_only)]
-        paper_estimate = estimate(nominal, paper_params, data, "linear", identification=reduction, structural=None)
-        paper_check = validate(nominal, paper_estimate.mechanism, actual, test)
-        results.append(
-            {
-                **base,
-                "mode": "paper",
-                **_table_row(paper_check, len(reduction.kept)),
-                "dropped": list(reduction.dropped),
-                "pinv_norm_before": _pinv_norm(raw),
-                "pinv_norm_after": _pinv_norm(raw[:, reduction.kept]),
-            }
-        )
-        # --- mc-pin mode: all parameters, automatic identifiable set, lm
-        ours = estimate(nominal, everything, data, "lm", structural=None, select="all")  # the protocol's poses are rich
-        our_check = validate(nominal, ours.mechanism, actual, test)
-        predicted = float(np.sqrt(np.mean(ours.predicted_position_sd(_readings(nominal, test)) ** 2)))
-        results.append({**base, "mode": "mc-pin", **_table_row(our_check, len(ours.params)), "predicted_rms_m": predicted})
+        noise = {"noise_pos": noise_pos, "noise_rot": noise_rot, "position_only": position_only}
+        # mc-pin mode: all parameters, automatic identifiable set, lm (the protocol's poses are rich: no level selection)
+        ours = round_trip(nominal, rng, params=everything, truth=truth, space=calibration, poses=poses, program=test, **noise, **OURS)
+        paper_row, paper_detail = _paper_mode(nominal, paper_params, ours, test)
+        results.append({**base, **paper_row})
+        predicted = float(np.sqrt(np.mean(ours.estimate.predicted_position_sd(_readings(nominal, test)) ** 2)))
+        results.append({**base, "mode": "mc-pin", **_table_row(ours.validation, len(ours.estimate.params)), "predicted_rms_m": predicted})
         if keep:
-            details[index] = {
-                "paper_errors": (paper_check.before, paper_check.after),
-                "mcpin_errors": (our_check.before, our_check.after),
-                "paper_singular_values": (reduction.singular_values_all, reduction.singular_values),
-                "mcpin_singular_values": (ours.identification.singular_values_all, ours.identification.singular_values),
-                "calibrated_urdf": to_urdf(ours.mechanism),
-                "report": ours.report(),
-            }
+            details[index] = {**paper_detail, **_our_detail(ours)}
         if position_only and planned_poses is not None:
-            for label, draws in (("planned", planned_poses), ("random", None)):
-                chosen = sim if draws is None else simulate(nominal, actual, calibration, len(draws), rng, noise_pos, noise_rot, draws=draws)
-                chosen_data = chosen.measurements(actuated, True)
-                fit = estimate(nominal, everything, chosen_data, "lm", structural=None, select="all")
-                check = validate(nominal, fit.mechanism, actual, test)
-                results.append(
-                    {
-                        **base,
-                        "poses": len(chosen_data),
-                        "mode": f"mc-pin {label} poses",
-                        **_table_row(check, len(fit.params)),
-                        "O1": fit.identification.observability["O1"],
-                        "O3": fit.identification.observability["O3"],
-                    }
-                )
+            planned = round_trip(
+                nominal, rng, params=everything, truth=truth, space=calibration, poses=len(planned_poses), draws=planned_poses,
+                program=test, **noise, **OURS,
+            )
+            for label, fitted in (("planned", planned), ("random", ours)):
+                results.append({**base, **_planning_row(label, fitted)})
     return {"rows": results, "details": details}
+
+
+#: mc-pin mode's estimate options.
+OURS: dict[str, Any] = {"method": "lm", "structural": None, "select": "all"}
+
+
+def _paper_mode(nominal, paper_params: ParameterSet, ours: RoundResult, test: np.ndarray) -> tuple[dict, dict]:
+    """The paper's 30 parameters on the round's data: angle reduction, one-shot pseudo-inverse; (table row, details)."""
+    data, poses = ours.data, len(ours.data)
+    weighted = Problem(nominal, paper_params, data).evaluate(paper_params, np.zeros(len(paper_params))).jacobian
+    assert weighted is not None
+    reduction = reduce_by_angles(weighted, paper_params.names, poses, PAPER_MIN_ANGLE)
+    raw = observation_jacobian(nominal, paper_params, data.readings)[_rows(poses, data.position_only)]
+    paper_estimate = estimate(nominal, paper_params, data, "linear", identification=reduction, structural=None)
+    check = validate(nominal, paper_estimate.mechanism, ours.truth.actual, test)
+    row = {
+        "mode": "paper",
+        **_table_row(check, len(reduction.kept)),
+        "dropped": list(reduction.dropped),
+        "pinv_norm_before": _pinv_norm(raw),
+        "pinv_norm_after": _pinv_norm(raw[:, reduction.kept]),
+    }
+    detail = {"paper_errors": (check.before, check.after), "paper_singular_values": (reduction.singular_values_all, reduction.singular_values)}
+    return row, detail
+
+
+def _our_detail(ours: RoundResult) -> dict:
+    fitted = ours.estimate
+    return {
+        "mcpin_errors": (ours.validation.before, ours.validation.after),
+        "mcpin_singular_values": (fitted.identification.singular_values_all, fitted.identification.singular_values),
+        "calibrated_urdf": to_urdf(fitted.mechanism),
+        "report": fitted.report(),
+    }
+
+
+def _planning_row(label: str, fitted: RoundResult) -> dict:
+    observability = fitted.estimate.identification.observability
+    return {
+        "poses": len(fitted.data),
+        "mode": f"mc-pin {label} poses",
+        **_table_row(fitted.validation, len(fitted.estimate.params)),
+        "O1": observability["O1"],
+        "O3": observability["O3"],
+    }
 
 
 def _rows(poses: int, position_only: bool) -> np.ndarray:
@@ -155,7 +174,7 @@ def _readings(nominal, program: np.ndarray) -> np.ndarray:
     return nominal.actuators_from_joints(program).values - nominal.offsets
 
 
-def _table_row(check, identified: int) -> dict:
+def _table_row(check: Validation, identified: int) -> dict:
     summary = check.summary()
     return {
         "av_before_m": summary["mean_error_before_m"],
