@@ -97,3 +97,33 @@ def calibration(tmp_path_factory) -> dict:
     files["report"] = json.loads(files["r.json"].read_text(encoding="utf-8"))
     files["text"] = files["r.html"].read_text(encoding="utf-8")
     return files
+
+
+UR10E = REPO / "tests" / "models" / "ur10e_on_support.urdf"
+UR10E_DATA = REPO / "tests" / "data" / "figaroh_ur10e" / "calibration.csv"
+
+
+@pytest.fixture(scope="session")
+def ur10e_pages(tmp_path_factory) -> dict:
+    """The real UR10e set through the command line: calibrated (report and page) on two thirds of its
+    23 poses, validated (``validate --data --json --html``) on every third pose, held out."""
+    import json
+
+    from mc_pin.measurements import read, save
+    from mc_pin.robots import load_robot
+
+    folder = tmp_path_factory.mktemp("ur10e_pages")
+    files = {name: folder / name for name in ("train.csv", "held.csv", "cal.urdf", "r.json", "r.html", "v.json", "v.html")}
+    mech = load_robot(str(UR10E), "tool0")
+    data = read(UR10E_DATA, [j.name for j in mech.actuated])
+    held = np.arange(len(data)) % 3 == 2
+    save(files["train.csv"], data.subset(~held))
+    save(files["held.csv"], data.subset(held))
+    calibrate = ["calibrate", UR10E, files["train.csv"], "--tool", "tool0", "--out", files["cal.urdf"]]
+    assert run_cli(calibrate + ["--report", files["r.json"], "--html", files["r.html"]]) == 0
+    validate = ["validate", UR10E, files["cal.urdf"], "--data", files["held.csv"], "--training", files["train.csv"], "--tool", "tool0"]
+    assert run_cli(validate + ["--json", files["v.json"], "--html", files["v.html"]]) == 0
+    for name in ("r", "v"):
+        files[f"{name}.report"] = json.loads(files[f"{name}.json"].read_text(encoding="utf-8"))
+        files[f"{name}.text"] = files[f"{name}.html"].read_text(encoding="utf-8")
+    return files

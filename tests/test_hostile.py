@@ -144,6 +144,10 @@ OUTPUTS: dict[str, Command] = {
         ("validate", "{w}/fivebar", "{w}/calibrated.urdf", "--truth", "{w}/truth.json", "--tool", "effector"), {"--json": "json"},
         ("fivebar/robot.urdf", "calibrated.urdf", "truth.json"),
     ),
+    "validate --data": Command(
+        ("validate", "{w}/fivebar", "{w}/calibrated.urdf", "--data", "{w}/data.csv", "--tool", "effector"), {"--json": "json", "--html": "html"},
+        ("fivebar/robot.urdf", "calibrated.urdf", "data.csv"),
+    ),
     "crossval": Command(
         ("crossval", "{w}/fivebar", "{w}/data.csv", "--tool", "effector"), {"--json": "json"}, ("fivebar/robot.urdf", "data.csv")
     ),
@@ -224,12 +228,12 @@ OPTIONS = cli_options()
 
 def test_the_table_covers_every_command_and_path_option() -> None:
     """A command or path option the table does not know fails here: add it to OUTPUTS."""
-    assert {o.command for o in OPTIONS} == set(OUTPUTS), "add the new command to OUTPUTS (its output options) in this file"
+    assert {o.command for o in OPTIONS} == {name.split()[0] for name in OUTPUTS}, "add the new command to OUTPUTS (its output options) in this file"
     for option in OPTIONS:
         if option.type is Path:
-            spec = OUTPUTS[option.command]
-            known = option.name in spec.outputs or option.name in spec.folders or (option.command, option.name) in INPUT_OPTIONS
-            assert known, f"{option.command} {option.name}: add it to OUTPUTS or INPUT_OPTIONS"
+            modes = [spec for name, spec in OUTPUTS.items() if name.split()[0] == option.command]  # a command's modes: "validate --data"
+            known = any(option.name in spec.outputs or option.name in spec.folders for spec in modes)
+            assert known or (option.command, option.name) in INPUT_OPTIONS, f"{option.command} {option.name}: add it to OUTPUTS or INPUT_OPTIONS"
 
 
 # --- 1. outputs onto inputs --------------------------------------------------------------

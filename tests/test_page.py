@@ -62,14 +62,33 @@ def _lookup(report: dict, key: list):
     return value
 
 
-def test_page_numbers_equal_the_report(calibration):
-    report, parser = calibration["report"], Numbers()
-    parser.feed(calibration["text"])
-    assert len(parser.numbers) > 2 * len(report["estimates"])
+def page_numbers(report: dict, text: str) -> set[tuple]:
+    """Every number the page shows from the report equals the report's value (times its scale,
+    to the digits shown); the JSON paths shown."""
+    parser = Numbers()
+    parser.feed(text)
+    assert parser.numbers
     for key, value, scale, shown in parser.numbers:
         assert value == _lookup(report, key), key
         assert float(shown) == pytest.approx(value * scale, rel=5e-3), key
-    keys = {tuple(key) for key, *_ in parser.numbers}
+    return {tuple(key) for key, *_ in parser.numbers}
+
+
+def assert_self_contained(text: str) -> None:
+    """No URL, no external source, style sheet or frame; every reference is into the page itself."""
+    assert not re.search(r"https?://|//[a-z0-9.-]+\.[a-z]{2,}/", text, re.I)
+    assert not re.search(r"\bsrc\s*=", text, re.I)
+    assert not re.search(r"@import|<link\b|<iframe\b", text, re.I)
+    for target in re.findall(r'href="([^"]*)"', text) + re.findall(r"url\(([^)]*)\)", text):
+        if target.startswith("data:image/png;base64,"):  # inline data (a heatmap's pixels)
+            continue
+        assert target.startswith("#") and f'id="{target[1:]}"' in text, target[:80]
+
+
+def test_page_numbers_equal_the_report(calibration):
+    report = calibration["report"]
+    keys = page_numbers(report, calibration["text"])
+    assert len(keys) > 2 * len(report["estimates"])
     for name in report["estimates"]:
         assert ("estimates", name, "value") in keys and ("estimates", name, "sd") in keys
     assert ("rms_position_after_m",) in keys and ("condition_number",) in keys
@@ -122,15 +141,7 @@ def test_correlation_is_the_covariance_normalised(calibration):
 
 
 def test_page_is_self_contained(calibration):
-    text = calibration["text"]
-    assert not re.search(r"https?://|//[a-z0-9.-]+\.[a-z]{2,}/", text, re.I)
-    assert not re.search(r"\bsrc\s*=", text, re.I)
-    assert not re.search(r"@import|<link\b|<iframe\b", text, re.I)
-    # Every reference is to an element of the page itself, or inline data (the heatmap's pixels).
-    for target in re.findall(r'href="([^"]*)"', text) + re.findall(r"url\(([^)]*)\)", text):
-        if target.startswith("data:image/png;base64,"):
-            continue
-        assert target.startswith("#") and f'id="{target[1:]}"' in text, target[:80]
+    assert_self_contained(calibration["text"])
 
 
 def test_report_redraws_the_same_page(calibration):
@@ -245,3 +256,20 @@ def test_outliers_are_flagged_and_marked(calibration, tmp_path):
     assert [p for p, flag in zip(poses["ids"], poses["outlier"]) if flag] == document["outliers"]
     text = html.read_text(encoding="utf-8")
     assert "after, outlier left out of the fit" in text and palette.OUTLIER.lower() in text.lower()
+
+
+def test_diagnostics_of_marker_data_are_at_the_tool_point(multicraft):
+    """Several markers per pose: the residuals drawn are the tool point's (marker 1), 3 rows per pose."""
+    from mc_pin.diagnostics import diagnostics
+    from mc_pin.measurements import Measurements
+
+    rng = np.random.default_rng(5)
+    readings = multicraft.actuators_from_joints(
+        multicraft.arm_ranges().mean(axis=1)[None, :] + 0.05 * rng.standard_normal((3, multicraft.n_arm))
+    ).values - multicraft.offsets
+    positions, others = rng.normal(size=(3, 3)), rng.normal(size=(3, 2, 3))
+    data = Measurements(source="d", pose_ids=["a", "b", "c"], readings=readings, positions=positions, other_markers=others)
+    poses = diagnostics(multicraft, multicraft, data)["poses"]
+    residual = np.array(poses["after"]["residual"])
+    assert residual.shape == (3, 3) and data.rows_per_pose == 9
+    np.testing.assert_allclose(residual, np.array(poses["after"]["predicted_m"]) - positions, atol=1e-12)

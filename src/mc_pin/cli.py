@@ -611,6 +611,7 @@ def validate(
     tool: str | None = ToolOpt,
     ranges: list[str] | None = typer.Option(None, "--range", callback=joint_ranges, help="JOINT=LO:HI where limits are missing."),
     json: Path | None = JsonOpt,
+    html: Path | None = typer.Option(None, "--html", help="With --data: write the validation report as one self-contained HTML page."),
 ) -> None:
     """Held-out measured data (--data) or the paper's test on fresh simulated poses (--truth)."""
     import numpy as np
@@ -621,8 +622,10 @@ def validate(
     if (truth is None) == (data is None):
         raise ParameterError("validate", "give exactly one of --truth (simulated) and --data (measured held-out poses)")
     if data is not None:
-        _validate_data(model, calibrated, data, training, tool, json)
+        _validate_data(model, calibrated, data, training, tool, json, html)
         return
+    if html is not None:
+        raise ParameterError("validate --html", "the page is drawn from measured held-out poses", "use it with --data")
     from .mechanism import Mechanism
     from .simulation import TEST_CONDITION, reachable_poses, read_truth, workspace
     from .validation import validate as run
@@ -647,13 +650,16 @@ def validate(
     _write_json(json, summary)
 
 
-def _validate_data(model: str, calibrated: Path, data: Path, training: Path | None, tool: str | None, json: Path | None) -> None:
+def _validate_data(
+    model: str, calibrated: Path, data: Path, training: Path | None, tool: str | None, json: Path | None, html: Path | None
+) -> None:
+    from .diagnostics import validation_document
     from .export import calibrated_tool_name
     from .measurements import read
     from .mechanism import Mechanism
     from .validation import validate_measured
 
-    declare([_model_path(model), calibrated, data, training], ("--json", json, "json"))
+    declare([_model_path(model), calibrated, data, training], ("--json", json, "json"), ("--html", html, "html"))
     mech = _load(model, tool)
     description = _load(str(calibrated), tool or mech.tool_name).description
     cal = Mechanism(description, calibrated_tool_name(description.model, mech.tool_name), q_guess=mech.q_home)
@@ -674,7 +680,10 @@ def _validate_data(model: str, calibrated: Path, data: Path, training: Path | No
     )
     if result.outside:
         console.print(f"[yellow]{len(result.outside)} poses outside the training data's joint ranges: {', '.join(result.outside[:8])}[/yellow]")
-    _write_json(json, summary)
+    if json is not None or html is not None:
+        document = validation_document(mech, cal, held_out, result, str(calibrated))
+        _write_json(json, document)
+        _write_html(html, document)
 
 
 @command()
@@ -726,7 +735,7 @@ def crossval(
 
 @command("report")
 def report_command(
-    report: Path = typer.Argument(..., help="REPORT.json written by mc-pin calibrate --report."),
+    report: Path = typer.Argument(..., help="REPORT.json of mc-pin calibrate --report, or the --json of mc-pin validate --data."),
     html: Path = typer.Option(..., "--html", help="HTML page to write."),
 ) -> None:
     """Redraw the HTML report page from a saved REPORT.json."""

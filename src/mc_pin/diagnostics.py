@@ -3,14 +3,16 @@
 For every measured pose the nominal ("before") and the calibrated ("after")
 model are assembled from the encoder readings, a = reading + offsets, and
 their tool poses compared with the measurement: residual = [p_pred - p_meas;
-log3(R_pred R_meas^T)] at the tool point in world axes (m, rad), the
-convention of :mod:`mc_pin.estimation`.  Added: the correlation matrix of the
+log3(R_pred R_meas^T)] at the tool point (marker 1; other markers are not
+drawn) in world axes (m, rad), the convention of :mod:`mc_pin.estimation`.  Added: the correlation matrix of the
 estimates, units and kinds of the parameters, and the kinematic skeleton
 (Pinocchio's joint placements oMi, the tool point and the loop-closure frames
 in world coordinates, m) of both models at a few poses.
 
 Everything is plain JSON (lists of floats, None for a pose a model cannot
-assemble), so a saved report redraws the page on its own.
+assemble), so a saved report redraws the page on its own.  A validation on
+held-out data (:func:`validation_document`) is such a document too, with
+``"kind": "validation"`` and no estimates.
 """
 
 from __future__ import annotations
@@ -26,6 +28,7 @@ from .exceptions import KinematicsError
 from .measurements import Measurements
 from .mechanism import Mechanism
 from .parameters import ParameterSet
+from .validation import MeasuredValidation
 
 PRISMATIC_JOINTS = ("JointModelPX", "JointModelPY", "JointModelPZ", "JointModelPrismaticUnaligned")
 #: Skeletons drawn in the 3D view: poses of largest, median and smallest error after calibration.
@@ -72,7 +75,7 @@ class Predictions:
 def predict(mech: Mechanism, data: Measurements, placement: Placement | None = None) -> Predictions:
     """Tool poses of ``mech`` at the encoder readings of ``data`` and their residuals (module docstring);
     with ``placement``, of the model moved into the measurement frame by it."""
-    rows = data.rows_per_pose
+    rows = tool_rows(data)
     positions = np.full((len(data), 3), np.nan)
     residuals = np.full((len(data), rows), np.nan)
     configurations: list[np.ndarray | None] = []
@@ -89,6 +92,11 @@ def predict(mech: Mechanism, data: Measurements, placement: Placement | None = N
         positions[k] = tool.translation
         residuals[k] = pose_error(tool, measured)[:rows]
     return Predictions(positions, residuals, configurations)
+
+
+def tool_rows(data: Measurements) -> int:
+    """Residual rows per pose at the tool point (marker 1): 3, or 6 with orientations; other markers are not drawn."""
+    return 3 if data.position_only else 6
 
 
 def skeleton_points(mech: Mechanism, q: np.ndarray, placement: Placement | None = None) -> dict:
@@ -167,7 +175,8 @@ def diagnostics(
         "data": {
             "source": data.source,
             "poses": len(data),
-            "measured_dof": data.rows_per_pose,
+            "measured_dof": tool_rows(data),
+            "markers": data.marker_count,
             "sd_pos_m": _rows(pos_sd),
             "sd_rot_rad": None if data.position_only else _rows(rot_sd),
         },
@@ -187,6 +196,49 @@ def diagnostics(
     if covariance is not None:
         document["correlation"] = {"names": list(estimated), "matrix": _rows(correlation(covariance))}
     return document
+
+
+def validation_document(nominal: Mechanism, calibrated: Mechanism, held_out: Measurements, result: MeasuredValidation, model: str) -> dict:
+    """The document of ``mc-pin validate --data`` (JSON and page): ``result``'s summary and the held-out diagnostics.
+
+    "Before" is the nominal model after the best-fit base and tool on the held-out
+    poses themselves (``result.registration``), "after" the calibrated model
+    ``model`` as it is.  With per-pose SDs in the file, ``after.variance_factor`` is
+    the held-out residuals' mean square in units of the stated variance (1: at the noise).
+    """
+    registration = result.registration
+    placement = None if registration is None else Placement(registration.world_to_measurement, registration.tool_offset)
+    diag = diagnostics(nominal, calibrated, held_out, placement=placement)
+    if placement is not None:
+        diag["poses"]["before"]["model"] = "nominal, best-fit base and tool on these poses"
+    summary = result.summary()
+    document = {
+        "kind": "validation",
+        "calibrated_model": model,
+        **summary,
+        "rms_position_before_m": summary["nominal_rms_m"],
+        "rms_position_after_m": summary["calibrated_rms_m"],
+        "rms_rotation_before_rad": None,
+        "rms_rotation_after_rad": summary["calibrated_rms_rotation_rad"],
+        "after": {"variance_factor": _held_out_variance_factor(held_out, np.array(diag["poses"]["after"]["residual"], dtype=float))},
+        "diagnostics": diag,
+    }
+    if not held_out.position_only:
+        rotation = np.linalg.norm(np.array(diag["poses"]["before"]["residual"], dtype=float)[:, 3:], axis=1)
+        document["rms_rotation_before_rad"] = float(np.sqrt(np.mean(rotation**2)))
+    return document
+
+
+def _held_out_variance_factor(data: Measurements, residuals: np.ndarray) -> float | None:
+    """Mean of (residual / stated SD)^2 over every measured row (None without SDs in the file)."""
+    if data.sd_pos is None:
+        return None
+    scaled = [residuals[:, :3] / data.sd_pos[:, None]]
+    if not data.position_only:
+        if data.sd_rot is None:
+            return None
+        scaled.append(residuals[:, 3:] / data.sd_rot[:, None])
+    return float(np.mean(np.hstack(scaled) ** 2))
 
 
 def _skeletons(

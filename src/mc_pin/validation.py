@@ -25,7 +25,7 @@ import pinocchio as pin
 from .compensation import commands_for_poses
 from .measurements import Measurements
 from .mechanism import Mechanism
-from .registration import register
+from .registration import Registration, register
 
 
 @dataclass
@@ -38,6 +38,7 @@ class MeasuredValidation:
         calibrated: (K,) calibrated position errors (m).
         calibrated_rotation: (K,) calibrated rotation errors (rad), or None.
         outside: Poses with a reading outside the training data's range of that joint.
+        registration: The nominal model's best-fit base and tool on the held-out poses.
     """
 
     pose_ids: list[str]
@@ -45,6 +46,7 @@ class MeasuredValidation:
     calibrated: np.ndarray
     calibrated_rotation: np.ndarray | None
     outside: list[str]
+    registration: Registration | None = None
 
     def rows(self) -> list[dict]:
         return [
@@ -92,6 +94,7 @@ def validate_measured(nominal: Mechanism, calibrated: Mechanism, held_out: Measu
         np.array(calibrated_errors),
         None if held_out.position_only else np.array(rotations),
         outside,
+        registration,
     )
 
 

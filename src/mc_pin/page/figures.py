@@ -60,6 +60,25 @@ def _style(fig) -> None:
         ax.set_axisbelow(True)
 
 
+#: A log axis spanning at most this many decades also labels its 2 and 5 minor ticks.
+MINOR_LABEL_DECADES = 2.0
+
+
+def _log_axis(ax) -> None:
+    """A log y axis labelled in plain numbers: 0.01, 0.1, 1, and 0.2, 0.5, 2, 5 when it spans few decades."""
+    from matplotlib import ticker
+
+    def minor(value: float, _) -> str:
+        low, high = ax.get_ylim()
+        mantissa = round(value / 10.0 ** np.floor(np.log10(value) + 1e-9), 6)
+        few = low > 0 and np.log10(high / low) <= MINOR_LABEL_DECADES
+        return f"{value:g}" if few and mantissa in (2.0, 5.0) else ""
+
+    ax.set_yscale("log")
+    ax.yaxis.set_major_formatter(ticker.FuncFormatter(lambda value, _: f"{value:g}"))
+    ax.yaxis.set_minor_formatter(ticker.FuncFormatter(minor))
+
+
 def _array(rows: list) -> np.ndarray:
     """JSON rows (None for a missing value) as a float array with NaN."""
     return np.array([[np.nan if v is None else v for v in row] for row in rows], dtype=float)
@@ -92,7 +111,7 @@ def residual_bars(poses: dict, sd_pos: float | None, sd_rot: float | None) -> st
                 ax.axhline(
                     factor * sd * np.sqrt(3), color=palette.NOISE, ls="--", lw=1, label=f"stated noise: RMS = {factor * sd * np.sqrt(3):.3g} {unit}"
                 )
-            ax.set_yscale("log")
+            _log_axis(ax)
             ax.set_ylabel(f"|{label} residual| ({unit})")
             ax.set_xlim(-0.7, len(ids) - 0.3)
             if len(ids) <= LABELLED_POSES:
@@ -134,6 +153,8 @@ def histograms(poses: dict, sd_pos: float | None, sd_rot: float | None) -> str:
             ax.set_title(f"{label}: before RMS {rms_before:.3g} {unit} per component", fontsize=9, color=palette.BEFORE, loc="left")
             ax.set_xlabel(f"{label} residual ({unit})")
             ax.set_ylabel("density")
+            handles = ax.get_legend_handles_labels()[0]
+            ax.set_ylim(0, ax.get_ylim()[1] * (1.0 + 0.13 * len(handles)))  # headroom: the legend above the bars
             ax.legend(fontsize=8, loc="upper right")
         _style(fig)
         return to_svg(fig, "residual histograms")

@@ -23,8 +23,12 @@ from . import figures
 
 #: Largest error vector in the 3D view, as a fraction of the scene's size, at the default magnification.
 VECTOR_FRACTION = 0.12
+#: Parameter names listed per reason for leaving them out (all of them in the table below).
+LISTED_NAMES = 40
 #: Most correlated pairs listed under the heatmap.
 CORRELATED_PAIRS = 10
+#: Up to this many estimates the heatmap and the pairs sit side by side; beyond, one above the other.
+SPLIT_HEATMAP = 30
 
 _SCALE = {"m": (1e3, "mm"), "rad": (1e3, "mrad")}
 _SECTIONS = {
@@ -46,7 +50,7 @@ def page(report: dict, title: str | None = None) -> str:
     title = title or ("mc-pin validation report" if validation else "mc-pin calibration report")
     drawers = {
         "summary": lambda: _summary(report, diag),
-        "residuals": lambda: _residual_section(diag),
+        "residuals": lambda: _residual_section(diag, validation),
         "parameters": lambda: _parameter_section(report, diag),
         "cross-validation": lambda: _cross_validation_section(report),
         "correlation": lambda: _correlation_section(report),
@@ -117,7 +121,7 @@ def _norms(diag: dict, which: str, rows: slice, inliers: bool) -> np.ndarray:
 
 
 def _summary(report: dict, diag: dict | None) -> str:
-    items = _data_cards(diag)
+    items = _data_cards(report, diag)
     for label, key, which in (("before", "rms_position_before_m", "before"), ("after", "rms_position_after_m", "after")):
         value = _number([key], report.get(key), 1e3)
         largest = ""
@@ -130,20 +134,25 @@ def _summary(report: dict, diag: dict | None) -> str:
     if report.get("rms_rotation_before_rad") is not None:
         rotation = " → ".join(_number([key], report.get(key), 1e3) for key in ("rms_rotation_before_rad", "rms_rotation_after_rad"))
         items.append(("RMS rotation before → after", f"{rotation} mrad"))
-    items.append(("variance factor s²", _variance_factor(report)))
-    items.append(("fit versus noise", _verdict(report)))
+    if report.get("kind") == "validation":
+        items.append(("held-out variance factor", _variance_factor(report, "held-out")))
+    else:
+        items.append(("variance factor s²", _variance_factor(report)))
+        items.append(("fit versus noise", _verdict(report)))
     cards = "".join(
-        f'<div class="card{" wide" if k in ("robot", "data") else ""}"><div class="label">{_e(k)}</div><div class="value">{v}</div></div>'
+        f'<div class="card{" wide" if k in ("robot", "data") else ""}"><div class="label">{_e(k)}</div>'
+        f'<div class="value" id="card-{_slug(k)}">{v}</div></div>'
         for k, v in items
     )
     where = f"{_file(diag['robot']['source'])} on {_file(diag['data']['source'])}: {diag['data']['poses']} poses, " if diag else ""
     solver = f"{_e(report.get('method', '?'))} (loss {_e(report.get('loss', '?'))}, {_e(report.get('iterations', '?'))} evaluations, " + (
         "converged)" if report.get("converged") else '<b class="bad">not converged</b>)'
     )
+    level = f" at level {_e(report['chosen_level'])} (chosen by cross-validation)" if report.get("chosen_level") else ""
     what = (
-        "held-out data, calibrated model"
+        f"held-out poses, calibrated model {_file(report.get('calibrated_model', '?'))}"
         if report.get("kind") == "validation"
-        else f"{len(report.get('estimates', {}))} parameters estimated by {solver}"
+        else f"{len(report.get('estimates', {}))} parameters{level} estimated by {solver}"
     )
     line = (
         f'<p class="summary-line" id="summary-line">{where}{what}; '
@@ -153,18 +162,31 @@ def _summary(report: dict, diag: dict | None) -> str:
     return f'<section id="summary">{line}<div class="cards">{cards}</div></section>'
 
 
-def _data_cards(diag: dict | None) -> list[tuple[str, str]]:
-    """Robot, data and stated noise."""
+def _data_cards(report: dict, diag: dict | None) -> list[tuple[str, str]]:
+    """Robot, data and stated noise (or, not stated, the SDs the fit's weights assumed)."""
     if not diag:
         return []
     data = diag["data"]
     noise = [f"{format_number(1e3 * v)} mm" for v in [_sd(diag, "sd_pos_m")] if v is not None]
     noise += [f"{format_number(1e3 * v)} mrad" for v in [_sd(diag, "sd_rot_rad")] if v is not None]
+    stated = ", ".join(noise)
+    assumed = report.get("noise")
+    if not stated and isinstance(assumed, dict) and not assumed.get("stated", True):
+        pairs = [(assumed.get("sd_pos_m"), "mm"), (assumed.get("sd_rot_rad"), "mrad")][: 2 if data["measured_dof"] == 6 else 1]
+        weights = [f"{format_number(1e3 * v)} {unit}" for v, unit in pairs if isinstance(v, (int, float))]
+        stated = '<span class="na">not stated</span>' + (f" <small>(weights assume {', '.join(weights)})</small>" if weights else "")
+    count = data.get("markers", 1)
+    markers = f" at the tool point, {count} markers (the page draws the tool point)" if _is_number(count) and count > 1 else ""
     return [
         ("robot", f"{_file(diag['robot']['source'])} <small>tool {_e(diag['robot']['tool'])}</small>"),
-        ("data", f"{_file(data['source'])} <small>{data['poses']} poses, {data['measured_dof']} DOF measured</small>"),
-        ("stated noise (SD)", ", ".join(noise) or "n/a"),
+        ("data", f"{_file(data['source'])} <small>{data['poses']} poses, {data['measured_dof']} DOF measured{markers}</small>"),
+        ("stated noise (SD)", stated or _NOT_AVAILABLE),
     ]
+
+
+def _slug(label: str) -> str:
+    """An id from a label: ``fit versus noise`` -> ``fit-versus-noise``."""
+    return "-".join("".join(c if c.isascii() and c.isalnum() else " " for c in label.lower()).split())
 
 
 def _file(path: str) -> str:
@@ -180,42 +202,71 @@ def _is_number(value: object) -> bool:
     return isinstance(value, (int, float)) and not isinstance(value, bool)
 
 
-def _variance_factor(report: dict) -> str:
-    """s² = RSS / dof in units of the stated variance: the fit test's, else the after-evaluation's."""
+def _noise_stated(report: dict) -> bool | None:
+    """Whether the fit's noise was stated (None: the report does not say)."""
+    for holder in (report.get("fit_test"), report.get("noise")):
+        if isinstance(holder, dict) and isinstance(holder.get("noise_stated", holder.get("stated")), bool):
+            return holder.get("noise_stated", holder.get("stated"))
+    return None
+
+
+def _variance_factor(report: dict, what: str = "fitted") -> str:
+    """s² = RSS / dof in units of the stated variance (or of the assumed one, noise not stated):
+    the fit test's, else the after-evaluation's."""
     for key in (["fit_test", "variance_factor"], ["after", "variance_factor"]):
         holder = report.get(key[0])
         if isinstance(holder, dict) and _is_number(holder.get(key[1])):
-            return _number(key, holder[key[1]], 1.0, 3) + f" <small>(fitted noise {format_number(np.sqrt(holder[key[1]]), 3)} × stated)</small>"
+            relative = "assumed" if _noise_stated(report) is False else "stated"
+            return _number(key, holder[key[1]], 1.0, 3) + f" <small>({what} noise {format_number(np.sqrt(holder[key[1]]), 3)} × {relative})</small>"
     return _NOT_AVAILABLE
 
 
 def _verdict(report: dict) -> str:
-    """The fit-versus-noise test: poor or consistent, with its bound and likely causes."""
+    """The fit-versus-noise test: poor or consistent, with its bound and likely causes.
+
+    Without a stated noise the test only checks absolute bounds on the RMS error
+    (:data:`mc_pin.estimation.UNSTATED_BOUND_POS`, ``_ROT``): the page says so."""
     test = report.get("fit_test")
     if not isinstance(test, dict) or "poor" not in test:
         return _NOT_AVAILABLE
     bound = test.get("bound")
-    limit = f" (bound {_number(['fit_test', 'bound'], bound, 1.0, 3)})" if _is_number(bound) else ""
+    limit = f" (s² bound {_number(['fit_test', 'bound'], bound, 1.0, 3)})" if _is_number(bound) else ""
+    if test.get("noise_stated") is False:
+        from ..estimation import UNSTATED_BOUND_POS, UNSTATED_BOUND_ROT
+
+        limit = (
+            f" <small>no noise stated: only the absolute bounds, RMS under {format_number(1e3 * UNSTATED_BOUND_POS)} mm"
+            f" and {format_number(1e3 * UNSTATED_BOUND_ROT)} mrad, were tested</small>"
+        )
+    unreached = test.get("unreached_training_poses") or []
     if not test["poor"]:
-        return f'<span class="good">consistent with the noise</span>{limit}'
-    causes = "".join(f"<li>{_e(c)}</li>" for c in test.get("causes") or [])
-    return f'<b class="bad">poor fit</b>{limit}' + (f'<ul class="causes">{causes}</ul>' if causes else "")
+        verdict = "consistent with the noise" if test.get("noise_stated") is not False else "within the bounds"
+        return f'<span class="good">{verdict}</span>{limit}'
+    causes = ([f"training poses not reproduced: {', '.join(map(str, unreached[:8]))}"] if unreached else []) + list(test.get("causes") or [])
+    items = "".join(f"<li>{_e(c)}</li>" for c in causes)
+    return f'<b class="bad">poor fit</b>{limit}' + (f'<ul class="causes">{items}</ul>' if items else "")
 
 
 # ------------------------------------------------------------------ residuals
 
 
-def _residual_section(diag: dict | None) -> str:
+def _residual_section(diag: dict | None, validation: bool = False) -> str:
     if not diag:
         return _section("residuals", "Residuals", _not_available("per-pose residuals (the report has no diagnostics)"))
     sd_pos, sd_rot = _sd(diag, "sd_pos_m"), _sd(diag, "sd_rot_rad")
     poses = diag["poses"]
+    which = "held-out poses" if validation else "poses in the fit"
+    if sd_pos is None:
+        reference = ("", f"Residual components of the {which}; no noise was stated, so there is no reference curve.")
+    else:
+        reference = (
+            "; the dashed line is the RMS norm the stated noise alone would give",
+            f"Residual components of the {which} against the stated noise: a good fit looks like the dashed curve.",
+        )
     body = (
-        '<h3>Per pose, before and after</h3><p class="note">Sorted by the residual after calibration; '
-        "the dashed line is the RMS norm the stated noise alone would give.</p>"
+        f'<h3>Per pose, before and after</h3><p class="note">Sorted by the residual after calibration{reference[0]}.</p>'
         + figures.residual_bars(poses, sd_pos, sd_rot)
-        + '<h3>Distribution after calibration</h3><p class="note">Residual components of the poses in the fit against '
-        "the stated noise: a good fit looks like the dashed curve.</p>"
+        + f'<h3>Distribution after calibration</h3><p class="note">{reference[1]}</p>'
         + figures.histograms(poses, sd_pos, sd_rot)
         + '<h3>Against each reading</h3><p class="note">A missing parameter shows as a trend; noise as a level band.</p>'
         + figures.residuals_vs_readings(poses, sd_pos)
@@ -247,12 +298,12 @@ def _parameter_section(report: dict, diag: dict | None) -> str:
         '<table class="data" id="estimates"><thead><tr><th>parameter</th><th>kind</th><th>group</th><th>value</th>'
         "<th>SD</th><th>unit</th><th>|value| / SD</th></tr></thead><tbody>" + "".join(rows) + "</tbody></table>"
     )
-    dropped = report.get("dropped") or {}
+    dropped = not_estimated(report)
     dropped_html = _dropped(dropped)
     observability = report.get("observability") or {}
     indices = ", ".join(f"{_e(k)} {_number(['observability', k], v, 1.0, 3)}" for k, v in observability.items())
     facts = (
-        f'<p>{len(estimates)} estimated, {len(dropped)} not identifiable; condition number '
+        f'<p>{len(estimates)} estimated, {len(dropped)} requested but not estimated; condition number '
         f"{_number(['condition_number'], report.get('condition_number'), 1.0, 3)}"
         + (f"; observability {indices}" if indices else "")
         + ".</p>"
@@ -261,18 +312,52 @@ def _parameter_section(report: dict, diag: dict | None) -> str:
     return _section("parameters", "Parameters", facts + '<div class="scroll">' + table + "</div>" + dropped_html, note)
 
 
+def not_estimated(report: dict) -> dict[str, str]:
+    """Every requested parameter the fit did not estimate, with why.
+
+    The reasons: the identification's (``dropped``: unidentifiable, or dependent
+    on estimated ones); else, for a parameter of a cross-validation level, that
+    the chosen level leaves it out; else (requested, in no level) not identifiable.
+    The requested parameters are those ``diagnostics.parameters`` lists.
+    """
+    reasons = {name: str(reason) for name, reason in (report.get("dropped") or {}).items()}
+    estimated = set(report.get("estimates") or {})
+    chosen = report.get("chosen_level")
+    levels = [lv for lv in report.get("levels") or [] if isinstance(lv, dict)]
+    for name in ((report.get("diagnostics") or {}).get("parameters") or {}):
+        if name in estimated or name in reasons:
+            continue
+        holder = next((lv.get("level") for lv in levels if name in (lv.get("parameters") or [])), None)
+        if holder is not None and chosen:
+            reasons[name] = f"not in the level chosen by cross-validation ({chosen}); estimated at level {holder}"
+        else:
+            reasons[name] = "not identifiable from these data (in no level)" if levels else "not identifiable from these data"
+    return reasons
+
+
+def _reason_kind(reason: str) -> str:
+    if reason.startswith("depends on"):
+        return "depend on estimated parameters"
+    if reason.startswith("not in the level chosen"):
+        return "left out by the chosen level"
+    return reason
+
+
 def _dropped(dropped: dict) -> str:
     """The parameters left out and why: counted by reason, listed in a collapsed table."""
     if not dropped:
-        return "<p>Every requested parameter is identifiable from these data.</p>"
-    kinds: dict[str, int] = {}
-    for reason in dropped.values():
-        kind = "depend on estimated parameters" if reason.startswith("depends on") else reason
-        kinds[kind] = kinds.get(kind, 0) + 1
-    counts = "; ".join(f"{count} {_e(kind)}" for kind, count in kinds.items())
+        return "<p>Every requested parameter is estimated.</p>"
+    names: dict[str, list[str]] = {}
+    for name, reason in dropped.items():
+        names.setdefault(_reason_kind(reason), []).append(name)
+    counts = "".join(
+        f"<li><b>{len(group)} {_e(kind)}</b>: {_e(', '.join(group[:LISTED_NAMES]))}{' ...' if len(group) > LISTED_NAMES else ''}</li>"
+        for kind, group in names.items()
+    )
     rows = "".join(f"<tr><td>{_e(n)}</td><td>{_e(r)}</td></tr>" for n, r in dropped.items())
     return (
-        f'<details class="dropped"><summary><b>{len(dropped)} not identifiable from these data</b>: {counts} (show)</summary>'
+        f'<p><b>{len(dropped)} requested, not estimated:</b></p><ul class="reasons">{counts}</ul>'
+        '<details class="dropped"><summary>each parameter with its reason (show)</summary>'
         '<table class="data" id="dropped"><thead><tr><th>parameter</th><th>reason</th></tr></thead><tbody>'
         + rows
         + "</tbody></table></details>"
@@ -296,13 +381,17 @@ def _cross_validation_section(report: dict) -> str:
             f"<tr{mark}><td>{_e(level.get('level', k))}{' (chosen)' if mark else ''}</td><td class=\"num\">{_e(level.get('count', ''))}</td>"
             + _number(["levels", k, "held_out_rms_position_m"], rms, 1e3, 4, "td")
             + _number(["levels", k, "held_out_max_position_m"], level.get("held_out_max_position_m"), 1e3, 4, "td")
+            + _number(["levels", k, "train_rms_position_m"], level.get("train_rms_position_m"), 1e3, 4, "td")
             + f'<td class="barcell">{bar}</td></tr>'
         )
     table = (
         '<table class="data" id="levels"><thead><tr><th>level</th><th>parameters</th><th>held-out RMS (mm)</th>'
-        "<th>held-out max (mm)</th><th></th></tr></thead><tbody>" + "".join(rows) + "</tbody></table>"
+        "<th>held-out max (mm)</th><th>train RMS (mm)</th><th>held-out RMS</th></tr></thead><tbody>" + "".join(rows) + "</tbody></table>"
     )
-    return _section("cross-validation", title, table, "Position errors on poses left out of each fold's fit.")
+    note = (
+        "Position errors on the poses left out of each fold's fit, pooled over the folds; the train RMS is the level's fit on all poses."
+    )
+    return _section("cross-validation", title, table, note)
 
 
 def _correlation_section(report: dict) -> str:
@@ -324,9 +413,9 @@ def _correlation_section(report: dict) -> str:
         + pairs
         + "</tbody></table></div>"
     )
-    return _section(
-        "correlation", "Correlation of the estimates", '<div class="split">' + figures.correlation_heatmap(names, corr["matrix"]) + table + "</div>"
-    )
+    layout = "split" if len(names) <= SPLIT_HEATMAP else "stack"  # a large heatmap takes the page's width
+    heatmap = figures.correlation_heatmap(names, corr["matrix"])
+    return _section("correlation", "Correlation of the estimates", f'<div class="{layout}">{heatmap}{table}</div>')
 
 
 # ------------------------------------------------------------------ 3D view
@@ -335,17 +424,15 @@ def _correlation_section(report: dict) -> str:
 def _view_section(diag: dict | None) -> str:
     if not diag or not diag.get("skeleton", {}).get("poses"):
         return _section("robot", "The robot in 3D", _not_available("skeleton poses"))
-    legend = "".join(
-        f'<span class="key"><i style="background:{colour}"></i>{_e(label)}</span>'
-        for label, colour in (
-            ("measured tool point (ringed: the skeleton's pose)", palette.MEASURED),
-            ("calibrated skeleton: joints, links, tool", palette.SKELETON),
-            ("calibrated prediction: error vector, magnified", palette.AFTER),
-            ("outlier left out of the fit", palette.OUTLIER),
-            ("nominal skeleton and prediction (true scale)", palette.BEFORE),
-            ("loop closure", palette.NOISE),
-        )
-    )
+    keys = [
+        ("measured tool point (ringed: the skeleton's pose)", palette.MEASURED, True),
+        ("calibrated skeleton: joints, links, tool", palette.SKELETON, True),
+        ("calibrated prediction: error vector, magnified", palette.AFTER, True),
+        ("outlier left out of the fit", palette.OUTLIER, any(diag["poses"]["outlier"])),
+        ("nominal skeleton and prediction (true scale)", palette.BEFORE, True),
+        ("loop closure", palette.NOISE, bool(diag["skeleton"].get("closures"))),
+    ]
+    legend = "".join(f'<span class="key"><i style="background:{colour}"></i>{_e(label)}</span>' for label, colour, shown in keys if shown)
     controls = (
         '<div class="controls"><label>pose <select id="view-pose"></select></label>'
         '<label>error vectors × <select id="view-magnify"></select></label>'
