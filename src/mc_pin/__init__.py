@@ -6,7 +6,6 @@ the command line and the parallel workers start (:mod:`mc_pin.threads`).
 
 from __future__ import annotations
 
-from importlib import metadata as _metadata
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -14,12 +13,6 @@ from .exceptions import McPinError
 
 if TYPE_CHECKING:
     from .mechanism import Mechanism
-
-try:
-    __version__ = _metadata.version("mc-pin")
-except _metadata.PackageNotFoundError:  # pragma: no cover - running from a source tree that is not installed
-    __version__ = "0+unknown"
-
 
 def load(path: str | Path, tool: str | None = None, xacro_args: dict[str, str] | None = None) -> Mechanism:
     """Load a robot: a ``.urdf``, a ``.urdf.xacro``, a folder with robot.urdf + robot.yaml, or a name.
@@ -43,8 +36,17 @@ def load(path: str | Path, tool: str | None = None, xacro_args: dict[str, str] |
 
 
 def __getattr__(name: str):
-    """``mc_pin.Mechanism`` imported on first use: ``import mc_pin`` (the command line's
-    ``--help``) does not load Pinocchio and numpy."""
+    """``mc_pin.Mechanism`` and ``__version__`` on first use: ``import mc_pin`` (the command
+    line's ``--help``) loads neither Pinocchio and numpy nor ``importlib.metadata`` (70 ms)."""
+    if name == "__version__":
+        from importlib import metadata
+
+        try:
+            version = metadata.version("mc-pin")
+        except metadata.PackageNotFoundError:  # pragma: no cover - a source tree that is not installed
+            version = "0+unknown"
+        globals()["__version__"] = version
+        return version
     if name == "Mechanism":
         from .mechanism import Mechanism
 

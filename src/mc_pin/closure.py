@@ -27,6 +27,7 @@ residual component is below ``tol`` (1e-12 m / 1e-12 rad by default).
 
 from __future__ import annotations
 
+import sys
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -377,13 +378,45 @@ def polish(system: ClosureSystem, q: np.ndarray, free: np.ndarray, steps: int = 
 
 
 def lapack():
-    """``scipy.linalg.lapack``, imported on first use (0.2 s, not needed to load a robot)."""
+    """``scipy.linalg.lapack`` once SciPy's linear algebra is loaded, else :class:`_NumpyLapack`.
+
+    Importing ``scipy.linalg`` costs 0.3-0.5 s; loading a robot (a few Newton
+    iterations to assemble home) or printing its summary must not pay that.
+    Commands that compute (fits, batches) import SciPy anyway, and from then
+    on the direct LAPACK calls (3-5 times faster than numpy's wrappers on
+    these small matrices) are used.
+    """
     global _LAPACK
     if _LAPACK is None:
+        if "scipy.linalg" not in sys.modules:
+            return _NUMPY_LAPACK
         from scipy.linalg import lapack as module
 
         _LAPACK = module
     return _LAPACK
+
+
+class _NumpyLapack:
+    """The two LAPACK calls mc-pin makes, with scipy.linalg.lapack's signatures, on numpy.linalg."""
+
+    @staticmethod
+    def dgesv(a: np.ndarray, b: np.ndarray) -> tuple:
+        """(lu, piv, x, info): x solves a x = b; info > 0 for a singular a (lu and piv not computed)."""
+        try:
+            return None, None, np.linalg.solve(a, b), 0
+        except np.linalg.LinAlgError:
+            return None, None, np.zeros_like(b), 1
+
+    @staticmethod
+    def dgesdd(a: np.ndarray, compute_uv: int = 1) -> tuple:
+        """(u, s, vt, info) with compute_uv=0: the singular values s only."""
+        if compute_uv:
+            u, s, vt = np.linalg.svd(a, full_matrices=False)
+            return u, s, vt, 0
+        return None, np.linalg.svd(a, compute_uv=False), None, 0
+
+
+_NUMPY_LAPACK = _NumpyLapack()
 
 
 def _least_squares_step(jacobian: np.ndarray, residual: np.ndarray) -> np.ndarray:

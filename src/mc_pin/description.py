@@ -32,7 +32,6 @@ from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
-import yaml
 from lxml import etree
 
 from .closure import Closure
@@ -236,6 +235,8 @@ def _read_text(path: Path) -> str:
 
 
 def _read_sidecar(path: Path) -> dict:
+    import yaml  # imported here: 50 ms, only sidecar files need it
+
     try:
         data = yaml.safe_load(_read_text(path))
     except yaml.YAMLError as error:

@@ -9,14 +9,30 @@ workers (:func:`single_threaded`) limit their own process.
 
 from __future__ import annotations
 
+import os
+import sys
 from collections.abc import Callable
 from typing import Any, TypeVar
 
 Result = TypeVar("Result")
 
 
+#: The variables the BLAS and OpenMP runtimes read when they load.
+THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+
+
 def single_blas_thread() -> None:
-    """Limit this process's BLAS and OpenMP thread pools to one thread (threadpoolctl)."""
+    """Limit this process's BLAS and OpenMP thread pools to one thread.
+
+    Before numpy is loaded (the command line's start) the runtimes' own
+    variables do it, for this process and the workers it starts, and a command
+    that never loads numpy (``--help``) pays nothing; once loaded,
+    threadpoolctl resizes the pools in place.  A limit the user set is kept.
+    """
+    if "numpy" not in sys.modules:
+        for name in THREAD_VARIABLES:
+            os.environ.setdefault(name, "1")
+        return
     from threadpoolctl import threadpool_limits
 
     threadpool_limits(limits=1)

@@ -1,0 +1,58 @@
+"""A fast start: the command line imports only what the command runs.
+
+Checked as a property of the process (which modules are loaded), not as a
+time: ``mc-pin --help`` loads neither numpy nor Pinocchio, and showing a robot
+(``mc-pin info``) loads no optimiser, no plotting, no autodiff and no worker
+pool.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+#: What no command that only loads a robot needs (each costs 0.05-0.5 s to import).
+HEAVY = ("scipy", "scipy.optimize", "casadi", "matplotlib", "joblib", "loky", "threadpoolctl")
+
+
+def _loaded_after(args: list[str]) -> dict[str, bool]:
+    """Run ``mc-pin ARGS`` in a fresh interpreter; which of HEAVY (and numpy, pinocchio, importlib.metadata) it loaded."""
+    probe = (
+        "import json, sys\n"
+        "from mc_pin.cli import main\n"
+        "try:\n"
+        f"    main({args!r})\n"
+        "except SystemExit as stop:\n"
+        "    assert stop.code in (0, None), stop.code\n"
+        f"sys.stderr.write(json.dumps({{m: m in sys.modules for m in {(*HEAVY, 'numpy', 'pinocchio', 'importlib.metadata')!r}}}))\n"
+    )
+    run = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, check=True)
+    return json.loads(run.stderr.strip().splitlines()[-1])
+
+
+def test_help_loads_neither_numpy_nor_pinocchio() -> None:
+    """Nor package metadata: the version is looked up only for ``--version``."""
+    loaded = _loaded_after(["--help"])
+    assert not any(loaded.values()), [m for m, yes in loaded.items() if yes]
+
+
+def test_info_loads_the_robot_and_nothing_heavy() -> None:
+    loaded = _loaded_after(["info", "multicraft"])
+    assert loaded["pinocchio"]  # the probe really loaded and assembled a robot
+    assert not any(loaded[m] for m in HEAVY), [m for m in HEAVY if loaded[m]]
+
+
+def test_numpy_lapack_stand_in_agrees_with_scipy() -> None:
+    """Before SciPy is loaded the closure solver uses numpy.linalg behind LAPACK's signatures: same answers."""
+    import numpy as np
+    from scipy.linalg import lapack
+
+    from mc_pin.closure import _NUMPY_LAPACK
+
+    rng = np.random.default_rng(3)
+    matrix, rhs = rng.normal(size=(9, 9)), rng.normal(size=(9, 4))
+    assert np.allclose(_NUMPY_LAPACK.dgesv(matrix, rhs)[2], lapack.dgesv(matrix, rhs)[2], rtol=1e-12, atol=1e-12)
+    assert np.allclose(_NUMPY_LAPACK.dgesdd(rhs, compute_uv=0)[1], lapack.dgesdd(rhs, compute_uv=0)[1], rtol=1e-12)
+    singular = np.ones((3, 3))
+    assert _NUMPY_LAPACK.dgesv(singular, np.ones(3))[3] > 0  # info > 0, as LAPACK reports a singular matrix
