@@ -42,7 +42,7 @@ def main() -> None:
     args = parser.parse_args()
     mech = load_robot(args.robot, args.tool)
     params, _ = closable(ParameterSet(mech))
-    data = read(args.data, [j.name for j in mech.actuated], ignored=list(mech.ignored))
+    data = read(args.data, [j.name for j in mech.actuated], ignored=mech.unread_columns)
     rows = [("defaults (cross-validated level)", params, {})]
     groups = params.groups
     for name, keep in (("base+tool", ("base", "tool")), ("+offsets", ("base", "tool", "a_v")), ("+geometry", None)):

@@ -1,8 +1,9 @@
 """Robot files written by others, unchanged: simulate -> calibrate -> validate with ``--tool`` only.
 
-One row per robot of example-robot-data (the installed files, not copies) and
+One row per robot of example-robot-data (the installed files, not copies),
 FIGAROH's UR10e (tests/models/ur10e_on_support.urdf, tools tool0 and
-wrist_3_link): does it load, how many joints matter and how many are ignored,
+wrist_3_link) and tests/models/mimic_arm.urdf (a ``<mimic>`` joint on the
+tool's path; it counts among the joints that matter): does it load, how many joints matter and how many are ignored,
 how many parameters calibrate identifies, the reduction of the section 5.2
 test (noise-free simulation), and the seconds each command takes (in-process,
 after imports).
@@ -85,7 +86,8 @@ def row(label: str, path: Path, tool: str, poses: int, folder: Path) -> dict:
         info = json.loads(files["info.json"].read_text())
         arm = {a["name"] for a in info["arm_joints"]}
         actuated_only = [j for j in info["actuated_joints"] if j["name"] not in arm]
-        result["matter"] = len(arm) + len(info["passive_joints"]) + len(actuated_only)
+        # Mimic joints that matter follow their leaders: they count as joints that matter.
+        result["matter"] = len(arm) + len(info["passive_joints"]) + len(actuated_only) + len(info.get("mimic_joints", []))
         result["ignored"] = len(info["ignored_joints"])
     if files["report.json"].is_file():
         result["identified"] = len(json.loads(files["report.json"].read_text())["estimates"])
@@ -120,6 +122,7 @@ def main_script() -> None:
     robots = [(label, example_robot_data_dir() / relative, tool) for label, relative, tool in ROBOTS]
     ur10e = Path(__file__).resolve().parents[1] / "tests" / "models" / "ur10e_on_support.urdf"
     robots += [("ur10e (FIGAROH)", ur10e, "tool0"), ("ur10e (FIGAROH)", ur10e, "wrist_3_link")]
+    robots += [("mimic_arm (tests/models)", ur10e.parent / "mimic_arm.urdf", "tool")]
     if args.only:
         robots = [r for r in robots if r[0] in args.only]
     rows = []

@@ -36,8 +36,10 @@ a continuous joint, whose configuration is (cos, sin)); a spherical ZYX joint
 its three angles; a spherical joint R = R0 exp3(v) and a free-flyer
 M = M0 exp6(v), with v = 0 at the reference configuration (Pinocchio's
 ``integrate``), the reference being an input.  Other joint types (planar,
-translation, helical, universal, composite, mimic) raise KinematicsError
-when they lie on the path to the tool or to a closure frame.
+translation, helical, universal, composite) raise KinematicsError when they
+lie on the path to the tool or to a closure frame.  A mimic joint has no
+unknown: it turns by multiplier * (its leader's unknown) + offset
+(:mod:`mc_pin.mimic`), so CasADi's chain rule carries the multiplier.
 
 Square subsystem.  ``rootfinder`` needs as many equations as unknowns.  At each
 pose the numeric closure Jacobian over the non-actuated coordinates is reduced
@@ -75,6 +77,7 @@ import pinocchio as pin
 
 from .exceptions import ConvergenceError, KinematicsError, ParameterError
 from .mechanism import Mechanism
+from .mimic import MimicMotion, is_mimic, mimic_motion
 from .parameters import AXES_DH, ParameterSet
 
 #: Relative threshold of the pivoted QR used to pick the square subsystem
@@ -321,6 +324,8 @@ class _Chart:
     kind: str  # "revolute", "prismatic", "spherical", "spherical_zyx", "freeflyer"
     axis: np.ndarray | None
     continuous: bool
+    #: A mimic joint (mc_pin.mimic): its value is multiplier * z[its leader's velocity index] + offset.
+    mimic: MimicMotion | None = None
 
 
 _ONE_DOF = {
@@ -342,6 +347,9 @@ _ONE_DOF = {
 def _chart(model: pin.Model, j: int, source: str) -> _Chart:
     joint = model.joints[j]
     name = joint.shortname()
+    if is_mimic(model, j):
+        motion = mimic_motion(model, j)
+        return _Chart(motion.kind, motion.axis, False, motion)
     if name in _ONE_DOF:
         # The axis from the motion subspace: works for every aligned/unaligned/unbounded variant.
         jdata = joint.createData()
@@ -435,10 +443,11 @@ class SymbolicMechanism:
             chart = _chart(model, j, mech.source)
             self.charts[j] = chart
             iv, iq = joint.idx_v, joint.idx_q
+            value = z[iv] if chart.mimic is None else chart.mimic.multiplier * z[model.joints[chart.mimic.leader].idx_v] + chart.mimic.offset
             if chart.kind == "revolute":
-                motion = (_axis_rotation(cast(np.ndarray, chart.axis), z[iv]), cs.SX.zeros(3))
+                motion = (_axis_rotation(cast(np.ndarray, chart.axis), value), cs.SX.zeros(3))
             elif chart.kind == "prismatic":
-                motion = (cs.SX.eye(3), cs.SX(chart.axis) * z[iv])
+                motion = (cs.SX.eye(3), cs.SX(chart.axis) * value)
             elif chart.kind == "spherical":
                 motion = (_quaternion_rotation(qref[iq : iq + 4]) @ _exp3(z[iv : iv + 3]), cs.SX.zeros(3))
             elif chart.kind == "spherical_zyx":  # Rz(q0) Ry(q1) Rx(q2); a vector space: z = q
@@ -504,6 +513,8 @@ class SymbolicMechanism:
         for j, chart in self.charts.items():
             joint = model.joints[j]
             iq = joint.idx_q
+            if chart.mimic is not None:
+                continue  # no coordinate of its own: its leader's chart sets it
             if chart.kind in ("revolute", "prismatic"):
                 z[joint.idx_v] = math.atan2(q[iq + 1], q[iq]) if chart.continuous else q[iq]
             elif chart.kind == "spherical_zyx":

@@ -295,6 +295,11 @@ def _print_info_notes(summary: dict) -> None:
         for row in summary["ignored_joints"]:
             table.add_row(row["name"], row["reason"])
         console.print(table)
+    for row in summary.get("mimic_joints", []):
+        console.print(
+            f"mimic joint {row['name']} = {row['multiplier']:g} * {row['leader']} {row['offset']:+g}: "
+            "follows its leader (no column or encoder offset of its own, its own limits not checked)"
+        )
     if summary["ignored_closures"]:
         console.print("ignored loop closures (not coupled to the tool's path): " + ", ".join(summary["ignored_closures"]))
     for note in summary["notes"]:
@@ -507,7 +512,7 @@ def calibrate(
     mech = _load(model, tool)
     check_tool_exportable(mech)  # before the fit, not after it
     chosen = _parameters(mech, params)
-    measurements = read(data, [j.name for j in mech.actuated], ignored=list(mech.ignored))
+    measurements = read(data, [j.name for j in mech.actuated], ignored=mech.unread_columns)
     beyond = mech.check_readings(measurements.readings, measurements.pose_ids, str(data))
     if beyond:
         shown = ", ".join(beyond[:8]) + (" ..." if len(beyond) > 8 else "")
@@ -658,8 +663,8 @@ def _validate_data(model: str, calibrated: Path, data: Path, training: Path | No
     description = _load(str(calibrated), tool or mech.tool_name).description
     cal = Mechanism(description, calibrated_tool_name(description.model, mech.tool_name), q_guess=mech.q_home)
     actuated = [j.name for j in mech.actuated]
-    held_out = read(data, actuated, ignored=list(mech.ignored))
-    train = read(training, actuated, ignored=list(mech.ignored)) if training is not None else None
+    held_out = read(data, actuated, ignored=mech.unread_columns)
+    train = read(training, actuated, ignored=mech.unread_columns) if training is not None else None
     result = validate_measured(mech, cal, held_out, train)
     table = Table(title=f"{len(held_out)} held-out poses of {data}")
     for column in ("pose", "nominal, best-fit base and tool (mm)", "calibrated (mm)", ""):
@@ -698,7 +703,7 @@ def crossval(
     declare([_model_path(model), data], ("--json", json, "json"))
     mech = _load(model, tool)
     chosen = _parameters(mech, params)
-    measurements = read(data, [j.name for j in mech.actuated], ignored=list(mech.ignored))
+    measurements = read(data, [j.name for j in mech.actuated], ignored=mech.unread_columns)
     with _progress() as progress:
         task = progress.add_task("cross-validating", total=None)
         report = lambda text: progress.update(task, description=text)  # noqa: E731

@@ -45,6 +45,7 @@ from .exceptions import (
     UnknownFrameError,
     UnknownJointError,
 )
+from .mimic import MimicSet, apply_mimics, read_mimics
 from .rebuild import REBUILD_TYPES, rebuild_joints, universal_names
 
 #: A decimal number as urdfdom reads it (no hex, underscores or non-ASCII digits).
@@ -74,6 +75,8 @@ class Description:
         fixed_transmissions: Joints named by a transmission (or ``name_mot``)
             but fixed, or rebuilt as fixed (a gripper's transmission on a fixed
             finger joint): not actuated, listed as ignored.
+        mimics: The ``<mimic>`` joints (:mod:`mc_pin.mimic`): those of
+            ``mimics.mimics`` are ``JointModelMimic`` joints of ``model``.
     """
 
     source: str
@@ -86,6 +89,7 @@ class Description:
     rebuilt: dict[str, str] = field(default_factory=dict)
     notes: tuple[str, ...] = ()
     fixed_transmissions: tuple[str, ...] = ()
+    mimics: MimicSet = field(default_factory=MimicSet)
 
 
 def read(path: str | Path, xacro_args: dict[str, str] | None = None) -> Description:
@@ -153,6 +157,9 @@ def parse(text: str, source: str, sidecar: dict | None = None) -> Description:
         raise MalformedXMLError(source, f"Pinocchio cannot build the model: {error}") from error
     rebuilt, notes = _rebuild_kinds(root, sidecar, joints, source)
     model = rebuild_joints(model, rebuilt)
+    loops = bool(sidecar.get("closed_loop")) if sidecar is not None else root.find(".//loop_closure") is not None
+    mimics = read_mimics(root, source, joints, rebuilt, model, loops)
+    model = _with_mimics(model, mimics, source)
     movable = set(model.names[1:])  # after the rebuild: a universal joint's two names, no joint made fixed
     if sidecar is None:
         closures = [_xml_closure(element, model, source) for element in root.iter("loop_closure")]
@@ -164,17 +171,30 @@ def parse(text: str, source: str, sidecar: dict | None = None) -> Description:
         if names.count(name) > 1:
             raise MalformedXMLError(f"{source}: loop_closure '{name}'", "duplicate closure name")
     fixed = tuple(name for name in actuated if name not in movable)
-    actuated = [name for name in actuated if name in movable]
+    # A transmission on a mimic joint drives its leader: the mimic is no actuator of its own.
+    actuated = [name for name in actuated if name in movable and name not in mimics.mimics]
     offsets = _offsets(root, source, movable)
     return Description(
         source, text, model, closures, actuated, offsets, named_closures=sidecar is not None, rebuilt=rebuilt, notes=notes,
-        fixed_transmissions=fixed,
+        fixed_transmissions=fixed, mimics=mimics,
     )
 
 
 def build_model(text: str, rebuilt: dict[str, str]) -> pin.Model:
-    """The Pinocchio model of validated URDF text with the joints ``rebuilt`` (see :mod:`mc_pin.rebuild`)."""
-    return rebuild_joints(pin.buildModelFromXML(text), rebuilt)
+    """The Pinocchio model of validated URDF text with the joints ``rebuilt`` (see :mod:`mc_pin.rebuild`)
+    and its ``<mimic>`` joints following their leaders (see :mod:`mc_pin.mimic`)."""
+    root = _parse_xml(text, "URDF text")
+    model = rebuild_joints(pin.buildModelFromXML(text), rebuilt)
+    joints = _joints(root, "URDF text", _links(root, "URDF text"))
+    mimics = read_mimics(root, "URDF text", joints, rebuilt, model, root.find(".//loop_closure") is not None)
+    return apply_mimics(model, mimics.mimics)
+
+
+def _with_mimics(model: pin.Model, mimics: MimicSet, source: str) -> pin.Model:
+    try:
+        return apply_mimics(model, mimics.mimics)
+    except (RuntimeError, ValueError) as error:
+        raise MalformedXMLError(source, f"Pinocchio cannot build the mimic joints: {str(error).strip().splitlines()[-1]}") from error
 
 
 def _rebuild_kinds(  # noqa: C901 (to split)

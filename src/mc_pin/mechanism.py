@@ -30,7 +30,7 @@ from __future__ import annotations
 
 import math
 import threading
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import pinocchio as pin
@@ -48,6 +48,7 @@ from .exceptions import (
     UnknownFrameError,
     WorkspaceError,
 )
+from .mimic import MimicJoint, mimic_joint
 from .relevance import joints_that_matter
 from .solvers import (  # noqa: F401  (re-exported: the mechanism's public constants and results)
     LIMIT_SLACK,
@@ -142,6 +143,23 @@ def _finite(where: str, **arrays) -> None:
             raise NonFiniteInputError(where, f"{name} has NaN or infinite values")
 
 
+def _check_mimics(source: str, description: Description, mimics: list[MimicJoint], joints: dict[str, Joint]) -> None:
+    """Refuse a mimic joint that moves the tool but cannot follow its leader.
+
+    Raises:
+        RobotFileError: a mimic Pinocchio cannot represent, or whose leader cannot move the tool.
+    """
+    for name, reason in description.mimics.unsupported.items():
+        if name in joints:
+            raise RobotFileError(f"{source}: joint '{name}' <mimic>", f"moves the tool but cannot follow its leader: {reason}")
+    for mimic in mimics:
+        if mimic.leader not in joints:
+            raise RobotFileError(
+                f"{source}: joint '{mimic.name}' <mimic>",
+                f"moves the tool but its leader '{mimic.leader}' does not (it is neither on the tool's path nor in a loop coupled to it)",
+            )
+
+
 def _check_movable(source: str, model: pin.Model, tool: str, arm: list) -> None:
     """Refuse, at load, a robot nothing can be computed on: no movable joint, or a tool
     frame no joint moves (fixed to the base).
@@ -209,6 +227,14 @@ class Mechanism:
         #: The joints that matter, by name (arm, actuated and passive joints).
         self.joints = joints
         self.arm = [joints[model.names[j]] for j in relevance.path]
+        #: Mimic joints that matter: they follow their leaders (mc_pin.mimic),
+        #: in no joint class, no column or offset of their own.
+        self.mimics: list[MimicJoint] = [mimic_joint(model, j) for j in relevance.mimics]
+        #: Every joint from the root to the tool, arm and mimic joints, root first (the geometric parameters' order).
+        self.chain: list[Joint | MimicJoint] = [
+            joints[model.names[j]] if j in relevance.joints else next(m for m in self.mimics if m.id == j) for j in relevance.chain
+        ]
+        _check_mimics(self.source, description, self.mimics, joints)
         _check_movable(self.source, model, tool, self.arm)
         if self.closures:
             self.actuated = [joints[n] for n in description.actuated if n in joints]
@@ -268,13 +294,9 @@ class Mechanism:
         Used by parameter application; the nominal mechanism is not touched.
         """
         offsets_by_name = dict(zip([j.name for j in self.actuated], self.offsets if offsets is None else offsets))
-        description = Description(
-            self.source, self.description.urdf, model, self._all_closures(closures), [j.name for j in self.actuated],
-            {k: float(v) for k, v in offsets_by_name.items()},
-            self.description.named_closures,
-            self.description.rebuilt,
-            self.description.notes,
-            self.description.fixed_transmissions,
+        description = replace(
+            self.description, model=model, closures=self._all_closures(closures), actuated=[j.name for j in self.actuated],
+            offsets={k: float(v) for k, v in offsets_by_name.items()},
         )
         return Mechanism(description, self.tool_name, q_guess=self.q_home)
 
@@ -426,6 +448,12 @@ class Mechanism:
     def solver(self) -> Solver:
         """The solvers of g, g^-1 and f^-1 on this mechanism (:mod:`mc_pin.solvers`)."""
         return self.scratch().solver
+
+    @property
+    def unread_columns(self) -> list[str]:
+        """Joints whose measurement-file column is allowed and never read: the ignored joints, and the
+        mimic joints (their value follows their leader's; a column of theirs is not checked against it)."""
+        return [*self.ignored, *(m.name for m in self.mimics)]
 
     @property
     def n_arm(self) -> int:
@@ -663,6 +691,9 @@ class Mechanism:
             "passive_joints": [joint_row(j) for j in self.passive],
             "closures": [{"name": c.name, "type": c.kind, "frame1": c.link1, "frame2": c.link2} for c in self.closures],
             "ignored_joints": [{"name": name, "reason": reason} for name, reason in self.ignored.items()],
+            "mimic_joints": [
+                {"name": m.name, "leader": m.leader, "multiplier": m.multiplier, "offset": m.offset} for m in self.mimics
+            ],
             "ignored_closures": list(self.ignored_closures),
             "tree": not self.closures,
             "mobility": self.mobility,

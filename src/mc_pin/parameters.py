@@ -41,7 +41,8 @@ from lxml import etree
 
 from .description import origin_placement
 from .exceptions import ParameterError
-from .mechanism import Mechanism
+from .mechanism import Joint, Mechanism
+from .mimic import MimicJoint, is_mimic, mimic_motion
 
 Kind = Literal["joint", "dh", "offset", "frame2", "base", "tool"]
 AXES_6D = ("x", "y", "z", "rx", "ry", "rz")
@@ -116,15 +117,18 @@ def decompose_mdh(origin: pin.SE3, tol: float = 1e-9) -> np.ndarray | None:
 def all_parameters(mech: Mechanism, dh: bool = True) -> list[Parameter]:
     """Every parameter of a mechanism, in the paper's order (eq. 34).
 
-    base, a_v (offsets), a_f (leg joints, closure frames), j_f (arm joints:
-    modified DH where the URDF origin decomposes and ``dh``, else 6D), tool.
+    base, a_v (offsets), a_f (leg joints, closure frames), j_f (arm joints
+    and mimic joints on the path: modified DH where the URDF origin decomposes
+    and ``dh``, else 6D), tool.  A mimic joint has no offset parameter: its
+    value is its leader's (:mod:`mc_pin.mimic`).
     """
-    arm_ids = {j.id for j in mech.arm}
+    chain_ids = {j.id for j in mech.chain}
     params = [Parameter(f"base.{a}", "base", 0, k, _unit6(k), "base") for k, a in enumerate(AXES_6D)]
     params += [Parameter(f"{j.name}.offset", "offset", k, 0, _joint_unit(mech, j.id), "a_v") for k, j in enumerate(mech.actuated)]
     dh_frames = _dh_frames(mech) if dh else {}
-    for joint in mech.joints.values():
-        if joint.id in arm_ids:
+    legs: list[Joint | MimicJoint] = [*mech.joints.values(), *mech.mimics]  # mimic joints in the loops too
+    for joint in legs:
+        if joint.id in chain_ids:
             continue
         params += [Parameter(f"{joint.name}.{a}", "joint", joint.id, k, _unit6(k), "a_f") for k, a in enumerate(AXES_6D)]
     # Closures of a Gepetto sidecar name existing frames (joint frames): their
@@ -132,7 +136,7 @@ def all_parameters(mech: Mechanism, dh: bool = True) -> list[Parameter]:
     for index, closure in enumerate([] if mech.description.named_closures else mech.closures):
         axes = AXES_6D if closure.kind == "6d" else AXES_6D[:3]
         params += [Parameter(f"{closure.name}.frame2.{a}", "frame2", index, k, _unit6(k), "a_f") for k, a in enumerate(axes)]
-    for joint in mech.arm:
+    for joint in mech.chain:  # arm joints and the mimic joints on the path
         if joint.id in dh_frames:
             params += [
                 Parameter(f"{joint.name}.{a}", "dh", joint.id, k, "m" if a in ("a", "d") else "rad", "j_f")
@@ -146,10 +150,10 @@ def all_parameters(mech: Mechanism, dh: bool = True) -> list[Parameter]:
 
 
 def on_request(mech: Mechanism) -> list[Parameter]:
-    """Parameters only an explicit name or glob selects: the 6D kinds of the modified-DH arm joints."""
+    """Parameters only an explicit name or glob selects: the 6D kinds of the modified-DH arm and mimic joints."""
     return [
         Parameter(f"{joint.name}.{a}", "joint", joint.id, k, _unit6(k), "j_f")
-        for joint in mech.arm
+        for joint in mech.chain
         if joint.id in _dh_frames(mech)
         for k, a in enumerate(AXES_6D)
     ]
@@ -384,10 +388,10 @@ def _joint_unit(mech: Mechanism, joint_id: int) -> str:
 
 
 def _dh_frames(mech: Mechanism) -> dict[int, DHFrame]:
-    """Modified-DH form of every arm joint whose URDF origin decomposes, with a +z axis.
+    """Modified-DH form of every arm or mimic joint on the path whose URDF origin decomposes, with a +z axis.
 
     Cached on the mechanism (it never changes).  ``parallel`` marks the joints
-    whose axis is within PARALLEL_BOUND of the previous arm joint's at home.
+    whose axis is within PARALLEL_BOUND of the previous joint's on the path at home.
     """
     cached = mech.__dict__.get("_dh_frames")
     if cached is not None:
@@ -396,7 +400,7 @@ def _dh_frames(mech: Mechanism) -> dict[int, DHFrame]:
     elements = {e.get("name"): e for e in root.findall("joint")}
     axes = arm_axes(mech)
     frames = {}
-    for k, joint in enumerate(mech.arm):
+    for k, joint in enumerate(mech.chain):
         element = elements.get(joint.name)
         if element is None:
             continue
@@ -416,12 +420,19 @@ def _dh_frames(mech: Mechanism) -> dict[int, DHFrame]:
 
 
 def arm_axes(mech: Mechanism) -> np.ndarray:
-    """Unit direction of each arm joint's axis in the world at home (n x 3): angular for revolute, linear for prismatic."""
+    """Unit direction in the world at home of each joint axis on the path, :attr:`Mechanism.chain` (arm
+    and mimic joints, n x 3): angular for revolute, linear for prismatic."""
     model, data = mech.model, mech.model.createData()
-    pin.computeJointJacobians(model, data, mech.q_home)
+    pin.forwardKinematics(model, data, mech.q_home)
     axes = []
-    for joint in mech.arm:
-        column = pin.getJointJacobian(model, data, joint.id, pin.WORLD)[:, joint.idx_v]
-        direction = column[3:] if np.linalg.norm(column[3:]) > 1e-12 else column[:3]
+    for joint in mech.chain:
+        if is_mimic(model, joint.id):
+            local = mimic_motion(model, joint.id).axis
+        else:
+            jdata = model.joints[joint.id].createData()
+            model.joints[joint.id].calc(jdata, mech.q_home)
+            subspace = np.array(jdata.S).reshape(6)
+            local = subspace[3:] if np.linalg.norm(subspace[3:]) > 1e-12 else subspace[:3]
+        direction = data.oMi[joint.id].rotation @ local
         axes.append(direction / np.linalg.norm(direction))
     return np.array(axes).reshape(-1, 3)

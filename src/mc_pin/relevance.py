@@ -12,6 +12,10 @@ leaves it out of its actuated and passive sets, never checks its limits and
 keeps it at its neutral value; its transmission is ignored and its column of a
 measurement file is optional.  Nothing here depends on names: only on the tree
 of the model and the closures.
+
+A ``<mimic>`` joint (a ``JointModelMimic``, :mod:`mc_pin.mimic`) matters by
+the same rule, but it is no coordinate: it is left out of ``path`` and
+``joints`` and listed in ``mimics``; ``chain`` is the path with them.
 """
 
 from __future__ import annotations
@@ -21,6 +25,7 @@ from dataclasses import dataclass
 import pinocchio as pin
 
 from .closure import Closure
+from .mimic import is_mimic, leader_of
 
 #: Joints of a floating or mobile base: on the path to the tool, but no encoder
 #: reads them during a calibration.  They are held at their neutral value;
@@ -33,11 +38,16 @@ class Relevance:
     """Which joints and closures can move the tool.
 
     Attributes:
-        path: Joint ids from the root to the tool frame, root first.
-        joints: Ids of the joints that matter (the path and the coupled loops).
+        path: Ids of the joints from the root to the tool frame with a
+            coordinate of their own (the arm joints), root first.
+        joints: Ids of the joints with a coordinate that matter (the path and
+            the coupled loops).
         closures: The closures of the coupled loops, in their original order.
         ignored: Name of every other movable joint -> why it is left out.
         ignored_closures: Names of the closures of uncoupled loops.
+        mimics: Ids of the mimic joints that matter, in id order.
+        chain: Every joint from the root to the tool frame, mimics included,
+            bases left out, root first.
     """
 
     path: tuple[int, ...]
@@ -45,6 +55,8 @@ class Relevance:
     closures: tuple[Closure, ...]
     ignored: dict[str, str]
     ignored_closures: tuple[str, ...]
+    mimics: tuple[int, ...] = ()
+    chain: tuple[int, ...] = ()
 
 
 def ancestors(model: pin.Model, joint: int) -> list[int]:
@@ -65,8 +77,8 @@ def joints_that_matter(model: pin.Model, closures: list[Closure], tool_frame: in
     """The joints and closures that can move the tool frame ``tool_frame`` (a Pinocchio frame id)."""
     full_path = tuple(reversed(ancestors(model, model.frames[tool_frame].parentJoint)))
     bases = {j for j in full_path if model.joints[j].shortname() in BASE_JOINT_TYPES}
-    path = tuple(j for j in full_path if j not in bases)
-    matter = set(path)
+    chain = tuple(j for j in full_path if j not in bases)
+    matter = set(chain)
     loops = [loop_joints(model, closure) for closure in closures]
     coupled = [False] * len(closures)
     changed = True
@@ -86,15 +98,19 @@ def joints_that_matter(model: pin.Model, closures: list[Closure], tool_frame: in
             if j in in_loops
             else f"not on the path to the tool '{tool}'"
         )
+        + (f" (a mimic of '{model.names[leader_of(model, j)]}')" if is_mimic(model, j) else "")
         for j in range(1, model.njoints)
-        if j not in matter and model.joints[j].nv > 0
+        if j not in matter and (model.joints[j].nv > 0 or is_mimic(model, j))
     }
+    mimics = tuple(sorted(j for j in matter if is_mimic(model, j)))
     return Relevance(
-        path,
-        frozenset(matter),
+        tuple(j for j in chain if j not in mimics),
+        frozenset(matter - set(mimics)),
         tuple(c for c, keep in zip(closures, coupled) if keep),
         ignored,
         tuple(c.name for c, keep in zip(closures, coupled) if not keep),
+        mimics,
+        chain,
     )
 
 
