@@ -432,3 +432,19 @@ def test_planar_base_on_the_path_is_held_at_neutral(tmp_path):
     assert run(["calibrate", str(edited), str(data), "--tool", tool, "--out", str(cal)]) == 0
     assert run(["validate", str(edited), str(cal), "--tool", tool, "--truth", str(truth), "--poses", "10", "--json", str(report)]) == 0
     assert json.loads(report.read_text())["reduction_percent"] > 99.9
+
+
+def test_calibrate_names_the_tool_of_a_moving_link_export(tmp_path, capsys):
+    """``--tool wrist_3_link``: calibrate says which --tool gives the calibrated tool, and that tool loads."""
+    data, truth, cal = tmp_path / "d.csv", tmp_path / "t.json", tmp_path / "c.urdf"
+    assert run(["simulate", str(UR10E), "--tool", "wrist_3_link", "--out", str(data), "--truth", str(truth), "--poses", "20"]) == 0
+    capsys.readouterr()
+    assert run(["calibrate", str(UR10E), str(data), "--tool", "wrist_3_link", "--out", str(cal)]) == 0
+    out = " ".join(capsys.readouterr().out.split())
+    tool = calibrated_tool_name(pin.buildModelFromUrdf(str(cal)), "wrist_3_link")
+    assert tool != "wrist_3_link" and f"load it with --tool {tool}" in out
+    actual, _ = read_truth(truth, "wrist_3_link")
+    readings = read(data, [j.name for j in actual.actuated]).readings[:3]
+    calibrated = mc_pin.load(cal, tool=tool)
+    for reading in readings:
+        assert calibrated.tool_pose_from_readings(reading).isApprox(actual.tool_pose_from_readings(reading), 1e-9)

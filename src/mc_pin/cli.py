@@ -505,7 +505,7 @@ def calibrate(
     from .diagnostics import diagnostics
     from .estimation import estimate, structural_identification
     from .exceptions import EstimationError
-    from .export import check_tool_exportable, write_urdf
+    from .export import check_tool_exportable, exported_tool_name, write_urdf
     from .measurements import read
 
     declare([_model_path(model), data], ("--out", out, "urdf"), ("--report", report, "json"), ("--html", html, "html"))
@@ -549,6 +549,9 @@ def calibrate(
     if result.test is not None and result.test.poor and not force:
         raise EstimationError(str(data), _poor_fit_line(result), "no calibrated file written; use --force to write it anyway")
     write_urdf(result.mechanism, out, inputs=[mech.source, data])
+    tool = exported_tool_name(result.mechanism)
+    if tool != mech.tool_name:
+        console.print(f"the calibrated tool is the new link '{tool}' of {out}: load it with --tool {tool}")
 
 
 def _poor_fit_line(result) -> str:

@@ -183,6 +183,16 @@ def calibrated_tool_name(model: pin.Model, tool: str) -> str:
     return tool + TOOL_SUFFIX if model.existFrame(tool + TOOL_SUFFIX, pin.BODY) else tool
 
 
+def exported_tool_name(mech: Mechanism) -> str:
+    """The ``--tool`` under which the file :func:`write_urdf` writes for ``mech`` gives its calibrated tool:
+    ``<tool>_calibrated`` when the export adds a link for it (a changed tool on a moving link), else the tool's own name."""
+    tool = mech.model.frames[mech.tool_frame]
+    nominal = build_model(mech.description.urdf, mech.description.rebuilt).frames[mech.tool_frame]
+    if _fixed_tool_link(mech, tool) is not None or _equal(tool.placement, nominal.placement):
+        return mech.tool_name
+    return mech.tool_name + TOOL_SUFFIX
+
+
 def check_tool_exportable(mech: Mechanism) -> None:
     """Before a fit: the calibrated tool can be written (its new link's name is free when one is needed).
 
@@ -599,4 +609,4 @@ def _verify(mech: Mechanism, text: str, targets: dict[str, pin.SE3], tool_link: 
             raise OutputError(f"{source}: joint '{joint.name}'", "the encoder offset does not survive the export")
 
 
-__all__ = ["write_urdf", "to_urdf"]
+__all__ = ["write_urdf", "to_urdf", "exported_tool_name", "calibrated_tool_name"]
