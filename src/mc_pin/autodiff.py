@@ -36,8 +36,10 @@ a continuous joint, whose configuration is (cos, sin)); a spherical ZYX joint
 its three angles; a spherical joint R = R0 exp3(v) and a free-flyer
 M = M0 exp6(v), with v = 0 at the reference configuration (Pinocchio's
 ``integrate``), the reference being an input.  Other joint types (planar,
-translation, helical, universal, composite, mimic) raise KinematicsError
-when they lie on the path to the tool or to a closure frame.
+translation, helical, universal, composite) raise KinematicsError when they
+lie on the path to the tool or to a closure frame.  A mimic joint has no
+unknown: it turns by multiplier * (its leader's unknown) + offset
+(:mod:`mc_pin.mimic`), so CasADi's chain rule carries the multiplier.
 
 Square subsystem.  ``rootfinder`` needs as many equations as unknowns.  At each
 pose the numeric closure Jacobian over the non-actuated coordinates is reduced
@@ -76,6 +78,7 @@ import pinocchio as pin
 from .closure import RCOND, RESIDUAL_TOLERANCE
 from .exceptions import ConvergenceError, KinematicsError, ParameterError
 from .mechanism import Mechanism
+from .mimic import MimicMotion, is_mimic, mimic_motion
 from .parameters import AXES_DH, ParameterSet
 
 #: The pivoted QR that picks the square subsystem keeps pivots above
@@ -319,6 +322,8 @@ class _Chart:
     kind: str  # "revolute", "prismatic", "spherical", "spherical_zyx", "freeflyer"
     axis: np.ndarray | None
     continuous: bool
+    #: A mimic joint (mc_pin.mimic): its value is multiplier * z[its leader's velocity index] + offset.
+    mimic: MimicMotion | None = None
 
 
 _ONE_DOF = {
@@ -340,6 +345,9 @@ _ONE_DOF = {
 def _chart(model: pin.Model, j: int, source: str) -> _Chart:
     joint = model.joints[j]
     name = joint.shortname()
+    if is_mimic(model, j):
+        motion = mimic_motion(model, j)
+        return _Chart(motion.kind, motion.axis, False, motion)
     if name in _ONE_DOF:
         # The axis from the motion subspace: works for every aligned/unaligned/unbounded variant.
         jdata = joint.createData()
@@ -423,6 +431,8 @@ class SymbolicMechanism:
         for j, chart in self.charts.items():
             joint = model.joints[j]
             iq = joint.idx_q
+            if chart.mimic is not None:
+                continue  # no coordinate of its own: its leader's chart sets it
             if chart.kind in ("revolute", "prismatic"):
                 z[joint.idx_v] = math.atan2(q[iq + 1], q[iq]) if chart.continuous else q[iq]
             elif chart.kind == "spherical_zyx":
@@ -632,14 +642,16 @@ def _placements(params: ParameterSet, xi: dict, base, needed: set[int]) -> dict:
     return placements
 
 
-def _motion(chart: _Chart, joint, z, qref) -> tuple:
-    """The joint's motion (rotation, translation) in its chart coordinates z (qref: multi-DoF references)."""
+def _motion(model: pin.Model, chart: _Chart, joint, z, qref) -> tuple:
+    """The joint's motion (rotation, translation) in its chart coordinates z (qref: multi-DoF
+    references); a mimic joint moves by its multiplier times its leader's coordinate plus its offset."""
     cs = casadi()
     iv, iq = joint.idx_v, joint.idx_q
+    value = z[iv] if chart.mimic is None else chart.mimic.multiplier * z[model.joints[chart.mimic.leader].idx_v] + chart.mimic.offset
     if chart.kind == "revolute":
-        return _axis_rotation(cast(np.ndarray, chart.axis), z[iv]), cs.SX.zeros(3)
+        return _axis_rotation(cast(np.ndarray, chart.axis), value), cs.SX.zeros(3)
     if chart.kind == "prismatic":
-        return cs.SX.eye(3), cs.SX(chart.axis) * z[iv]
+        return cs.SX.eye(3), cs.SX(chart.axis) * value
     if chart.kind == "spherical":
         return _quaternion_rotation(qref[iq : iq + 4]) @ _exp3(z[iv : iv + 3]), cs.SX.zeros(3)
     if chart.kind == "spherical_zyx":  # Rz(q0) Ry(q1) Rx(q2); a vector space: z = q
@@ -656,7 +668,7 @@ def _forward(model: pin.Model, charts: dict, placements: dict, z, qref) -> dict:
     cs = casadi()
     frames = {0: (cs.SX.eye(3), cs.SX.zeros(3))}
     for j in sorted(charts):
-        motion = _motion(charts[j], model.joints[j], z, qref)
+        motion = _motion(model, charts[j], model.joints[j], z, qref)
         frames[j] = _compose(_compose(frames[model.parents[j]], placements[j]), motion)
     return frames
 
