@@ -8,7 +8,7 @@ JOBS ?= 2
 PIP_INSTALL := $(PY) -m pip install --progress-bar off --disable-pip-version-check
 LINTED := src tests scripts
 
-.PHONY: demo test lint fuzz bench browser-test lock wheel-round clean
+.PHONY: demo test readme-test lint fuzz bench browser-test lock wheel-round clean
 
 $(STAMP): pyproject.toml constraints.txt
 	@echo "mc-pin: creating $(VENV) and installing mc-pin (editable) with its test and lint tools at the versions of constraints.txt (about 2 minutes the first time)"
@@ -23,6 +23,10 @@ demo: $(STAMP)
 
 test: $(STAMP)
 	OPENBLAS_NUM_THREADS=1 OMP_NUM_THREADS=1 $(PY) -m pytest -q -n $(JOBS)
+
+# Every block of README.md, the slow ones too, at the sizes it gives (make test runs the quick ones).
+readme-test: $(STAMP)
+	MC_PIN_README_FULL=1 $(PY) -m pytest -q -s tests/test_readme.py
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check $(LINTED)

@@ -14,12 +14,13 @@ batches with ``on_error="skip"``.
 
 Every pose is counted as tried, solved (an answer returned), refused (a
 project exception) or wrong (an answer returned that fails an independent
-check).  The checks use plain numpy and the DESIGN.md geometry, not the model:
+check).  The checks use plain numpy and MultiCraft's nominal geometry written out
+here, not the model:
 
 - the leg lengths of the arm joints (returned by g, or given to g^-1) equal
   the actuators (given to g, or returned by g^-1) to 1e-9 m;
 - every joint of the returned configuration lies within the limits written
-  here from DESIGN.md and the robot file (arm, legs, the legs' universal
+  here from the nominal geometry and the robot file (arm, legs, the legs' universal
   joints +-80 deg), and the closure residual is below 1e-12;
 - the returned configuration is the nominal assembly: its universal-joint
   angles are the ones computed in numpy from the leg directions, each leg's
@@ -51,7 +52,7 @@ from mc_pin.exceptions import KinematicsError
 from mc_pin.mechanism import SINGULARITY_BOUND
 from mc_pin.paper.multicraft import load_multicraft
 
-# --- DESIGN.md geometry and the robot file's limits, written out independently ----------
+# --- MultiCraft's nominal geometry and the robot file's limits, written out independently ----------
 
 BASE_RADIUS, TUBE_RADIUS, TUBE_DROP = 0.50, 0.12, 0.10
 WRIST_RADIUS, WRIST_DROP, TOOL_BASE_RADIUS = 0.20, 0.40, 0.15
@@ -122,7 +123,7 @@ class Reference:
 
 
 def reference(j_v: np.ndarray) -> Reference:
-    """Leg lengths, joint centres, U-joint angles and tool pose from DESIGN.md.
+    """Leg lengths, joint centres, U-joint angles and tool pose from the nominal geometry.
 
     Tube axes R_tube = Rx(theta1) Ry(theta2), upper U centre u = l R_tube e_z,
     tool-base axes R_tube Rx(theta4) Ry(theta5) (the tool frame's axes: at j_v = 0

@@ -5,7 +5,7 @@
    errors exit 2 too.  Run as subprocesses, as a user would.
 2. Kinematics that never lie: g and g^-1 swept over MultiCraft's workspace
    boundary and beyond (``scripts/workspace_sweep.py``, fewer poses); every
-   answer returned passes an independent numpy check of the DESIGN.md
+   answer returned passes an independent numpy check of the nominal
    geometry, every other pose is refused with a specific KinematicsError; a
    tiny model with a reachable singular pose gives SingularityError.
 3. Estimation that says when it cannot: unidentifiable parameters are dropped

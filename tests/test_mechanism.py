@@ -2,8 +2,8 @@
 
 - g(g^-1(j_v)) = j_v over the paper's workspace (batch API, warm starts);
 - g^-1 against leg lengths and f against the tool point computed in plain
-  numpy from the DESIGN.md geometry (not from the model);
-- DESIGN.md's sanity figures (leg-length ranges, conditioning of dg^-1/dj_v);
+  numpy from MultiCraft's nominal geometry, written out here (not from the model);
+- sanity figures of the nominal design (leg-length ranges, conditioning of dg^-1/dj_v);
 - dg^-1/dj_v (analytic, from the closure Jacobian) against central
   differences of g^-1, and dg/da_v against central differences of g;
 - the 5-bar linkage: g^-1(g(a_v)) = a_v in a box of motor angles;
@@ -31,7 +31,7 @@ from conftest import L_MAX, L_MIN, THETA_MAX, paper_poses, write
 
 LEG_NAMES = [f"leg{i}_length" for i in range(1, 6)]
 
-# --- the DESIGN.md geometry in plain numpy --------------------------------------
+# --- the nominal geometry in plain numpy ----------------------------------------
 
 BASE_RADIUS, TUBE_RADIUS, TUBE_DROP = 0.50, 0.12, 0.10
 WRIST_RADIUS, WRIST_DROP, TOOL_BASE_RADIUS = 0.20, 0.40, 0.15
@@ -55,7 +55,7 @@ def radial(radius: float, azimuth_deg: float, z: float = 0.0) -> np.ndarray:
 
 
 def reference_kinematics(j_v: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Leg lengths 1-5, tool point and tool z axis from DESIGN.md, in numpy.
+    """Leg lengths 1-5, tool point and tool z axis from the nominal geometry, in numpy.
 
     Tube axes R_tube = Rx(theta1) Ry(theta2), upper U centre u = l R_tube e_z,
     tool-base axes R_tube Rx(theta4) Ry(theta5); tube and tool-base axes
@@ -146,7 +146,7 @@ def test_a_far_guess_gives_the_same_answer(multicraft) -> None:
 
 @pytest.mark.parametrize("wrist_rotation", [False, True], ids=["n5", "n6_wrist_rotation"])
 def test_leg_lengths_and_tool_point_match_the_design_geometry(request, wrist_rotation) -> None:
-    """g^-1 = distances between joint centres, f = tool point, both computed in numpy from DESIGN.md."""
+    """g^-1 = distances between joint centres, f = tool point, both computed in numpy from the nominal geometry."""
     mech = request.getfixturevalue("multicraft6" if wrist_rotation else "multicraft")
     poses = np.vstack([paper_poses(200, seed=30 + wrist_rotation, wrist_rotation=wrist_rotation)])
     grid = workspace_grid()[::7]

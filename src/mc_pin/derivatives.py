@@ -22,7 +22,7 @@ Three of the four methods live here (the fourth, CasADi autodiff, in
 
 Parameter effects.  Every geometric parameter moves a placement by a twist: a
 joint placement P_j (bodies supported by joint j move by the world twist
-Ad(oMi[parent] P_j) Jr(xi) e_k, PINOCCHIO_NOTES), a closure's frame 2, the
+Ad(oMi[parent] P_j) Jr(xi) e_k, Jr the right Jacobian of SE(3)'s exponential, ``pin.Jexp6``), a closure's frame 2, the
 base (everything) or the tool frame.  A modified-DH parameter is a left twist
 in the frame before the link (the columns of H_i, eq. 20).  An encoder offset
 shifts its actuated coordinate.

@@ -1,6 +1,6 @@
 """Named geometric parameters of a mechanism, and applying their errors.
 
-Kinds and names (DESIGN.md):
+Kinds and names:
 
 - ``<joint>.x .y .z .rx .ry .rz`` (kind ``joint``): 6D error of a joint
   placement, right-multiplied: P <- P exp6([x y z; rx ry rz]) (m, rad).
@@ -52,8 +52,8 @@ AXES_DH = ("alpha", "a", "theta", "d", "beta")
 #: ill-conditioned there).
 PARALLEL_BOUND = np.deg2rad(5.0)
 
-#: Nominal manufacturing tolerances (standard deviations) by unit, DESIGN.md:
-#: lengths 0.1 mm, angles 0.1 deg (encoder offsets: 0.1 mm or 0.1 deg).
+#: Nominal manufacturing tolerances (standard deviations) by unit (the paper's
+#: section 5): lengths 0.1 mm, angles 0.1 deg (encoder offsets: 0.1 mm or 0.1 deg).
 TOLERANCE = {"m": 1e-4, "rad": np.deg2rad(0.1)}
 
 
@@ -228,7 +228,7 @@ class ParameterSet:
 
     @property
     def tolerances(self) -> np.ndarray:
-        """DESIGN.md's manufacturing standard deviations: 0.1 mm, 0.1 deg."""
+        """Manufacturing standard deviations (TOLERANCE): 0.1 mm, 0.1 deg."""
         return np.array([TOLERANCE[p.unit] for p in self.parameters])
 
     def moves_body(self, joint: int) -> np.ndarray:

@@ -1,6 +1,6 @@
 """Sensitivity of the tool position to each parameter (the paper's step before estimation).
 
-For parameter i with manufacturing tolerance t_i (DESIGN.md: 0.1 mm, 0.1 deg),
+For parameter i with manufacturing tolerance t_i (``parameters.TOLERANCE``: 0.1 mm, 0.1 deg),
 its sensitivity is the RMS over N workspace poses of |J_pos[:, i]| t_i: the
 tool position error (m) a one-SD error of that parameter alone causes.
 Kugiumtzis' analysis of MultiCraft (section 2.2) found 10-15 critical leg

@@ -1,8 +1,8 @@
 <?xml version="1.0"?>
 <!-- MultiCraft (Lillekjendlie et al. 1995): a passive serial arm (universal joint,
      long prismatic joint, universal joint, optional wrist rotation) moved by five
-     linear actuators built in parallel around it.  Nominal geometry of
-     DESIGN.md, SI units.  World z up, base universal-joint centre at the origin.
+     linear actuators built in parallel around it.  Nominal geometry: the
+     numbers below, SI units.  World z up, base universal-joint centre at the origin.
 
      Arm: Craig modified-DH links.  At j_v = (0, 0, l, 0, 0) the tube is vertical
      and the tool points up with its axes along the world axes.  Frame 0 has z
