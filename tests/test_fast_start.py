@@ -56,3 +56,10 @@ def test_numpy_lapack_stand_in_agrees_with_scipy() -> None:
     assert np.allclose(_NUMPY_LAPACK.dgesdd(rhs, compute_uv=0)[1], lapack.dgesdd(rhs, compute_uv=0)[1], rtol=1e-12)
     singular = np.ones((3, 3))
     assert _NUMPY_LAPACK.dgesv(singular, np.ones(3))[3] > 0  # info > 0, as LAPACK reports a singular matrix
+
+
+def test_estimation_does_not_load_scipy_stats() -> None:
+    """The fit test's chi-square quantile comes from scipy.special: every calibration starts without scipy.stats."""
+    probe = "import sys, mc_pin.estimation; print('scipy.stats' in sys.modules, 'scipy.optimize' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, check=True).stdout.split()
+    assert out == ["False", "True"]

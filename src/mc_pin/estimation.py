@@ -29,7 +29,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.optimize
-import scipy.stats
+import scipy.special
 
 from .derivatives import observation_jacobian, stacked_jacobians
 from .exceptions import EstimationError, KinematicsError
@@ -492,7 +492,7 @@ def fit_test(problem: Problem, result: Fit) -> FitTest:
     dof = evaluation.dof
     unreached = unreached_poses(result.mechanism, problem.data.subset(problem.used_poses()))
     if problem.noise.stated:
-        bound = max(POOR_FIT_FACTOR**2, float(scipy.stats.chi2.ppf(1.0 - POOR_FIT_PROBABILITY, dof)) / dof)
+        bound = max(POOR_FIT_FACTOR**2, float(_chi2_upper_quantile(POOR_FIT_PROBABILITY, dof)) / dof)
         poor = evaluation.variance_factor > bound
     else:
         bound = None
@@ -514,6 +514,12 @@ def fit_test(problem: Problem, result: Fit) -> FitTest:
 
         causes += likely_causes(problem, result, unreached, noise_poor)
     return FitTest(evaluation.variance_factor, dof, bound, problem.noise.stated, bool(poor or unreached), unreached, causes)
+
+
+def _chi2_upper_quantile(probability: float, dof: int) -> float:
+    """x with P(chi2_dof > x) = probability: scipy.stats.chi2.ppf(1 - probability, dof), by
+    scipy.special (importing scipy.stats costs 0.3-1 s of every calibration's start)."""
+    return float(scipy.special.chdtri(dof, probability))
 
 
 def implausible_estimates(result: Fit) -> list[str]:

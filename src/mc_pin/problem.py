@@ -212,6 +212,18 @@ class Problem:
         self._guesses = [None if s is None else s.q for s in solutions]
         return solutions
 
+    def subproblem(self, poses: np.ndarray | list[int]) -> Problem:
+        """The same problem on the poses ``poses`` (row indices), each solve warm-started from this problem's last solution there.
+
+        Cross-validation refits and predicts on subsets of the poses: from the
+        configurations of the fit on all poses, g starts on the same assembly
+        branch and converges in one or two Newton steps instead of coming from home.
+        """
+        poses = np.asarray(poses, dtype=int)
+        sub = Problem(self.nominal, self.params, self.data.subset(poses), self.noise)
+        sub._guesses = [self._guesses[k] for k in poses]
+        return sub
+
     def reject(self, poses: np.ndarray) -> None:
         """Leave these poses out of the fit (weight 0)."""
         for k in poses:

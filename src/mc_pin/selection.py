@@ -156,8 +156,7 @@ def cross_validate(problem: Problem, params: ParameterSet, result, folds: int, l
     out, evaluations = [], 0
     for index in range(folds):
         held = np.flatnonzero(np.arange(count) % folds == index)
-        train = problem.data.subset(np.setdiff1d(np.arange(count), held))
-        fold_problem = Problem(problem.nominal, params, train, problem.noise)
+        fold_problem = problem.subproblem(np.setdiff1d(np.arange(count), held))
         fold_fit = fit(fold_problem, params, result.identification, start, "lm", loss, FOLD_EVALUATIONS, FOLD_TOLERANCE)
         evaluations += fold_fit.evaluations
         out.append(_held_out(problem, fold_fit, held, index))
@@ -165,19 +164,32 @@ def cross_validate(problem: Problem, params: ParameterSet, result, folds: int, l
 
 
 def _held_out(problem: Problem, fold_fit, held: np.ndarray, index: int) -> Fold:
-    """Errors at the held-out poses (NaN where the fold's model cannot reach one)."""
+    """Errors at the held-out poses (NaN where the fold's model cannot reach one).
+
+    All held-out poses are evaluated at once (one model built, one batched
+    solve); only when one of them cannot be reached are they evaluated one by
+    one, to give the others their figures.
+    """
+    try:
+        together = [problem.subproblem(held).evaluate(fold_fit.params, fold_fit.vector, jacobian=False)]
+        rows = [(0, k) for k in range(len(held))]
+    except EstimationError:
+        together, rows = [], []
+        for k in held:
+            try:
+                together.append(problem.subproblem([k]).evaluate(fold_fit.params, fold_fit.vector, jacobian=False))
+                rows.append((len(together) - 1, 0))
+            except EstimationError:
+                rows.append((-1, 0))
     positions, rotations = [], []
-    for k in held:
-        single = Problem(problem.nominal, problem.params, problem.data.subset([k]), problem.noise)
-        single._guesses = [problem._guesses[k]]  # the all-poses fit's configuration: the same assembly branch
-        try:
-            residuals = single.evaluate(fold_fit.params, fold_fit.vector, jacobian=False)
-        except EstimationError:
+    for which, row in rows:
+        if which < 0:
             positions.append(np.nan)
             rotations.append(np.nan)
             continue
-        positions.append(float(np.sqrt(np.mean(np.sum(residuals.position_errors[0] ** 2, axis=1)))))
-        rotations.append(np.nan if residuals.rotation_errors is None else float(np.linalg.norm(residuals.rotation_errors[0])))
+        residuals = together[which]
+        positions.append(float(np.sqrt(np.mean(np.sum(residuals.position_errors[row] ** 2, axis=1)))))
+        rotations.append(np.nan if residuals.rotation_errors is None else float(np.linalg.norm(residuals.rotation_errors[row])))
     rotation = None if problem.data.position_only else np.array(rotations)
     return Fold(index, [problem.data.pose_ids[k] for k in held], np.array(positions), rotation)
 
