@@ -1,6 +1,6 @@
 """Named geometric parameters of a mechanism, and applying their errors.
 
-Kinds and names (DESIGN.md):
+Kinds and names:
 
 - ``<joint>.x .y .z .rx .ry .rz`` (kind ``joint``): 6D error of a joint
   placement, right-multiplied: P <- P exp6([x y z; rx ry rz]) (m, rad).
@@ -54,7 +54,7 @@ AXES_DH = ("alpha", "a", "theta", "d", "beta")
 PARALLEL_BOUND = np.deg2rad(5.0)
 
 #: Manufacturing tolerance of a parameter: the standard deviation of its error, by
-#: unit (m, rad): lengths 0.1 mm, angles 0.1 deg (encoder offsets: 0.1 mm or 0.1 deg).
+#: unit (m, rad; the paper's section 5): lengths 0.1 mm, angles 0.1 deg (encoder offsets: 0.1 mm or 0.1 deg).
 MANUFACTURING_SD = {"m": 1e-4, "rad": np.deg2rad(0.1)}
 
 
@@ -232,7 +232,7 @@ class ParameterSet:
 
     @property
     def tolerances(self) -> np.ndarray:
-        """DESIGN.md's manufacturing standard deviations: 0.1 mm, 0.1 deg."""
+        """Manufacturing standard deviations (MANUFACTURING_SD): 0.1 mm, 0.1 deg."""
         return np.array([MANUFACTURING_SD[p.unit] for p in self.parameters])
 
     def moves_body(self, joint: int) -> np.ndarray:
