@@ -273,3 +273,24 @@ def test_diagnostics_of_marker_data_are_at_the_tool_point(multicraft):
     residual = np.array(poses["after"]["residual"])
     assert residual.shape == (3, 3) and data.rows_per_pose == 9
     np.testing.assert_allclose(residual, np.array(poses["after"]["predicted_m"]) - positions, atol=1e-12)
+
+
+def test_paper_study_error_and_singular_value_plots_take_the_mode_colours(tmp_path):
+    """Per-pose errors and singular values: each mode in its palette colour, named in the legend;
+    a mode's second series (after its reduction) in the same colour."""
+    import matplotlib
+
+    from mc_pin.plots import pose_errors_plot, singular_values_plot
+
+    before, after = np.linspace(1e-3, 2e-3, 5), np.linspace(1e-4, 2e-4, 5)
+    with matplotlib.rc_context({"svg.fonttype": "none"}):
+        errors = pose_errors_plot({"paper": (before, after), "mc-pin": (before, after / 2)}, tmp_path / "e.svg", "t")
+        series = {"paper, 30 parameters": [3.0, 1.0], "paper, after reduction": [3.0], "mc-pin, all parameters": [2.0, 1e-9]}
+        singular = singular_values_plot(series, tmp_path / "s.svg", "t")
+    text = errors.read_text(encoding="utf-8").lower()
+    for mode, label in (("uncalibrated", "uncalibrated"), ("paper", "calibrated, paper"), ("mc-pin", "calibrated, mc-pin")):
+        assert palette.mode_colour(mode).lower() in text and f">{label}<" in text
+    text = singular.read_text(encoding="utf-8").lower()
+    for label in series:
+        assert f">{label}<" in text and palette.mode_colour(label).lower() in text
+    assert palette.BEFORE.lower() not in text  # no mode here is uncalibrated

@@ -556,8 +556,10 @@ def calibrate(
 
 def _poor_fit_line(result) -> str:
     test = result.test
-    if test.noise_stated:
+    if test.noise_stated and test.variance_factor > test.bound:
         what = f"poor fit: variance factor {test.variance_factor:.3g} above the bound {test.bound:.3g} ({test.dof} degrees of freedom)"
+    elif test.noise_stated:  # poor for another reason (implausible estimates, training poses not reproduced)
+        what = f"poor fit (variance factor {test.variance_factor:.3g}, within the bound {test.bound:.3g})"
     else:
         what = f"poor fit: {1e3 * result.rms_position_after:.4g} mm RMS"
     return what + "; likely causes: " + " | ".join(test.causes or ["none found by the tests"])

@@ -59,6 +59,9 @@ def pose_errors_plot(errors: dict[str, tuple[np.ndarray, np.ndarray]], path: str
     ax.semilogy(poses, 1e3 * before, "-o", color=palette.BEFORE, label="uncalibrated")
     for (mode, (_, after)), marker in zip(errors.items(), ("s", "^", "v", "d")):
         ax.semilogy(poses, np.maximum(1e3 * after, 1e-9), f"-{marker}", color=palette.mode_colour(mode), label=f"calibrated, {mode}")
+    from matplotlib.ticker import MaxNLocator
+
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True))  # poses are counted
     return _finish(fig, ax, path, "test pose", "position error (mm)", title)
 
 
