@@ -324,7 +324,6 @@ class Mechanism:
 
         Raises UnderdeterminedError when the actuators leave arm joints free.
         """
-        nv = self.model.nv
         #: Arm joints moved only by internal motions (they move neither the tool nor an actuator).
         self.internal_arm_joints: list[str] = []
         if not self.closures:
@@ -338,7 +337,7 @@ class Mechanism:
             return len(self.arm), len(self.arm) == len(self.actuated)
         _, jacobian = self.system.residual_and_jacobian(self.q_home)
         rank_all = _rank(jacobian)
-        mobility = nv - rank_all
+        mobility = len(self._matter_v) - rank_all  # joints that cannot move the tool are no degree of freedom
         nonact = jacobian[:, self._nonact_v]
         _, s, vt = np.linalg.svd(nonact)
         tol = max(nonact.shape) * np.finfo(float).eps * (s[0] if s.size else 1.0) * 1e3
@@ -522,15 +521,37 @@ class Mechanism:
     def tool_pose_from_readings(self, readings: np.ndarray, where: str = "") -> pin.SE3 | list[pin.SE3]:
         """``tool_to_world`` for encoder readings as a measurement file gives them (offsets applied: a = reading + offset).
 
-        ``readings``: (m,) for one pose, (K, m) for K (then a list; each solve
-        starts from the previous one).
+        ``readings``: (m,) for one pose, (K, m) for K (then a list; each pose
+        solved on home's assembly branch, see :meth:`configurations_from_readings`).
         """
         values = np.asarray(readings, dtype=float)
-        poses, q = [], None
-        for k, reading in enumerate(np.atleast_2d(values)):
-            q = self.configuration_from_actuators(reading + self.offsets, q, where=where or f"pose {k}")
-            poses.append(self.tool_pose_at(q))
+        wheres = [where or f"pose {k}" for k in range(len(np.atleast_2d(values)))]
+        poses = [self.tool_pose_at(q) for q in self.configurations_from_readings(np.atleast_2d(values), wheres)]
         return poses[0] if values.ndim == 1 else poses
+
+    def configurations_from_readings(
+        self, readings: np.ndarray, wheres: list[str] | None = None, on_error: OnError = "raise"
+    ) -> list[np.ndarray | None]:
+        """g's configurations at K poses of encoder readings (K, m; offsets applied), each solved from home.
+
+        Every pose starts from home (moved to first order), never from the
+        previous pose: poses in random order are no path, and a warm start from
+        a pose a few tenths of a radian away can put a four-bar or a leg on its
+        other assembly branch (the tool 0.3 m off on Gepetto's Cassie-like leg).
+        The first starts go through one batched Newton.
+
+        Returns one configuration per pose (None where a pose fails, with
+        ``on_error="skip"``).
+
+        Raises:
+            KinematicsError: (``on_error="raise"``) the first pose, in row order, that cannot be assembled.
+        """
+        values = np.atleast_2d(np.asarray(readings, dtype=float))
+        _finite(self.source, readings=values)
+        solutions, errors = self.solver.solutions_from_actuators(values + self.offsets, None, wheres, first_error=on_error == "raise")
+        if errors and on_error == "raise":
+            raise errors[min(errors)]
+        return [None if s is None else s.q for s in solutions]
 
     def check_arm_limits(self, j_v: np.ndarray, where: str = "") -> None:
         """Raise WorkspaceError naming the arm joints of j_v beyond their limits (m or rad)."""

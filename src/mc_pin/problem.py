@@ -90,7 +90,8 @@ class Problem:
         self.row_sd = np.column_stack(blocks).reshape(-1)
         #: 1 for rows in use, 0 for rows of poses rejected as outliers.
         self.row_weight = np.ones(self.row_sd.size)
-        self._guesses: list[np.ndarray | None] = [None] * len(data)
+        #: Start of g at each pose: the nominal's configuration, solved from home (set on the first solve).
+        self._guesses: list[np.ndarray | None] | None = None
         self._memo: dict[tuple, Residuals] = {}
 
     @property
@@ -200,16 +201,22 @@ class Problem:
         return block
 
     def _solve(self, mech: Mechanism) -> list:
-        """g at every pose, warm-started from the last evaluation's solutions (closure Solutions, in pose order).
+        """g at every pose, started from the nominal's configuration there (closure Solutions, in pose order).
+
+        The starts stay those of the nominal, solved once from home, never the
+        last evaluation's: a trial point far off can put a leg on its other
+        assembly branch, and a fit warm-started from there stays on it (lm then
+        stops at a minimum tens of millimetres off, on Gepetto's Cassie-like leg).
 
         Raises EstimationError naming the first pose the model cannot reach.
         """
         wheres = [f"{self.data.source}: pose {pose}" for pose in self.data.pose_ids]
+        if self._guesses is None:
+            self._guesses = self.nominal.configurations_from_readings(self.data.readings, wheres, on_error="skip")
         solutions, errors = mech.solver.solutions_from_actuators(self.data.readings + mech.offsets, self._guesses, wheres, first_error=True)
         if errors:
             k = min(errors)
             raise EstimationError(wheres[k], f"the model cannot reach this pose: {errors[k].what}", "check the data or the model") from errors[k]
-        self._guesses = [None if s is None else s.q for s in solutions]
         return solutions
 
     def reject(self, poses: np.ndarray) -> None:

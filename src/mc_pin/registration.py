@@ -65,16 +65,13 @@ class Registration:
 
 
 def tool_poses(mech: Mechanism, data: Measurements) -> list[pin.SE3]:
-    """``tool_to_world`` of the model at every pose's readings (offsets applied)."""
-    poses, q = [], None
-    for reading, pose in zip(data.readings, data.pose_ids):
-        where = f"{data.source}: pose {pose}"
-        try:
-            q = mech.configuration_from_actuators(reading + mech.offsets, q, where=where)
-        except KinematicsError as error:
-            raise EstimationError(where, f"the model cannot reach this pose: {error.what}", "check the data or the model") from error
-        poses.append(mech.tool_pose_at(q))
-    return poses
+    """``tool_to_world`` of the model at every pose's readings (offsets applied), each pose on home's branch."""
+    wheres = [f"{data.source}: pose {pose}" for pose in data.pose_ids]
+    try:
+        configurations = mech.configurations_from_readings(data.readings, wheres)
+    except KinematicsError as error:
+        raise EstimationError(error.where, f"the model cannot reach this pose: {error.what}", "check the data or the model") from error
+    return [mech.tool_pose_at(q) for q in configurations]
 
 
 def register(mech: Mechanism, data: Measurements) -> Registration:

@@ -230,21 +230,20 @@ def simulate(
             if space.space == "arm":
                 q_nominal = nominal.configuration_from_joints(draw, q_nominal, where="simulated pose")
                 reading = nominal.actuator_values(q_nominal) - nominal.offsets
-                # The nominal configuration keeps the actual robot on the same assembly branch.
-                q_actual = actual.configuration_from_actuators(reading + actual.offsets, q_nominal, where="simulated pose")
+                # g from home must find this configuration, as the fit will: an arm pose
+                # reached from the previous random pose may sit on another assembly branch.
+                _check_reached_from_home(nominal, reading, q_nominal, "the nominal")
             else:
                 reading = draw
                 # Each pose on the nominal robot's branch from home, as a fit starts it: warm
                 # starts from the previous random pose can flip a four-bar to its other branch.
                 q_nominal = nominal.configuration_from_actuators(reading + nominal.offsets, where="simulated pose")
-                q_actual = actual.configuration_from_actuators(reading + actual.offsets, q_nominal, where="simulated pose")
-                # Only poses well inside home's basin: the actual robot solved from home
-                # puts the tool at the same place (near the edge of the workspace a
-                # small parameter change moves the legs far, and the fit cannot follow).
-                q_home_start = actual.configuration_from_actuators(reading + actual.offsets, where="simulated pose")
-                moved = (actual.tool_pose_at(q_home_start).inverse() * actual.tool_pose_at(q_actual)).homogeneous - np.eye(4)
-                if not np.abs(moved).max() < SAME_CONFIGURATION:
-                    raise WorkspaceError("simulated pose", "the actual robot's tool pose depends on the start")
+            # The nominal configuration keeps the actual robot on the same assembly branch.
+            q_actual = actual.configuration_from_actuators(reading + actual.offsets, q_nominal, where="simulated pose")
+            # Only poses well inside home's basin: the actual robot solved from home
+            # puts the tool at the same place (near the edge of the workspace a
+            # small parameter change moves the legs far, and the fit cannot follow).
+            _check_reached_from_home(actual, reading, q_actual, "the actual")
         except KinematicsError:
             redrawn += 1
             continue
@@ -265,6 +264,18 @@ def simulate(
         np.array(configurations),
         redrawn,
     )
+
+
+def _check_reached_from_home(mech: Mechanism, reading: np.ndarray, q: np.ndarray, robot: str) -> None:
+    """Refuse a simulated pose where g solved from home puts the tool elsewhere than configuration ``q`` does.
+
+    Raises:
+        WorkspaceError: the tool poses differ by SAME_CONFIGURATION or more (m, rad).
+    """
+    from_home = mech.configuration_from_actuators(reading + mech.offsets, where="simulated pose")
+    moved = (mech.tool_pose_at(from_home).inverse() * mech.tool_pose_at(q)).homogeneous - np.eye(4)
+    if not np.abs(moved).max() < SAME_CONFIGURATION:
+        raise WorkspaceError("simulated pose", f"{robot} robot's tool pose depends on the start")
 
 
 def truth_document(nominal: Mechanism, params: ParameterSet, delta: np.ndarray, actual: Mechanism, **settings) -> dict:
