@@ -125,11 +125,7 @@ def observation_jacobian(mech: Mechanism, params: ParameterSet, readings: np.nda
         raise ParameterError("delta", f"expected {len(params)} values, got {delta.size}")
     readings = np.atleast_2d(np.asarray(readings, dtype=float))
     symbolic.check_compatible(mech)
-    configurations = []
-    q = None
-    for k, reading in enumerate(readings):
-        q = mech.configuration_from_actuators(reading + mech.offsets, q, where=f"pose {k}")
-        configurations.append(q)
+    configurations = mech.configurations_from_readings(readings, [f"pose {k}" for k in range(len(readings))])
     return symbolic.jacobians(delta, readings, configurations)
 
 

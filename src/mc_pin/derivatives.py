@@ -91,16 +91,29 @@ def observation_jacobian(
             raise NotIndependentError(
                 mech.source, "the paper's method needs arm joints that are independent coordinates", "use method pinocchio"
             )
-        solutions = []
-        q = guess
-        for k, reading in enumerate(readings):
-            solutions.append(mech.solver.solution_from_actuators(reading + mech.offsets, q, where=f"pose {k}"))
-            q = solutions[-1].q
+        solutions = _solutions(mech, readings, guess)
         if method == "paper":
             blocks = [Linearization(mech, params, delta, s.q).paper() for s in solutions]
         else:  # stacked over poses, the closure Jacobians of the solves reused
             blocks = list(stacked_jacobians(mech, params, delta, solutions))
     return np.vstack(blocks) if np.asarray(a_v).ndim == 2 else blocks[0]
+
+
+def _solutions(mech: Mechanism, readings: np.ndarray, guess: np.ndarray | None) -> list:
+    """The closure solutions of g at K poses of readings (K, m): the first from ``guess``, every other from home.
+
+    Never from the previous pose (poses in random order are no path: a warm
+    start a few tenths of a radian away can change the assembly branch).
+
+    Raises:
+        KinematicsError: the first pose that cannot be assembled.
+    """
+    wheres = [f"pose {k}" for k in range(len(readings))]
+    guesses = [guess] + [None] * (len(readings) - 1)
+    solutions, errors = mech.solver.solutions_from_actuators(readings + mech.offsets, guesses, wheres, first_error=True)
+    if errors:
+        raise errors[min(errors)]
+    return solutions
 
 
 def stacked_jacobians(mech: Mechanism, params: ParameterSet, delta: np.ndarray, solutions: list) -> np.ndarray:
@@ -340,11 +353,7 @@ def _finite_diff(
     mech: Mechanism, params: ParameterSet, readings: np.ndarray, delta: np.ndarray, guess: np.ndarray | None
 ) -> list[np.ndarray]:
     """Central differences of the tool pose through g (6 x P per pose)."""
-    base_q = []
-    q = guess
-    for k, reading in enumerate(readings):
-        q = mech.configuration_from_actuators(reading + mech.offsets, q, where=f"pose {k}")
-        base_q.append(q)
+    base_q = [solution.q for solution in _solutions(mech, readings, guess)]
     blocks = [np.zeros((6, len(params))) for _ in readings]
     for k in range(len(params)):
         step = np.zeros(len(params))

@@ -72,6 +72,14 @@ DEFAULT_WINDOW = {"rad": math.pi, "m": 0.1}
 LOOP_WINDOW = {"rad": 0.5, "m": 0.1}
 
 
+#: A motion the actuators leave free is internal (a sphere-prism-sphere leg's
+#: spin about its own axis) when it moves the tool by at most this fraction of
+#: the tool Jacobian's largest entry.  Exactly 0 on the nominal; the placement
+#: errors of a calibrated or simulated robot (1e-3 m or rad) bend the spin
+#: axis off the sphere centres and give it a second-order tool motion (1.3e-6
+#: on Gepetto's wl16-like foot), which is not a degree of freedom.
+INTERNAL_MOTION = 1e-5
+
 #: An encoder reading may pass its joint's limit by this fraction of the range,
 #: and at least by READING_FLOOR (m or rad): a reading a little beyond a limit
 #: is a measurement (a real torso read 0.18 mm above its upper limit), not a
@@ -355,7 +363,7 @@ class Mechanism:
             pin.updateFramePlacements(self.model, data)
             tool = pin.getFrameJacobian(self.model, data, self.tool_frame, pin.LOCAL_WORLD_ALIGNED)[:, self._nonact_v]
             scale = max(float(np.abs(tool).max()), 1.0)
-            if np.any(moved) and np.abs(tool @ null.T).max() <= 1e-9 * scale:
+            if np.any(moved) and np.abs(tool @ null.T).max() <= INTERNAL_MOTION * scale:
                 names = [self.arm[i].name for i, v in enumerate(self._arm_v) if v in self._nonact_v]
                 self.internal_arm_joints = [n for n, m in zip(names, moved) if m]
                 moved[:] = False
