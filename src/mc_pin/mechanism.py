@@ -565,9 +565,7 @@ class Mechanism:
         poses = [self.tool_pose_at(q) for q in self.configurations_from_readings(np.atleast_2d(values), wheres)]
         return poses[0] if values.ndim == 1 else poses
 
-    def configurations_from_readings(
-        self, readings: np.ndarray, wheres: list[str] | None = None, on_error: OnError = "raise"
-    ) -> list[np.ndarray | None]:
+    def configurations_from_readings(self, readings: np.ndarray, wheres: list[str] | None = None) -> list[np.ndarray]:
         """g's configurations at K poses of encoder readings (K, m; offsets applied), each solved from home.
 
         Every pose starts from home (moved to first order), never from the
@@ -576,18 +574,15 @@ class Mechanism:
         other assembly branch (the tool 0.3 m off on Gepetto's Cassie-like leg).
         The first starts go through one batched Newton.
 
-        Returns one configuration per pose (None where a pose fails, with
-        ``on_error="skip"``).
-
         Raises:
-            KinematicsError: (``on_error="raise"``) the first pose, in row order, that cannot be assembled.
+            KinematicsError: the first pose, in row order, that cannot be assembled.
         """
         values = np.atleast_2d(np.asarray(readings, dtype=float))
         _finite(self.source, readings=values)
-        solutions, errors = self.solver.solutions_from_actuators(values + self.offsets, None, wheres, first_error=on_error == "raise")
-        if errors and on_error == "raise":
+        solutions, errors = self.solver.solutions_from_actuators(values + self.offsets, None, wheres, first_error=True)
+        if errors:
             raise errors[min(errors)]
-        return [None if s is None else s.q for s in solutions]
+        return [s.q for s in solutions if s is not None]
 
     def check_arm_limits(self, j_v: np.ndarray, where: str = "") -> None:
         """Raise WorkspaceError naming the arm joints of j_v beyond their limits (m or rad)."""

@@ -210,25 +210,35 @@ class Problem:
 
         Raises EstimationError naming the first pose the model cannot reach.
         """
-        wheres = [f"{self.data.source}: pose {pose}" for pose in self.data.pose_ids]
-        if self._guesses is None:
-            self._guesses = self.nominal.configurations_from_readings(self.data.readings, wheres, on_error="skip")
-        solutions, errors = mech.solver.solutions_from_actuators(self.data.readings + mech.offsets, self._guesses, wheres, first_error=True)
+        wheres = self._wheres()
+        solutions, errors = mech.solver.solutions_from_actuators(self.data.readings + mech.offsets, self._starts(), wheres, first_error=True)
         if errors:
             k = min(errors)
             raise EstimationError(wheres[k], f"the model cannot reach this pose: {errors[k].what}", "check the data or the model") from errors[k]
         return solutions
 
+    def _wheres(self) -> list[str]:
+        return [f"{self.data.source}: pose {pose}" for pose in self.data.pose_ids]
+
+    def _starts(self) -> list[np.ndarray | None]:
+        """The start of g at each pose: the nominal's configuration, solved from home once (None where it fails)."""
+        if self._guesses is None:
+            nominal = self.nominal
+            solutions, _ = nominal.solver.solutions_from_actuators(self.data.readings + nominal.offsets, None, self._wheres())
+            self._guesses = [None if s is None else s.q for s in solutions]
+        return self._guesses
+
     def subproblem(self, poses: np.ndarray | list[int]) -> Problem:
-        """The same problem on the poses ``poses`` (row indices), each solve warm-started from this problem's last solution there.
+        """The same problem on the poses ``poses`` (row indices), each solve started where this problem's starts.
 
         Cross-validation refits and predicts on subsets of the poses: from the
-        configurations of the fit on all poses, g starts on the same assembly
-        branch and converges in one or two Newton steps instead of coming from home.
+        nominal's configurations of the problem on all poses, g starts on the same
+        assembly branch and converges in a few Newton steps instead of coming from home.
         """
         poses = np.asarray(poses, dtype=int)
         sub = Problem(self.nominal, self.params, self.data.subset(poses), self.noise)
-        sub._guesses = [self._guesses[k] for k in poses]
+        starts = self._starts()
+        sub._guesses = [starts[k] for k in poses]
         return sub
 
     def reject(self, poses: np.ndarray) -> None:
