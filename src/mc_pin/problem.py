@@ -90,7 +90,8 @@ class Problem:
         self.row_sd = np.column_stack(blocks).reshape(-1)
         #: 1 for rows in use, 0 for rows of poses rejected as outliers.
         self.row_weight = np.ones(self.row_sd.size)
-        self._guesses: list[np.ndarray | None] = [None] * len(data)
+        #: Start of g at each pose: the nominal's configuration, solved from home (set on the first solve).
+        self._guesses: list[np.ndarray | None] | None = None
         self._memo: dict[tuple, Residuals] = {}
 
     @property
@@ -200,28 +201,44 @@ class Problem:
         return block
 
     def _solve(self, mech: Mechanism) -> list:
-        """g at every pose, warm-started from the last evaluation's solutions (closure Solutions, in pose order).
+        """g at every pose, started from the nominal's configuration there (closure Solutions, in pose order).
+
+        The starts stay those of the nominal, solved once from home, never the
+        last evaluation's: a trial point far off can put a leg on its other
+        assembly branch, and a fit warm-started from there stays on it (lm then
+        stops at a minimum tens of millimetres off, on Gepetto's Cassie-like leg).
 
         Raises EstimationError naming the first pose the model cannot reach.
         """
-        wheres = [f"{self.data.source}: pose {pose}" for pose in self.data.pose_ids]
-        solutions, errors = mech.solver.solutions_from_actuators(self.data.readings + mech.offsets, self._guesses, wheres, first_error=True)
+        wheres = self._wheres()
+        solutions, errors = mech.solver.solutions_from_actuators(self.data.readings + mech.offsets, self._starts(), wheres, first_error=True)
         if errors:
             k = min(errors)
             raise EstimationError(wheres[k], f"the model cannot reach this pose: {errors[k].what}", "check the data or the model") from errors[k]
-        self._guesses = [None if s is None else s.q for s in solutions]
         return solutions
 
+    def _wheres(self) -> list[str]:
+        return [f"{self.data.source}: pose {pose}" for pose in self.data.pose_ids]
+
+    def _starts(self) -> list[np.ndarray | None]:
+        """The start of g at each pose: the nominal's configuration, solved from home once (None where it fails)."""
+        if self._guesses is None:
+            nominal = self.nominal
+            solutions, _ = nominal.solver.solutions_from_actuators(self.data.readings + nominal.offsets, None, self._wheres())
+            self._guesses = [None if s is None else s.q for s in solutions]
+        return self._guesses
+
     def subproblem(self, poses: np.ndarray | list[int]) -> Problem:
-        """The same problem on the poses ``poses`` (row indices), each solve warm-started from this problem's last solution there.
+        """The same problem on the poses ``poses`` (row indices), each solve started where this problem's starts.
 
         Cross-validation refits and predicts on subsets of the poses: from the
-        configurations of the fit on all poses, g starts on the same assembly
-        branch and converges in one or two Newton steps instead of coming from home.
+        nominal's configurations of the problem on all poses, g starts on the same
+        assembly branch and converges in a few Newton steps instead of coming from home.
         """
         poses = np.asarray(poses, dtype=int)
         sub = Problem(self.nominal, self.params, self.data.subset(poses), self.noise)
-        sub._guesses = [self._guesses[k] for k in poses]
+        starts = self._starts()
+        sub._guesses = [starts[k] for k in poses]
         return sub
 
     def reject(self, poses: np.ndarray) -> None:
