@@ -1,6 +1,6 @@
 """Loop robots written by others through the whole command line, one table row per model.
 
-    python scripts/loop_robots.py                       # the folders of tests/models
+    python scripts/loop_robots.py                       # the folders of tests/models and the 5-bar MJCF
     python scripts/loop_robots.py path/to/folder:TOOL[:planar] ...
 
 For each model, with ``--tool`` only (plus ``--exact base --exact tool`` on a
@@ -28,6 +28,7 @@ MC_PIN = [str(Path(sys.executable).parent / "mc-pin")]
 #: The tool frames of the Gepetto folders in tests/models (their README), and which are planar.
 DEFAULT = [
     "tests/models/5bar_linkage:effector:planar",
+    "tests/models/5bar_linkage.xml:effector:planar",
     "tests/models/robot_delta:eff:planar",
     "tests/models/cassie_like:foot",
     "tests/models/digit_like_2legs_6D:foot",

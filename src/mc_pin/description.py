@@ -1,4 +1,4 @@
-"""Read a robot description (URDF, xacro, or a Gepetto URDF + YAML folder) into a Mechanism.
+"""Read a robot description (URDF, xacro, MJCF, or a Gepetto URDF + YAML folder) into a Mechanism.
 
 The file is an ordinary URDF tree plus two kinds of element other tools ignore:
 
@@ -15,6 +15,10 @@ joints rebuilt as spherical, fixed or universal joints before the loops are
 closed (:mod:`mc_pin.rebuild`).  The folder's files are ``robot.urdf`` and
 ``robot.yaml``, or its only URDF and its only YAML file.  A URDF may rebuild
 joints itself with ``<joint_type joint="NAME" type="SPHERICAL"/>``.
+
+A MuJoCo MJCF file (root ``<mujoco>``) is read by :mod:`mc_pin.mjcf`: its
+``connect`` and ``weld`` equality constraints are 3d and 6d closures, its
+``<actuator>`` joints the actuated ones.
 
 Encoder offsets are read from ``<calibration rising="OFFSET"/>`` on actuated
 joints (the convention of ROS robot_calibration): true value = reading + offset.
@@ -45,6 +49,7 @@ from .exceptions import (
     UnknownJointError,
 )
 from .mimic import MimicSet, apply_mimics, read_mimics
+from .mjcf import is_mjcf, mjcf_to_urdf
 from .rebuild import REBUILD_TYPES, rebuild_joints, universal_names
 
 #: A decimal number as urdfdom reads it (no hex, underscores or non-ASCII digits).
@@ -108,6 +113,9 @@ def read(path: str | Path, xacro_args: dict[str, str] | None = None) -> Descript
         text = _read_text(urdf_path)
         sidecar = _read_sidecar(yaml_path)
         source = str(urdf_path)
+    elif is_mjcf(path):
+        text = mjcf_to_urdf(path)
+        source = str(path)
     elif path.name.endswith(".xacro"):
         from .inputs import check_readable
 
