@@ -12,8 +12,11 @@ LINTED := src tests scripts
 
 $(STAMP): pyproject.toml constraints.txt
 	@echo "mc-pin: creating $(VENV) and installing mc-pin (editable) with its test and lint tools at the versions of constraints.txt (about 2 minutes the first time)"
+	@echo "mc-pin: [1/3] creating the virtual environment $(VENV)"
 	test -x $(PY) || python3 -m venv $(VENV)
+	@echo "mc-pin: [2/3] installing pip at its pinned version"
 	$(PIP_INSTALL) -c constraints.txt pip
+	@echo "mc-pin: [3/3] installing mc-pin and its dependencies (Pinocchio, CasADi, SciPy, matplotlib...; pip prints each package)"
 	$(PIP_INSTALL) -c constraints.txt -e '.[test,lint]'
 	touch $(STAMP)
 	@echo "mc-pin: $(VENV) is ready ($$($(VENV)/bin/mc-pin --version))"

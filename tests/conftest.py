@@ -7,6 +7,7 @@ one with ``mc_pin.load`` for that).
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import numpy as np
@@ -18,6 +19,10 @@ from mc_pin.mechanism import Mechanism
 from mc_pin.paper.multicraft import XACRO, load_multicraft
 
 REPO = Path(__file__).resolve().parents[1]
+
+# Progress lines off a terminal (mc_pin.progress) are tested in test_progress.py; elsewhere a
+# slow, busy machine must not add them to the standard error the tests read (one error line).
+os.environ.setdefault("MC_PIN_PROGRESS_INTERVAL", "3600")
 FIVEBAR = REPO / "tests" / "models" / "5bar_linkage"
 
 #: The paper's workspace (section 5): theta1,2,4,5 in [-45, 45] deg, l in [0.8, 1.4] m.

@@ -355,12 +355,11 @@ def _parameters(mech, patterns: list[str] | None):
     return params.select(*patterns) if patterns else params
 
 
-def _progress():
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+def _progress(description: str, total: int | None = None):
+    """The progress of a long step on stderr (:mod:`mc_pin.progress`: live on a terminal, lines off one)."""
+    from .progress import progress
 
-    return Progress(
-        TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), console=console, transient=True
-    )
+    return progress(description, total)
 
 
 @command()
@@ -386,20 +385,25 @@ def jacobians(
     mech = _load(model, tool)
     chosen = _parameters(mech, params)
     rng = np.random.default_rng(seed)
-    _, readings = reachable_poses(mech, _workspace(mech, ranges, calibration=False), rng, poses)
+    space = _workspace(mech, ranges, calibration=False)
     results: dict[str, np.ndarray | None] = {}
     seconds: dict[str, float] = {}
-    for method in METHODS:
-        blocks, times = [], []
-        try:
-            for reading in readings:  # one call per pose: the median leaves out one-time set-up (CasADi build)
-                start = time.perf_counter()
-                blocks.append(observation_jacobian(mech, chosen, reading, method))
-                times.append(time.perf_counter() - start)
-        except NotIndependentError:
-            results[method], seconds[method] = None, float("nan")
-            continue
-        results[method], seconds[method] = np.vstack(blocks), float(np.median(times))
+    with _progress("Jacobians: drawing poses", len(METHODS) * poses) as bar:
+        _, readings = reachable_poses(mech, space, rng, poses)
+        for done, method in enumerate(METHODS):
+            bar.describe(f"Jacobians: {method}")
+            blocks, times = [], []
+            try:
+                for reading in readings:  # one call per pose: the median leaves out one-time set-up (CasADi build)
+                    start = time.perf_counter()
+                    blocks.append(observation_jacobian(mech, chosen, reading, method))
+                    times.append(time.perf_counter() - start)
+                    bar.advance()
+            except NotIndependentError:
+                results[method], seconds[method] = None, float("nan")
+                bar.count((done + 1) * poses)
+                continue
+            results[method], seconds[method] = np.vstack(blocks), float(np.median(times))
     reference = results["pinocchio"]
     assert reference is not None  # the pinocchio method works on every mechanism
     diff: dict[str, float | None] = {}
@@ -465,9 +469,8 @@ def simulate(
     delta = parameter_errors(params, rng, sd_length, sd_angle, sd_offset, tuple(exact or ()))
     actual = params.apply(delta)
     space = _workspace(mech, ranges)
-    with _progress() as progress:
-        task = progress.add_task("simulating poses", total=count)
-        data = run(mech, actual, space, count, rng, noise_pos, noise_rot, lambda done: progress.update(task, completed=done))
+    with _progress("simulating poses", count) as bar:
+        data = run(mech, actual, space, count, rng, noise_pos, noise_rot, bar.count)
     save(out, data.measurements([j.name for j in mech.actuated], position_only, str(out)), inputs=[mech.source])
     settings = {"seed": seed, "poses": count, "noise_pos_m": noise_pos, "noise_rot_rad": noise_rot, "position_only": position_only}
     write_json(truth, truth_document(mech, params, delta, actual, **settings), inputs=[mech.source])
@@ -512,32 +515,34 @@ def calibrate(
     mech = _load(model, tool)
     check_tool_exportable(mech)  # before the fit, not after it
     chosen = _parameters(mech, params)
-    measurements = read(data, [j.name for j in mech.actuated], ignored=mech.unread_columns)
-    beyond = mech.check_readings(measurements.readings, measurements.pose_ids, str(data))
+    with _progress(f"reading {data}"):
+        measurements = read(data, [j.name for j in mech.actuated], ignored=mech.unread_columns)
+        beyond = mech.check_readings(measurements.readings, measurements.pose_ids, str(data))
     if beyond:
         shown = ", ".join(beyond[:8]) + (" ..." if len(beyond) > 8 else "")
         console.print(
             f"[yellow]warning: {len(beyond)} poses read a little beyond a joint limit (within tolerance, kept): {shown}[/yellow]", soft_wrap=True
         )
     _workspace(mech, ranges, calibration=False)  # says which joints take the default window
-    structural = structural_identification(mech, chosen, measurements.position_only, _parse_ranges(ranges))
+    with _progress("structural identifiability check on random poses"):
+        structural = structural_identification(mech, chosen, measurements.position_only, _parse_ranges(ranges))
     if structural is None:
         console.print("[yellow]no joint limits to draw poses from: the structural identifiability check is skipped (--range)[/yellow]")
     select = "all" if params else "crossval"
-    with _progress() as progress:
-        task = progress.add_task("calibrating", total=None)
+    with _progress("calibrating") as bar:
         result = estimate(
             mech, chosen, measurements, method, loss, sd_pos, sd_rot, max_evaluations,
             structural=structural, select=select, folds=folds,
-            progress=lambda text: progress.update(task, description=text),
+            progress=lambda text: bar.describe(f"calibrating: {text}"),
         )
     _print_estimate(result)
     document = result.report()
     if report is not None or html is not None:
-        document["diagnostics"] = diagnostics(
-            mech, result.mechanism, measurements, chosen, result.covariance[: len(result.params), : len(result.params)],
-            result.params.names, result.outliers, sd_pos, sd_rot, _placement(result),
-        )
+        with _progress("report: per-pose diagnostics"):
+            document["diagnostics"] = diagnostics(
+                mech, result.mechanism, measurements, chosen, result.covariance[: len(result.params), : len(result.params)],
+                result.params.names, result.outliers, sd_pos, sd_rot, _placement(result),
+            )
     _write_json(report, document)
     _write_html(html, document)
     if not result.converged and not force:
@@ -716,11 +721,12 @@ def crossval(
     mech = _load(model, tool)
     chosen = _parameters(mech, params)
     measurements = read(data, [j.name for j in mech.actuated], ignored=mech.unread_columns)
-    with _progress() as progress:
-        task = progress.add_task("cross-validating", total=None)
-        report = lambda text: progress.update(task, description=text)  # noqa: E731
+    with _progress("cross-validating") as bar:
         select = "all" if params else "crossval"
-        result = estimate(mech, chosen, measurements, sd_pos=sd_pos, sd_rot=sd_rot, select=select, folds=folds, progress=report)
+        result = estimate(
+            mech, chosen, measurements, sd_pos=sd_pos, sd_rot=sd_rot, select=select, folds=folds,
+            progress=lambda text: bar.describe(f"cross-validating: {text}"),
+        )
         if params:
             from .problem import Problem
 
@@ -834,10 +840,8 @@ def plan_command(
     params = _parameters(mech, None)
     space = _workspace(mech, ranges)
     rng = np.random.default_rng(seed)
-    with _progress() as progress:
-        task = progress.add_task("choosing poses", total=poses)
-        advance = lambda n: progress.update(task, completed=n)  # noqa: E731
-        result = plan(params, space, poses, candidates, criterion, rng, position_only, progress=advance, jobs=jobs)
+    with _progress("choosing poses", poses) as bar:
+        result = plan(params, space, poses, candidates, criterion, rng, position_only, progress=bar.count, jobs=jobs)
     _, random_readings = reachable_poses(mech, space, np.random.default_rng(seed + 1), poses)
     random_observability = result.measure.observability(random_readings)
     table = Table(title=f"{poses} poses of {candidates} candidates, criterion {criterion}")
@@ -903,10 +907,11 @@ def paper_study(
         from .parameters import ParameterSet
 
         nominal = load_multicraft()
-        planned = plan(ParameterSet(nominal), workspace(nominal), ROWS[2][2], 300, "O1", np.random.default_rng(12345), True).draws
-    with _progress() as progress:
-        task = progress.add_task("seeds", total=seeds)
-        results = run_seeds(seeds, paper, planned, jobs, dask_scheduler, progress=lambda: progress.advance(task))
+        with _progress("paper study: planning row 3's poses", ROWS[2][2]) as bar:
+            space, rng = workspace(nominal), np.random.default_rng(12345)
+            planned = plan(ParameterSet(nominal), space, ROWS[2][2], 300, "O1", rng, True, progress=bar.count).draws
+    with _progress("paper study: seeds", seeds) as bar:
+        results = run_seeds(seeds, paper, planned, jobs, dask_scheduler, progress=bar.advance)
     rows = [row for result in results for row in result["rows"]]
     table = aggregate(rows)
     elapsed = time.perf_counter() - start
