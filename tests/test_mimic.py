@@ -212,15 +212,55 @@ def test_a_mimic_that_moves_the_tool_and_cannot_follow_is_refused(tmp_path):
     assert [j.name for j in mc_pin.load(continuous, tool="forearm").arm] == ["base_yaw", "shoulder_pitch", "elbow"]
 
 
-def test_a_mimic_in_a_loop_is_refused_and_one_off_the_loops_is_ignored(tmp_path):
-    """Pinocchio's constraint Jacobians refuse mimic joints: a file with loops keeps its mimics ordinary joints."""
+def _fivebar(tmp_path: Path, mimic_joint: str, leader: str, motors: str) -> Path:
+    """The Gepetto 5-bar with ``mimic_joint`` a mimic of ``leader`` (-2 * leader + 0.1) and motors ``motors``."""
+    folder = Path(__file__).resolve().parent / "models" / "5bar_linkage"
+    text = (folder / "robot.urdf").read_text()
+    head = f'<joint name="{mimic_joint}" type="revolute">'
+    write(tmp_path, text.replace(head, head + f'<mimic joint="{leader}" multiplier="-2" offset="0.1"/>'))
+    (tmp_path / "robot.yaml").write_text(f"closed_loop: [['closedloop1_A', 'closedloop1_B']]\ntype: ['6d']\nname_mot: [{motors}]\n")
+    return tmp_path
+
+
+def test_a_mimic_in_a_loop_follows_its_leader(tmp_path):
+    """free1 = -2 * mot1 + 0.1 inside the 5-bar's loop, mot1 the only motor: the loop closes with the
+    mimic at its value (checked on plain Pinocchio), and the Jacobians agree three ways."""
+    mech = mc_pin.load(_fivebar(tmp_path, "free1", "mot1", "mot1"), tool="effector")
+    assert [m.name for m in mech.mimics] == ["free1"] and mech.mobility == 1
+    assert [j.name for j in mech.actuated] == ["mot1"] and "free1" not in mech.joints
+    plain = pin.buildModelFromUrdf(str(tmp_path / "robot.urdf"))
+    data = plain.createData()
+    _, reached = reachable_poses(mech, workspace(mech), np.random.default_rng(2), 3)
+    for (reading,) in reached:
+        q = mech.configuration_from_actuators(np.array([reading]))
+        full = pin.neutral(plain)
+        for joint in mech.joints.values():
+            full[plain.joints[plain.getJointId(joint.name)].idx_q] = q[joint.idx_q]
+        full[plain.joints[plain.getJointId("free1")].idx_q] = MULTIPLIER * reading + OFFSET
+        pin.framesForwardKinematics(plain, data, full)
+        a, b = (data.oMf[plain.getFrameId(n)] for n in ("closedloop1_A", "closedloop1_B"))
+        assert a.isApprox(b, 1e-10)  # the loop is closed with the mimic where its leader puts it
+        assert mech.tool_pose_at(q).isApprox(data.oMf[plain.getFrameId("effector")], 1e-12)
+    params = ParameterSet(mech).select("*.x", "*.y", "*.rz", "*.offset")  # in-plane: a planar loop closes under them
+    delta = parameter_errors(params, np.random.default_rng(0))
+    perturbed = params.apply(delta)
+    _, readings = reachable_poses(perturbed, workspace(perturbed), np.random.default_rng(1), 3)
+    reference = observation_jacobian(perturbed, params, readings, "finite_diff", delta)
+    for method in ("pinocchio", "autodiff"):
+        other = observation_jacobian(perturbed, params, readings, method, delta)
+        assert np.abs(other - reference).max() <= 1e-6 * np.abs(reference).max(), method
+
+
+def test_a_mimic_on_the_path_must_follow_an_arm_joint(tmp_path):
+    """mot2 (on the path to the effector) following mot1 (off it): f(j_v) would not be a function of j_v."""
+    with pytest.raises(RobotFileError, match="mot2.*its leader 'mot1' is not"):
+        mc_pin.load(_fivebar(tmp_path, "mot2", "mot1", "mot1"), tool="effector")
+
+
+def test_a_mimic_off_the_loops_is_ignored(tmp_path):
     folder = Path(__file__).resolve().parent / "models" / "5bar_linkage"
     text = (folder / "robot.urdf").read_text()
     (tmp_path / "robot.yaml").write_text((folder / "robot.yaml").read_text())
-    in_loop = text.replace('<joint name="mot2" type="revolute">', '<joint name="mot2" type="revolute"><mimic joint="mot1" multiplier="-1"/>')
-    write(tmp_path, in_loop)
-    with pytest.raises(RobotFileError, match="mot2.*loop-closure Jacobians"):
-        mc_pin.load(tmp_path, tool="effector")
     finger = (
         '<link name="finger_a"/><link name="finger_b"/>'
         '<joint name="fa" type="prismatic"><parent link="effector"/><child link="finger_a"/><axis xyz="1 0 0"/>'

@@ -80,7 +80,15 @@ class ClosureSystem:
     """
 
     def __init__(self, model: pin.Model, closures: list[Closure]) -> None:
+        from .mimic import is_mimic, unfold
+
         self.model = model
+        # Pinocchio's constraint algorithms refuse mimic joints: with some, the
+        # kinematics run on the unfolded model (each mimic a joint of its own, at
+        # multiplier * leader + offset) and the Jacobian columns fold back by the chain rule.
+        self._unfolded = unfold(model) if closures and any(is_mimic(model, j) for j in range(1, model.njoints)) else None
+        self._kinematics_model = model if self._unfolded is None else self._unfolded.model
+        model = self._kinematics_model
         self.data = model.createData()
         self.closures = list(closures)
         self._constraints = []
@@ -137,8 +145,12 @@ class ClosureSystem:
         """Stacked closure residual at configuration q (m, rad)."""
         if not self.closures:
             return np.zeros(0)
-        pin.forwardKinematics(self.model, self.data, q)
+        pin.forwardKinematics(self._kinematics_model, self.data, self._configuration(q))
         return self._residual()
+
+    def _configuration(self, q: np.ndarray) -> np.ndarray:
+        """The configuration of the kinematics model (q itself without mimic joints)."""
+        return q if self._unfolded is None else self._unfolded.configuration(q)
 
     def residual_and_jacobian(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Stacked residual and its exact derivative w.r.t. q (size x nv).
@@ -149,13 +161,13 @@ class ClosureSystem:
         nv = self.model.nv
         if not self.closures:
             return np.zeros(0), np.zeros((0, nv))
-        pin.computeJointJacobians(self.model, self.data, q)
+        pin.computeJointJacobians(self._kinematics_model, self.data, self._configuration(q))
         residual = self._residual()
         return residual, self._jacobian()
 
     def _residual(self) -> np.ndarray:
         """Residual from the placements in ``self.data`` (after forward kinematics)."""
-        model, data = self.model, self.data
+        model, data = self._kinematics_model, self.data
         if self._calcs is not None:
             for generic, gdata in self._calcs:
                 generic.calc(model, data, gdata)
@@ -173,17 +185,17 @@ class ClosureSystem:
 
     def _jacobian(self) -> np.ndarray:
         """Exact residual Jacobian; valid right after ``computeJointJacobians`` and ``_residual`` at one q."""
-        jac = pin.getConstraintsJacobian(self.model, self.data, self._generic_models, self._generic_datas)
+        jac = pin.getConstraintsJacobian(self._kinematics_model, self.data, self._generic_models, self._generic_datas)
         for start, stop, typed in self._six:
             c2_to_c1 = typed.c1Mc2
             body = c2_to_c1.inverse().action @ jac[start:stop]
             jac[start : start + 3] = c2_to_c1.rotation @ body[:3]
             jac[start + 3 : stop] = pin.Jlog3(c2_to_c1.rotation) @ body[3:]
-        return jac
+        return jac if self._unfolded is None else jac @ self._unfolded.tangent
 
     def _trial_residual(self, q: np.ndarray) -> np.ndarray:
         """Residual at q, with the joint Jacobians computed too so ``_jacobian`` may follow."""
-        pin.computeJointJacobians(self.model, self.data, q)
+        pin.computeJointJacobians(self._kinematics_model, self.data, self._configuration(q))
         return self._residual()
 
 

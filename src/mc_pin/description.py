@@ -156,8 +156,7 @@ def parse(text: str, source: str, sidecar: dict | None = None) -> Description:
         raise MalformedXMLError(source, f"Pinocchio cannot build the model: {error}") from error
     rebuilt, notes = _rebuild_kinds(root, sidecar, joints, source)
     model = rebuild_joints(model, rebuilt)
-    loops = bool(sidecar.get("closed_loop")) if sidecar is not None else root.find(".//loop_closure") is not None
-    mimics = read_mimics(root, source, joints, rebuilt, model, loops)
+    mimics = read_mimics(root, source, joints, rebuilt, model)
     model = _with_mimics(model, mimics, source)
     movable = set(model.names[1:])  # after the rebuild: a universal joint's two names, no joint made fixed
     if sidecar is None:
@@ -185,7 +184,7 @@ def build_model(text: str, rebuilt: dict[str, str]) -> pin.Model:
     root = _parse_xml(text, "URDF text")
     model = rebuild_joints(pin.buildModelFromXML(text), rebuilt)
     joints = _joints(root, "URDF text", _links(root, "URDF text"))
-    mimics = read_mimics(root, "URDF text", joints, rebuilt, model, root.find(".//loop_closure") is not None)
+    mimics = read_mimics(root, "URDF text", joints, rebuilt, model)
     return apply_mimics(model, mimics.mimics)
 
 

@@ -143,11 +143,15 @@ def _finite(where: str, **arrays) -> None:
             raise NonFiniteInputError(where, f"{name} has NaN or infinite values")
 
 
-def _check_mimics(source: str, description: Description, mimics: list[MimicJoint], joints: dict[str, Joint]) -> None:
-    """Refuse a mimic joint that moves the tool but cannot follow its leader.
+def _check_mimics(
+    source: str, description: Description, mimics: list[MimicJoint], joints: dict[str, Joint], path: set[int], arm: set[str]
+) -> None:
+    """Refuse a mimic joint that moves the tool but cannot follow its leader (``path``: joint ids on the
+    tool's path, ``arm``: the arm joints' names).
 
     Raises:
-        RobotFileError: a mimic Pinocchio cannot represent, or whose leader cannot move the tool.
+        RobotFileError: a mimic Pinocchio cannot represent, whose leader cannot move the tool, or on
+            the path with a leader off it.
     """
     for name, reason in description.mimics.unsupported.items():
         if name in joints:
@@ -157,6 +161,13 @@ def _check_mimics(source: str, description: Description, mimics: list[MimicJoint
             raise RobotFileError(
                 f"{source}: joint '{mimic.name}' <mimic>",
                 f"moves the tool but its leader '{mimic.leader}' does not (it is neither on the tool's path nor in a loop coupled to it)",
+            )
+        if mimic.id in path and mimic.leader not in arm:
+            # f(j_v) would depend on a joint off the path (eq. 1 needs the arm joints alone).
+            raise RobotFileError(
+                f"{source}: joint '{mimic.name}' <mimic>",
+                f"is on the tool's path but its leader '{mimic.leader}' is not: f(j_v) would depend on a joint off the path",
+                "a mimic on the path must follow an arm joint",
             )
 
 
@@ -234,7 +245,7 @@ class Mechanism:
         self.chain: list[Joint | MimicJoint] = [
             joints[model.names[j]] if j in relevance.joints else next(m for m in self.mimics if m.id == j) for j in relevance.chain
         ]
-        _check_mimics(self.source, description, self.mimics, joints)
+        _check_mimics(self.source, description, self.mimics, joints, set(relevance.chain), {j.name for j in self.arm})
         _check_movable(self.source, model, tool, self.arm)
         if self.closures:
             self.actuated = [joints[n] for n in description.actuated if n in joints]

@@ -9,7 +9,10 @@ and the chain rule ``d mimic / d leader = multiplier`` themselves (the tool
 Jacobian's leader column includes the mimic's motion).  Everything built on
 the model (g, g^-1, f, the closures, the analytic and finite-difference
 Jacobians) follows; the CasADi kinematics read the same multiplier and offset
-from the model (:func:`mimic_motion`).
+from the model (:func:`mimic_motion`).  Pinocchio's constraint algorithms
+refuse mimic joints: the loop closures are evaluated on the model unfolded
+(:func:`unfold`, each mimic an ordinary joint set to multiplier * leader +
+offset), their Jacobian folded back by the same chain rule.
 
 So a mimic joint that matters (on the tool's path or in a coupled loop) is in
 no joint class of :class:`~mc_pin.mechanism.Mechanism`: it is not a column of
@@ -24,9 +27,7 @@ and offsets composed.  A mimic Pinocchio cannot represent (a continuous joint,
 a leader the file does not have,
 whose configuration is (cos, sin); a joint that is fixed or rebuilt) stays an
 ordinary joint and is listed in :attr:`MimicSet.unsupported` (so does a
-mimic whose leader comes after it in Pinocchio's depth-first joint order,
-and every mimic of a file with loop closures: Pinocchio's constraint
-Jacobians refuse a model with a mimic joint): harmless when
+mimic whose leader comes after it in Pinocchio's depth-first joint order): harmless when
 it cannot move the tool (it is ignored), refused when it can.
 """
 
@@ -68,12 +69,9 @@ class MimicSet:
     unsupported: dict[str, str] = field(default_factory=dict)
 
 
-def read_mimics(
-    root: etree._Element, source: str, joints: dict[str, dict], rebuilt: dict[str, str], model: pin.Model, loops: bool = False
-) -> MimicSet:
+def read_mimics(root: etree._Element, source: str, joints: dict[str, dict], rebuilt: dict[str, str], model: pin.Model) -> MimicSet:
     """The ``<mimic>`` elements of a URDF's joints (``joints``: name -> type, parent, child; ``model``
-    the Pinocchio model, joints rebuilt, that :func:`apply_mimics` will be given; ``loops``: the file
-    closes loops, and Pinocchio's constraint Jacobians refuse a model with mimic joints, so none is made).
+    the Pinocchio model, joints rebuilt, that :func:`apply_mimics` will be given).
 
     Raises:
         MalformedXMLError: a mimic of itself, or a cycle of mimics.
@@ -97,8 +95,7 @@ def read_mimics(
     mimics, unsupported = {}, {}
     for name in written:
         resolved = _resolve(name, written, source)
-        reason = "Pinocchio's loop-closure Jacobians do not support mimic joints (the file closes loops)" if loops else ""
-        reason = reason or _unsupported(name, resolved, joints, rebuilt, model)
+        reason = _unsupported(name, resolved, joints, rebuilt, model)
         if reason:
             unsupported[name] = reason
         else:
@@ -207,7 +204,65 @@ def mimic_motion(model: pin.Model, joint: int) -> MimicMotion:
     return MimicMotion(leader_of(model, joint), kind, axis / np.linalg.norm(axis), float(mimic.scaling), float(mimic.offset))
 
 
+@dataclass(frozen=True)
+class Unfolded:
+    """A mimic model with every mimic joint made an ordinary joint of its own (for Pinocchio's
+    constraint algorithms, which refuse mimic joints), and the maps between the two.
+
+    Attributes:
+        model: Same joint ids, placements, frames; each mimic a revolute or prismatic joint about its axis.
+        coordinate_q: (index in the unfolded q, index in the mimic q) of every coordinate.
+        mimic_q: (index in the unfolded q, leader's index in the mimic q, multiplier, offset) per mimic.
+        tangent: d q_unfolded / d q (unfolded nv x nv): the identity on coordinates, the multiplier on mimics.
+    """
+
+    model: pin.Model
+    coordinate_q: np.ndarray
+    mimic_q: list[tuple[int, int, float, float]]
+    tangent: np.ndarray
+
+    def configuration(self, q: np.ndarray) -> np.ndarray:
+        """The unfolded configuration of mimic configuration q (mimics at multiplier * leader + offset)."""
+        full = np.empty(self.model.nq)
+        full[self.coordinate_q[:, 0]] = np.asarray(q)[self.coordinate_q[:, 1]]
+        for target, leader, multiplier, offset in self.mimic_q:
+            full[target] = multiplier * q[leader] + offset
+        return full
+
+
+def unfold(model: pin.Model) -> Unfolded:
+    """``model`` with its mimic joints made ordinary joints (see :class:`Unfolded`)."""
+    from .rebuild import copy_joint
+
+    unfolded = pin.Model()
+    unfolded.name = model.name
+    motions = {}
+    for j in range(1, model.njoints):
+        if is_mimic(model, j):
+            motions[j] = motion = mimic_motion(model, j)
+            kind = pin.JointModelRevoluteUnaligned if motion.kind == "revolute" else pin.JointModelPrismaticUnaligned
+            joint_id = unfolded.addJoint(model.parents[j], kind(motion.axis), model.jointPlacements[j], model.names[j])
+        else:
+            joint_id = copy_joint(model, j, unfolded, model.parents[j])
+        unfolded.appendBodyToJoint(joint_id, model.inertias[j], pin.SE3.Identity())
+    for frame in list(model.frames)[1:]:
+        unfolded.addFrame(pin.Frame(frame.name, frame.parentJoint, frame.parentFrame, frame.placement, frame.type, frame.inertia), False)
+    coordinates, tangent = [], np.zeros((unfolded.nv, model.nv))
+    mimics = []
+    for j in range(1, model.njoints):
+        mine, theirs = unfolded.joints[j], model.joints[j]
+        if j in motions:
+            leader = model.joints[motions[j].leader]
+            mimics.append((mine.idx_q, leader.idx_q, motions[j].multiplier, motions[j].offset))
+            tangent[mine.idx_v, leader.idx_v] = motions[j].multiplier
+            continue
+        coordinates += [(mine.idx_q + k, theirs.idx_q + k) for k in range(theirs.nq)]
+        tangent[mine.idx_v : mine.idx_v + theirs.nv, theirs.idx_v : theirs.idx_v + theirs.nv] = np.eye(theirs.nv)
+    return Unfolded(unfolded, np.array(coordinates, dtype=int).reshape(-1, 2), mimics, tangent)
+
+
 __all__ = [
+    "Unfolded", "unfold",
     "MIMIC_TYPE", "Mimic", "MimicJoint", "MimicMotion", "MimicSet",
     "apply_mimics", "is_mimic", "leader_of", "mimic_joint", "mimic_motion", "read_mimics",
 ]

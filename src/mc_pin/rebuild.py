@@ -61,7 +61,7 @@ def rebuild_joints(model: pin.Model, kinds: dict[str, str]) -> pin.Model:
             rebuilt.appendBodyToJoint(middle, pin.Inertia.Zero(), pin.SE3.Identity())
             joint_id = rebuilt.addJoint(middle, _REVOLUTE[axes[1]](), pin.SE3.Identity(), second)
         else:
-            joint_id = _copy_joint(model, j, rebuilt, parent)
+            joint_id = copy_joint(model, j, rebuilt, parent)
             if kind == "fixed":
                 fixed.append(joint_id)
         rebuilt.appendBodyToJoint(joint_id, model.inertias[j], pin.SE3.Identity())
@@ -76,7 +76,7 @@ def rebuild_joints(model: pin.Model, kinds: dict[str, str]) -> pin.Model:
     return rebuilt
 
 
-def _copy_joint(model: pin.Model, j: int, rebuilt: pin.Model, parent: int) -> int:
+def copy_joint(model: pin.Model, j: int, rebuilt: pin.Model, parent: int) -> int:
     """Joint ``j`` of ``model`` added to ``rebuilt`` under ``parent``, with its limits."""
     joint = model.joints[j]
     q, v = slice(joint.idx_q, joint.idx_q + joint.nq), slice(joint.idx_v, joint.idx_v + joint.nv)
@@ -92,4 +92,4 @@ def _copy_joint(model: pin.Model, j: int, rebuilt: pin.Model, parent: int) -> in
     )
 
 
-__all__ = ["REBUILD_TYPES", "rebuild_joints", "universal_names"]
+__all__ = ["REBUILD_TYPES", "copy_joint", "rebuild_joints", "universal_names"]
