@@ -71,12 +71,16 @@ def paper_set(seed: int = 0, poses: int = 50) -> PaperSet:
     return PaperSet(groups["a_v"].names + critical + groups["j_f"].names, critical)
 
 
-def planned_poses(candidates: int = 300, seed: int = 12345) -> np.ndarray:
-    """Row 3's planned pose set: K arm poses of the calibration distribution chosen on O1 (position only)."""
+def planned_poses(candidates: int = 300, seed: int = 12345, progress=None) -> np.ndarray:
+    """Row 3's planned pose set: K arm poses of the calibration distribution chosen on O1 (position only).
+
+    ``progress``, when given, is called with the number of poses chosen.
+    """
     from ..planning import plan
 
     nominal = load_multicraft()
-    return plan(ParameterSet(nominal), paper_workspace(nominal), ROWS[2][2], candidates, "O1", np.random.default_rng(seed), True).draws
+    space, rng = paper_workspace(nominal), np.random.default_rng(seed)
+    return plan(ParameterSet(nominal), space, ROWS[2][2], candidates, "O1", rng, True, progress=progress).draws
 
 
 def run_seed(seed: int, paper: PaperSet, rows=ROWS, planned_poses: np.ndarray | None = None, keep: bool = False) -> dict:
