@@ -154,6 +154,23 @@ def test_validation_diagnostics_agree_with_the_validation(ur10e_pages):
     assert poses["before"]["model"] == "nominal, best-fit base and tool on these poses"
 
 
+def test_validation_page_flags_the_poses_outside_the_training_ranges(ur10e_pages):
+    """Held-out readings outside the training readings' range of a joint, recomputed from the two CSVs."""
+    from mc_pin.measurements import read
+
+    document, text = ur10e_pages["v.report"], ur10e_pages["v.text"]
+    names = document["diagnostics"]["poses"]["actuators"]
+    train, held = read(ur10e_pages["train.csv"], names), read(ur10e_pages["held.csv"], names)
+    low, high = train.readings.min(axis=0), train.readings.max(axis=0)
+    expected = [p for p, r in zip(held.pose_ids, held.readings) if np.any((r < low) | (r > high))]
+    assert expected and document["outside_training_ranges"] == expected
+    poses = document["diagnostics"]["poses"]
+    assert [p for p, flag in zip(poses["ids"], poses["outside_training"]) if flag] == expected
+    card = " ".join(element(text, "card-outside-the-training-ranges").text.split())
+    assert card.startswith(f"{len(expected)} poses") and all(p in card for p in expected)
+    assert "after, outside the training data&#x27;s joint ranges" in text or "after, outside the training data's joint ranges" in text
+
+
 def test_report_redraws_the_validation_page(ur10e_pages, tmp_path):
     again = tmp_path / "again.html"
     assert run_cli(["report", ur10e_pages["v.json"], "--html", again]) == 0

@@ -691,7 +691,7 @@ def _validate_data(
     if result.outside:
         console.print(f"[yellow]{len(result.outside)} poses outside the training data's joint ranges: {', '.join(result.outside[:8])}[/yellow]")
     if json is not None or html is not None:
-        document = validation_document(mech, cal, held_out, result, str(calibrated))
+        document = validation_document(mech, cal, held_out, result, str(calibrated), None if training is None else str(training))
         _write_json(json, document)
         _write_html(html, document)
 

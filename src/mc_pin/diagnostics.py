@@ -198,23 +198,28 @@ def diagnostics(
     return document
 
 
-def validation_document(nominal: Mechanism, calibrated: Mechanism, held_out: Measurements, result: MeasuredValidation, model: str) -> dict:
+def validation_document(
+    nominal: Mechanism, calibrated: Mechanism, held_out: Measurements, result: MeasuredValidation, model: str, training: str | None = None
+) -> dict:
     """The document of ``mc-pin validate --data`` (JSON and page): ``result``'s summary and the held-out diagnostics.
 
     "Before" is the nominal model after the best-fit base and tool on the held-out
     poses themselves (``result.registration``), "after" the calibrated model
     ``model`` as it is.  With per-pose SDs in the file, ``after.variance_factor`` is
     the held-out residuals' mean square in units of the stated variance (1: at the noise).
+    ``training`` names the calibration data the poses outside its joint ranges refer to.
     """
     registration = result.registration
     placement = None if registration is None else Placement(registration.world_to_measurement, registration.tool_offset)
     diag = diagnostics(nominal, calibrated, held_out, placement=placement)
     if placement is not None:
         diag["poses"]["before"]["model"] = "nominal, best-fit base and tool on these poses"
+    diag["poses"]["outside_training"] = [pose in set(result.outside) for pose in held_out.pose_ids]
     summary = result.summary()
     document = {
         "kind": "validation",
         "calibrated_model": model,
+        "training": training,
         **summary,
         "rms_position_before_m": summary["nominal_rms_m"],
         "rms_position_after_m": summary["calibrated_rms_m"],

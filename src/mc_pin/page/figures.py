@@ -20,6 +20,8 @@ from .. import palette
 
 #: Pose labels are written under the bars up to this many poses.
 LABELLED_POSES = 60
+#: Hatching of the bars of held-out poses outside the training data's joint ranges.
+HATCH = "///"
 #: Parameter names are written on the heatmap's axes up to this many parameters.
 LABELLED_PARAMETERS = 90
 
@@ -87,6 +89,7 @@ def _array(rows: list) -> np.ndarray:
 def residual_bars(poses: dict, sd_pos: float | None, sd_rot: float | None) -> str:
     """Per-pose position (and rotation) residual norms before and after, sorted by the after value, log scale."""
     import matplotlib
+    from matplotlib.patches import Patch
 
     with matplotlib.rc_context(_RC):
         ids = poses["ids"]
@@ -97,6 +100,7 @@ def residual_bars(poses: dict, sd_pos: float | None, sd_rot: float | None) -> st
         fig = figure(10.0, 2.9 * len(quantities))
         axes = fig.subplots(len(quantities), 1, squeeze=False)[:, 0]
         outlier = np.array(poses["outlier"], dtype=bool)
+        outside = np.array(poses.get("outside_training") or [False] * len(ids), dtype=bool)
         for ax, (label, rows, factor, unit, sd) in zip(axes, quantities):
             b = factor * np.linalg.norm(before[:, rows], axis=1)
             a = factor * np.linalg.norm(after[:, rows], axis=1)
@@ -104,9 +108,14 @@ def residual_bars(poses: dict, sd_pos: float | None, sd_rot: float | None) -> st
             x = np.arange(len(ids))
             ax.bar(x - 0.2, b[order], 0.4, color=palette.BEFORE, label=f"before ({poses['before'].get('model', 'nominal')})")
             colours = [palette.OUTLIER if outlier[k] else palette.AFTER for k in order]
-            ax.bar(x + 0.2, a[order], 0.4, color=colours, label="after (calibrated)")
+            hatches = [HATCH if outside[k] else "" for k in order]
+            ax.bar(x + 0.2, a[order], 0.4, color=colours, hatch=hatches, edgecolor="white", linewidth=0)
+            keys = [Patch(color=palette.AFTER, label="after (calibrated)")]  # not the first bar's look: it may be an outlier
             if outlier.any():
-                ax.bar([], [], color=palette.OUTLIER, label="after, outlier left out of the fit")
+                keys.append(Patch(color=palette.OUTLIER, label="after, outlier left out of the fit"))
+            if outside.any():
+                label_outside = "after, outside the training data's joint ranges"
+                keys.append(Patch(facecolor=palette.AFTER, hatch=HATCH, edgecolor="white", lw=0, label=label_outside))
             if sd:
                 ax.axhline(
                     factor * sd * np.sqrt(3), color=palette.NOISE, ls="--", lw=1, label=f"stated noise: RMS = {factor * sd * np.sqrt(3):.3g} {unit}"
@@ -119,7 +128,9 @@ def residual_bars(poses: dict, sd_pos: float | None, sd_rot: float | None) -> st
             else:
                 ax.set_xticks([])
                 ax.set_xlabel(f"{len(ids)} poses, sorted by the residual after calibration")
-            ax.legend(fontsize=8, loc="lower left", bbox_to_anchor=(0.0, 1.0), ncols=4, frameon=False, borderaxespad=0.2)
+            handles, _ = ax.get_legend_handles_labels()
+            handles = handles[:1] + keys + handles[1:]
+            ax.legend(handles=handles, fontsize=8, loc="lower left", bbox_to_anchor=(0.0, 1.0), ncols=4, frameon=False, borderaxespad=0.2)
         _style(fig)
         return to_svg(fig, "residuals per pose")
 

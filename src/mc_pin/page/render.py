@@ -136,6 +136,7 @@ def _summary(report: dict, diag: dict | None) -> str:
         items.append(("RMS rotation before → after", f"{rotation} mrad"))
     if report.get("kind") == "validation":
         items.append(("held-out variance factor", _variance_factor(report, "held-out")))
+        items.append(("outside the training ranges", _outside(report)))
     else:
         items.append(("variance factor s²", _variance_factor(report)))
         items.append(("fit versus noise", _verdict(report)))
@@ -150,7 +151,7 @@ def _summary(report: dict, diag: dict | None) -> str:
     )
     level = f" at level {_e(report['chosen_level'])} (chosen by cross-validation)" if report.get("chosen_level") else ""
     what = (
-        f"held-out poses, calibrated model {_file(report.get('calibrated_model', '?'))}"
+        f"held out from the calibration of {_file(report.get('calibrated_model', '?'))}"
         if report.get("kind") == "validation"
         else f"{len(report.get('estimates', {}))} parameters{level} estimated by {solver}"
     )
@@ -200,6 +201,17 @@ _NOT_AVAILABLE = '<span class="na">not available</span>'
 
 def _is_number(value: object) -> bool:
     return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
+def _outside(report: dict) -> str:
+    """Held-out poses with a reading outside the training data's range of that joint (extrapolation)."""
+    outside = report.get("outside_training_ranges")
+    if not isinstance(outside, list):
+        return _NOT_AVAILABLE
+    if not outside:
+        return "none <small>(or no training data given)</small>" if report.get("training") is None else "none"
+    shown = ", ".join(map(str, outside[:LISTED_NAMES])) + (" ..." if len(outside) > LISTED_NAMES else "")
+    return f'{len(outside)} poses <small>(hatched in the bars): {_e(shown)}</small>'
 
 
 def _noise_stated(report: dict) -> bool | None:
