@@ -221,13 +221,23 @@ def observation_jacobians(mech: Mechanism, params: ParameterSet, delta: np.ndarr
     closure residual, every non-actuated coordinate free), then
     J = df/dp (direct) + J_tool[:, free] dq_free.
     """
+    return jacobians_and_tangents(mech, params, delta, kin)[0]
+
+
+def jacobians_and_tangents(mech: Mechanism, params: ParameterSet, delta: np.ndarray, kin: PoseKinematics) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`observation_jacobians` (K, 6, P) and the configuration tangents dq_free/dp (K, free, P).
+
+    The tangents move each assembled configuration to first order with the
+    parameters (the closures stay closed): what starts the next evaluation's
+    closure solves near their answers (:class:`mc_pin.problem.Problem`).
+    """
     twists = world_twists(mech, params, delta, kin)
     closure_effect, tool_effect = direct_effects(mech, params, kin, twists)
     free = mech.nonactuated_v
     if not mech.system.size:
-        return tool_effect
+        return tool_effect, np.zeros((len(kin.q), free.size, len(params)))
     dq_free = -implicit_solve(kin.closure_jacobian[:, :, free], closure_effect)
-    return tool_effect + kin.tool_jacobian[:, :, free] @ dq_free
+    return tool_effect + kin.tool_jacobian[:, :, free] @ dq_free, dq_free
 
 
 def tool_pose_errors(kin: PoseKinematics, rotations: np.ndarray, translations: np.ndarray) -> np.ndarray:

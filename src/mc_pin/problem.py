@@ -17,7 +17,7 @@ axes), moved to each marker point (v - skew(R o_m) w), and R_k for o_m.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import pinocchio as pin
@@ -35,6 +35,13 @@ DEFAULT_SD_ROT = float(np.deg2rad(0.01))
 #: Intermediate models of the fit let arm joints and actuators pass their
 #: limits by this fraction of the range (see Mechanism.arm_limit_margin).
 ESTIMATION_ARM_MARGIN = 0.05
+#: Each evaluation keeps the configuration tangents dq/dp of its poses (float32)
+#: while they take at most this many bytes: the next evaluation starts its
+#: closure solves there moved to first order (:class:`Tangents`).
+TANGENT_BYTES = 128 * 2**20
+#: ... where the first-order move is at most this (m or rad) at every
+#: coordinate; a larger one starts from the last solution itself.
+MAX_PREDICTED_STEP = 0.1
 
 
 @dataclass(frozen=True)
@@ -72,6 +79,35 @@ class Residuals:
     rotation_errors: np.ndarray | None
 
 
+@dataclass(frozen=True)
+class Tangents:
+    """The assembled configurations of one evaluation and their first-order change with the parameters.
+
+    Attributes:
+        names: The parameters they are taken over.
+        delta: The parameter errors of that evaluation (m, rad).
+        q: (K, nq) its configurations.
+        dq: (K, free, P) dq_free/dp at them (float32: a start needs a few digits).
+    """
+
+    names: tuple[str, ...]
+    delta: np.ndarray
+    q: np.ndarray
+    dq: np.ndarray
+
+    def starts(self, mech: Mechanism, names: tuple[str, ...], delta: np.ndarray, fallback: list) -> list:
+        """Per pose, its configuration moved to first order to ``delta`` (where the move is small), else ``fallback``'s."""
+        if names != self.names:
+            return fallback
+        steps = np.einsum("kfp,p->kf", self.dq, np.asarray(delta - self.delta, dtype=np.float32), dtype=float)
+        small = np.abs(steps).max(axis=1, initial=0.0) <= MAX_PREDICTED_STEP
+        starts, step, free = list(fallback), np.zeros(mech.model.nv), mech.nonactuated_v
+        for k in np.flatnonzero(small):
+            step[free] = steps[k]
+            starts[k] = pin.integrate(mech.model, self.q[k], step)
+        return starts
+
+
 class Problem:
     """The calibration problem: a mechanism, parameters and one data set."""
 
@@ -91,6 +127,7 @@ class Problem:
         #: 1 for rows in use, 0 for rows of poses rejected as outliers.
         self.row_weight = np.ones(self.row_sd.size)
         self._guesses: list[np.ndarray | None] = [None] * len(data)
+        self._tangents: Tangents | None = None
         self._memo: dict[tuple, Residuals] = {}
 
     @property
@@ -152,9 +189,11 @@ class Problem:
             ) from error
         mech.arm_limit_margin = ESTIMATION_ARM_MARGIN  # measured poses were reached: limits must not veto them
         count, orientation = len(self.data), not self.data.position_only
-        solutions = self._solve(mech)
+        solutions = self._solve(mech, tuple(params.names), delta)
         residual = np.empty((count, self.rows))
         matrix = np.zeros((count, self.rows, len(params) + self.extra)) if jacobian else None
+        tangent_shape = (count, mech.nonactuated_v.size, len(params))
+        tangents = np.empty(tangent_shape, np.float32) if jacobian and 4 * np.prod(tangent_shape) <= TANGENT_BYTES else None
         positions = np.empty((count, self.markers, 3))
         rotations = np.empty((count, 3)) if orientation else None
         # Poses in chunks: each chunk's kinematics (Pinocchio once per pose, the
@@ -171,15 +210,21 @@ class Problem:
             if rotations is not None:
                 rotations[chunk] = errors[:, 3:]
             if matrix is not None:
-                matrix[chunk] = self._jacobian_rows(mech, params, delta, kin, arms, chunk)
+                matrix[chunk], dq = self._jacobian_rows(mech, params, delta, kin, arms, chunk)
+                if tangents is not None:
+                    tangents[chunk] = dq
+        if tangents is not None:
+            self._tangents = Tangents(tuple(params.names), delta.copy(), np.array([s.q for s in solutions]), tangents)
         scale = self.row_weight / self.row_sd
         weighted = residual.reshape(-1) * scale
         weighted_jacobian = None if matrix is None else matrix.reshape(weighted.size, -1) * scale[:, None]
         return Residuals(mech, weighted, weighted_jacobian, positions, rotations)
 
-    def _jacobian_rows(self, mech: Mechanism, params: ParameterSet, delta: np.ndarray, kin, arms: np.ndarray, chunk: slice) -> np.ndarray:
-        """(chunk, rows, unknowns): tool point, [rotation], other markers (v - skew(R o_m) w), R_k for o_m."""
-        twists = batched.observation_jacobians(mech, params, delta, kin)  # (chunk, 6, P)
+    def _jacobian_rows(
+        self, mech: Mechanism, params: ParameterSet, delta: np.ndarray, kin, arms: np.ndarray, chunk: slice
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """(chunk, rows, unknowns): tool point, [rotation], other markers (v - skew(R o_m) w), R_k for o_m; and dq_free/dp."""
+        twists, dq = batched.jacobians_and_tangents(mech, params, delta, kin)  # (chunk, 6, P), (chunk, free, P)
         size, width = len(params), len(params) + self.extra
         block = np.zeros((twists.shape[0], self.rows, width))
         block[:, :3, :size] = twists[:, :3]
@@ -197,15 +242,17 @@ class Problem:
             block[:, row : row + 3, :size] = twists[:, :3] - skew @ twists[:, 3:]
             block[:, row : row + 3, size + 3 * m : size + 3 * m + 3] = kin.tool_rotation
             row += 3
-        return block
+        return block, dq
 
-    def _solve(self, mech: Mechanism) -> list:
-        """g at every pose, warm-started from the last evaluation's solutions (closure Solutions, in pose order).
+    def _solve(self, mech: Mechanism, names: tuple[str, ...], delta: np.ndarray) -> list:
+        """g at every pose (closure Solutions, in pose order), warm-started from the last evaluation's solutions,
+        moved to first order to ``delta`` when that evaluation's tangents are over the same parameters.
 
         Raises EstimationError naming the first pose the model cannot reach.
         """
         wheres = [f"{self.data.source}: pose {pose}" for pose in self.data.pose_ids]
-        solutions, errors = mech.solver.solutions_from_actuators(self.data.readings + mech.offsets, self._guesses, wheres, first_error=True)
+        starts = self._guesses if self._tangents is None else self._tangents.starts(mech, names, delta, self._guesses)
+        solutions, errors = mech.solver.solutions_from_actuators(self.data.readings + mech.offsets, starts, wheres, first_error=True)
         if errors:
             k = min(errors)
             raise EstimationError(wheres[k], f"the model cannot reach this pose: {errors[k].what}", "check the data or the model") from errors[k]
@@ -222,6 +269,8 @@ class Problem:
         poses = np.asarray(poses, dtype=int)
         sub = Problem(self.nominal, self.params, self.data.subset(poses), self.noise)
         sub._guesses = [self._guesses[k] for k in poses]
+        if self._tangents is not None:
+            sub._tangents = replace(self._tangents, q=self._tangents.q[poses], dq=self._tangents.dq[poses])
         return sub
 
     def reject(self, poses: np.ndarray) -> None:
