@@ -32,7 +32,7 @@ import scipy.optimize
 import scipy.special
 
 from .derivatives import observation_jacobian, stacked_jacobians
-from .exceptions import EstimationError, KinematicsError
+from .exceptions import EstimationError
 from .identification import RANK_TOLERANCE, Identification, check_coverage, identify, priority_groups
 from .measurements import Measurements, check_enough
 from .mechanism import Mechanism
@@ -532,18 +532,18 @@ def implausible_estimates(result: Fit) -> list[str]:
 
 
 def unreached_poses(mech: Mechanism, data: Measurements) -> list[str]:
-    """Poses whose readings the (calibrated) model cannot assemble within its limits (LIMIT_TOLERANCE of each range)."""
-    missed, q = [], None
+    """Poses whose readings the (calibrated) model cannot assemble within its limits (LIMIT_TOLERANCE of each range).
+
+    Every pose is solved from home, all at once (one batched Newton; a pose
+    that fails there is solved again alone, through every start).
+    """
     mech.arm_limit_margin = LIMIT_TOLERANCE
     try:
-        for reading, pose in zip(data.readings, data.pose_ids):
-            try:
-                q = mech.configuration_from_actuators(reading + mech.offsets, q, where=f"pose {pose}")
-            except KinematicsError as error:
-                missed.append(f"{pose} ({error.what})")
+        wheres = [f"pose {pose}" for pose in data.pose_ids]
+        _, errors = mech.solver.solutions_from_actuators(data.readings + mech.offsets, None, wheres)
     finally:
         mech.arm_limit_margin = 0.0
-    return missed
+    return [f"{data.pose_ids[k]} ({errors[k].what})" for k in sorted(errors)]
 
 
 # ------------------------------------------------------------------- estimate

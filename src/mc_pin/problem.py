@@ -35,6 +35,8 @@ DEFAULT_SD_ROT = float(np.deg2rad(0.01))
 #: Intermediate models of the fit let arm joints and actuators pass their
 #: limits by this fraction of the range (see Mechanism.arm_limit_margin).
 ESTIMATION_ARM_MARGIN = 0.05
+#: Jacobians larger than this (bytes) are memoised at two points only.
+MEMO_JACOBIAN_BYTES = 32 * 2**20
 
 
 @dataclass(frozen=True)
@@ -134,7 +136,10 @@ class Problem:
             size, width = len(self.data) * self.rows, len(params) + self.extra
             inf = np.full(size, np.inf)
             return Residuals(None, inf, np.zeros((size, width)), np.full((len(self.data), self.markers, 3), np.inf), None)
-        if len(self._memo) >= 4:
+        # Four points (least_squares' last ones, the final covariance), or two when
+        # the Jacobians are large: memory stays a few Jacobians, not a growing list.
+        held = 4 if result.jacobian is None or result.jacobian.nbytes <= MEMO_JACOBIAN_BYTES else 2
+        while len(self._memo) >= held:
             self._memo.pop(next(iter(self._memo)))
         self._memo[key] = result
         return result
@@ -175,7 +180,10 @@ class Problem:
                 matrix[chunk] = self._jacobian_rows(mech, params, delta, kin, arms, chunk)
         scale = self.row_weight / self.row_sd
         weighted = residual.reshape(-1) * scale
-        weighted_jacobian = None if matrix is None else matrix.reshape(weighted.size, -1) * scale[:, None]
+        weighted_jacobian = None
+        if matrix is not None:  # scaled in place: one (rows x unknowns) array, not two
+            weighted_jacobian = matrix.reshape(weighted.size, -1)
+            weighted_jacobian *= scale[:, None]
         return Residuals(mech, weighted, weighted_jacobian, positions, rotations)
 
     def _jacobian_rows(self, mech: Mechanism, params: ParameterSet, delta: np.ndarray, kin, arms: np.ndarray, chunk: slice) -> np.ndarray:
