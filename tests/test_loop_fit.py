@@ -151,3 +151,34 @@ def test_conditioning_filter_uses_the_actuators_of_a_constrained_arm_and_names_i
     with pytest.raises(KinematicsError) as caught:
         reachable_poses(cassie, space, np.random.default_rng(7), 5, max_condition=1.0)
     assert "conditioning filter" in str(caught.value) and "only 0 of 5" in str(caught.value)
+
+
+# --- g on home's assembly branch ----------------------------------------------------
+
+
+def test_registration_of_random_poses_is_no_worse_than_the_nominal(cassie) -> None:
+    """Every pose solved from home, as the fit solves it: the best-fit frame cannot be worse than none.
+
+    Warm-started from the previous random pose, one Cassie-like pose flipped to
+    the leg's other branch (the tool 0.3 m off) and the registration ended 52 mm off.
+    """
+    from mc_pin.registration import register, tool_poses
+
+    params, _ = closable(ParameterSet(cassie))
+    rng = np.random.default_rng(0)
+    actual = params.apply(parameter_errors(params, rng))
+    data = simulate(cassie, actual, workspace(cassie), 35, rng).measurements([j.name for j in cassie.actuated], False)
+    alone = [cassie.tool_pose_at(cassie.configuration_from_actuators(r + cassie.offsets)) for r in data.readings]
+    for together, single in zip(tool_poses(cassie, data), alone):
+        assert np.abs(together.homogeneous - single.homogeneous).max() < 1e-9
+    nominal_rms = np.sqrt(np.mean(np.sum((np.array([p.translation for p in alone]) - data.marker_positions[:, 0]) ** 2, axis=1)))
+    assert register(cassie, data).rms_position <= nominal_rms
+
+
+def test_a_perturbed_leg_spin_stays_internal() -> None:
+    """The WL16-like foot with placement errors: its legs' spins move the tool at second order only."""
+    nominal = mc_pin.load(REPO / "tests" / "models" / "wl16_like", tool="foot")
+    params, _ = closable(ParameterSet(nominal))
+    actual = params.apply(parameter_errors(params, np.random.default_rng(0)))
+    # the bent spin turns every revolute of the leg's end spheres a little, not only the one on its axis
+    assert nominal.internal_arm_joints and set(nominal.internal_arm_joints) <= set(actual.internal_arm_joints)
