@@ -135,3 +135,22 @@ def test_batched_closure_solves_report_each_failure_as_the_single_solver_does(ro
             assert k not in errors
             np.testing.assert_allclose(many[k].q, single.q, rtol=0, atol=1e-12)
     assert 1 in errors and 3 in errors
+
+
+def test_serial_arm_batch_matches_single_pose_solves() -> None:
+    """A serial arm's poses go through the batched path (limits judged at once): the single-pose answers and errors."""
+    from mc_pin.exceptions import KinematicsError
+
+    mech = load_robot("ur10")
+    readings = np.random.default_rng(5).uniform(-3.0, 3.0, (40, mech.n_actuated))
+    readings[7, 2] = 10.0  # beyond a joint limit
+    solutions, errors = mech.solver.solutions_from_actuators(readings)
+    for k, reading in enumerate(readings):
+        try:
+            single = mech.solver.solution_from_actuators(reading)
+        except KinematicsError as error:
+            assert type(errors[k]) is type(error) and solutions[k] is None
+            continue
+        assert k not in errors
+        np.testing.assert_array_equal(solutions[k].q, single.q)
+    assert list(errors) == [7]

@@ -285,17 +285,22 @@ class Solver:
         starts, batched = [], []
         inside = (a_v >= self._act_lower) & (a_v <= self._act_upper) if a_v.shape[1] == self.mech.n_actuated else np.zeros(a_v.shape, bool)
         for k in rows:
-            if not self.closures or not inside[k].all():
-                continue  # solved alone below (serial arms: nothing to iterate; a bad input: its error)
+            if not inside[k].all():
+                continue  # solved alone below (a bad input: its error)
             guess = guesses[k]
-            if guess is None:
+            if guess is None and not self.closures:
+                starts.append(self._with(self.mech.q_home, self.actuated, a_v[k]))
+            elif guess is None:
                 starts.append(self._predicted(self.mech.q_home, self._home_jacobian, self.actuated, self._act_v, self._nonact_v, a_v[k]))
             else:
                 guess = np.asarray(guess, dtype=float)
                 base = self.mech.with_arm(self.mech.q_home, guess) if guess.shape == (self.mech.n_arm,) else guess
                 starts.append(self._with(base, self.actuated, a_v[k]))
             batched.append(k)
-        results = solve_many(self.system, starts, self._nonact_v, wheres=[wheres[k] or "g" for k in batched])
+        if self.closures:
+            results: list = solve_many(self.system, starts, self._nonact_v, wheres=[wheres[k] or "g" for k in batched])
+        else:  # a serial arm: nothing to iterate, the limits checked for all poses at once below
+            results = [Solution(q, _NO_ROWS, self._no_rows_jacobian, 0) for q in starts]
         converged = [(k, result) for k, result in zip(batched, results) if isinstance(result, Solution)]
         passed = self._passes_checks([result for _, result in converged])
         for (k, result), ok in zip(converged, passed):
