@@ -340,3 +340,17 @@ def test_readme_links_exist():
     assert local, "no relative link found"
     missing = [t for t in local if not (REPO / t).exists()]
     assert not missing, missing
+
+
+def test_the_readme_runs_what_make_demo_runs():
+    """The paper-study block the README says make demo runs is the Makefile's demo recipe."""
+    recipe = re.search(r"^demo:.*\n\t(?P<command>.+)$", (REPO / "Makefile").read_text(encoding="utf-8"), re.MULTILINE)
+    assert recipe is not None, "no demo target in the Makefile"
+    command = recipe["command"].replace("$(VENV)/bin/", "").strip()
+    quoted = [
+        line.split("#")[0].strip()
+        for block in parse(README.read_text(encoding="utf-8"))
+        for line in block.code.splitlines()
+        if "what make demo runs" in line
+    ]
+    assert quoted == [command]
