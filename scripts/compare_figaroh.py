@@ -187,7 +187,7 @@ def simulate(seed: int, urdf: Path) -> dict:
     }
 
 
-def true_ranks(actual, tool_id: int, q: np.ndarray, step: float = 1e-6, tolerance: float = 1e-7) -> dict:  # noqa: C901 (to split)
+def true_ranks(actual, tool_id: int, q: np.ndarray, step: float = 1e-6, tolerance: float = 1e-7) -> dict:
     """Rank of the identification Jacobian at the actual robot, position-only and full pose.
 
     Parameters: a 6D error [v; w] of every joint placement (P exp6), of the
@@ -195,52 +195,60 @@ def true_ranks(actual, tool_id: int, q: np.ndarray, step: float = 1e-6, toleranc
     columns scaled to unit norm, rank = singular values above ``tolerance``
     times the largest.  A tool-independent count of what the data can identify.
     """
-    import pinocchio as pin
-
-    def observe(model) -> np.ndarray:
-        data, rows = model.createData(), []
-        for row in q:
-            pin.framesForwardKinematics(model, data, row)
-            pose = data.oMf[tool_id]
-            rows.append(np.concatenate([pose.translation, pose.rotation.reshape(-1)]))
-        return np.array(rows)
-
-    def perturbed(owner: int, axis: int, h: float):
-        model = pin.Model(actual)
-        twist = pin.exp6(np.eye(6)[axis] * h)
-        if owner == 0:  # base: the world side of the root joints
-            for j in range(1, model.njoints):
-                if model.parents[j] == 0:
-                    model.jointPlacements[j] = twist * model.jointPlacements[j]
-        elif owner < model.njoints:
-            model.jointPlacements[owner] = model.jointPlacements[owner] * twist
-        else:  # the tool frame
-            frame = model.frames[tool_id]
-            frame.placement = frame.placement * twist
-            model.frames[tool_id] = frame
-        return observe(model)
-
-    reference = observe(actual)
+    reference = _observe(actual, tool_id, q)
     columns = []
     for owner in range(actual.njoints + 1):
         for axis in range(6):
-            diff = (perturbed(owner, axis, step) - perturbed(owner, axis, -step)) / (2 * step)
+            ahead, behind = (_observe(_perturbed(actual, tool_id, owner, axis, h), tool_id, q) for h in (step, -step))
+            diff = (ahead - behind) / (2 * step)
             # dR R^T = skew(dtheta): the rotation error in world axes
             spin = np.einsum("kij,klj->kil", diff[:, 3:].reshape(-1, 3, 3), reference[:, 3:].reshape(-1, 3, 3))
             angular = np.stack([spin[:, 2, 1], spin[:, 0, 2], spin[:, 1, 0]], axis=1)
             columns.append(np.concatenate([diff[:, :3], angular], axis=1))
     jacobian = np.stack(columns, axis=-1)  # poses x 6 x parameters
-
-    def rank(matrix: np.ndarray) -> int:
-        norms = np.linalg.norm(matrix, axis=0)
-        matrix = matrix[:, norms > 1e-9 * norms.max()] / norms[norms > 1e-9 * norms.max()]
-        singular = np.linalg.svd(matrix, compute_uv=False)
-        return int(np.sum(singular > tolerance * singular[0]))
-
     return {
-        "position_only": rank(jacobian[:, :3].reshape(-1, jacobian.shape[-1])),
-        "full_pose": rank(jacobian.reshape(-1, jacobian.shape[-1])),
+        "position_only": _rank(jacobian[:, :3].reshape(-1, jacobian.shape[-1]), tolerance),
+        "full_pose": _rank(jacobian.reshape(-1, jacobian.shape[-1]), tolerance),
     }
+
+
+def _observe(model, tool_id: int, q: np.ndarray) -> np.ndarray:
+    """Per pose of ``q``, the tool position and rotation matrix (row-major), 12 values."""
+    import pinocchio as pin
+
+    data, rows = model.createData(), []
+    for row in q:
+        pin.framesForwardKinematics(model, data, row)
+        pose = data.oMf[tool_id]
+        rows.append(np.concatenate([pose.translation, pose.rotation.reshape(-1)]))
+    return np.array(rows)
+
+
+def _perturbed(actual, tool_id: int, owner: int, axis: int, h: float):
+    """A copy of ``actual`` with exp6(h e_axis) on ``owner``: 0 the base (world side), a joint, njoints the tool frame."""
+    import pinocchio as pin
+
+    model = pin.Model(actual)
+    twist = pin.exp6(np.eye(6)[axis] * h)
+    if owner == 0:  # base: the world side of the root joints
+        for j in range(1, model.njoints):
+            if model.parents[j] == 0:
+                model.jointPlacements[j] = twist * model.jointPlacements[j]
+    elif owner < model.njoints:
+        model.jointPlacements[owner] = model.jointPlacements[owner] * twist
+    else:  # the tool frame
+        frame = model.frames[tool_id]
+        frame.placement = frame.placement * twist
+        model.frames[tool_id] = frame
+    return model
+
+
+def _rank(matrix: np.ndarray, tolerance: float) -> int:
+    """Rank of the non-zero columns scaled to unit norm: singular values above ``tolerance`` times the largest."""
+    norms = np.linalg.norm(matrix, axis=0)
+    kept = norms > 1e-9 * norms.max()
+    singular = np.linalg.svd(matrix[:, kept] / norms[kept], compute_uv=False)
+    return int(np.sum(singular > tolerance * singular[0]))
 
 
 def rms(predicted: np.ndarray, true: np.ndarray) -> float:

@@ -205,11 +205,15 @@ class Checker:
         if [j.name for j in mech.arm][:5] != ["arm_theta1", "arm_theta2", "arm_l", "arm_theta4", "arm_theta5"]:
             raise SystemExit("not the MultiCraft arm")
 
-    def configuration(self, q: np.ndarray, j_v: np.ndarray, a_v: np.ndarray) -> list[str]:  # noqa: C901 (to split)
+    def configuration(self, q: np.ndarray, j_v: np.ndarray, a_v: np.ndarray) -> list[str]:
         """Problems of a returned configuration q said to hold arm joints j_v and actuators a_v."""
-        problems = []
         if not (np.all(np.isfinite(q)) and np.all(np.isfinite(j_v)) and np.all(np.isfinite(a_v))):
             return ["not finite"]
+        return self._held(q, j_v, a_v) + self._against_reference(q, j_v, a_v)
+
+    def _held(self, q: np.ndarray, j_v: np.ndarray, a_v: np.ndarray) -> list[str]:
+        """q holds j_v and a_v, closes its loops, and keeps every joint within its limits."""
+        problems = []
         if np.abs(q[self.arm_q] - j_v).max() > 1e-12:
             problems.append("configuration does not hold the returned arm joints")
         if np.abs(q[self.length_q] - a_v[self.leg_columns]).max() > 1e-12:
@@ -222,14 +226,18 @@ class Checker:
         legs = a_v[self.leg_columns]
         if np.any(legs < LEG_LOWER - LEG_TOLERANCE - SLACK) or np.any(legs > LEG_UPPER + LEG_TOLERANCE + SLACK):
             problems.append("actuators outside their limits")
-        u = q[self.u_q]
-        if np.any(np.abs(u) > U_LIMIT + SLACK):
+        if np.any(np.abs(q[self.u_q]) > U_LIMIT + SLACK):
             problems.append("a universal joint outside +-80 deg")
+        return problems
+
+    def _against_reference(self, q: np.ndarray, j_v: np.ndarray, a_v: np.ndarray) -> list[str]:
+        """q against the numpy forward kinematics of j_v: leg lengths, joint angles and centres, tool pose."""
+        problems = []
         ref = reference(j_v)
-        gap = np.abs(ref.legs - legs).max()
+        gap = np.abs(ref.legs - a_v[self.leg_columns]).max()
         if not gap <= LENGTH_TOL:
             problems.append(f"numpy leg lengths differ by {gap:.2g} m")
-        if not np.abs(u - ref.u_angles).max() <= ANGLE_TOL:
+        if not np.abs(q[self.u_q] - ref.u_angles).max() <= ANGLE_TOL:
             problems.append("universal-joint angles are not the nominal assembly's")
         pin.forwardKinematics(self.model, self.data, q)
         for k in range(5):
