@@ -364,8 +364,20 @@ def _unit_quaternion(rng_values: list[float]) -> list[str]:
 
 
 @st.composite
-def tables(draw) -> tuple[list[str], list[list[str]]]:  # noqa: C901 (to split)
+def tables(draw) -> tuple[list[str], list[list[str]]]:
     """A valid measurement table (header and rows of cells), then up to 4 mutations."""
+    header, rows = _valid_table(draw)
+    for _ in range(draw(st.integers(0, 4), label="mutations")):
+        kind = draw(st.sampled_from(["cell", "cell", "cell", "drop column", "add column", "rename column",
+                                     "duplicate id", "drop cell", "add cell", "quaternion", "scale", "blank row"]))
+        r = draw(st.integers(0, len(rows) - 1))
+        c = draw(st.integers(0, len(header) - 1))
+        MUTATIONS[kind](draw, header, rows, r, c)
+    return header, rows
+
+
+def _valid_table(draw) -> tuple[list[str], list[list[str]]]:
+    """A valid table: pose ids, readings, positions [, unit quaternions] [, SDs], columns in any order."""
     orientation = draw(st.booleans(), label="orientation")
     header = ["pose", *ACTUATED, "x", "y", "z"]
     if orientation:
@@ -385,48 +397,84 @@ def tables(draw) -> tuple[list[str], list[list[str]]]:  # noqa: C901 (to split)
                 row[name] = repr(draw(st.floats(1e-9, 1.0)))
         rows.append([row[n] for n in header])
     permutation = draw(st.permutations(range(len(header))), label="column order")
-    header = [header[i] for i in permutation]
-    rows = [[r[i] for i in permutation] for r in rows]
-    for _ in range(draw(st.integers(0, 4), label="mutations")):
-        kind = draw(st.sampled_from(["cell", "cell", "cell", "drop column", "add column", "rename column",
-                                     "duplicate id", "drop cell", "add cell", "quaternion", "scale", "blank row"]))
-        r = draw(st.integers(0, len(rows) - 1))
-        c = draw(st.integers(0, len(header) - 1))
-        if kind == "cell" and c < len(rows[r]):
-            rows[r][c] = draw(BAD_CELLS)
-        elif kind == "drop column" and len(header) > 1:
-            del header[c]
-            for row in rows:
-                if c < len(row):
-                    del row[c]
-        elif kind == "add column":
-            header.insert(c, draw(JUNK_COLUMNS))
-            for row in rows:
-                row.insert(c, draw(st.one_of(GOOD_NUMBERS, BAD_CELLS)))
-        elif kind == "rename column":
-            header[c] = draw(JUNK_COLUMNS)
-        elif kind == "duplicate id" and len(rows) > 1 and "pose" in header:
-            at = header.index("pose")
-            if at < len(rows[r]) and at < len(rows[0]):
-                rows[r][at] = rows[0][at]
-        elif kind == "drop cell" and c < len(rows[r]):
-            del rows[r][c]
-        elif kind == "add cell":
-            rows[r].append(draw(GOOD_NUMBERS))
-        elif kind == "quaternion" and "qw" in header and header.index("qw") < len(rows[r]):
-            try:
-                qw = header.index("qw")
-                rows[r][qw] = repr(float(rows[r][qw]) + draw(st.floats(-1e-5, 1e-5)))
-            except ValueError:
-                pass
-        elif kind == "scale" and c < len(rows[r]):  # millimetres, or a column in the wrong unit
-            try:
-                rows[r][c] = repr(float(rows[r][c]) * draw(st.sampled_from([1000.0, 1e-3, -1.0, 1e300])))
-            except ValueError:
-                pass
-        elif kind == "blank row":
-            rows.insert(r, [""] * draw(st.integers(0, len(header))))
-    return header, rows
+    return [header[i] for i in permutation], [[r[i] for i in permutation] for r in rows]
+
+
+# --- mutations of a table (in place): (draw, header, rows, row index r, column index c)
+
+
+def _bad_cell(draw, header, rows, r, c) -> None:
+    if c < len(rows[r]):
+        rows[r][c] = draw(BAD_CELLS)
+
+
+def _drop_column(draw, header, rows, r, c) -> None:
+    if len(header) > 1:
+        del header[c]
+        for row in rows:
+            if c < len(row):
+                del row[c]
+
+
+def _add_column(draw, header, rows, r, c) -> None:
+    header.insert(c, draw(JUNK_COLUMNS))
+    for row in rows:
+        row.insert(c, draw(st.one_of(GOOD_NUMBERS, BAD_CELLS)))
+
+
+def _rename_column(draw, header, rows, r, c) -> None:
+    header[c] = draw(JUNK_COLUMNS)
+
+
+def _duplicate_id(draw, header, rows, r, c) -> None:
+    if len(rows) > 1 and "pose" in header:
+        at = header.index("pose")
+        if at < len(rows[r]) and at < len(rows[0]):
+            rows[r][at] = rows[0][at]
+
+
+def _drop_cell(draw, header, rows, r, c) -> None:
+    if c < len(rows[r]):
+        del rows[r][c]
+
+
+def _add_cell(draw, header, rows, r, c) -> None:
+    rows[r].append(draw(GOOD_NUMBERS))
+
+
+def _off_unit_quaternion(draw, header, rows, r, c) -> None:
+    if "qw" in header and header.index("qw") < len(rows[r]):
+        try:
+            qw = header.index("qw")
+            rows[r][qw] = repr(float(rows[r][qw]) + draw(st.floats(-1e-5, 1e-5)))
+        except ValueError:
+            pass
+
+
+def _scale(draw, header, rows, r, c) -> None:  # millimetres, or a column in the wrong unit
+    if c < len(rows[r]):
+        try:
+            rows[r][c] = repr(float(rows[r][c]) * draw(st.sampled_from([1000.0, 1e-3, -1.0, 1e300])))
+        except ValueError:
+            pass
+
+
+def _blank_row(draw, header, rows, r, c) -> None:
+    rows.insert(r, [""] * draw(st.integers(0, len(header))))
+
+
+MUTATIONS = {
+    "cell": _bad_cell,
+    "drop column": _drop_column,
+    "add column": _add_column,
+    "rename column": _rename_column,
+    "duplicate id": _duplicate_id,
+    "drop cell": _drop_cell,
+    "add cell": _add_cell,
+    "quaternion": _off_unit_quaternion,
+    "scale": _scale,
+    "blank row": _blank_row,
+}
 
 
 def _csv_bytes(header: list[str], rows: list[list[str]], encoding: str, draw) -> bytes:
