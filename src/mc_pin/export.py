@@ -567,7 +567,7 @@ def _distance(a: pin.SE3, b: pin.SE3) -> float:
 # ------------------------------------------------------------------- checking
 
 
-def _verify(mech: Mechanism, text: str, targets: dict[str, pin.SE3], tool_link: str | None = None) -> None:  # noqa: C901 (to split)
+def _verify(mech: Mechanism, text: str, targets: dict[str, pin.SE3], tool_link: str | None = None) -> None:
     """Read the exported text back as mc_pin.load would and compare with the calibrated mechanism.
 
     ``tool_link``: the new link carrying the calibrated tool, when the export added one.
@@ -578,35 +578,40 @@ def _verify(mech: Mechanism, text: str, targets: dict[str, pin.SE3], tool_link: 
     except McPinError as error:  # pragma: no cover - a bug of this module
         raise OutputError(source, f"the exported URDF does not load: {error}") from error
     model, calibrated = description.model, mech.model
-
-    def check(what: str, got: pin.SE3, expected: pin.SE3) -> None:
-        error = _distance(got, expected)
-        if not error <= VERIFY_TOLERANCE:
-            raise OutputError(
-                f"{source}: {what}",
-                f"the calibrated placement cannot be written as URDF (the exported file is {error:.3g} off)",
-                "only joint placements, the tool frame, closure frames and encoder offsets can be exported",
-            )
-
     for j in range(1, calibrated.njoints):
-        check(f"joint '{calibrated.names[j]}'", model.jointPlacements[j], calibrated.jointPlacements[j])
+        _check_placement(source, f"joint '{calibrated.names[j]}'", model.jointPlacements[j], calibrated.jointPlacements[j])
     for frame in calibrated.frames:
         if frame.type == pin.BODY:
-            check(f"link '{frame.name}'", model.frames[model.getFrameId(frame.name, pin.BODY)].placement, targets[frame.name])
-    tool = calibrated.frames[mech.tool_frame].placement
+            _check_placement(source, f"link '{frame.name}'", model.frames[model.getFrameId(frame.name, pin.BODY)].placement, targets[frame.name])
     own = calibrated.frames[mech.tool_frame]
     written = model.frames[model.getFrameId(tool_link, pin.BODY) if tool_link else model.getFrameId(own.name, own.type)].placement
-    check(f"tool frame '{mech.tool_name}'", written, tool)
+    _check_placement(source, f"tool frame '{mech.tool_name}'", written, own.placement)
+    _check_closures(mech, description)
+    for joint, offset in zip(mech.actuated, mech.offsets):
+        if description.offsets.get(joint.name, 0.0) != float(offset):
+            raise OutputError(f"{source}: joint '{joint.name}'", "the encoder offset does not survive the export")
+
+
+def _check_placement(source: str, what: str, got: pin.SE3, expected: pin.SE3) -> None:
+    """The exported placement is the calibrated one within VERIFY_TOLERANCE."""
+    error = _distance(got, expected)
+    if not error <= VERIFY_TOLERANCE:
+        raise OutputError(
+            f"{source}: {what}",
+            f"the calibrated placement cannot be written as URDF (the exported file is {error:.3g} off)",
+            "only joint placements, the tool frame, closure frames and encoder offsets can be exported",
+        )
+
+
+def _check_closures(mech: Mechanism, description) -> None:
+    """Every closure survives the export: same joints and kind, both frames within VERIFY_TOLERANCE."""
     exported = {c.name: c for c in description.closures}
     for closure in mech.closures:
         other = exported.get(closure.name)
         if other is None or (other.joint1, other.joint2, other.kind) != (closure.joint1, closure.joint2, closure.kind):
-            raise OutputError(f"{source}: closure '{closure.name}'", "the closure does not survive the export")
-        check(f"closure '{closure.name}' frame1", other.frame1_to_joint1, closure.frame1_to_joint1)
-        check(f"closure '{closure.name}' frame2", other.frame2_to_joint2, closure.frame2_to_joint2)
-    for joint, offset in zip(mech.actuated, mech.offsets):
-        if description.offsets.get(joint.name, 0.0) != float(offset):
-            raise OutputError(f"{source}: joint '{joint.name}'", "the encoder offset does not survive the export")
+            raise OutputError(f"{mech.source}: closure '{closure.name}'", "the closure does not survive the export")
+        _check_placement(mech.source, f"closure '{closure.name}' frame1", other.frame1_to_joint1, closure.frame1_to_joint1)
+        _check_placement(mech.source, f"closure '{closure.name}' frame2", other.frame2_to_joint2, closure.frame2_to_joint2)
 
 
 __all__ = ["write_urdf", "to_urdf", "exported_tool_name", "calibrated_tool_name"]
