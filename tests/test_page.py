@@ -294,3 +294,32 @@ def test_paper_study_error_and_singular_value_plots_take_the_mode_colours(tmp_pa
     for label in series:
         assert f">{label}<" in text and palette.mode_colour(label).lower() in text
     assert palette.BEFORE.lower() not in text  # no mode here is uncalibrated
+
+
+def test_validation_document_of_a_pose_a_model_cannot_assemble_is_json(multicraft):
+    """A held-out pose the models cannot assemble: NaN residuals become null, the RMS figures are over the others."""
+    import json
+
+    from mc_pin.diagnostics import validation_document
+    from mc_pin.measurements import Measurements
+    from mc_pin.registration import register
+    from mc_pin.validation import MeasuredValidation
+
+    rng = np.random.default_rng(6)
+    readings = multicraft.actuators_from_joints(
+        multicraft.arm_ranges().mean(axis=1)[None, :] + 0.1 * rng.standard_normal((5, multicraft.n_arm))
+    ).values - multicraft.offsets
+    tools = multicraft.tool_pose_from_readings(readings)
+    positions = np.array([t.translation for t in tools]) + rng.normal(0, 1e-4, (5, 3))
+    readings[2] += 10.0  # legs 10 m longer: no assembly
+    data = Measurements(source="d", pose_ids=list("abcde"), readings=readings, positions=positions)
+    kept = [0, 1, 3, 4]
+    errors = np.full(5, np.nan)
+    errors[kept] = np.linalg.norm(positions[kept] - np.array([tools[k].translation for k in kept]), axis=1)
+    result = MeasuredValidation(list("abcde"), errors, errors, None, [], register(multicraft, data.subset(kept)))
+    document = validation_document(multicraft, multicraft, data, result, "c.urdf")
+    # The diagnostics are JSON (what write_json writes); the validation's own summary says how it counts such a pose.
+    poses = json.loads(json.dumps(document["diagnostics"], allow_nan=False))["poses"]
+    assert poses["after"]["residual"][2] == [None, None, None] and poses["after"]["residual"][0][0] is not None
+    assert poses["before"]["residual"][2] == [None, None, None]
+    assert document["rms_rotation_before_rad"] is None  # positions only

@@ -230,8 +230,14 @@ def validation_document(
     }
     if not held_out.position_only:
         rotation = np.linalg.norm(np.array(diag["poses"]["before"]["residual"], dtype=float)[:, 3:], axis=1)
-        document["rms_rotation_before_rad"] = float(np.sqrt(np.mean(rotation**2)))
+        document["rms_rotation_before_rad"] = _finite_rms(rotation)
     return document
+
+
+def _finite_rms(values: np.ndarray) -> float | None:
+    """RMS over the finite entries (a pose a model cannot assemble is NaN); None when there is none."""
+    finite = values[np.isfinite(values)]
+    return float(np.sqrt(np.mean(finite**2))) if finite.size else None
 
 
 def _held_out_variance_factor(data: Measurements, residuals: np.ndarray) -> float | None:
@@ -243,7 +249,9 @@ def _held_out_variance_factor(data: Measurements, residuals: np.ndarray) -> floa
         if data.sd_rot is None:
             return None
         scaled.append(residuals[:, 3:] / data.sd_rot[:, None])
-    return float(np.mean(np.hstack(scaled) ** 2))
+    rows = np.hstack(scaled)
+    rows = rows[np.all(np.isfinite(rows), axis=1)]  # poses a model cannot assemble are left out
+    return float(np.mean(rows**2)) if rows.size else None
 
 
 def _skeletons(
