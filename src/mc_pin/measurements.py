@@ -223,7 +223,7 @@ class Layout:
     has_pose: bool
 
 
-def read(  # noqa: C901 (to split)
+def read(
     path: str | Path, actuated: Sequence[str], arm_joints: Sequence[str] = (), ignored: Sequence[str] = ()
 ) -> Measurements:
     """Read and validate a measurement CSV.
@@ -247,15 +247,7 @@ def read(  # noqa: C901 (to split)
     source = str(path)
     actuated = [str(name) for name in actuated]
     optional = [str(name) for name in arm_joints if str(name) not in actuated]
-    for name in actuated + optional:
-        if name in RESERVED or _MARKER.fullmatch(name):
-            raise MeasurementError(
-                f"{source}: column '{name}'", f"joint '{name}' has the name of a reserved column", "rename the joint"
-            )
-    for names in (actuated, optional):
-        for name in names:
-            if names.count(name) > 1:
-                raise MeasurementError(f"{source}: column '{name}'", f"joint '{name}' is listed twice")
+    _check_joint_names(source, actuated, optional)
     header_row, header, records = read_table(path)
     skipped = [str(name) for name in ignored if str(name) not in actuated + optional and str(name) not in RESERVED]
     layout = _header(header, source, header_row, actuated, optional, skipped)
@@ -304,6 +296,17 @@ def read(  # noqa: C901 (to split)
         other_markers=np.stack(markers[1:], axis=1) if len(markers) > 1 else None,
         orientation_layout=layout.orientation,
     )
+
+
+def _check_joint_names(source: str, actuated: list[str], optional: list[str]) -> None:
+    """Joint names that can be columns: none a reserved column name, none listed twice."""
+    for name in actuated + optional:
+        if name in RESERVED or _MARKER.fullmatch(name):
+            raise MeasurementError(f"{source}: column '{name}'", f"joint '{name}' has the name of a reserved column", "rename the joint")
+    for names in (actuated, optional):
+        for name in names:
+            if names.count(name) > 1:
+                raise MeasurementError(f"{source}: column '{name}'", f"joint '{name}' is listed twice")
 
 
 def _pose_id(text: str, where: str) -> str:
