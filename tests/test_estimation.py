@@ -253,3 +253,27 @@ def test_unknown_method_and_loss_are_refused(nominal, params, analysis):
         estimate(nominal, params, data, "gauss")
     with pytest.raises(EstimationError, match="loss"):
         estimate(nominal, params, data, "lm", loss="cauchy")
+
+
+def test_held_out_poses_evaluated_together_match_one_by_one(nominal, params) -> None:
+    """Cross-validation predicts a fold's held-out poses together, halving around unreachable ones:
+    the figures of evaluating each pose alone, NaN exactly at the pose the model cannot reach."""
+    from mc_pin.exceptions import EstimationError
+    from mc_pin.problem import Problem
+    from mc_pin.selection import _evaluated
+
+    scenario = Scenario(nominal, params, seed=11)
+    data = scenario.data(12, position_only=False)
+    data.readings[5, 2] = 10.0  # far beyond the leg's stroke: unreachable
+    problem = Problem(nominal, params, data)
+    fold_fit = type("FoldFit", (), {"params": params, "vector": np.zeros(len(params) + problem.extra)})
+    together = _evaluated(problem, fold_fit, np.arange(len(data)))
+    for k, found in enumerate(together):
+        try:
+            alone = problem.subproblem([k]).evaluate(params, fold_fit.vector, jacobian=False)
+        except EstimationError:
+            assert found is None and k == 5
+            continue
+        residuals, row = found
+        np.testing.assert_allclose(residuals.position_errors[row], alone.position_errors[0], rtol=0, atol=1e-12)
+    assert together[5] is None

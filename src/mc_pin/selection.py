@@ -164,34 +164,35 @@ def cross_validate(problem: Problem, params: ParameterSet, result, folds: int, l
 
 
 def _held_out(problem: Problem, fold_fit, held: np.ndarray, index: int) -> Fold:
-    """Errors at the held-out poses (NaN where the fold's model cannot reach one).
-
-    All held-out poses are evaluated at once (one model built, one batched
-    solve); only when one of them cannot be reached are they evaluated one by
-    one, to give the others their figures.
-    """
-    try:
-        together = [problem.subproblem(held).evaluate(fold_fit.params, fold_fit.vector, jacobian=False)]
-        rows = [(0, k) for k in range(len(held))]
-    except EstimationError:
-        together, rows = [], []
-        for k in held:
-            try:
-                together.append(problem.subproblem([k]).evaluate(fold_fit.params, fold_fit.vector, jacobian=False))
-                rows.append((len(together) - 1, 0))
-            except EstimationError:
-                rows.append((-1, 0))
+    """Errors at the held-out poses (NaN where the fold's model cannot reach one)."""
     positions, rotations = [], []
-    for which, row in rows:
-        if which < 0:
+    for found in _evaluated(problem, fold_fit, np.asarray(held, dtype=int)):
+        if found is None:
             positions.append(np.nan)
             rotations.append(np.nan)
             continue
-        residuals = together[which]
+        residuals, row = found
         positions.append(float(np.sqrt(np.mean(np.sum(residuals.position_errors[row] ** 2, axis=1)))))
         rotations.append(np.nan if residuals.rotation_errors is None else float(np.linalg.norm(residuals.rotation_errors[row])))
     rotation = None if problem.data.position_only else np.array(rotations)
     return Fold(index, [problem.data.pose_ids[k] for k in held], np.array(positions), rotation)
+
+
+def _evaluated(problem: Problem, fold_fit, poses: np.ndarray) -> list:
+    """Per pose, (its evaluation, its row there), or None where the fold's model cannot reach it.
+
+    All poses are evaluated at once (one model built, one batched solve);
+    when one of them cannot be reached, each half is evaluated in turn, so a
+    few unreachable poses cost a few evaluations, not one per pose.
+    """
+    try:
+        residuals = problem.subproblem(poses).evaluate(fold_fit.params, fold_fit.vector, jacobian=False)
+    except EstimationError:
+        if len(poses) == 1:
+            return [None]
+        half = len(poses) // 2
+        return _evaluated(problem, fold_fit, poses[:half]) + _evaluated(problem, fold_fit, poses[half:])
+    return [(residuals, row) for row in range(len(poses))]
 
 
 def select_level(
