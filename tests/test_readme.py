@@ -34,7 +34,9 @@ the reduced ones (a block there must not need what a slow block writes);
 ``make readme-test`` runs every block but the skipped ones, as written.
 
 Every other block must exit with status 0; a marker this test does not know,
-a skip without a reason or a stale ``reduce`` option fails the test.
+a skip without a reason or a stale ``reduce`` option fails the test.  What
+cannot run is still checked: every ``mc-pin ...`` of the README, in prose or
+in a skipped block, names a command and options the command line has.
 """
 
 from __future__ import annotations
@@ -354,3 +356,36 @@ def test_the_readme_runs_what_make_demo_runs():
         if "what make demo runs" in line
     ]
     assert quoted == [command]
+
+
+def _mc_pin_options() -> dict[str, set[str]]:
+    """Every command of the command line with its options (and the root's, under '')."""
+    import typer.main
+
+    from mc_pin.cli import app
+
+    group = typer.main.get_command(app)
+    options = {name: {o for p in command.params for o in (*p.opts, *p.secondary_opts)} | {"--help"} for name, command in group.commands.items()}
+    options[""] = {o for p in group.params for o in (*p.opts, *p.secondary_opts)} | {"--help"}
+    return options
+
+
+def test_every_mc_pin_command_the_readme_names_exists_with_its_options():
+    """In prose (`mc-pin ...` spans) and in every block, skipped ones included: known commands and options only."""
+    import shlex
+
+    text = README.read_text(encoding="utf-8")
+    commands = re.findall(r"`(mc-pin [^`]+)`", text)
+    for block in parse(text):
+        if block.language in SHELL:
+            commands += [line.split(" #")[0] for line in block.code.splitlines() if line.startswith("mc-pin ")]
+    known, wrong = _mc_pin_options(), []
+    assert len(commands) > 20, commands
+    for line in commands:
+        words = shlex.split(line)[1:]
+        name = "" if not words or words[0].startswith("-") else words[0]
+        if name not in known:
+            wrong.append(f"{line}: no command '{name}'")
+            continue
+        wrong += [f"{line}: '{name}' has no option {w}" for w in words if w.startswith("--") and w.split("=")[0] not in known[name]]
+    assert not wrong, "\n".join(wrong)
