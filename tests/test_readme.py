@@ -336,11 +336,14 @@ def test_the_repository_stands_on_its_own():
 
 
 def test_readme_links_exist():
-    """Every relative link and image of README.md names a file of the repository."""
-    targets = re.findall(r"\]\(([^)\s]+)\)", README.read_text(encoding="utf-8"))
+    """Every relative link and image of README.md, and every path of the repository it names
+    (``scripts/...``, ``tests/...``, ``docs/...``, ``src/...``), is a file or folder of the repository."""
+    text = README.read_text(encoding="utf-8")
+    targets = re.findall(r"\]\(([^)\s]+)\)", text)
     local = [t.split("#")[0] for t in targets if not re.match(r"^(\w+:|#)", t)]
     assert local, "no relative link found"
-    missing = [t for t in local if not (REPO / t).exists()]
+    named = [m.rstrip(".,;:") for m in re.findall(r"(?<![\w/.])(?:scripts|tests|docs|src)/[\w./-]+", text)]
+    missing = [t for t in local + [n for n in named if "*" not in n] if not (REPO / t).exists()]
     assert not missing, missing
 
 
