@@ -348,11 +348,9 @@ def _workspace(mech, ranges: list[str] | None, **options):
 
 def _parameters(mech, patterns: list[str] | None):
     """The requested parameters: globs over all parameters the loops can absorb."""
-    from .derivatives import closable
-    from .parameters import ParameterSet
+    from .pipeline import parameters
 
-    params, _ = closable(ParameterSet(mech))
-    return params.select(*patterns) if patterns else params
+    return parameters(mech, patterns)
 
 
 def _progress(description: str, total: int | None = None):
@@ -385,7 +383,7 @@ def jacobians(
     mech = _load(model, tool)
     chosen = _parameters(mech, params)
     rng = np.random.default_rng(seed)
-    space = _workspace(mech, ranges, calibration=False)
+    space = _workspace(mech, ranges)
     results: dict[str, np.ndarray | None] = {}
     seconds: dict[str, float] = {}
     with _progress("Jacobians: drawing poses", len(METHODS) * poses) as bar:
@@ -458,23 +456,22 @@ def simulate(
 
     from .measurements import save
     from .outputs import write_json
-    from .simulation import parameter_errors, truth_document
-    from .simulation import simulate as run
+    from .pipeline import LIMIT_MARGIN, draw_truth, simulate_measurements
 
     declare([_model_path(model)], ("--out", out, "csv"), ("--truth", truth, "json"))
     mech = _load(model, tool)
     count = poses or (70 if position_only else 35)
-    params = _parameters(mech, None)
     rng = np.random.default_rng(seed)
-    delta = parameter_errors(params, rng, sd_length, sd_angle, sd_offset, tuple(exact or ()))
-    actual = params.apply(delta)
-    space = _workspace(mech, ranges)
+    drawn = draw_truth(_parameters(mech, None), rng, sd_length, sd_angle, sd_offset, exact or ())
+    space = _workspace(mech, ranges, margin=LIMIT_MARGIN)
     with _progress("simulating poses", count) as bar:
-        data = run(mech, actual, space, count, rng, noise_pos, noise_rot, bar.count)
-    save(out, data.measurements([j.name for j in mech.actuated], position_only, str(out)), inputs=[mech.source])
+        simulated, data = simulate_measurements(
+            mech, drawn, space, count, rng, noise_pos, noise_rot, position_only, progress=bar.count, source=str(out)
+        )
+    save(out, data, inputs=[mech.source])
     settings = {"seed": seed, "poses": count, "noise_pos_m": noise_pos, "noise_rot_rad": noise_rot, "position_only": position_only}
-    write_json(truth, truth_document(mech, params, delta, actual, **settings), inputs=[mech.source])
-    console.print(f"{count} poses, {data.redrawn} redrawn")
+    write_json(truth, drawn.document(**settings), inputs=[mech.source])
+    console.print(f"{count} poses, {simulated.redrawn} redrawn")
 
 
 SdPosOpt = typer.Option(
@@ -523,7 +520,7 @@ def calibrate(
         console.print(
             f"[yellow]warning: {len(beyond)} poses read a little beyond a joint limit (within tolerance, kept): {shown}[/yellow]", soft_wrap=True
         )
-    _workspace(mech, ranges, calibration=False)  # says which joints take the default window
+    _workspace(mech, ranges)  # says which joints take the default window
     with _progress("structural identifiability check on random poses"):
         structural = structural_identification(mech, chosen, measurements.position_only, _parse_ranges(ranges))
     if structural is None:
@@ -642,7 +639,8 @@ def validate(
     if html is not None:
         raise ParameterError("validate --html", "the page is drawn from measured held-out poses", "use it with --data")
     from .mechanism import Mechanism
-    from .simulation import TEST_CONDITION, reachable_poses, read_truth, workspace
+    from .pipeline import draw_test_program
+    from .simulation import read_truth
     from .validation import validate as run
 
     declare([_model_path(model), calibrated, truth], ("--json", json, "json"))
@@ -652,8 +650,7 @@ def validate(
     # A tool on a moving link is written as <tool>_calibrated (export.TOOL_SUFFIX).
     cal = Mechanism(description, calibrated_tool_name(description.model, mech.tool_name), q_guess=mech.q_home)
     actual, _ = read_truth(truth, mech.tool_name, q_guess=mech.q_home)
-    space = workspace(mech, _parse_ranges(ranges), calibration=False, margin=0.05)
-    program, _ = reachable_poses(mech, space, np.random.default_rng(seed), poses, TEST_CONDITION)
+    program = draw_test_program(mech, np.random.default_rng(seed), poses, _parse_ranges(ranges))
     summary = run(mech, cal, actual, program).summary()
     table = Table(title=f"section 5.2 test on {poses} fresh poses")
     for column in ("", "mean (mm)", "max (mm)"):
@@ -876,14 +873,10 @@ def paper_study(
     """Reproduce the paper's section 5 on MultiCraft (Table II), paper mode against mc-pin mode."""
     import time
 
-    import numpy as np
-
     from .outputs import write_json, write_text
     from .paper.multicraft import XACRO
-    from .paper.study import ROWS, aggregate, markdown, paper_set, run_seeds
-    from .planning import plan
+    from .paper.study import ROWS, aggregate, markdown, paper_set, planned_poses, run_seeds
     from .plots import pose_errors_plot, reduction_plot, singular_values_plot
-    from .simulation import workspace
 
     start = time.perf_counter()
     if out is not None:
@@ -905,13 +898,8 @@ def paper_study(
     console.print("paper mode: 5 offsets + 10 critical a_f (" + ", ".join(paper.critical_a_f) + ") + 15 j_f")
     planned = None
     if plan_poses:
-        from .paper.multicraft import load_multicraft
-        from .parameters import ParameterSet
-
-        nominal = load_multicraft()
         with _progress("paper study: planning row 3's poses", ROWS[2][2]) as bar:
-            space, rng = workspace(nominal), np.random.default_rng(12345)
-            planned = plan(ParameterSet(nominal), space, ROWS[2][2], 300, "O1", rng, True, progress=bar.count).draws
+            planned = planned_poses(progress=bar.count)
     with _progress("paper study: seeds", seeds) as bar:
         results = run_seeds(seeds, paper, planned, jobs, dask_scheduler, progress=bar.advance)
     rows = [row for result in results for row in result["rows"]]

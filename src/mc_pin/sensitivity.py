@@ -1,6 +1,6 @@
 """Sensitivity of the tool position to each parameter (the paper's step before estimation).
 
-For parameter i with manufacturing tolerance t_i (``parameters.TOLERANCE``: 0.1 mm, 0.1 deg),
+For parameter i with manufacturing tolerance t_i (``parameters.MANUFACTURING_SD``: 0.1 mm, 0.1 deg),
 its sensitivity is the RMS over N workspace poses of |J_pos[:, i]| t_i: the
 tool position error (m) a one-SD error of that parameter alone causes.
 Kugiumtzis' analysis of MultiCraft (section 2.2) found 10-15 critical leg
@@ -40,7 +40,7 @@ def sensitivity(
 ) -> Sensitivity:
     """Rank ``params`` by RMS |J_pos column| x tolerance over ``poses`` random workspace poses."""
     mech = params.mech
-    _, readings = reachable_poses(mech, workspace(mech, ranges, calibration=False), np.random.default_rng(seed), poses)
+    _, readings = reachable_poses(mech, workspace(mech, ranges), np.random.default_rng(seed), poses)
     jacobian = observation_jacobian(mech, params, readings).reshape(poses, 6, len(params))[:, :3]
     effect = np.sqrt(np.mean(np.sum(jacobian**2, axis=1), axis=0)) * params.tolerances
     order = np.argsort(-effect, kind="stable")
