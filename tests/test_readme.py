@@ -387,6 +387,8 @@ def test_every_mc_pin_command_the_readme_names_exists_with_its_options():
     for line in commands:
         words = shlex.split(line)[1:]
         name = "" if not words or words[0].startswith("-") else words[0]
+        if name in ("...", "COMMAND"):  # prose about commands in general ("mc-pin ...")
+            continue
         if name not in known:
             wrong.append(f"{line}: no command '{name}'")
             continue
