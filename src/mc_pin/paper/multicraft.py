@@ -1,4 +1,4 @@
-"""The bundled MultiCraft model (package data ``mc_pin/urdf/multicraft.urdf.xacro``) and the paper's parameter groups."""
+"""MultiCraft (package data ``mc_pin/urdf/multicraft.urdf.xacro``): the paper's pose windows (:func:`paper_workspace`) and parameter groups."""
 
 from __future__ import annotations
 
