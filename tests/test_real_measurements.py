@@ -1,11 +1,14 @@
 """Real measurements: unknown frame, markers, honest fits, model selection, held-out validation.
 
-Simulated stand-ins of real data sets, generated here: a serial arm (UR5 of
-example-robot-data) with every placement perturbed, measured by motion
-capture in a frame 0.4 m / 90 deg away from the model's world, 4 markers on
-the tool.  The defaults must recover the truth (held-out error at the noise
-level), refuse what cannot fit (quaternion order, a frame that cannot be
-registered, another robot) naming the cause, and not over-fit.
+Simulated stand-ins of real data sets, generated here: a mobile manipulator
+(example-robot-data's TIAGo: a prismatic torso and a 7-joint arm) with every
+placement and offset perturbed, measured by motion capture in a frame 0.4 m /
+90 deg away from the model's world, 4 markers of one rigid body on the tool
+(none at the tool frame), a torso reading just past its upper limit; held-out
+postures outside the training ranges.  UR5 (faster) for the refusals.  The
+defaults must recover the truth (held-out error at the noise level), refuse
+what cannot fit (quaternion order, a frame that cannot be registered,
+another robot) naming the cause, and not over-fit.
 """
 
 from __future__ import annotations
@@ -19,14 +22,17 @@ import pytest
 from mc_pin.cli import main
 from mc_pin.estimation import estimate
 from mc_pin.measurements import Measurements, read, save
+from mc_pin.mocap import inner_ranges, observe, outside
 from mc_pin.parameters import ParameterSet
-from mc_pin.robots import load_robot
+from mc_pin.robots import example_robot_data_dir, load_robot
 from mc_pin.simulation import TEST_CONDITION, parameter_errors, reachable_poses, workspace
 
 #: The measurement frame: 0.4 m and 90 deg about z from the model's world.
 FRAME = pin.SE3(pin.rpy.rpyToMatrix(0.0, 0.0, np.pi / 2), np.array([0.4, 0.0, 0.0]))
 #: Markers 2-4 on the tool, in the tool frame (m); marker 1 is the tool point.
 MARKERS = np.array([[0.08, 0.0, 0.02], [0.0, 0.07, 0.03], [-0.05, -0.05, 0.04]])
+#: TIAGo's 4 markers of one rigid body on the tool, none at the tool frame (m).
+BODY = np.array([[0.03, 0.0, 0.05], [0.0, 0.06, 0.04], [-0.05, -0.02, 0.06], [0.02, -0.05, 0.08]])
 NOISE = 5e-4
 
 
@@ -35,24 +41,23 @@ def ur5():
     return load_robot("ur5")
 
 
+@pytest.fixture(scope="module")
+def tiago():
+    return load_robot(example_robot_data_dir() / "tiago_description" / "robots" / "tiago.urdf", "arm_tool_link")
+
+
+def poses(nominal, count: int, rng: np.random.Generator, ranges=None) -> np.ndarray:
+    """Encoder readings of ``count`` random well-conditioned poses (within ``ranges`` where given)."""
+    _, readings = reachable_poses(nominal, workspace(nominal, ranges, calibration=False, margin=0.05), rng, count, TEST_CONDITION)
+    return readings - nominal.offsets
+
+
 def measure(nominal, actual, count: int, seed: int, markers: np.ndarray = MARKERS, orientation: bool = False, noise: float = NOISE) -> Measurements:
     """Readings of random well-conditioned poses and what motion capture sees in FRAME (noise SD ``noise``)."""
     rng = np.random.default_rng(seed)
-    _, readings = reachable_poses(nominal, workspace(nominal, calibration=False, margin=0.05), rng, count, TEST_CONDITION)
-    readings = readings - nominal.offsets
+    readings = poses(nominal, count, rng)
     actual.arm_limit_margin = 0.05  # a reading at +-2 pi plus an offset error: the actual robot still gets there
-    points, quaternions = [], []
-    for reading in readings:
-        tool = FRAME * actual.tool_pose_from_readings(reading)
-        points.append([tool.act(o) for o in np.vstack([np.zeros(3), markers])] + rng.normal(0, noise, (len(markers) + 1, 3)))
-        x, y, z, w = pin.Quaternion(tool.rotation).coeffs()
-        quaternions.append([w, x, y, z])
-    points = np.array(points)
-    return Measurements(
-        "simulated", [f"p{k}" for k in range(count)], readings, points[:, 0],
-        np.array(quaternions) if orientation else None,
-        actuated=[j.name for j in nominal.actuated], other_markers=points[:, 1:] if len(markers) else None,
-    )
+    return observe(actual, readings, FRAME, np.vstack([np.zeros(3), markers]), noise, rng, orientation)
 
 
 @pytest.fixture(scope="module")
@@ -62,23 +67,69 @@ def perturbed(ur5):
     return params, params.apply(delta)
 
 
-def test_mocap_stand_in_defaults_recover_the_truth(ur5, perturbed):
-    params, actual = perturbed
-    data = measure(ur5, actual, 40, seed=1)
-    result = estimate(ur5, params, data, sd_pos=NOISE)
+def test_mobile_manipulator_stand_in_defaults_recover_the_truth(tiago):
+    """TIAGo: frame 0.4 m / 90 deg away, 4 markers, torso read past its limit; held-out poses outside the training ranges."""
+    params = ParameterSet(tiago)
+    delta = parameter_errors(params, np.random.default_rng(4), 1e-3, 1e-3, 1e-3, exact=("base", "tool"))
+    actual = params.apply(delta)
+    rng = np.random.default_rng(1)
+    training = inner_ranges(tiago, 0.15)
+    readings = poses(tiago, 24, rng, training)
+    torso = next(k for k, j in enumerate(tiago.actuated) if j.unit == "m")
+    upper = tiago.actuated[torso].upper
+    readings[0, torso] = upper + 2e-4  # a real torso reads a little above its upper limit
+    actual.arm_limit_margin = 0.05
+    data = observe(actual, readings, FRAME, BODY, NOISE, rng)
+    result = estimate(tiago, params, data, sd_pos=NOISE)
     assert result.converged and not result.test.poor
     assert result.before_raw.rms_position > 0.3  # the frame is 0.4 m away ...
     assert result.before.rms_position < 0.02  # ... and registration finds it in closed form
-    # the markers recovered to well under a millimetre
-    np.testing.assert_allclose(result.fit.marker_offsets, MARKERS, atol=5e-4)
-    # held-out poses, noise-free truth: predicted within the noise
-    truth = measure(ur5, actual, 20, seed=2, noise=0.0)
-    predicted = np.array([p.translation for p in result.mechanism.tool_pose_from_readings(truth.readings)])
-    errors = np.linalg.norm(predicted - truth.positions, axis=1)
-    assert np.sqrt(np.mean(errors**2)) < NOISE
-    # held-out measured poses (with noise) through cross-validation: at the noise level (3 coordinates)
+    assert result.chosen_level in ("+geometry", "+re-identified")  # every placement was perturbed
+    # the rigid body's markers, relative to marker 1, to a fraction of a millimetre
+    np.testing.assert_allclose(result.fit.marker_offsets, BODY[1:] - BODY[0], atol=5e-4)
+    # held-out measured poses (leave-one-out): at the noise level of a marker (3 coordinates)
     chosen = next(level for level in result.levels if level.name == result.chosen_level)
-    assert chosen.validation.rms < 2.0 * np.sqrt(3.0) * NOISE
+    assert 0.8 * np.sqrt(3.0) * NOISE < chosen.validation.rms < 1.5 * np.sqrt(3.0) * NOISE
+    # fresh postures outside the training ranges, noise-free truth: predicted within the noise
+    wide = poses(tiago, 60, rng)
+    held = wide[outside(wide, training, [j.name for j in tiago.actuated])][:15]
+    assert len(held) >= 10
+    truth = observe(actual, held, FRAME, BODY, 0.0, rng)
+    predicted = np.array([p.translation for p in result.mechanism.tool_pose_from_readings(held)])
+    errors = np.linalg.norm(predicted - truth.positions, axis=1)
+    assert np.sqrt(np.mean(errors**2)) < np.sqrt(3.0) * NOISE
+
+
+def test_leave_one_out_by_the_hat_matrix_agrees_with_refits(ur5, perturbed):
+    """One SVD against 14 refits without each pose: the held-out errors agree to micrometres."""
+    from mc_pin.problem import Noise, Problem
+    from mc_pin.selection import cross_validate, leave_one_out
+
+    params, actual = perturbed
+    data = measure(ur5, actual, 14, seed=12)
+    result = estimate(ur5, params, data, sd_pos=NOISE, select="all")
+    problem = Problem(ur5, params, data, Noise(NOISE, 1.0, True))
+    fit = result.fit
+    by_hat = np.concatenate([f.position_errors for f in leave_one_out(problem, fit).folds])
+    refits = np.concatenate([f.position_errors for f in cross_validate(problem, params, fit, len(data)).folds])
+    assert np.all(by_hat > 0.1 * NOISE)
+    np.testing.assert_allclose(by_hat, refits, atol=2e-5)
+
+
+def test_orientation_weight_comes_from_the_data(ur5):
+    """Noise not stated, orientations 3 times noisier than the default ratio: the data's variance components find the ratio.
+
+    The robot is the nominal in an unknown frame: the base and tool model is
+    the truth, its residual the noise.
+    """
+    rng = np.random.default_rng(13)
+    data = observe(ur5, poses(ur5, 40, rng), FRAME, np.zeros((1, 3)), 1e-3, rng, orientation=True, noise_rot=5e-3)
+    result = estimate(ur5, ParameterSet(ur5), data)
+    assert result.noise.estimated and not result.noise.stated
+    ratio = result.noise.sd_rot / result.noise.sd_pos  # rad per m; the truth is 5 (5 mrad / 1 mm)
+    assert 4.0 < ratio < 6.0, ratio
+    stated = estimate(ur5, ParameterSet(ur5), data, sd_pos=1e-3, sd_rot=5e-3)
+    assert not stated.noise.estimated and stated.noise.sd_rot == 5e-3
 
 
 def test_over_fitting_is_caught_by_cross_validation(ur5):

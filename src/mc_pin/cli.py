@@ -476,6 +476,9 @@ SdRotOpt = typer.Option(
     None, "--sd-rot", min=MIN_SD, max=MAX_ANGLE, help="Rotation SD (rad) where the file has no sd_rot (default 0.01 deg, not stated)."
 )
 FoldsOpt = typer.Option(5, "--folds", min=2, max=MAX_COUNT, help="Folds of the cross-validation over poses.")
+SelectionFoldsOpt = typer.Option(
+    None, "--folds", min=2, max=MAX_COUNT, help="Folds of the cross-validation that chooses the level (default: leave-one-pose-out)."
+)
 
 
 @command()
@@ -490,7 +493,7 @@ def calibrate(
     tool: str | None = ToolOpt,
     sd_pos: float | None = SdPosOpt,
     sd_rot: float | None = SdRotOpt,
-    folds: int = FoldsOpt,
+    folds: int | None = SelectionFoldsOpt,
     force: bool = typer.Option(False, "--force", help="Write the calibrated file even after no convergence or a poor fit."),
     max_evaluations: int = typer.Option(100, "--max-evaluations", min=1, max=MAX_COUNT, help="lm evaluations before giving up."),
     ranges: list[str] | None = typer.Option(None, "--range", callback=joint_ranges, help="JOINT=LO:HI where limits are missing (structural check)."),
@@ -548,11 +551,7 @@ def calibrate(
 
 def _poor_fit_line(result) -> str:
     test = result.test
-    if test.noise_stated:
-        what = f"poor fit: variance factor {test.variance_factor:.3g} above the bound {test.bound:.3g} ({test.dof} degrees of freedom)"
-    else:
-        what = f"poor fit: {1e3 * result.rms_position_after:.4g} mm RMS"
-    return what + "; likely causes: " + " | ".join(test.causes or ["none found by the tests"])
+    return test.verdict() + "; likely causes: " + " | ".join(test.causes or ["none found by the tests"])
 
 
 def _placement(result):
@@ -581,7 +580,7 @@ def _print_estimate(result) -> None:
             dropped.add_row(name, reason)
         console.print(dropped)
     if result.levels:
-        levels = Table(title="model selection: k-fold held-out error over poses")
+        levels = Table(title="model selection: held-out error over poses (each level kept only if significantly better)")
         for column in ("level", "parameters", "held-out RMS (mm)", "held-out max (mm)", "train RMS (mm)", ""):
             levels.add_column(column)
         for level in result.levels:
@@ -590,10 +589,10 @@ def _print_estimate(result) -> None:
             levels.add_row(level.name, str(len(v.parameters)), f"{1e3 * v.rms:.4f}", f"{1e3 * v.max:.4f}", f"{1e3 * v.train_rms:.4f}", mark)
         console.print(levels)
     test = result.test
-    noise = f"{test.variance_factor:.3g} (bound {test.bound:.3g})" if test.noise_stated else f"{test.variance_factor:.3g} (noise not stated)"
+    noise = test.verdict() if test.noise_stated else f"variance factor {test.variance_factor:.3g}; {test.verdict()}"
     console.print(
         f"RMS position error: nominal {1e3 * result.before_raw.rms_position:.4f} mm, after best-fit base and tool "
-        f"{1e3 * result.rms_position_before:.4f} mm, calibrated {1e3 * result.rms_position_after:.6f} mm; variance factor {noise}; "
+        f"{1e3 * result.rms_position_before:.4f} mm, calibrated {1e3 * result.rms_position_after:.6f} mm; {noise}; "
         f"condition number {ident.condition_number:.3g}; {result.iterations} evaluations, "
         + ("converged" if result.converged else "NOT converged")
     )

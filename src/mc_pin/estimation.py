@@ -39,6 +39,7 @@ from .mechanism import Mechanism
 from .parameters import ParameterSet
 from .problem import DEFAULT_SD_POS, DEFAULT_SD_ROT, Noise, Problem, Residuals
 from .registration import Registration, register
+from .variance import estimable, estimate_noise
 
 #: Robust losses treat residuals beyond this many SDs as outliers.
 ROBUST_SCALE = 3.0
@@ -55,8 +56,13 @@ OUTLIER_BOUND = 5.0
 POOR_FIT_FACTOR = 3.0
 POOR_FIT_PROBABILITY = 1e-3
 #: Without a stated noise, a fit is poor when its RMS position error (m) or RMS
-#: rotation error (rad) exceeds these: beyond the noise of any laser tracker,
-#: motion-capture or camera system at robot scale.
+#: rotation error (rad) exceeds these.  No relative test exists then (the
+#: variance factor would be in units of an assumed SD), so the bounds are
+#: absolute: beyond the noise of any laser tracker (0.01-0.1 mm), motion
+#: capture (0.1-1 mm) or camera system (a few mm, a degree) at robot scale;
+#: a residual above them is a wrong frame, unit, tool or robot file, not
+#: noise.  A fit below them may still be poor: state the noise (--sd-pos,
+#: --sd-rot or the file's sd columns) for the chi-square test.
 UNSTATED_BOUND_POS = 0.01
 UNSTATED_BOUND_ROT = 0.05
 #: A robot parameter (joint placement, offset; not base or tool) whose error
@@ -196,6 +202,9 @@ class FitTest:
         poor: True for a poor fit: no calibrated file without --force.
         unreached: Training poses the calibrated model cannot reach (limits).
         causes: Likely causes, each testable, when poor.
+        rms_position, rms_rotation: The fit's RMS position (m) and rotation
+            (rad, or None) errors, what the absolute bounds are compared with.
+        implausible: Robot estimates beyond PLAUSIBLE_ERROR, with values.
     """
 
     variance_factor: float
@@ -205,6 +214,36 @@ class FitTest:
     poor: bool
     unreached: list[str] = field(default_factory=list)
     causes: list[str] = field(default_factory=list)
+    rms_position: float = 0.0
+    rms_rotation: float | None = None
+    implausible: list[str] = field(default_factory=list)
+
+    def criterion(self) -> str:
+        """The test applied and where the fit stands, in words (with the bound used)."""
+        if self.noise_stated:
+            return f"variance factor {self.variance_factor:.3g}, bound {self.bound:.3g} (chi-square, {self.dof} degrees of freedom)"
+        rotation = "" if self.rms_rotation is None else f", {self.rms_rotation:.3g} rad"
+        rotation_bound = "" if self.rms_rotation is None else f" / {UNSTATED_BOUND_ROT:g} rad"
+        return (
+            f"RMS {1e3 * self.rms_position:.4g} mm{rotation}, noise not stated: absolute bound "
+            f"{1e3 * UNSTATED_BOUND_POS:g} mm{rotation_bound} RMS (state --sd-pos/--sd-rot for the chi-square test)"
+        )
+
+    def verdict(self) -> str:
+        """One line: why the fit is poor (the bound used, unreached poses, implausible estimates), or that it is not."""
+        if not self.poor:
+            return f"fit test passed: {self.criterion()}"
+        reasons = []
+        above = self.variance_factor > self.bound if self.noise_stated and self.bound is not None else (
+            self.rms_position > UNSTATED_BOUND_POS or (self.rms_rotation is not None and self.rms_rotation > UNSTATED_BOUND_ROT)
+        )
+        if above:
+            reasons.append(f"above the bound: {self.criterion()}")
+        if self.unreached:
+            reasons.append(f"{len(self.unreached)} training poses not reproduced within the joint limits")
+        if self.implausible:
+            reasons.append("implausible estimates")
+        return "poor fit: " + "; ".join(reasons or [self.criterion()])
 
     def summary(self) -> dict:
         return {
@@ -215,6 +254,9 @@ class FitTest:
             "poor": self.poor,
             "unreached_training_poses": self.unreached,
             "causes": self.causes,
+            "criterion": self.criterion(),
+            "bound_position_m": None if self.noise_stated else UNSTATED_BOUND_POS,
+            "bound_rotation_rad": None if self.noise_stated else UNSTATED_BOUND_ROT,
         }
 
 
@@ -358,7 +400,10 @@ class Estimate:
             "message": self.message,
             **self.identification.summary(),
             "estimates": {n: {"value": float(v), "sd": float(s)} for n, v, s in zip(names, self.fit.vector, sd)},
-            "noise": {"sd_pos_m": self.noise.sd_pos, "sd_rot_rad": self.noise.sd_rot, "stated": self.noise.stated},
+            "noise": {
+                "sd_pos_m": self.noise.sd_pos, "sd_rot_rad": self.noise.sd_rot,
+                "stated": self.noise.stated, "sd_rot_estimated": self.noise.estimated,
+            },
             "before_raw": self.before_raw.summary(),
             "before": self.before.summary(),
             "after": self.after.summary(),
@@ -513,7 +558,10 @@ def fit_test(problem: Problem, result: Fit) -> FitTest:
         from .causes import likely_causes
 
         causes += likely_causes(problem, result, unreached, noise_poor)
-    return FitTest(evaluation.variance_factor, dof, bound, problem.noise.stated, bool(poor or unreached), unreached, causes)
+    return FitTest(
+        evaluation.variance_factor, dof, bound, problem.noise.stated, bool(poor or unreached), unreached, causes,
+        evaluation.rms_position, evaluation.rms_rotation, implausible,
+    )
 
 
 def implausible_estimates(result: Fit) -> list[str]:
@@ -555,14 +603,17 @@ def estimate(
     identification: Identification | None = None,
     structural: Identification | str | None = "auto",
     select: str = "crossval",
-    folds: int = 5,
+    folds: int | None = None,
     progress=None,
 ) -> Estimate:
     """Calibrate: register, identify, fit, select the level by cross-validation, test the fit.
 
     Args:
         sd_pos, sd_rot: Measurement SDs (m, rad) where the file has none;
-            None: the defaults, 0.1 mm and 0.01 deg, flagged as not stated.
+            None: the defaults, 0.1 mm and 0.01 deg, flagged as not stated;
+            with orientations measured and neither SD stated, sd_rot is
+            sd_pos times the ratio the data's variance components give
+            (:mod:`mc_pin.variance`).
         identification: Use this reduction instead of the automatic one (no
             level selection).
         structural: What the model can identify on rich data (see
@@ -582,12 +633,15 @@ def estimate(
     noise = _noise(data, sd_pos, sd_rot)
     problem = Problem(nominal, params, data, noise)
     zero = np.zeros(len(params) + problem.extra)
-    before_raw = Evaluation.of(problem, problem.evaluate(params, zero, jacobian=False))
     registration = register(nominal, data) if _registrable(params, method) else None
     start = zero.copy()
     if registration is not None:
         start[: len(params)] = registration.start(params)
         start[len(params) :] = registration.marker_offsets.reshape(-1)
+        if estimable(problem, sd_pos, sd_rot):
+            noise = estimate_noise(problem, params, start)
+            problem = Problem(nominal, params, data, noise)
+    before_raw = Evaluation.of(problem, problem.evaluate(params, zero, jacobian=False))
     before = Evaluation.of(problem, problem.evaluate(params, start, jacobian=False))
     if data.marker_count == 1 and not before.rms_position < REGISTRATION_GAIN * before_raw.rms_position:
         # The model's world already is the measurement frame: start at the
@@ -664,14 +718,14 @@ def _widened(problem: Problem, params: ParameterSet, result: Fit, loss: str, max
     return result, wider.evaluations
 
 
-def _check_options(method: str, loss: str, select: str, folds: int) -> None:
+def _check_options(method: str, loss: str, select: str, folds: int | None) -> None:
     if method not in ("lm", "linear"):
         raise EstimationError(method, "unknown estimation method", "lm or linear")
     if loss not in ("linear", "soft_l1", "huber"):
         raise EstimationError(loss, "unknown loss", "linear, soft_l1 or huber")
     if select not in ("crossval", "all"):
         raise EstimationError(select, "unknown model selection", "crossval or all")
-    if folds < 2:
+    if folds is not None and folds < 2:
         raise EstimationError(f"folds {folds}", "cross-validation needs at least 2 folds")
 
 

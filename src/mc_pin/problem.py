@@ -46,11 +46,14 @@ class Noise:
         sd_rot: Rotation SD (rad) where the file has no ``sd_rot``.
         stated: True when the file or the user gave them; False for the
             defaults (the fit test then uses absolute bounds instead).
+        estimated: True when sd_rot was set from the data's variance
+            components (:mod:`mc_pin.variance`), sd_pos keeping its default.
     """
 
     sd_pos: float = DEFAULT_SD_POS
     sd_rot: float = DEFAULT_SD_ROT
     stated: bool = False
+    estimated: bool = False
 
 
 @dataclass

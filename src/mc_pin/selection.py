@@ -1,22 +1,29 @@
-"""Model selection by cross-validation over poses, and k-fold held-out figures.
+"""Model selection by held-out error over poses, and k-fold held-out figures.
 
 With a few dozen real poses and tens of parameters over-fitting is the
 enemy: a parameter that only fits noise lowers the training residual and
 raises the error at poses the fit has not seen.  So the parameter set is
-chosen on the user's own data by k-fold cross-validation over poses (a pose
-and all its markers are held out together; pose k is in fold k mod folds):
+chosen on the user's own data by its error at held-out poses (a pose and all
+its markers are held out together):
 
 - levels, nested: ``base+tool`` (what registration sets); ``+offsets``
   (encoder offsets); ``+geometry`` (every identifiable parameter requested);
   ``+re-identified`` (what the identification at the ``+geometry`` estimate
   adds, pivots above REIDENTIFY_TOLERANCE);
-- each level is fitted on all poses, then on each fold's training poses
-  warm-started there, and scored by the pooled held-out position RMS;
-- the best level is kept; a larger level must beat every smaller one by more
-  than TIE (relative), so ties go to the smaller set; a nested level whose
-  fit on all poses did not converge makes the estimate "not converged" (the
-  comparison is then not finished); an unfinished ``+re-identified`` is
-  listed, not chosen.
+- each level is fitted on all poses and scored by leave-one-pose-out, by the
+  hat matrix (:func:`leave_one_out`: the refit without each pose in one SVD).
+  k-fold (training poses refitted, warm-started; pose k in fold k mod folds)
+  when ``folds`` is given: with a few dozen poses k-fold fits on (k-1)/k of
+  them, which penalises a larger level more than leave-one-out's n - 1 and
+  biases the choice towards the smaller sets;
+- the levels are tried in order, each against the one kept so far, by a
+  paired one-sided t-test of the held-out squared position errors at
+  SIGNIFICANCE (:func:`_choose`); the first that is not significantly
+  better ends the search, so ties and differences within the noise of the
+  held-out poses go to the smaller set.  A nested level whose fit on all
+  poses did not converge makes the estimate "not converged" (the comparison
+  is then not finished); an unfinished ``+re-identified`` is listed, not
+  chosen.
 """
 
 from __future__ import annotations
@@ -25,6 +32,7 @@ from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING
 
 import numpy as np
+import scipy.stats
 
 from .exceptions import EstimationError
 from .identification import Identification
@@ -34,14 +42,18 @@ from .problem import Problem
 if TYPE_CHECKING:
     from .estimation import Fit
 
-#: A larger level is chosen only if its held-out RMS is below (1 - TIE) times the smaller's.
-TIE = 0.02
+#: A larger level is kept only if a one-sided paired t-test at this level says it predicts the held-out poses better.
+SIGNIFICANCE = 0.05
 #: Re-identification at the estimate adds a parameter only with a pivot above this fraction of the largest.
 REIDENTIFY_TOLERANCE = 1e-3
 #: Evaluations and tolerance (xtol, ftol, gtol) of each fold's warm-started
 #: fit: its held-out errors need a few digits, not round-off.
 FOLD_EVALUATIONS = 20
 FOLD_TOLERANCE = 1e-8
+#: Leave-one-out by the hat matrix: singular values below this fraction of the
+#: largest span no column; a pose block whose I - H_kk is conditioned beyond
+#: its inverse has no redundancy.
+LEVERAGE_TOLERANCE = 1e-10
 
 
 @dataclass(frozen=True)
@@ -164,22 +176,74 @@ def cross_validate(problem: Problem, params: ParameterSet, result, folds: int, l
     return CrossValidation(result.params.names, out, result.evaluation.rms_position, evaluations)
 
 
+def leave_one_out(problem: Problem, result) -> CrossValidation:
+    """Leave-one-pose-out held-out errors of ``result`` (a Fit on ``problem``'s poses), by the hat matrix.
+
+    Removing pose k (its block of rows r_k, weighted) from a least-squares fit
+    moves the estimate by one Gauss-Newton step, and the refit's residual at
+    pose k is (I - H_kk)^-1 r_k, H_kk the pose's block of the hat matrix
+    J (J^T J)^-1 J^T (the block-deletion form of Allen's PRESS; exact for the
+    linearised problem at the fit, within micrometres of refits on real data,
+    and free: one SVD).  A pose whose block has no redundancy (I - H_kk
+    singular: without it a parameter is not identified) gets an infinite
+    error: the level cannot be scored there.  Rejected poses are left out.
+    """
+    residuals = problem.evaluate(result.params, result.vector)
+    assert residuals.jacobian is not None
+    u, singular, _ = np.linalg.svd(residuals.jacobian, full_matrices=False)
+    basis = u[:, singular > singular[0] * LEVERAGE_TOLERANCE] if singular.size else u[:, :0]
+    rows, sd = problem.rows, problem.row_sd
+    position = ~problem.rotation_rows()[:rows]
+    out: list[Fold] = []
+    for k in np.flatnonzero(problem.used_poses()):
+        block = slice(k * rows, (k + 1) * rows)
+        spared = np.eye(rows) - basis[block] @ basis[block].T
+        if np.linalg.cond(spared) > 1.0 / LEVERAGE_TOLERANCE:
+            position_error, rotation_error = np.inf, np.inf
+        else:
+            error = np.linalg.solve(spared, residuals.weighted[block]) * sd[block]
+            points = error[position].reshape(-1, 3)
+            position_error = float(np.sqrt(np.mean(np.sum(points**2, axis=1))))
+            rotation_error = float(np.linalg.norm(error[3:6])) if not problem.data.position_only else np.nan
+        rotation = None if problem.data.position_only else np.array([rotation_error])
+        out.append(Fold(len(out), [problem.data.pose_ids[k]], np.array([position_error]), rotation))
+    return CrossValidation(result.params.names, out, result.evaluation.rms_position, 0)
+
+
+def _score(problem: Problem, params: ParameterSet, result, folds: int | None, loss: str) -> CrossValidation:
+    """Leave-one-out by the hat matrix when ``folds`` is None, else k-fold refits."""
+    return leave_one_out(problem, result) if folds is None else cross_validate(problem, params, result, folds, loss)
+
+
 def _held_out(problem: Problem, fold_fit, held: np.ndarray, index: int) -> Fold:
-    """Errors at the held-out poses (NaN where the fold's model cannot reach one)."""
-    positions, rotations = [], []
-    for k in held:
-        single = Problem(problem.nominal, problem.params, problem.data.subset([k]), problem.noise)
-        single._guesses = [problem._guesses[k]]  # the all-poses fit's configuration: the same assembly branch
-        try:
-            residuals = single.evaluate(fold_fit.params, fold_fit.vector, jacobian=False)
-        except EstimationError:
-            positions.append(np.nan)
-            rotations.append(np.nan)
-            continue
-        positions.append(float(np.sqrt(np.mean(np.sum(residuals.position_errors[0] ** 2, axis=1)))))
-        rotations.append(np.nan if residuals.rotation_errors is None else float(np.linalg.norm(residuals.rotation_errors[0])))
-    rotation = None if problem.data.position_only else np.array(rotations)
-    return Fold(index, [problem.data.pose_ids[k] for k in held], np.array(positions), rotation)
+    """Errors at the held-out poses (NaN where the fold's model cannot reach one).
+
+    The poses are evaluated together (one model of the fold); only when one
+    cannot be reached are they evaluated one by one, to tell which.
+    """
+    try:
+        positions, rotations = _errors(problem, fold_fit, held)
+    except EstimationError:
+        pairs = []
+        for k in held:
+            try:
+                pairs.append(tuple(part[0] for part in _errors(problem, fold_fit, np.array([k]))))
+            except EstimationError:
+                pairs.append((np.nan, np.nan))
+        positions, rotations = np.array([p for p, _ in pairs]), np.array([r for _, r in pairs])
+    rotation = None if problem.data.position_only else rotations
+    return Fold(index, [problem.data.pose_ids[k] for k in held], positions, rotation)
+
+
+def _errors(problem: Problem, fold_fit, held: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(position, rotation) errors of ``fold_fit`` at poses ``held``: RMS over the markers (m), angle (rad; NaN without orientations)."""
+    single = Problem(problem.nominal, problem.params, problem.data.subset(held), problem.noise)
+    single._guesses = [problem._guesses[k] for k in held]  # the all-poses fit's configurations: the same assembly branch
+    residuals = single.evaluate(fold_fit.params, fold_fit.vector, jacobian=False)
+    positions = np.sqrt(np.mean(np.sum(residuals.position_errors**2, axis=2), axis=1))
+    if residuals.rotation_errors is None:
+        return positions, np.full(len(held), np.nan)
+    return positions, np.linalg.norm(residuals.rotation_errors, axis=1)
 
 
 def select_level(
@@ -189,7 +253,7 @@ def select_level(
     identification: Identification,
     loss: str,
     max_evaluations: int,
-    folds: int,
+    folds: int | None,
     progress=None,
 ) -> Selection:
     """Fit and cross-validate the nested levels; keep the best (ties to the smaller)."""
@@ -211,7 +275,7 @@ def select_level(
             continue
         previous = level_fit.params.names
         evaluations += level_fit.evaluations
-        validation = cross_validate(problem, level_params, level_fit, folds, loss)
+        validation = _score(problem, level_params, level_fit, folds, loss)
         evaluations += validation.evaluations
         levels.append(Level(name, validation))
         fits.append((level_params, level_fit))
@@ -220,21 +284,44 @@ def select_level(
     if more is not None:
         report("level +re-identified")
         evaluations += more.evaluations
-        validation = cross_validate(problem, params, more, folds, loss)
+        validation = _score(problem, params, more, folds, loss)
         evaluations += validation.evaluations
         levels.append(Level("+re-identified", validation))
         fits.append((params, more))
-    chosen = 0
-    for k in range(1, len(levels)):
-        optional = levels[k].name == "+re-identified"  # an unfinished addition is listed, not chosen
-        if (fits[k][1].converged or not optional) and levels[k].validation.rms < (1.0 - TIE) * levels[chosen].validation.rms:
-            chosen = k
+    chosen = _choose(levels, [f.converged or level.name != "+re-identified" for level, (_, f) in zip(levels, fits)])
     result = fits[chosen][1]
     failed = [(level.name, f) for level, (_, f) in zip(levels, fits) if not f.converged and level.name != "+re-identified"]
     if failed:  # a comparison with an unfinished fit is not a selection: say so
         name, other = failed[0]
         result = replace(result, converged=False, message=f"level {name}: {other.message}", last_step=other.last_step)
     return Selection(result, levels, levels[chosen].name, evaluations)
+
+
+def _squared(level: Level) -> np.ndarray:
+    """Per held-out pose, squared position error (m^2; inf where the level's model did not reach it)."""
+    errors = np.concatenate([fold.position_errors for fold in level.validation.folds])
+    return np.where(np.isfinite(errors), errors, np.inf) ** 2
+
+
+def _choose(levels: list[Level], eligible: list[bool]) -> int:
+    """Index of the kept level: each next level must predict significantly better than the one kept so far.
+
+    Paired one-sided t-test over the held-out poses: d_k = e_k^2(kept) -
+    e_k^2(next); the next level is kept when mean(d) > t(1 - SIGNIFICANCE,
+    n - 1) * SD(d) / sqrt(n).  The first level that fails the test (or cannot
+    be scored at every pose, or is not eligible) ends the search: ties, and
+    differences within the noise of n held-out poses, go to the smaller set.
+    """
+    chosen = 0
+    for k in range(1, len(levels)):
+        gain = _squared(levels[chosen]) - _squared(levels[k])
+        if not eligible[k] or gain.size < 2 or not np.all(np.isfinite(gain)):
+            break
+        bound = float(scipy.stats.t.ppf(1.0 - SIGNIFICANCE, gain.size - 1)) * float(np.std(gain, ddof=1)) / np.sqrt(gain.size)
+        if not gain.mean() > bound:
+            break
+        chosen = k
+    return chosen
 
 
 def _levels(problem: Problem, params: ParameterSet, identification: Identification, start: np.ndarray):
@@ -274,4 +361,4 @@ def reidentified(problem: Problem, params: ParameterSet, geometry, loss: str, ma
     return fit(problem, params, again, vector, "lm", loss, max_evaluations)
 
 
-__all__ = ["select_level", "cross_validate", "CrossValidation", "Level", "Selection", "Fold", "TIE"]
+__all__ = ["select_level", "cross_validate", "CrossValidation", "Level", "Selection", "Fold", "SIGNIFICANCE", "leave_one_out"]
