@@ -295,6 +295,11 @@ def _print_info_notes(summary: dict) -> None:
         for row in summary["ignored_joints"]:
             table.add_row(row["name"], row["reason"])
         console.print(table)
+    for row in summary.get("mimic_joints", []):
+        console.print(
+            f"mimic joint {row['name']} = {row['multiplier']:g} * {row['leader']} {row['offset']:+g}: "
+            "follows its leader (no column or encoder offset of its own, its own limits not checked)"
+        )
     if summary["ignored_closures"]:
         console.print("ignored loop closures (not coupled to the tool's path): " + ", ".join(summary["ignored_closures"]))
     for note in summary["notes"]:
@@ -503,14 +508,14 @@ def calibrate(
     from .diagnostics import diagnostics
     from .estimation import estimate, structural_identification
     from .exceptions import EstimationError
-    from .export import check_tool_exportable, write_urdf
+    from .export import check_tool_exportable, exported_tool_name, write_urdf
     from .measurements import read
 
     declare([_model_path(model), data], ("--out", out, "urdf"), ("--report", report, "json"), ("--html", html, "html"))
     mech = _load(model, tool)
     check_tool_exportable(mech)  # before the fit, not after it
     chosen = _parameters(mech, params)
-    measurements = read(data, [j.name for j in mech.actuated], ignored=list(mech.ignored))
+    measurements = read(data, [j.name for j in mech.actuated], ignored=mech.unread_columns)
     beyond = mech.check_readings(measurements.readings, measurements.pose_ids, str(data))
     if beyond:
         shown = ", ".join(beyond[:8]) + (" ..." if len(beyond) > 8 else "")
@@ -547,6 +552,9 @@ def calibrate(
     if result.test is not None and result.test.poor and not force:
         raise EstimationError(str(data), _poor_fit_line(result), "no calibrated file written; use --force to write it anyway")
     write_urdf(result.mechanism, out, inputs=[mech.source, data])
+    tool = exported_tool_name(result.mechanism)
+    if tool != mech.tool_name:
+        console.print(f"the calibrated tool is the new link '{tool}' of {out}: load it with --tool {tool}")
 
 
 def _poor_fit_line(result) -> str:
@@ -610,6 +618,7 @@ def validate(
     tool: str | None = ToolOpt,
     ranges: list[str] | None = typer.Option(None, "--range", callback=joint_ranges, help="JOINT=LO:HI where limits are missing."),
     json: Path | None = JsonOpt,
+    html: Path | None = typer.Option(None, "--html", help="With --data: write the validation report as one self-contained HTML page."),
 ) -> None:
     """Held-out measured data (--data) or the paper's test on fresh simulated poses (--truth)."""
     import numpy as np
@@ -620,8 +629,10 @@ def validate(
     if (truth is None) == (data is None):
         raise ParameterError("validate", "give exactly one of --truth (simulated) and --data (measured held-out poses)")
     if data is not None:
-        _validate_data(model, calibrated, data, training, tool, json)
+        _validate_data(model, calibrated, data, training, tool, json, html)
         return
+    if html is not None:
+        raise ParameterError("validate --html", "the page is drawn from measured held-out poses", "use it with --data")
     from .mechanism import Mechanism
     from .simulation import TEST_CONDITION, reachable_poses, read_truth, workspace
     from .validation import validate as run
@@ -646,19 +657,22 @@ def validate(
     _write_json(json, summary)
 
 
-def _validate_data(model: str, calibrated: Path, data: Path, training: Path | None, tool: str | None, json: Path | None) -> None:
+def _validate_data(
+    model: str, calibrated: Path, data: Path, training: Path | None, tool: str | None, json: Path | None, html: Path | None
+) -> None:
+    from .diagnostics import validation_document
     from .export import calibrated_tool_name
     from .measurements import read
     from .mechanism import Mechanism
     from .validation import validate_measured
 
-    declare([_model_path(model), calibrated, data, training], ("--json", json, "json"))
+    declare([_model_path(model), calibrated, data, training], ("--json", json, "json"), ("--html", html, "html"))
     mech = _load(model, tool)
     description = _load(str(calibrated), tool or mech.tool_name).description
     cal = Mechanism(description, calibrated_tool_name(description.model, mech.tool_name), q_guess=mech.q_home)
     actuated = [j.name for j in mech.actuated]
-    held_out = read(data, actuated, ignored=list(mech.ignored))
-    train = read(training, actuated, ignored=list(mech.ignored)) if training is not None else None
+    held_out = read(data, actuated, ignored=mech.unread_columns)
+    train = read(training, actuated, ignored=mech.unread_columns) if training is not None else None
     result = validate_measured(mech, cal, held_out, train)
     table = Table(title=f"{len(held_out)} held-out poses of {data}")
     for column in ("pose", "nominal, best-fit base and tool (mm)", "calibrated (mm)", ""):
@@ -673,7 +687,10 @@ def _validate_data(model: str, calibrated: Path, data: Path, training: Path | No
     )
     if result.outside:
         console.print(f"[yellow]{len(result.outside)} poses outside the training data's joint ranges: {', '.join(result.outside[:8])}[/yellow]")
-    _write_json(json, summary)
+    if json is not None or html is not None:
+        document = validation_document(mech, cal, held_out, result, str(calibrated))
+        _write_json(json, document)
+        _write_html(html, document)
 
 
 @command()
@@ -697,7 +714,7 @@ def crossval(
     declare([_model_path(model), data], ("--json", json, "json"))
     mech = _load(model, tool)
     chosen = _parameters(mech, params)
-    measurements = read(data, [j.name for j in mech.actuated], ignored=list(mech.ignored))
+    measurements = read(data, [j.name for j in mech.actuated], ignored=mech.unread_columns)
     with _progress() as progress:
         task = progress.add_task("cross-validating", total=None)
         report = lambda text: progress.update(task, description=text)  # noqa: E731
@@ -725,7 +742,7 @@ def crossval(
 
 @command("report")
 def report_command(
-    report: Path = typer.Argument(..., help="REPORT.json written by mc-pin calibrate --report."),
+    report: Path = typer.Argument(..., help="REPORT.json of mc-pin calibrate --report, or the --json of mc-pin validate --data."),
     html: Path = typer.Option(..., "--html", help="HTML page to write."),
 ) -> None:
     """Redraw the HTML report page from a saved REPORT.json."""

@@ -168,8 +168,7 @@ def cross_validate(problem: Problem, params: ParameterSet, result, folds: int, l
     out, evaluations = [], 0
     for index in range(folds):
         held = np.flatnonzero(np.arange(count) % folds == index)
-        train = problem.data.subset(np.setdiff1d(np.arange(count), held))
-        fold_problem = Problem(problem.nominal, params, train, problem.noise)
+        fold_problem = problem.subproblem(np.setdiff1d(np.arange(count), held))
         fold_fit = fit(fold_problem, params, result.identification, start, "lm", loss, FOLD_EVALUATIONS, FOLD_TOLERANCE)
         evaluations += fold_fit.evaluations
         out.append(_held_out(problem, fold_fit, held, index))
@@ -218,32 +217,32 @@ def _score(problem: Problem, params: ParameterSet, result, folds: int | None, lo
 def _held_out(problem: Problem, fold_fit, held: np.ndarray, index: int) -> Fold:
     """Errors at the held-out poses (NaN where the fold's model cannot reach one).
 
-    The poses are evaluated together (one model of the fold); only when one
-    cannot be reached are they evaluated one by one, to tell which.
+    All held-out poses are evaluated at once (one model built, one batched
+    solve); only when one of them cannot be reached are they evaluated one by
+    one, to give the others their figures.
     """
     try:
-        positions, rotations = _errors(problem, fold_fit, held)
+        together = [problem.subproblem(held).evaluate(fold_fit.params, fold_fit.vector, jacobian=False)]
+        rows = [(0, k) for k in range(len(held))]
     except EstimationError:
-        pairs = []
+        together, rows = [], []
         for k in held:
             try:
-                pairs.append(tuple(part[0] for part in _errors(problem, fold_fit, np.array([k]))))
+                together.append(problem.subproblem([k]).evaluate(fold_fit.params, fold_fit.vector, jacobian=False))
+                rows.append((len(together) - 1, 0))
             except EstimationError:
-                pairs.append((np.nan, np.nan))
-        positions, rotations = np.array([p for p, _ in pairs]), np.array([r for _, r in pairs])
-    rotation = None if problem.data.position_only else rotations
-    return Fold(index, [problem.data.pose_ids[k] for k in held], positions, rotation)
-
-
-def _errors(problem: Problem, fold_fit, held: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(position, rotation) errors of ``fold_fit`` at poses ``held``: RMS over the markers (m), angle (rad; NaN without orientations)."""
-    single = Problem(problem.nominal, problem.params, problem.data.subset(held), problem.noise)
-    single._guesses = [problem._guesses[k] for k in held]  # the all-poses fit's configurations: the same assembly branch
-    residuals = single.evaluate(fold_fit.params, fold_fit.vector, jacobian=False)
-    positions = np.sqrt(np.mean(np.sum(residuals.position_errors**2, axis=2), axis=1))
-    if residuals.rotation_errors is None:
-        return positions, np.full(len(held), np.nan)
-    return positions, np.linalg.norm(residuals.rotation_errors, axis=1)
+                rows.append((-1, 0))
+    positions, rotations = [], []
+    for which, row in rows:
+        if which < 0:
+            positions.append(np.nan)
+            rotations.append(np.nan)
+            continue
+        residuals = together[which]
+        positions.append(float(np.sqrt(np.mean(np.sum(residuals.position_errors[row] ** 2, axis=1)))))
+        rotations.append(np.nan if residuals.rotation_errors is None else float(np.linalg.norm(residuals.rotation_errors[row])))
+    rotation = None if problem.data.position_only else np.array(rotations)
+    return Fold(index, [problem.data.pose_ids[k] for k in held], np.array(positions), rotation)
 
 
 def select_level(
