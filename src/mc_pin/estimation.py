@@ -243,7 +243,9 @@ class FitTest:
             reasons.append(f"{len(self.unreached)} training poses not reproduced within the joint limits")
         if self.implausible:
             reasons.append("implausible estimates")
-        return "poor fit: " + "; ".join(reasons or [self.criterion()])
+        if not above:  # poor for another reason: say where the residual stands
+            reasons.append(f"within the bound: {self.criterion()}")
+        return "poor fit: " + "; ".join(reasons)
 
     def summary(self) -> dict:
         return {
