@@ -17,10 +17,10 @@ its markers are held out together):
   them, which penalises a larger level more than leave-one-out's n - 1 and
   biases the choice towards the smaller sets;
 - the levels are tried in order, each against the one kept so far, by a
-  paired one-sided t-test of the held-out squared position errors at
-  SIGNIFICANCE (:func:`_choose`); the first that is not significantly
-  better ends the search, so ties and differences within the noise of the
-  held-out poses go to the smaller set.  A nested level whose fit on all
+  one-sided Wilcoxon signed-rank test of the paired held-out squared
+  position errors at SIGNIFICANCE (:func:`_choose`); a level not
+  significantly better is skipped, so ties and differences within the noise
+  of the held-out poses go to the smaller set.  A nested level whose fit on all
   poses did not converge makes the estimate "not converged" (the comparison
   is then not finished); an unfinished ``+re-identified`` is listed, not
   chosen.
@@ -42,8 +42,12 @@ from .problem import Problem
 if TYPE_CHECKING:
     from .estimation import Fit
 
-#: A larger level is kept only if a one-sided paired t-test at this level says it predicts the held-out poses better.
-SIGNIFICANCE = 0.05
+#: A larger level is kept only if a one-sided signed-rank test at this level
+#: says it predicts the held-out poses better.  1 %, not 5 %: the levels are
+#: tested in a chain (up to three tests), and a level added on weak evidence
+#: costs more where held-out postures lie outside the training ranges than a
+#: gain within the noise of the held-out poses is worth.
+SIGNIFICANCE = 0.01
 #: Re-identification at the estimate adds a parameter only with a pivot above this fraction of the largest.
 REIDENTIFY_TOLERANCE = 1e-3
 #: Evaluations and tolerance (xtol, ftol, gtol) of each fold's warm-started
@@ -54,6 +58,9 @@ FOLD_TOLERANCE = 1e-8
 #: largest span no column; a pose block whose I - H_kk is conditioned beyond
 #: its inverse has no redundancy.
 LEVERAGE_TOLERANCE = 1e-10
+#: ... and a pose of leverage above this (its held-out residual amplified more
+#: than twice) is refitted without it instead.
+LEVERAGE_REFIT = 0.5
 
 
 @dataclass(frozen=True)
@@ -160,22 +167,27 @@ def cross_validate(problem: Problem, params: ParameterSet, result, folds: int, l
     Each fold refits the same identified set on its training poses, from
     ``result``'s values, and predicts its held-out poses.
     """
-    from .estimation import fit, full_vector
-
     count = len(problem.data)
     folds = min(folds, count)
-    start = full_vector(params, result, problem.extra)
     out, evaluations = [], 0
     for index in range(folds):
-        held = np.flatnonzero(np.arange(count) % folds == index)
-        fold_problem = problem.subproblem(np.setdiff1d(np.arange(count), held))
-        fold_fit = fit(fold_problem, params, result.identification, start, "lm", loss, FOLD_EVALUATIONS, FOLD_TOLERANCE)
-        evaluations += fold_fit.evaluations
-        out.append(_held_out(problem, fold_fit, held, index))
+        fold, used = _refitted(problem, params, result, np.flatnonzero(np.arange(count) % folds == index), index, loss)
+        out.append(fold)
+        evaluations += used
     return CrossValidation(result.params.names, out, result.evaluation.rms_position, evaluations)
 
 
-def leave_one_out(problem: Problem, result) -> CrossValidation:
+def _refitted(problem: Problem, params: ParameterSet, result, held: np.ndarray, index: int, loss: str) -> tuple[Fold, int]:
+    """The fold of poses ``held``: the identified set refitted without them (warm-started at ``result``), and its evaluations."""
+    from .estimation import fit, full_vector
+
+    start = full_vector(params, result, problem.extra)
+    fold_problem = problem.subproblem(np.setdiff1d(np.arange(len(problem.data)), held))
+    fold_fit = fit(fold_problem, params, result.identification, start, "lm", loss, FOLD_EVALUATIONS, FOLD_TOLERANCE)
+    return _held_out(problem, fold_fit, held, index), fold_fit.evaluations
+
+
+def leave_one_out(problem: Problem, result, params: ParameterSet | None = None, loss: str = "linear") -> CrossValidation:
     """Leave-one-pose-out held-out errors of ``result`` (a Fit on ``problem``'s poses), by the hat matrix.
 
     Removing pose k (its block of rows r_k, weighted) from a least-squares fit
@@ -183,9 +195,13 @@ def leave_one_out(problem: Problem, result) -> CrossValidation:
     pose k is (I - H_kk)^-1 r_k, H_kk the pose's block of the hat matrix
     J (J^T J)^-1 J^T (the block-deletion form of Allen's PRESS; exact for the
     linearised problem at the fit, within micrometres of refits on real data,
-    and free: one SVD).  A pose whose block has no redundancy (I - H_kk
-    singular: without it a parameter is not identified) gets an infinite
-    error: the level cannot be scored there.  Rejected poses are left out.
+    and free: one SVD).  Where the pose's leverage (largest eigenvalue of
+    H_kk) exceeds LEVERAGE_REFIT the step is long and (I - H_kk)^-1 amplifies
+    what the fit left (round-off on noise-free data): with ``params`` (the
+    set ``result`` was identified from) such a pose is refitted without it
+    instead.  A pose whose block has no redundancy (I - H_kk singular:
+    without it a parameter is not identified) gets an infinite error: the
+    level cannot be scored there.  Rejected poses are left out.
     """
     residuals = problem.evaluate(result.params, result.vector)
     assert residuals.jacobian is not None
@@ -194,9 +210,16 @@ def leave_one_out(problem: Problem, result) -> CrossValidation:
     rows, sd = problem.rows, problem.row_sd
     position = ~problem.rotation_rows()[:rows]
     out: list[Fold] = []
+    evaluations = 0
     for k in np.flatnonzero(problem.used_poses()):
         block = slice(k * rows, (k + 1) * rows)
-        spared = np.eye(rows) - basis[block] @ basis[block].T
+        leverage = basis[block] @ basis[block].T
+        if params is not None and np.linalg.eigvalsh(leverage)[-1] > LEVERAGE_REFIT:
+            fold, used = _refitted(problem, params, result, np.array([k]), len(out), loss)
+            out.append(fold)
+            evaluations += used
+            continue
+        spared = np.eye(rows) - leverage
         if np.linalg.cond(spared) > 1.0 / LEVERAGE_TOLERANCE:
             position_error, rotation_error = np.inf, np.inf
         else:
@@ -206,12 +229,12 @@ def leave_one_out(problem: Problem, result) -> CrossValidation:
             rotation_error = float(np.linalg.norm(error[3:6])) if not problem.data.position_only else np.nan
         rotation = None if problem.data.position_only else np.array([rotation_error])
         out.append(Fold(len(out), [problem.data.pose_ids[k]], np.array([position_error]), rotation))
-    return CrossValidation(result.params.names, out, result.evaluation.rms_position, 0)
+    return CrossValidation(result.params.names, out, result.evaluation.rms_position, evaluations)
 
 
 def _score(problem: Problem, params: ParameterSet, result, folds: int | None, loss: str) -> CrossValidation:
     """Leave-one-out by the hat matrix when ``folds`` is None, else k-fold refits."""
-    return leave_one_out(problem, result) if folds is None else cross_validate(problem, params, result, folds, loss)
+    return leave_one_out(problem, result, params, loss) if folds is None else cross_validate(problem, params, result, folds, loss)
 
 
 def _held_out(problem: Problem, fold_fit, held: np.ndarray, index: int) -> Fold:
@@ -305,21 +328,24 @@ def _squared(level: Level) -> np.ndarray:
 def _choose(levels: list[Level], eligible: list[bool]) -> int:
     """Index of the kept level: each next level must predict significantly better than the one kept so far.
 
-    Paired one-sided t-test over the held-out poses: d_k = e_k^2(kept) -
-    e_k^2(next); the next level is kept when mean(d) > t(1 - SIGNIFICANCE,
-    n - 1) * SD(d) / sqrt(n).  The first level that fails the test (or cannot
-    be scored at every pose, or is not eligible) ends the search: ties, and
-    differences within the noise of n held-out poses, go to the smaller set.
+    Wilcoxon's signed-rank test, one-sided, over the held-out poses, of the
+    paired differences d_k = e_k^2(kept) - e_k^2(next) of squared position
+    errors: the next level is kept when the test rejects "no better" at
+    SIGNIFICANCE.  A rank test, not a t-test: held-out errors are
+    heavy-tailed (one far pose of a level that misses a parameter outweighs
+    every other in a mean and its SD, and hides a gain at every pose).  A
+    level that fails the test (or cannot be scored at every pose, or is not
+    eligible) is skipped and the next is compared with the one kept (encoder
+    offsets may add nothing where joint placements add much): ties, and
+    differences within the noise of the held-out poses, go to the smaller set.
     """
     chosen = 0
     for k in range(1, len(levels)):
         gain = _squared(levels[chosen]) - _squared(levels[k])
-        if not eligible[k] or gain.size < 2 or not np.all(np.isfinite(gain)):
-            break
-        bound = float(scipy.stats.t.ppf(1.0 - SIGNIFICANCE, gain.size - 1)) * float(np.std(gain, ddof=1)) / np.sqrt(gain.size)
-        if not gain.mean() > bound:
-            break
-        chosen = k
+        if not eligible[k] or not np.all(np.isfinite(gain)) or np.count_nonzero(gain) < 2:
+            continue
+        if scipy.stats.wilcoxon(gain, alternative="greater").pvalue < SIGNIFICANCE:
+            chosen = k
     return chosen
 
 
