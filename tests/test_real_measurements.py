@@ -216,6 +216,20 @@ def test_validate_and_crossval_on_measured_data(tmp_path, capsys, ur5, perturbed
     summary = json.loads(report.read_text())
     assert summary["poses"] == 10
     assert summary["calibrated_rms_m"] < 2.0 * np.sqrt(3.0) * NOISE < summary["nominal_rms_m"]
+    # a held-out pose the calibrated model refuses (a reading far past a joint limit): counted and named, line and JSON
+    bad = measure(ur5, actual, 10, seed=11)
+    bad.readings[3, 0] = ur5.actuated[0].upper + 0.5
+    refused_json = tmp_path / "refused.json"
+    capsys.readouterr()
+    assert run(["validate", "ur5", str(cal), "--data", str(save(tmp_path / "bad.csv", bad)), "--json", str(refused_json)]) == 0
+    out = " ".join(capsys.readouterr().out.split())
+    assert "calibrated" in out and "over 9 of 10 poses (1 refused)" in out
+    assert f"the calibrated model refuses 1 of 10 held-out poses: {bad.pose_ids[3]}" in out
+    written = json.loads(refused_json.read_text())
+    assert [r["pose"] for r in written["refused_by_calibrated"]] == [bad.pose_ids[3]]
+    assert written["calibrated_poses"] == 9 and written["poses"] == 10
+    good = [k for k in range(10) if k != 3]
+    assert np.isclose(written["calibrated_rms_m"], np.sqrt(np.mean(np.square([summary["per_pose"][k]["calibrated_m"] for k in good]))))
     folds = tmp_path / "cv.json"
     assert run(["crossval", "ur5", str(train), "--folds", "3", "--sd-pos", str(NOISE), "--json", str(folds)]) == 0
     levels = json.loads(folds.read_text())["levels"]

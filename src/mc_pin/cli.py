@@ -599,6 +599,8 @@ def _print_estimate(result) -> None:
         for level in result.levels:
             v = level.validation
             mark = "chosen" if level.name == result.chosen_level else ""
+            if v.unreached:  # counted, never silently dropped: such a level is not chosen
+                mark += f" ({v.unreached} held-out poses not predicted, left out of its figures)"
             levels.add_row(level.name, str(len(v.parameters)), f"{1e3 * v.rms:.4f}", f"{1e3 * v.max:.4f}", f"{1e3 * v.train_rms:.4f}", mark)
         console.print(levels)
     test = result.test
@@ -682,20 +684,37 @@ def _validate_data(
     table = Table(title=f"{len(held_out)} held-out poses of {data}")
     for column in ("pose", "nominal, best-fit base and tool (mm)", "calibrated (mm)", ""):
         table.add_column(column)
+    shown = lambda value: "refused" if value is None else f"{1e3 * value:.4f}"  # noqa: E731
     for row in result.rows():
-        table.add_row(row["pose"], f"{1e3 * row['nominal_m']:.4f}", f"{1e3 * row['calibrated_m']:.4f}", row["note"])
+        table.add_row(row["pose"], shown(row["nominal_m"]), shown(row["calibrated_m"]), row["note"])
     console.print(table)
     summary = result.summary()
-    console.print(
-        f"held-out RMS / max position error: nominal after best-fit base and tool {1e3 * summary['nominal_rms_m']:.4f} / "
-        f"{1e3 * summary['nominal_max_m']:.4f} mm, calibrated {1e3 * summary['calibrated_rms_m']:.4f} / {1e3 * summary['calibrated_max_m']:.4f} mm"
-    )
+    console.print(_validation_line(summary))
     if result.outside:
         console.print(f"[yellow]{len(result.outside)} poses outside the training data's joint ranges: {', '.join(result.outside[:8])}[/yellow]")
     if json is not None or html is not None:
-        document = validation_document(mech, cal, held_out, result, str(calibrated), None if training is None else str(training))
+        # The diagnostics (per-pose residuals, plots) over the poses both models reach; the summary names the others.
+        reached = [k for k, p in enumerate(held_out.pose_ids) if p not in result.refused and p not in result.nominal_refused]
+        trained = None if training is None else str(training)
+        document = validation_document(mech, cal, held_out.subset(reached), result, str(calibrated), trained) if reached else summary
         _write_json(json, document)
         _write_html(html, document)
+    if result.refused:  # counted and named, not fatal: the figures over the other poses stand, and say over how many
+        named = "; ".join(f"{pose} ({reason})" for pose, reason in list(result.refused.items())[:3])
+        more = " ..." if len(result.refused) > 3 else ""
+        console.print(f"[yellow]the calibrated model refuses {len(result.refused)} of {len(held_out)} held-out poses: {named}{more}[/yellow]")
+
+
+def _validation_line(summary: dict) -> str:
+    """The held-out figures in one line, saying over how many poses each model's are."""
+    def part(prefix: str) -> str:
+        count, rms, worst = summary[f"{prefix}_poses"], summary[f"{prefix}_rms_m"], summary[f"{prefix}_max_m"]
+        if rms is None:
+            return "no pose reached"
+        over = "" if count == summary["poses"] else f" over {count} of {summary['poses']} poses ({summary['poses'] - count} refused)"
+        return f"{1e3 * rms:.4f} / {1e3 * worst:.4f} mm{over}"
+
+    return f"held-out RMS / max position error: nominal after best-fit base and tool {part('nominal')}, calibrated {part('calibrated')}"
 
 
 @command()
@@ -741,6 +760,10 @@ def crossval(
         per_fold = [f"{1e3 * np.sqrt(np.nanmean(f.position_errors**2)):.4f}" for f in validation.folds]
         table.add_row(name, str(len(validation.parameters)), *per_fold, f"{1e3 * validation.rms:.4f}", f"{1e3 * validation.max:.4f}")
     console.print(table)
+    for name, validation in levels:
+        if validation.unreached:
+            shown = ", ".join(validation.unreached_poses[:5]) + (" ..." if validation.unreached > 5 else "")
+            console.print(f"[yellow]{name}: {validation.unreached} held-out poses not predicted (left out of its figures): {shown}[/yellow]")
     if result.chosen_level:
         console.print(f"chosen level: {result.chosen_level}")
     _write_json(json, {"folds": folds, "chosen_level": result.chosen_level, "levels": [{"level": n, **v.summary()} for n, v in levels]})

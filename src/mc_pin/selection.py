@@ -105,8 +105,14 @@ class CrossValidation:
 
     @property
     def unreached(self) -> int:
-        """Held-out poses a fold's model could not assemble (left out of the figures)."""
-        return int(sum(np.sum(~np.isfinite(fold.position_errors)) for fold in self.folds))
+        """Held-out poses not predicted: a fold's model could not assemble them, or (leave-one-out by
+        the hat matrix) without them a parameter is not identified.  Left out of ``rms`` and ``max``,
+        counted here and named by ``unreached_poses``; a level with any is never chosen."""
+        return len(self.unreached_poses)
+
+    @property
+    def unreached_poses(self) -> list[str]:
+        return [p for fold in self.folds for p, e in zip(fold.pose_ids, fold.position_errors) if not np.isfinite(e)]
 
     @property
     def rms(self) -> float:
@@ -136,6 +142,7 @@ class CrossValidation:
             "held_out_rms_rotation_rad": self.rms_rotation,
             "train_rms_position_m": self.train_rms,
             "held_out_unreached": self.unreached,
+            "held_out_unreached_poses": self.unreached_poses,
             "folds": [fold.summary() for fold in self.folds],
         }
 

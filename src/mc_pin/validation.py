@@ -4,7 +4,8 @@ Measured held-out poses (:func:`validate_measured`): the calibrated model
 predicts the tool point (marker 1) of each pose from its encoder readings, in
 the measurement frame its base was calibrated to; the nominal model is
 compared after a best-fit base and tool on the held-out poses themselves
-(closed-form registration), what a user would otherwise get.
+(closed-form registration), what a user would otherwise get.  A pose a model
+refuses is counted and named, never silently left out.
 
 The paper's test:
 
@@ -17,7 +18,7 @@ delta^A = |x^A - x^N| and delta^C = |x^C - x^N| are compared.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import pinocchio as pin
@@ -32,13 +33,20 @@ from .registration import Registration, register
 class MeasuredValidation:
     """Held-out position (and rotation) errors of the nominal (best-fit base and tool) and calibrated models.
 
+    A pose a model refuses (its readings beyond that model's joint limits,
+    past the reading tolerance, or no assembly) has a NaN error, is named in
+    ``refused`` / ``nominal_refused`` with the reason, and is left out of the
+    RMS and max, which say over how many poses they are.
+
     Attributes:
         pose_ids: The held-out poses.
         nominal: (K,) nominal position errors after registration (m).
         calibrated: (K,) calibrated position errors (m).
         calibrated_rotation: (K,) calibrated rotation errors (rad), or None.
         outside: Poses with a reading outside the training data's range of that joint.
-        registration: The nominal model's best-fit base and tool on the held-out poses.
+        registration: The nominal model's best-fit base and tool on the held-out poses it reaches.
+        refused: Pose id -> why the calibrated model cannot predict it.
+        nominal_refused: Pose id -> why the nominal model cannot.
     """
 
     pose_ids: list[str]
@@ -47,54 +55,95 @@ class MeasuredValidation:
     calibrated_rotation: np.ndarray | None
     outside: list[str]
     registration: Registration | None = None
+    refused: dict[str, str] = field(default_factory=dict)
+    nominal_refused: dict[str, str] = field(default_factory=dict)
 
     def rows(self) -> list[dict]:
-        return [
-            {"pose": p, "nominal_m": float(n), "calibrated_m": float(c), "note": "outside training ranges" if p in self.outside else ""}
-            for p, n, c in zip(self.pose_ids, self.nominal, self.calibrated)
-        ]
+        out = []
+        for p, n, c in zip(self.pose_ids, self.nominal, self.calibrated):
+            notes = (["outside training ranges"] if p in self.outside else []) + (
+                [f"refused by the calibrated model: {self.refused[p]}"] if p in self.refused else []
+            ) + ([f"refused by the nominal model: {self.nominal_refused[p]}"] if p in self.nominal_refused else [])
+            out.append({"pose": p, "nominal_m": _number(n), "calibrated_m": _number(c), "note": "; ".join(notes)})
+        return out
 
     def summary(self) -> dict:
-        rms = lambda e: float(np.sqrt(np.mean(e**2)))  # noqa: E731
         return {
             "poses": len(self.pose_ids),
-            "nominal_rms_m": rms(self.nominal),
-            "nominal_max_m": float(np.max(self.nominal)),
-            "calibrated_rms_m": rms(self.calibrated),
-            "calibrated_max_m": float(np.max(self.calibrated)),
-            "calibrated_rms_rotation_rad": None if self.calibrated_rotation is None else rms(self.calibrated_rotation),
+            "calibrated_poses": int(np.sum(np.isfinite(self.calibrated))),
+            "nominal_poses": int(np.sum(np.isfinite(self.nominal))),
+            "nominal_rms_m": _rms(self.nominal),
+            "nominal_max_m": _max(self.nominal),
+            "calibrated_rms_m": _rms(self.calibrated),
+            "calibrated_max_m": _max(self.calibrated),
+            "calibrated_rms_rotation_rad": None if self.calibrated_rotation is None else _rms(self.calibrated_rotation),
             "outside_training_ranges": self.outside,
+            "refused_by_calibrated": [{"pose": p, "reason": r} for p, r in self.refused.items()],
+            "refused_by_nominal": [{"pose": p, "reason": r} for p, r in self.nominal_refused.items()],
             "per_pose": self.rows(),
         }
+
+
+def _rms(errors: np.ndarray) -> float | None:
+    """RMS over the finite entries (None when there is none)."""
+    finite = errors[np.isfinite(errors)]
+    return float(np.sqrt(np.mean(finite**2))) if finite.size else None
+
+
+def _max(errors: np.ndarray) -> float | None:
+    finite = errors[np.isfinite(errors)]
+    return float(np.max(finite)) if finite.size else None
+
+
+def _number(value: float) -> float | None:
+    return float(value) if np.isfinite(value) else None
+
+
+def predicted_poses(mech: Mechanism, data: Measurements, label: str) -> tuple[list[pin.SE3 | None], dict[str, str]]:
+    """``tool_to_world`` of ``mech`` at every pose's readings (None where it refuses one), and pose id -> reason."""
+    wheres = [f"{data.source}: {label}, pose {pose}" for pose in data.pose_ids]
+    solutions, errors = mech.solver.solutions_from_actuators(np.atleast_2d(data.readings) + mech.offsets, None, wheres)
+    poses = [None if s is None else mech.tool_pose_at(s.q) for s in solutions]
+    return poses, {data.pose_ids[k]: error.what for k, error in sorted(errors.items())}
 
 
 def validate_measured(nominal: Mechanism, calibrated: Mechanism, held_out: Measurements, training: Measurements | None = None) -> MeasuredValidation:
     """Errors at measured held-out poses (marker 1, the tool point; see the module docstring).
 
-    Raises:
-        EstimationError / KinematicsError: a pose a model cannot reach, named.
+    Poses a model refuses are reported in the result (not raised): the
+    caller decides (``mc-pin validate`` fails after writing its figures).
     """
-    registration = register(nominal, held_out)
-    moved = registration.world_to_measurement
-    nominal_errors, calibrated_errors, rotations = [], [], []
-    predicted = calibrated.tool_pose_from_readings(held_out.readings, where=f"{held_out.source}: calibrated model")
-    reference = nominal.tool_pose_from_readings(held_out.readings, where=f"{held_out.source}: nominal model")
-    for cal, nom, measured in zip(predicted, reference, held_out.tool_poses()):
-        point = moved.act(nom.act(registration.tool_offset.translation))
-        nominal_errors.append(np.linalg.norm(point - measured.translation))
-        calibrated_errors.append(np.linalg.norm(cal.translation - measured.translation))
-        rotations.append(np.linalg.norm(pin.log3(cal.rotation @ measured.rotation.T)))
+    predicted, refused = predicted_poses(calibrated, held_out, "calibrated model")
+    reference, nominal_refused = predicted_poses(nominal, held_out, "nominal model")
+    reached = [k for k, pose in enumerate(reference) if pose is not None]
+    nominal_errors = np.full(len(held_out), np.nan)
+    registration = None
+    if len(reached) >= 3:  # Kabsch needs three points; with fewer the nominal has no best-fit base
+        registration = register(nominal, held_out.subset(reached))
+        moved = registration.world_to_measurement
+        for k in reached:
+            pose = reference[k]
+            assert pose is not None
+            point = moved.act(pose.act(registration.tool_offset.translation))
+            nominal_errors[k] = np.linalg.norm(point - held_out.positions[k])
+    calibrated_errors, rotations = np.full(len(held_out), np.nan), np.full(len(held_out), np.nan)
+    for k, (cal, measured) in enumerate(zip(predicted, held_out.tool_poses())):
+        if cal is not None:
+            calibrated_errors[k] = np.linalg.norm(cal.translation - measured.translation)
+            rotations[k] = np.linalg.norm(pin.log3(cal.rotation @ measured.rotation.T))
     outside = []
     if training is not None:
         low, high = training.readings.min(axis=0), training.readings.max(axis=0)
         outside = [p for p, r in zip(held_out.pose_ids, held_out.readings) if np.any((r < low) | (r > high))]
     return MeasuredValidation(
         list(held_out.pose_ids),
-        np.array(nominal_errors),
-        np.array(calibrated_errors),
-        None if held_out.position_only else np.array(rotations),
+        nominal_errors,
+        calibrated_errors,
+        None if held_out.position_only else rotations,
         outside,
         registration,
+        refused,
+        nominal_refused,
     )
 
 
