@@ -25,10 +25,9 @@ import collections
 
 import numpy as np
 
-from mc_pin.derivatives import closable
 from mc_pin.estimation import estimate
 from mc_pin.measurements import read
-from mc_pin.parameters import ParameterSet
+from mc_pin.pipeline import parameters
 from mc_pin.robots import load_robot
 
 
@@ -52,7 +51,7 @@ def mobile(seed: int, count: int, held: int, noise: float, unmodelled: float) ->
     from mc_pin.simulation import TEST_CONDITION, parameter_errors, reachable_poses, workspace
 
     mech = load_robot(example_robot_data_dir() / "tiago_description" / "robots" / "tiago.urdf", "arm_tool_link")
-    params = ParameterSet(mech)
+    params = parameters(mech)
     rng = np.random.default_rng(seed)
     actual = params.apply(parameter_errors(params, rng, 1e-3, 1e-3, 1e-3, exact=("base", "tool")))
     actual.arm_limit_margin = 0.05
@@ -61,7 +60,7 @@ def mobile(seed: int, count: int, held: int, noise: float, unmodelled: float) ->
     training = inner_ranges(mech, 0.15)
 
     def readings(ranges, size):
-        return reachable_poses(mech, workspace(mech, ranges, calibration=False, margin=0.05), rng, size, TEST_CONDITION)[1] - mech.offsets
+        return reachable_poses(mech, workspace(mech, ranges, margin=0.05), rng, size, TEST_CONDITION)[1] - mech.offsets
 
     phases = rng.uniform(0.0, 2.0 * np.pi, len(mech.actuated))
     revolute = np.array([j.unit == "rad" for j in mech.actuated])
@@ -111,7 +110,7 @@ def main() -> None:
     if args.robot is None or args.data is None:
         parser.error("give ROBOT and DATA, or --mobile")
     mech = load_robot(args.robot, args.tool)
-    params, _ = closable(ParameterSet(mech))
+    params = parameters(mech)
     data = read(args.data, [j.name for j in mech.actuated], ignored=mech.unread_columns)
     rows = [("defaults (cross-validated level)", params, {})]
     groups = params.groups

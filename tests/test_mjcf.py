@@ -31,7 +31,7 @@ def twins():
 
 
 def _readings(mech, count: int, seed: int) -> np.ndarray:
-    space = workspace(mech, calibration=False)
+    space = workspace(mech)
     return np.array([mech.actuator_values(mech.configuration_from_actuators(a)) for a in space.sample(np.random.default_rng(seed), count)])
 
 

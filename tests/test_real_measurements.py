@@ -48,7 +48,7 @@ def tiago():
 
 def poses(nominal, count: int, rng: np.random.Generator, ranges=None) -> np.ndarray:
     """Encoder readings of ``count`` random well-conditioned poses (within ``ranges`` where given)."""
-    _, readings = reachable_poses(nominal, workspace(nominal, ranges, calibration=False, margin=0.05), rng, count, TEST_CONDITION)
+    _, readings = reachable_poses(nominal, workspace(nominal, ranges, margin=0.05), rng, count, TEST_CONDITION)
     return readings - nominal.offsets
 
 

@@ -13,6 +13,7 @@ from .exceptions import McPinError
 
 if TYPE_CHECKING:
     from .mechanism import Mechanism
+    from .pipeline import RoundResult, round_trip
 
 def load(path: str | Path, tool: str | None = None, xacro_args: dict[str, str] | None = None) -> Mechanism:
     """Load a robot: a ``.urdf``, a ``.urdf.xacro``, a folder with robot.urdf + robot.yaml, or a name.
@@ -35,9 +36,13 @@ def load(path: str | Path, tool: str | None = None, xacro_args: dict[str, str] |
     return load_robot(path, tool, xacro_args)
 
 
+#: Public names imported on first use (module of each): ``import mc_pin`` (the
+#: command line's ``--help``) loads neither Pinocchio and numpy nor ``importlib.metadata`` (70 ms).
+_LAZY = {"Mechanism": "mechanism", "round_trip": "pipeline", "RoundResult": "pipeline"}
+
+
 def __getattr__(name: str):
-    """``mc_pin.Mechanism`` and ``__version__`` on first use: ``import mc_pin`` (the command
-    line's ``--help``) loads neither Pinocchio and numpy nor ``importlib.metadata`` (70 ms)."""
+    """``mc_pin.Mechanism``, ``mc_pin.round_trip``... (:data:`_LAZY`) and ``__version__`` on first use."""
     if name == "__version__":
         from importlib import metadata
 
@@ -47,11 +52,11 @@ def __getattr__(name: str):
             version = "0+unknown"
         globals()["__version__"] = version
         return version
-    if name == "Mechanism":
-        from .mechanism import Mechanism
+    if name in _LAZY:
+        from importlib import import_module
 
-        return Mechanism
+        return getattr(import_module(f".{_LAZY[name]}", __name__), name)
     raise AttributeError(f"module 'mc_pin' has no attribute {name!r}")
 
 
-__all__ = ["load", "Mechanism", "McPinError", "__version__"]
+__all__ = ["load", "Mechanism", "McPinError", "round_trip", "RoundResult", "__version__"]
