@@ -236,3 +236,20 @@ def test_validate_and_crossval_on_measured_data(tmp_path, capsys, ur5, perturbed
     assert [len(level["folds"]) for level in levels] == [3] * len(levels)
     pooled = np.concatenate([[p for f in level["folds"] for p in f["poses"]] for level in levels[:1]])
     assert sorted(pooled) == sorted(read(train, [j.name for j in ur5.actuated]).pose_ids)
+
+
+def test_fold_summary_of_a_fold_whose_poses_were_all_refused_is_null_not_nan():
+    """A fold whose held-out poses its model could not assemble has no RMS: the report's JSON says
+    null (NaN is not JSON), and no RuntimeWarning reaches the user."""
+    import json
+    import warnings
+
+    from mc_pin.selection import Fold
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        refused = Fold(0, ["p7"], np.array([np.nan]), None).summary()
+        mixed = Fold(1, ["p1", "p2"], np.array([np.nan, 3e-3]), None).summary()
+    assert refused["rms_position_m"] is None and refused["max_position_m"] is None
+    assert mixed["rms_position_m"] == pytest.approx(3e-3) and mixed["max_position_m"] == pytest.approx(3e-3)
+    json.dumps([refused, mixed], allow_nan=False)

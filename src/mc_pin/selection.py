@@ -73,11 +73,14 @@ class Fold:
     rotation_errors: np.ndarray | None
 
     def summary(self) -> dict:
+        """The fold's poses and held-out RMS / max position error (m) over the poses its model
+        reached (None when it reached none)."""
+        reached = self.position_errors[np.isfinite(self.position_errors)]
         return {
             "fold": self.index,
             "poses": self.pose_ids,
-            "rms_position_m": float(np.sqrt(np.nanmean(self.position_errors**2))),
-            "max_position_m": float(np.nanmax(self.position_errors)),
+            "rms_position_m": float(np.sqrt(np.mean(reached**2))) if reached.size else None,
+            "max_position_m": float(np.max(reached)) if reached.size else None,
         }
 
 
