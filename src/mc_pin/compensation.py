@@ -71,7 +71,9 @@ def commands_for_poses(
         position_only: Solve f^-1 for the tool position only.
         labels: K names of the poses for error messages (default ``pose k``).
         guess: Arm joints to start f^-1 from: (n,) for the first pose or
-            (K, n) for each pose.  Default: home for the first pose, then the
+            (K, n) for each pose (poses that stand alone: each one's passive
+            joints are then solved from home, not from the previous pose's).
+            Default: home for the first pose, then the
             previous solution, with home as the fallback when a start does not
             reach the target within the arm limits.  Tool positions on an arm
             of more than 3 joints are redundant: every pose then starts from
@@ -125,7 +127,9 @@ def commands_for_poses(
                 f"the target is out of reach: f^-1 residual {residual:.3g} (bound {max_residual:.3g})",
                 "the calibrated arm cannot reach this pose",
             )
-        q = mech.configuration_from_joints(j_v, q, where=label)
+        # Poses with their own guesses stand alone: the legs from home, not from
+        # the previous pose (a chain of warm starts drifts from branch to branch).
+        q = mech.configuration_from_joints(j_v, None if guesses is not None else q, where=label)
         commands[k] = mech.actuator_values(q) - mech.offsets
         residuals[k] = residual
     return commands, residuals

@@ -33,10 +33,10 @@ import scipy.special
 
 from .derivatives import observation_jacobian, stacked_jacobians
 from .exceptions import EstimationError
-from .identification import RANK_TOLERANCE, Identification, check_coverage, identify, priority_groups
+from .identification import RANK_TOLERANCE, Identification, check_coverage, identify, priority_groups, reference_tolerance
 from .measurements import Measurements, check_enough
 from .mechanism import READING_TOLERANCE, Mechanism
-from .parameters import ParameterSet
+from .parameters import MANUFACTURING_SD, ParameterSet
 from .problem import DEFAULT_SD_POS, DEFAULT_SD_ROT, Noise, Problem, Residuals
 from .registration import Registration, register
 from .variance import estimable, estimate_noise
@@ -434,11 +434,16 @@ def _finite(value):
 # --------------------------------------------------------------------- stages
 
 
-def identify_set(problem: Problem, params: ParameterSet, start: np.ndarray, tolerance: float | None = None, keep=None) -> Identification:
+def identify_set(
+    problem: Problem, params: ParameterSet, start: np.ndarray, tolerance: float | None = None, keep=None, effect_tolerance: float | None = None
+) -> Identification:
     """Identifiable subset of ``params`` (plus every marker offset) at the unknowns ``start``.
 
     Dependent parameters are chosen in :data:`~mc_pin.identification.PRIORITY`
     order; the marker offsets are always kept (each marker needs its own).
+    A column's effect is judged at the manufacturing tolerance of its
+    parameter (0.1 mm, 0.1 deg; markers 0.1 mm) against ``effect_tolerance``
+    (default: ``tolerance``) of the strongest.
     """
     residuals = problem.evaluate(params, start, trial=True)
     if not np.all(np.isfinite(residuals.weighted)):
@@ -453,7 +458,24 @@ def identify_set(problem: Problem, params: ParameterSet, start: np.ndarray, tole
         keep=markers + list(keep or []),
         priority=priority_groups(params.groups),
         tolerance=RANK_TOLERANCE if tolerance is None else tolerance,
+        tolerances=np.concatenate([params.tolerances, np.full(problem.extra, MANUFACTURING_SD["m"])]),
+        effect_tolerance=effect_tolerance,
     )
+
+
+def _reference_rank(problem: Problem, params: ParameterSet, start: np.ndarray, identification: Identification, structural: Identification) -> Identification:
+    """The data identified again at the reference's rank when the coverage check let a weak direction through.
+
+    See :func:`~mc_pin.identification.reference_tolerance`; the effect test
+    stays at RANK_TOLERANCE.  Kept only when it does not exceed the
+    reference's rank (a lower threshold can let an earlier priority group keep
+    another column, which changes the later pivots).
+    """
+    tolerance = reference_tolerance(identification, structural)
+    if tolerance is None:
+        return identification
+    wider = identify_set(problem, params, start, tolerance=tolerance, effect_tolerance=RANK_TOLERANCE)
+    return wider if int(np.sum(wider.kept < len(params))) <= len(structural.kept) else identification
 
 
 def fit(
@@ -533,7 +555,9 @@ def fit_test(problem: Problem, result: Fit) -> FitTest:
     """
     evaluation = result.evaluation
     dof = evaluation.dof
-    unreached = unreached_poses(result.mechanism, problem.data.subset(problem.used_poses()))
+    used = problem.used_poses()
+    starts = [start for start, kept in zip(problem.starts(), used) if kept]
+    unreached = unreached_poses(result.mechanism, problem.data.subset(used), starts)
     if problem.noise.stated:
         bound = max(POOR_FIT_FACTOR**2, float(_chi2_upper_quantile(POOR_FIT_PROBABILITY, dof)) / dof)
         poor = evaluation.variance_factor > bound
@@ -577,16 +601,20 @@ def implausible_estimates(result: Fit) -> list[str]:
     return out
 
 
-def unreached_poses(mech: Mechanism, data: Measurements) -> list[str]:
+def unreached_poses(mech: Mechanism, data: Measurements, starts: list[np.ndarray | None] | None = None) -> list[str]:
     """Poses whose readings the (calibrated) model cannot assemble within its limits (READING_TOLERANCE of each range).
 
-    Every pose is solved from home, all at once (one batched Newton; a pose
-    that fails there is solved again alone, through every start).
+    Every pose is solved from its start (``starts``: the nominal's
+    configurations the fit started from; None: home), all at once (one
+    batched Newton; a pose that fails there is solved again alone, through
+    every start).  From the fit's own starts, a pose far from home is judged
+    on the branch the fit reproduced it on (the Disney leg: Newton from home
+    misses a pose the nominal reached from home and the fit from there).
     """
     mech.arm_limit_margin = READING_TOLERANCE
     try:
         wheres = [f"pose {pose}" for pose in data.pose_ids]
-        _, errors = mech.solver.solutions_from_actuators(data.readings + mech.offsets, None, wheres)
+        _, errors = mech.solver.solutions_from_actuators(data.readings + mech.offsets, starts, wheres)
     finally:
         mech.arm_limit_margin = 0.0
     return [f"{data.pose_ids[k]} ({errors[k].what})" for k in sorted(errors)]
@@ -662,6 +690,8 @@ def estimate(
     if structural is not None:
         check_enough(data, len(structural.kept))
         check_coverage(identification, structural, len(data))
+        if automatic:
+            identification = _reference_rank(problem, params, start, identification, structural)
     levels, chosen_level = [], None
     if automatic and method == "lm" and select == "crossval":
         from .selection import select_level
@@ -783,7 +813,7 @@ def structural_identification(
     _, readings = reachable_poses(mech, space, np.random.default_rng(seed), poses)
     rows = 3 if position_only else 6
     blocks = observation_jacobian(mech, params, readings).reshape(poses, 6, len(params))[:, :rows]
-    return identify(blocks.reshape(-1, len(params)), params.names, poses, pairs=0, reasons=False)
+    return identify(blocks.reshape(-1, len(params)), params.names, poses, pairs=0, reasons=False, tolerances=params.tolerances)
 
 
 def _least_squares(

@@ -44,6 +44,10 @@ RANK_TOLERANCE = 1e-5
 #: under the threshold is not a missing direction.
 COVERAGE_SLACK = 1e-2
 #: A column whose norm is below this fraction of the largest has no effect.
+#: (With the parameters' tolerances given, :func:`identify` also drops the
+#: columns whose effect at tolerance is below its tolerance times the
+#: strongest's: same second-order argument as RANK_TOLERANCE, applied to the
+#: column's size instead of its independence.)
 NO_EFFECT = 1e-10
 #: A column whose norm is below this has no effect whatever the others: a unit error
 #: (1 m or 1 rad) of the parameter moves the weighted residual by less than 1e-6
@@ -129,6 +133,8 @@ def identify(
     keep: list[int] | None = None,
     reasons: bool = True,
     priority: Sequence[Sequence[int]] | None = None,
+    tolerances: np.ndarray | None = None,
+    effect_tolerance: float | None = None,
 ) -> Identification:
     """Identifiable subset of the columns of W J, with reasons for the others.
 
@@ -145,6 +151,18 @@ def identify(
     columns in no group come last.  Of several dependent parameters the one of
     the earliest group is kept (:data:`PRIORITY` is the documented order).
 
+    ``tolerances``: per column, a plausible error of its parameter (m or rad,
+    the manufacturing tolerance).  A column whose effect at that error (norm
+    times tolerance) is at most ``effect_tolerance`` (default ``tolerance``)
+    times the strongest column's is dropped before the pivoting (columns of
+    ``keep`` excepted): unit-norm scaling hides a column's size, and a
+    parameter that moves the tool only at second order (its error times the
+    others', at a perturbed model: a joint placement's rotation about the
+    joint's own axis) looks as independent as any.  Fitting it follows the
+    curvature: lm crawls, its steps in the column's scale reach metres (the
+    Disney leg at the registration start: columns 1e-7 of the strongest,
+    Gauss-Newton steps of 100 m), or it wanders to tenths of a radian.
+
     Raises:
         IdentifiabilityError: no parameter at all is identifiable.
     """
@@ -152,9 +170,17 @@ def identify(
     norms = np.linalg.norm(matrix, axis=0)
     largest = norms.max() if norms.size else 0.0
     effective = norms > max(NO_EFFECT * largest, NO_EFFECT_FLOOR)
+    weak = np.zeros(norms.size, dtype=bool)
+    if tolerances is not None:
+        effects = norms * np.asarray(tolerances, dtype=float)
+        effect_tolerance = tolerance if effect_tolerance is None else effect_tolerance
+        weak = effective & (effects <= effect_tolerance * effects.max())
+        weak[list(keep or [])] = False  # judged already
+        effective &= ~weak
     scales = np.where(effective, 1.0 / np.where(effective, norms, 1.0), 0.0)
     scaled = matrix * scales
-    dropped: dict[str, str] = {names[k]: "no effect on the measured tool pose" for k in np.flatnonzero(~effective)}
+    dropped: dict[str, str] = {names[k]: "no effect on the measured tool pose" for k in np.flatnonzero(~effective & ~weak)}
+    dropped.update({names[k]: f"effect at manufacturing tolerance below {effect_tolerance:g} of the strongest (second order)" for k in np.flatnonzero(weak)})
     candidates = np.flatnonzero(effective)
     if candidates.size == 0:
         shown = ", ".join(names[:5]) + (" ..." if len(names) > 5 else "")
@@ -238,6 +264,27 @@ def parallel_pairs(scaled: np.ndarray, names: list[str], count: int = 10) -> lis
         (names[valid[i[o]]], names[valid[j[o]]], float(np.degrees(np.arccos(min(1.0, cosine[i[o], j[o]])))))
         for o in order
     ]
+
+
+def reference_tolerance(data: Identification, structural: Identification) -> float | None:
+    """The pivot threshold at which the data keep the reference's rank, or None when theirs stands.
+
+    :func:`check_coverage` lets data through whose pivots fall below
+    RANK_TOLERANCE but above COVERAGE_SLACK times it for directions the model
+    identifies on random workspace poses (``structural``): the directions are
+    in the data.  Cut at RANK_TOLERANCE, the fit would leave such a direction
+    out and absorb the errors along it into the kept parameters with the
+    coefficients of these poses; where other poses excite it the calibrated
+    model is off (a Cassie-like leg: 0.23 mm at a test pose for 36 nm on the
+    training poses, pivot 1.4e-6 in the data, 3.3e-5 in the reference).  So
+    the data are cut just below their r-th largest pivot, r the reference's
+    rank: the same number of directions as the reference, no more.
+    """
+    rank = len(structural.kept)
+    pivots = np.sort(data.pivots)[::-1]
+    if int(np.sum(pivots > RANK_TOLERANCE)) >= rank or pivots.size < rank or not pivots[rank - 1] > COVERAGE_SLACK * RANK_TOLERANCE:
+        return None
+    return float(np.nextafter(pivots[rank - 1], 0.0))
 
 
 def check_coverage(data: Identification, structural: Identification, poses: int) -> None:

@@ -222,7 +222,7 @@ class Problem:
         Raises EstimationError naming the first pose the model cannot reach.
         """
         wheres = self._wheres()
-        solutions, errors = mech.solver.solutions_from_actuators(self.data.readings + mech.offsets, self._starts(), wheres, first_error=True)
+        solutions, errors = mech.solver.solutions_from_actuators(self.data.readings + mech.offsets, self.starts(), wheres, first_error=True)
         if errors:
             k = min(errors)
             raise EstimationError(wheres[k], f"the model cannot reach this pose: {errors[k].what}", "check the data or the model") from errors[k]
@@ -231,7 +231,7 @@ class Problem:
     def _wheres(self) -> list[str]:
         return [f"{self.data.source}: pose {pose}" for pose in self.data.pose_ids]
 
-    def _starts(self) -> list[np.ndarray | None]:
+    def starts(self) -> list[np.ndarray | None]:
         """The start of g at each pose: the nominal's configuration, solved from home once (None where it fails)."""
         if self._guesses is None:
             nominal = self.nominal
@@ -248,7 +248,7 @@ class Problem:
         """
         poses = np.asarray(poses, dtype=int)
         sub = Problem(self.nominal, self.params, self.data.subset(poses), self.noise)
-        starts = self._starts()
+        starts = self.starts()
         sub._guesses = [starts[k] for k in poses]
         return sub
 

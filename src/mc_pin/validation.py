@@ -188,13 +188,14 @@ def validate(nominal: Mechanism, calibrated: Mechanism, actual: Mechanism, progr
     """
     before, after = [], []
     targets, nominal_readings, configurations = [], [], []
-    q_n = None
     for row in np.atleast_2d(program):
+        # Each pose from home, as the program was drawn: a warm start from the
+        # previous random pose can flip a four-bar to its other branch (and a
+        # chain of them drift from branch to branch: the Disney leg's passive
+        # joints several radians from home's branch after a dozen poses).
         if nominal.independent:
-            q_n = nominal.configuration_from_joints(row, q_n, where="test pose")
+            q_n = nominal.configuration_from_joints(row, where="test pose")
         else:
-            # From home, as simulate draws them: a warm start from the previous
-            # random pose can flip a four-bar to its other branch.
             q_n = nominal.configuration_from_actuators(row + nominal.offsets, where="test pose")
         targets.append(nominal.tool_pose_at(q_n))
         nominal_readings.append(nominal.actuator_values(q_n) - nominal.offsets)
