@@ -2,23 +2,31 @@
 
 The residual and its Jacobian are :class:`mc_pin.problem.Problem`'s (tool
 point, orientation, other markers; each row divided by its SD).  ``estimate``
-runs these stages, each with a typed result:
+runs these stages, each a function with a typed result:
 
-1. :func:`~mc_pin.registration.register`: the measurement frame, tool point
+1. :func:`_start` (:class:`Start`): the noise and
+   :func:`~mc_pin.registration.register`, the measurement frame, tool point
    and markers of the nominal model in closed form (Kabsch); the ``before``
    :class:`Evaluation` is the nominal model after this best-fit base and tool
    (``before_raw`` the nominal as it is).
-2. :func:`identify_set`: the identifiable subset at that start, dependent
-   parameters chosen in :data:`~mc_pin.identification.PRIORITY` order.
-3. :func:`fit`: ``lm`` (``scipy.optimize.least_squares``, trust-region
-   reflective, analytic Jacobian, optional robust loss whose scale is 3 SDs)
-   or ``linear`` (the paper's one-shot pseudo-inverse, section 5.1), a
-   :class:`Fit`.  "converged" is least_squares' own status (> 0).
-4. Model selection (:mod:`mc_pin.selection`): nested levels (base and tool;
-   + encoder offsets; + the full identifiable geometry; + what a
-   re-identification at the estimate adds) scored by k-fold held-out error
-   over poses; the best is kept, ties to the smaller set.
-5. :func:`fit_test`: the residual against the noise (:class:`FitTest`).
+2. :func:`_reduction` (an :class:`~mc_pin.identification.Identification`):
+   :func:`identify_set`, the identifiable subset at that start, dependent
+   parameters chosen in :data:`~mc_pin.identification.PRIORITY` order,
+   checked against what the model identifies on rich data.
+3. The fit (:class:`Chosen`), by :func:`fit`: ``lm``
+   (``scipy.optimize.least_squares``, trust-region reflective, analytic
+   Jacobian, optional robust loss whose scale is 3 SDs) or ``linear`` (the
+   paper's one-shot pseudo-inverse, section 5.1), a :class:`Fit`
+   ("converged" is least_squares' own status, > 0).  Either
+   :func:`_select_level`, model selection (:mod:`mc_pin.selection`): nested
+   levels (base and tool; + encoder offsets; + the full identifiable
+   geometry; + what a re-identification at the estimate adds) scored by
+   k-fold held-out error over poses, the best kept, ties to the smaller set;
+   or :func:`_fit` of one set (``select="all"``, a given reduction, ``linear``).
+4. :func:`_outlier_refit` (:class:`OutlierRefit`, robust losses only): the
+   poses still beyond OUTLIER_BOUND SDs left out, and the fit repeated.
+5. :func:`_finish` (:class:`Estimate`): the covariance and :func:`fit_test`,
+   the residual against the noise (:class:`FitTest`).
 
 Standard deviations come from s^2 (J^T W J)^-1, s^2 the variance factor.
 """
@@ -484,15 +492,15 @@ def fit(
         raise EstimationError(problem.data.source, "the model cannot reach the poses at the start of the fit", "check the data or the model")
     step = np.linalg.lstsq(first.jacobian * scales, -first.weighted, rcond=None)[0]
     if method == "linear":
-        x, converged, status, evaluations, message, last = x_start + step, True, 1, 1, "one-shot pseudo-inverse", float(np.linalg.norm(step * scales))
+        solved = _Solved(x_start + step, True, 1, 1, "one-shot pseudo-inverse", float(np.linalg.norm(step * scales)))
     else:
         x0 = x_start
         if loss == "linear":
             trial = problem.evaluate(kept, (x_start + step) * scales, trial=True)
             if trial.weighted @ trial.weighted < first.weighted @ first.weighted:
                 x0 = x_start + step
-        x, converged, status, evaluations, message, last = _least_squares(problem, kept, scales, x0, loss, max_evaluations, tolerance)
-    unknowns = x * scales
+        solved = _least_squares(problem, kept, scales, x0, loss, max_evaluations, tolerance)
+    unknowns = solved.x * scales
     residuals = problem.evaluate(kept, unknowns)
     mechanism = residuals.mechanism
     assert mechanism is not None
@@ -504,11 +512,11 @@ def fit(
         identification=identification,
         mechanism=mechanism,
         evaluation=Evaluation.of(problem, residuals, len(kept_all)),
-        converged=converged,
-        status=status,
-        evaluations=evaluations,
-        message=message,
-        last_step=last,
+        converged=solved.converged,
+        status=solved.status,
+        evaluations=solved.evaluations,
+        message=solved.message,
+        last_step=solved.last_step,
     )
 
 
@@ -557,8 +565,16 @@ def fit_test(problem: Problem, result: Fit) -> FitTest:
 
         causes += likely_causes(problem, result, unreached, noise_poor)
     return FitTest(
-        evaluation.variance_factor, dof, bound, problem.noise.stated, bool(poor or unreached), unreached, causes,
-        evaluation.rms_position, evaluation.rms_rotation, implausible,
+        variance_factor=evaluation.variance_factor,
+        dof=dof,
+        bound=bound,
+        noise_stated=problem.noise.stated,
+        poor=bool(poor or unreached),
+        unreached=unreached,
+        causes=causes,
+        rms_position=evaluation.rms_position,
+        rms_rotation=evaluation.rms_rotation,
+        implausible=implausible,
     )
 
 
@@ -595,6 +611,61 @@ def unreached_poses(mech: Mechanism, data: Measurements) -> list[str]:
 # ------------------------------------------------------------------- estimate
 
 
+@dataclass(frozen=True)
+class Start:
+    """Stage 1 of :func:`estimate`: the problem and the unknowns the fit starts from.
+
+    Attributes:
+        problem: The residuals (tool point, orientation, markers; rows divided by their SD).
+        noise: The measurement SDs used (stated, from variance components, or the defaults).
+        registration: The closed-form base, tool and markers (Kabsch), or None
+            (not every base error estimated, or ``linear``).
+        vector: (len(params) + extra,) start unknowns: parameter errors (m, rad),
+            then marker offsets 2..M in the tool frame (m).
+        before_raw: The nominal model as it is, on the data.
+        before: The nominal model after the registration's base and tool.
+    """
+
+    problem: Problem
+    noise: Noise
+    registration: Registration | None
+    vector: np.ndarray = field(repr=False)
+    before_raw: Evaluation = field(repr=False)
+    before: Evaluation = field(repr=False)
+
+
+@dataclass(frozen=True)
+class Chosen:
+    """The fit stage's result (a fit of a given set, or the level model selection chose).
+
+    Attributes:
+        fit: The fit kept.
+        evaluations: Residual evaluations the stage spent (every fold and level included).
+        levels: The model-selection levels (empty without selection).
+        chosen_level: Name of the chosen level, or None.
+    """
+
+    fit: Fit
+    evaluations: int
+    levels: list = field(default_factory=list)
+    chosen_level: str | None = None
+
+
+@dataclass(frozen=True)
+class OutlierRefit:
+    """The outlier stage's result: the fit without the poses a robust fit left beyond OUTLIER_BOUND SDs.
+
+    Attributes:
+        fit: The refit, or the fit it was given when no pose is beyond the bound.
+        outliers: Pose ids left out.
+        evaluations: Residual evaluations of the refit (0 without one).
+    """
+
+    fit: Fit
+    outliers: list[str] = field(default_factory=list)
+    evaluations: int = 0
+
+
 def estimate(
     nominal: Mechanism,
     params: ParameterSet,
@@ -611,6 +682,12 @@ def estimate(
     progress=None,
 ) -> Estimate:
     """Calibrate: register, identify, fit, select the level by cross-validation, test the fit.
+
+    The stages: :func:`_start` (registration and noise), :func:`_reduction`
+    (the identifiable set, checked against the structural one), the fit
+    (:func:`_select_level` by cross-validation, or :func:`_fit` of one set),
+    :func:`_outlier_refit` (robust losses) and :func:`_finish` (covariance,
+    fit test).
 
     Args:
         sd_pos, sd_rot: Measurement SDs (m, rad) where the file has none;
@@ -634,92 +711,140 @@ def estimate(
         EstimationError: a pose the model cannot reach, or an unknown option.
     """
     _check_options(method, loss, select, folds)
+    start = _start(nominal, params, data, method, sd_pos, sd_rot)
+    automatic = identification is None
+    reduction = _reduction(start, nominal, params, data, identification, structural)
+    if automatic and method == "lm" and select == "crossval":
+        chosen = _select_level(start, params, reduction, loss, max_evaluations, folds, progress)
+    else:
+        chosen = _fit(start, params, reduction, method, loss, max_evaluations, widen=automatic and method == "lm")
+    robust = loss != "linear" and method == "lm"
+    refit = _outlier_refit(start.problem, params, chosen.fit, max_evaluations) if robust else OutlierRefit(chosen.fit)
+    return _finish(start, chosen, refit, method, loss)
+
+
+def _start(nominal: Mechanism, params: ParameterSet, data: Measurements, method: str, sd_pos: float | None, sd_rot: float | None) -> Start:
+    """Stage 1: the noise, the registration (closed-form base and tool) and the start unknowns.
+
+    With orientations measured and no SD stated, the noise comes from the
+    variance components at the registration (:func:`~mc_pin.variance.estimate_noise`).
+    With one marker, lm starts at the nominal unless the registration cuts
+    its RMS position error below REGISTRATION_GAIN times the nominal's.
+    """
     noise = _noise(data, sd_pos, sd_rot)
     problem = Problem(nominal, params, data, noise)
     zero = np.zeros(len(params) + problem.extra)
     registration = register(nominal, data) if _registrable(params, method) else None
-    start = zero.copy()
+    vector = zero.copy()
     if registration is not None:
-        start[: len(params)] = registration.start(params)
-        start[len(params) :] = registration.marker_offsets.reshape(-1)
+        vector[: len(params)] = registration.start(params)
+        vector[len(params) :] = registration.marker_offsets.reshape(-1)
         if estimable(problem, sd_pos, sd_rot):
-            noise = estimate_noise(problem, params, start)
+            noise = estimate_noise(problem, params, vector)
             problem = Problem(nominal, params, data, noise)
     before_raw = Evaluation.of(problem, problem.evaluate(params, zero, jacobian=False))
-    before = Evaluation.of(problem, problem.evaluate(params, start, jacobian=False))
+    before = Evaluation.of(problem, problem.evaluate(params, vector, jacobian=False))
     if data.marker_count == 1 and not before.rms_position < REGISTRATION_GAIN * before_raw.rms_position:
         # The model's world already is the measurement frame: start at the
         # nominal (a best-fit tool point of one marker can trade against the
         # frame on poses of little rotation, and start lm far off).
-        start = zero.copy()
-    automatic = identification is None
-    if automatic:
-        identification = identify_set(problem, params, start)
-    assert identification is not None
+        vector = zero.copy()
+    return Start(problem=problem, noise=noise, registration=registration, vector=vector, before_raw=before_raw, before=before)
+
+
+def _reduction(
+    start: Start,
+    nominal: Mechanism,
+    params: ParameterSet,
+    data: Measurements,
+    identification: Identification | None,
+    structural: Identification | str | None,
+) -> Identification:
+    """Stage 2: the identifiable set at the start (or the one given), refused when the data identify less than the model can."""
+    if identification is None:
+        identification = identify_set(start.problem, params, start.vector)
     check_enough(data, len(identification.kept))
     if isinstance(structural, str):
         structural = structural_identification(nominal, params, data.position_only)
     if structural is not None:
         check_enough(data, len(structural.kept))
         check_coverage(identification, structural, len(data))
-    levels, chosen_level = [], None
-    if automatic and method == "lm" and select == "crossval":
-        from .selection import select_level
-
-        selection = select_level(problem, params, start, identification, loss, max_evaluations, folds, progress)
-        result, levels, chosen_level = selection.fit, selection.levels, selection.chosen
-        iterations = selection.evaluations
-    else:
-        result = fit(problem, params, identification, start, method, loss, max_evaluations)
-        iterations = result.evaluations
-        if automatic and method == "lm":
-            result, more = _widened(problem, params, result, loss, max_evaluations)
-            iterations += more
-    outliers: list[str] = []
-    if loss != "linear" and method == "lm":
-        result, outliers, more = _reject_outliers(problem, params, result, max_evaluations)
-        iterations += more
-    final = problem.evaluate(result.params, result.vector)
-    assert final.jacobian is not None
-    used = problem.row_weight > 0
-    covariance = _covariance(final.jacobian[used], final.weighted[used])
-    return Estimate(
-        fit=result,
-        covariance=covariance,
-        before_raw=before_raw,
-        before=before,
-        after=result.evaluation,
-        registration=registration,
-        noise=noise,
-        test=fit_test(problem, result),
-        levels=levels,
-        chosen_level=chosen_level,
-        method=method,
-        loss=loss,
-        iterations=iterations,
-        outliers=outliers,
-    )
+    return identification
 
 
-def _widened(problem: Problem, params: ParameterSet, result: Fit, loss: str, max_evaluations: int) -> tuple[Fit, int]:
+def _select_level(
+    start: Start, params: ParameterSet, reduction: Identification, loss: str, max_evaluations: int, folds: int | None, progress
+) -> Chosen:
+    """Stage 3 (automatic set, lm): the nested level of smallest held-out error (:func:`mc_pin.selection.select_level`)."""
+    from .selection import select_level
+
+    selection = select_level(start.problem, params, start.vector, reduction, loss, max_evaluations, folds, progress)
+    return Chosen(fit=selection.fit, evaluations=selection.evaluations, levels=selection.levels, chosen_level=selection.chosen)
+
+
+def _fit(start: Start, params: ParameterSet, reduction: Identification, method: str, loss: str, max_evaluations: int, widen: bool) -> Chosen:
+    """Stage 3 (a given set, ``select="all"`` or ``linear``): fit the set; with ``widen``, add what a re-identification at the estimate adds."""
+    result = fit(start.problem, params, reduction, start.vector, method, loss, max_evaluations)
+    if not widen:
+        return Chosen(fit=result, evaluations=result.evaluations)
+    wider = _widened(start.problem, params, result, loss, max_evaluations)
+    return Chosen(fit=wider.fit, evaluations=result.evaluations + wider.evaluations)
+
+
+def _widened(problem: Problem, params: ParameterSet, result: Fit, loss: str, max_evaluations: int) -> Chosen:
     """``select="all"``: add what a re-identification at the estimate adds, if it explains much more than noise.
 
     Kept only when the refit's RSS falls below REIDENTIFY_GAIN times the fit's
     (a few parameters fitting noise lower it by a few per cent; a missing
-    parameter's effect by far more).
+    parameter's effect by far more).  ``evaluations``: those of the refit only.
     """
     from .selection import reidentified
 
     if result.evaluation.variance_factor <= REIDENTIFY_VARIANCE:
-        return result, 0  # the fit is at the noise: nothing is missing
+        return Chosen(fit=result, evaluations=0)  # the fit is at the noise: nothing is missing
     # A real gain shows within a few iterations (5 on a UR10 with an unseen
     # tool offset); noise- or outlier-fitting additions are cut short.
     wider = reidentified(problem, params, result, loss, min(max_evaluations, REIDENTIFY_EVALUATIONS))
     if wider is None:
-        return result, 0
-    if wider.evaluation.weighted_rss < REIDENTIFY_GAIN * result.evaluation.weighted_rss:
-        return wider, wider.evaluations
-    return result, wider.evaluations
+        return Chosen(fit=result, evaluations=0)
+    kept = wider if wider.evaluation.weighted_rss < REIDENTIFY_GAIN * result.evaluation.weighted_rss else result
+    return Chosen(fit=kept, evaluations=wider.evaluations)
+
+
+def _outlier_refit(problem: Problem, params: ParameterSet, result: Fit, max_evaluations: int) -> OutlierRefit:
+    """Stage 4 (robust losses): the loss bounds an outlier's pull but does not remove it: leave out the poses
+    still beyond OUTLIER_BOUND SDs (``problem`` then rejects them) and refit with the linear loss."""
+    residual = problem.evaluate(result.params, result.vector, jacobian=False).weighted
+    beyond = np.flatnonzero(np.abs(residual.reshape(len(problem.data), problem.rows)).max(axis=1) > OUTLIER_BOUND)
+    if not beyond.size:
+        return OutlierRefit(fit=result)
+    problem.reject(beyond)
+    refit = fit(problem, params, result.identification, full_vector(params, result, problem.extra), "lm", "linear", max_evaluations)
+    return OutlierRefit(fit=refit, outliers=[problem.data.pose_ids[k] for k in beyond], evaluations=refit.evaluations)
+
+
+def _finish(start: Start, chosen: Chosen, refit: OutlierRefit, method: str, loss: str) -> Estimate:
+    """Stage 5: the covariance s^2 (J^T W J)^-1 at the estimate over the poses in use, the fit test, the :class:`Estimate`."""
+    problem, result = start.problem, refit.fit
+    final = problem.evaluate(result.params, result.vector)
+    assert final.jacobian is not None
+    used = problem.row_weight > 0
+    return Estimate(
+        fit=result,
+        covariance=_covariance(final.jacobian[used], final.weighted[used]),
+        before_raw=start.before_raw,
+        before=start.before,
+        after=result.evaluation,
+        registration=start.registration,
+        noise=start.noise,
+        test=fit_test(problem, result),
+        levels=chosen.levels,
+        chosen_level=chosen.chosen_level,
+        method=method,
+        loss=loss,
+        iterations=chosen.evaluations + refit.evaluations,
+        outliers=refit.outliers,
+    )
 
 
 def _check_options(method: str, loss: str, select: str, folds: int | None) -> None:
@@ -749,17 +874,6 @@ def _registrable(params: ParameterSet, method: str) -> bool:
     return method == "lm" and sum(p.kind == "base" for p in params.parameters) == 6
 
 
-def _reject_outliers(problem: Problem, params: ParameterSet, result: Fit, max_evaluations: int) -> tuple[Fit, list[str], int]:
-    """The robust loss bounds an outlier's pull but does not remove it: leave out the poses still beyond OUTLIER_BOUND SDs and refit."""
-    residual = problem.evaluate(result.params, result.vector, jacobian=False).weighted
-    beyond = np.flatnonzero(np.abs(residual.reshape(len(problem.data), problem.rows)).max(axis=1) > OUTLIER_BOUND)
-    if not beyond.size:
-        return result, [], 0
-    problem.reject(beyond)
-    refit = fit(problem, params, result.identification, full_vector(params, result, problem.extra), "lm", "linear", max_evaluations)
-    return refit, [problem.data.pose_ids[k] for k in beyond], refit.evaluations
-
-
 def structural_identification(
     mech: Mechanism,
     params: ParameterSet,
@@ -786,13 +900,23 @@ def structural_identification(
     return identify(blocks.reshape(-1, len(params)), params.names, poses, pairs=0, reasons=False)
 
 
+@dataclass(frozen=True)
+class _Solved:
+    """What a solve of :func:`fit` returns: the scaled unknowns x = unknowns / scales and the solver's report
+    (``status``: least_squares' own; ``last_step``: norm of the last step in unknowns, m and rad)."""
+
+    x: np.ndarray
+    converged: bool
+    status: int
+    evaluations: int
+    message: str
+    last_step: float
+
+
 def _least_squares(
     problem: Problem, kept: ParameterSet, scales: np.ndarray, x0: np.ndarray, loss: str, max_evaluations: int, tolerance: float = 1e-12
-):
-    """scipy's trust-region least squares in scaled coordinates x = unknowns / scales.
-
-    Returns (x, converged, status, evaluations, message, last step norm (m, rad)).
-    """
+) -> _Solved:
+    """scipy's trust-region least squares in scaled coordinates x = unknowns / scales."""
     steps = [x0.copy()]
 
     def residual(x: np.ndarray) -> np.ndarray:
@@ -823,7 +947,7 @@ def _least_squares(
         # relative tests (ftol, xtol) wait on round-off, not on the estimate
         # (the status stays least_squares' own, in Fit.status).
         converged, message = True, f"weighted RMS residual below {NOISE_FLOOR:g} measurement SD"
-    return solution.x, converged, status, int(solution.nfev), message, last_step
+    return _Solved(solution.x, converged, status, int(solution.nfev), message, last_step)
 
 
 def _covariance(weighted_jacobian: np.ndarray, weighted_residual: np.ndarray) -> np.ndarray:
