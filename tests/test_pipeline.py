@@ -120,7 +120,7 @@ def test_no_generic_module_imports_the_paper_subpackage() -> None:
     modules = [p for p in PACKAGE.rglob("*.py") if "paper" not in p.relative_to(PACKAGE).parts]
     assert len(modules) > 20
     offending = {str(p.relative_to(PACKAGE)): _paper_imports(p) for p in modules}
-    cli = offending.pop("cli.py")
+    cli = offending.pop("cli/paper.py")
     assert cli and {scope for scope, _ in cli} == {"paper_study"}, cli  # the command that runs the study, and only it
     assert {name: found for name, found in offending.items() if found} == {}
 

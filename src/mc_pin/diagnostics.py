@@ -19,6 +19,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pinocchio as pin
@@ -29,6 +30,10 @@ from .measurements import Measurements
 from .mechanism import Mechanism
 from .parameters import ParameterSet
 from .validation import MeasuredValidation
+
+if TYPE_CHECKING:
+    from .estimation import Estimate
+    from .registration import Registration
 
 PRISMATIC_JOINTS = ("JointModelPX", "JointModelPY", "JointModelPZ", "JointModelPrismaticUnaligned")
 #: Skeletons drawn in the 3D view: poses of largest, median and smallest error after calibration.
@@ -46,6 +51,11 @@ class Placement:
 
     world_to_measurement: pin.SE3
     tool_offset: pin.SE3
+
+    @classmethod
+    def of(cls, registration: Registration | None) -> Placement | None:
+        """The placement a closed-form registration found (None for None)."""
+        return None if registration is None else cls(registration.world_to_measurement, registration.tool_offset)
 
     def tool_pose(self, tool_to_world: pin.SE3) -> pin.SE3:
         return self.world_to_measurement * tool_to_world * self.tool_offset
@@ -198,6 +208,18 @@ def diagnostics(
     return document
 
 
+def calibration_diagnostics(
+    nominal: Mechanism, result: Estimate, data: Measurements, params: ParameterSet, sd_pos: float | None = None, sd_rot: float | None = None
+) -> dict:
+    """The ``diagnostics`` of a calibration's REPORT.json: :func:`diagnostics` on its data, "before" the nominal
+    model after the estimate's best-fit base and tool (when it has one), with the estimates' covariance."""
+    size = len(result.params)
+    return diagnostics(
+        nominal, result.mechanism, data, params, result.covariance[:size, :size], result.params.names, result.outliers,
+        sd_pos, sd_rot, Placement.of(result.registration),
+    )
+
+
 def validation_document(
     nominal: Mechanism, calibrated: Mechanism, held_out: Measurements, result: MeasuredValidation, model: str, training: str | None = None
 ) -> dict:
@@ -209,8 +231,7 @@ def validation_document(
     the held-out residuals' mean square in units of the stated variance (1: at the noise).
     ``training`` names the calibration data the poses outside its joint ranges refer to.
     """
-    registration = result.registration
-    placement = None if registration is None else Placement(registration.world_to_measurement, registration.tool_offset)
+    placement = Placement.of(result.registration)
     diag = diagnostics(nominal, calibrated, held_out, placement=placement)
     if placement is not None:
         diag["poses"]["before"]["model"] = "nominal, best-fit base and tool on these poses"

@@ -178,3 +178,23 @@ def _exchanged(infos: np.ndarray, chosen: list[int], information: np.ndarray, cr
         if not improved:
             break
     return chosen
+
+
+def random_observability(result: Plan, space: Workspace, rng: np.random.Generator) -> dict[str, float]:
+    """O1-O5 of as many random reachable poses of ``space`` as ``result`` chose: the baseline a plan is compared with."""
+    from .simulation import reachable_poses
+
+    _, readings = reachable_poses(result.measure.params.mech, space, rng, len(result.readings))
+    return result.measure.observability(readings)
+
+
+def poses_csv(result: Plan, space: Workspace) -> str:
+    """The POSES.csv text of a plan: ``pose``, the arm joints (arm-space plans), then the commanded actuators (m, rad)."""
+    mech = result.measure.params.mech
+    arm = space.space == "arm"
+    header = ["pose"] + ([j.name for j in mech.arm] if arm else []) + [j.name for j in mech.actuated]
+    lines = [",".join(header)]
+    for k, (draw, reading) in enumerate(zip(result.draws, result.readings)):
+        values = (list(draw) if arm else []) + list(reading)
+        lines.append(",".join([f"p{k:03d}"] + [f"{v:.17g}" for v in values]))
+    return "\n".join(lines) + "\n"

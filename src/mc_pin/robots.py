@@ -15,8 +15,12 @@ import sys
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from .exceptions import MissingFileError
+
+if TYPE_CHECKING:
+    from .mechanism import Mechanism
 
 
 @dataclass(frozen=True)
@@ -103,3 +107,20 @@ def load_robot(spec: str | Path | None, tool: str | None = None, xacro_args: dic
         f"no tool frame ({', '.join(DEFAULT_TOOLS)}) in the model",
         "name one with --tool, for example " + ", ".join(links),
     )
+
+
+def load_calibrated(path: str | Path, nominal: Mechanism) -> Mechanism:
+    """A calibrated robot file (``mc-pin calibrate --out``) as a Mechanism assembled on the nominal's branch.
+
+    The closures are solved from ``nominal.q_home``, so that the calibrated
+    robot takes the nominal's assembly branch; its tool is the nominal's
+    tool frame, or ``<tool>_calibrated`` where the export added a link for a
+    tool on a moving link (:func:`~mc_pin.export.calibrated_tool_name`).
+    """
+    from .description import read
+    from .export import calibrated_tool_name
+    from .mechanism import Mechanism
+
+    description = read(resolve(path).path)
+    return Mechanism(description, calibrated_tool_name(description.model, nominal.tool_name), q_guess=nominal.q_home)
+

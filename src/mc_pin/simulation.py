@@ -376,3 +376,23 @@ def _well_conditioned(mech: Mechanism, q: np.ndarray, max_condition: float) -> b
         if not s[0] <= max_condition * s[-1]:
             return False
     return True
+
+
+def actuator_ranges(mech: Mechanism, samples: int = 400, seed: int = 0) -> dict[str, list[float]]:
+    """Per actuator, [min, max] of g^-1 (m or rad) over ``samples`` uniform random arm poses within the arm limits.
+
+    Empty for a mechanism whose arm joints are not independent coordinates, a
+    tree (no closures), arm joints without finite limits, or when no sample
+    assembles.
+    """
+    if not mech.independent or not mech.closures:
+        return {}
+    ranges = mech.arm_ranges()
+    if not np.all(np.isfinite(ranges)):
+        return {}
+    rng = np.random.default_rng(seed)
+    poses = rng.uniform(ranges[:, 0], ranges[:, 1], size=(samples, mech.n_arm))
+    result = mech.actuators_from_joints(poses, on_error="skip")
+    if not len(result.values):
+        return {}
+    return {joint.name: [float(result.values[:, k].min()), float(result.values[:, k].max())] for k, joint in enumerate(mech.actuated)}

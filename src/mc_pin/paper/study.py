@@ -23,6 +23,7 @@ A fourth comparison (``planned``): row 3 with K poses planned by
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -286,3 +287,45 @@ def run_seeds(
                 if progress is not None:
                     progress()
     return results
+
+
+#: The rows of Table II as they appear in file names.
+ROW_LABELS = ("row1_no_noise", "row2_noise", "row3_position_only")
+#: What ``paper-study --out`` writes besides the table's JSON and the plots.
+OUT_FILES = ("table.md", "calibrated_row2_seed0.urdf", "calibrated_row2_seed0_report.json")
+
+
+def plot_files(folder: Path) -> list[Path]:
+    """The PNG files :func:`write_plots` writes into ``folder``."""
+    return [folder / "reduction.png"] + [folder / f"{kind}_{label}.png" for label in ROW_LABELS for kind in ("errors", "singular_values")]
+
+
+def write_plots(table: list[dict], details: dict, folder: Path) -> None:
+    """The reduction plot of the aggregated ``table``, and per row seed 0's pose errors and singular values (``details``)."""
+    from ..plots import pose_errors_plot, reduction_plot, singular_values_plot
+
+    reduction_plot(table, folder / "reduction.png")
+    for index, detail in details.items():
+        label = ROW_LABELS[index]
+        title = f"seed 0, {label.replace('_', ' ')}"
+        pose_errors_plot({"paper": detail["paper_errors"], "mc-pin": detail["mcpin_errors"]}, folder / f"errors_{label}.png", title)
+        singular_values_plot(
+            {
+                "paper, 30 parameters": detail["paper_singular_values"][0],
+                "paper, after reduction": detail["paper_singular_values"][1],
+                "mc-pin, all parameters": detail["mcpin_singular_values"][0],
+                "mc-pin, identifiable": detail["mcpin_singular_values"][1],
+            },
+            folder / f"singular_values_{label}.png",
+            title,
+        )
+
+
+def write_folder(table: list[dict], details: dict, folder: Path) -> None:
+    """OUT_FILES: the Markdown table, and row 2's seed-0 calibrated URDF and its report."""
+    from ..outputs import write_json, write_text
+
+    write_text(folder / "table.md", markdown(table))
+    detail = details[1]
+    write_text(folder / "calibrated_row2_seed0.urdf", detail["calibrated_urdf"])
+    write_json(folder / "calibrated_row2_seed0_report.json", detail["report"])

@@ -1,0 +1,5 @@
+"""``python -m mc_pin``: the ``mc-pin`` command line."""
+
+from .cli import main
+
+main()
