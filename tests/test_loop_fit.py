@@ -14,7 +14,7 @@ import mc_pin
 from mc_pin.derivatives import closable
 from mc_pin.estimation import Problem, estimate
 from mc_pin.exceptions import EstimationError, IdentifiabilityError
-from mc_pin.identification import RANK_TOLERANCE, check_coverage, identify
+from mc_pin.identification import RANK_TOLERANCE, check_coverage, identify, reference_tolerance
 from mc_pin.measurements import Measurements
 from mc_pin.parameters import ParameterSet
 from mc_pin.robots import load_robot
@@ -79,12 +79,15 @@ def test_a_trial_the_loops_cannot_absorb_is_the_fit_s_fault_not_the_file_s() -> 
     assert "robot.urdf: cannot assemble" not in str(caught.value)
 
 
-def _identification(third_column_share: float, poses: int = 40):
+def _matrix(third_column_share: float, poses: int = 40) -> np.ndarray:
     """Three columns; the third is the first plus an independent part of relative size ``third_column_share``."""
     rng = np.random.default_rng(5)
     a, b, c = rng.normal(size=(3, 6 * poses))
-    matrix = np.column_stack([a, b, a + third_column_share * np.linalg.norm(a) * c / np.linalg.norm(c)])
-    return identify(matrix * 1e-5, ["a", "b", "c"], poses)  # the rank test ignores the matrix's scale
+    return np.column_stack([a, b, a + third_column_share * np.linalg.norm(a) * c / np.linalg.norm(c)]) * 1e-5
+
+
+def _identification(third_column_share: float, poses: int = 40):
+    return identify(_matrix(third_column_share, poses), ["a", "b", "c"], poses)  # the rank test ignores the matrix's scale
 
 
 def test_coverage_check_tolerates_a_pivot_just_under_the_threshold() -> None:
@@ -100,6 +103,36 @@ def test_coverage_check_names_itself_and_the_missing_parameter() -> None:
         check_coverage(_identification(1e-12), _identification(1.0), 40)
     message = str(caught.value)
     assert "data-coverage check" in message and "rank 2" in message and "c" in message.split("poses:")[-1]
+
+
+def test_the_data_are_cut_at_the_reference_rank_when_the_coverage_check_lets_a_direction_through() -> None:
+    """A pivot under RANK_TOLERANCE but within the coverage slack: the data keep as many directions as the reference."""
+    reference, weak = _identification(1.0), _identification(0.05 * RANK_TOLERANCE)
+    tolerance = reference_tolerance(weak, reference)
+    assert tolerance is not None and 0.01 * RANK_TOLERANCE < tolerance < RANK_TOLERANCE
+    assert len(identify(_matrix(0.05 * RANK_TOLERANCE), ["a", "b", "c"], 40, tolerance=tolerance).kept) == 3
+    assert reference_tolerance(reference, reference) is None  # the data already have the reference's rank
+    assert reference_tolerance(_identification(1e-12), reference) is None  # no such direction: the check refuses them
+
+
+def test_a_column_that_moves_the_tool_only_at_second_order_is_not_identified() -> None:
+    """Independent of the others but 1e-8 of their size at the manufacturing tolerances: dropped, with its reason.
+
+    Unit-norm scaling alone keeps it (its direction is new); judged at the
+    parameters' tolerances it is dropped, unless an earlier identification
+    kept it.
+    """
+    rng = np.random.default_rng(7)
+    a, b, c = rng.normal(size=(3, 240))
+    matrix = 1e3 * np.column_stack([a, b, 1e-8 * c])
+    tolerances = np.array([1e-4, 1e-4, 1e-4])
+    assert len(identify(matrix, ["a", "b", "c"], 40).kept) == 3
+    judged = identify(matrix, ["a", "b", "c"], 40, tolerances=tolerances)
+    assert judged.kept.tolist() == [0, 1] and "second order" in judged.dropped["c"]
+    assert identify(matrix, ["a", "b", "c"], 40, tolerances=tolerances, keep=[2]).kept.tolist() == [0, 1, 2]
+    # an angle of 1e-3 the size per unit is as strong as a length at 0.1 mm / 0.1 deg: kept
+    angle = 1e3 * np.column_stack([a, b, 1e-4 / np.deg2rad(0.1) * c])
+    assert len(identify(angle, ["a", "b", "c"], 40, tolerances=np.array([1e-4, 1e-4, np.deg2rad(0.1)])).kept) == 3
 
 
 def test_lm_converges_noise_free_on_the_cassie_like_leg() -> None:

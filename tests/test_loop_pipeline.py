@@ -27,12 +27,16 @@ HEAVY = [
         marks=pytest.mark.xfail(reason="open: the assembled home depends on the start (0.065 rad apart), the fit ends at 3 mm"),
     ),
     ("digit_like_2legs_6D", "foot", False),
-    pytest.param("disney_robot", "right_foot", False, marks=pytest.mark.xfail(reason="open: lm crawls on 57 parameters")),
+    ("disney_robot", "right_foot", False),
     ("wl16_like", "foot", False),
 ]
+#: Seeds of the heavy set: the Cassie-like leg's seed 1 has a direction its training
+#: poses barely excite (pivot 1.4e-6) that the test poses do; the Disney leg's seed 1
+#: a training pose that Newton from home misses.
+SEEDS = [("cassie_like", "foot", 1), ("disney_robot", "right_foot", 1)]
 
 
-def _pipeline(tmp_path, model: str, tool: str, planar: bool) -> None:
+def _pipeline(tmp_path, model: str, tool: str, planar: bool, seed: int = 0) -> None:
     folder = MODELS / model
     assert run_cli(["info", folder, "--tool", tool, "--json", tmp_path / "info.json"]) == 0
     assert json.loads((tmp_path / "info.json").read_text())["closures"]
@@ -41,7 +45,7 @@ def _pipeline(tmp_path, model: str, tool: str, planar: bool) -> None:
     assert differences["autodiff"] < 1e-9, differences
     exact = ["--exact", "base", "--exact", "tool"] if planar else []
     data, truth, calibrated = tmp_path / "data.csv", tmp_path / "truth.json", tmp_path / "cal.urdf"
-    assert run_cli(["simulate", folder, "--tool", tool, "--out", data, "--truth", truth, "--poses", "35", *exact]) == 0
+    assert run_cli(["simulate", folder, "--tool", tool, "--out", data, "--truth", truth, "--poses", "35", "--seed", str(seed), *exact]) == 0
     assert run_cli(["calibrate", folder, data, "--tool", tool, "--out", calibrated]) == 0
     validation = tmp_path / "validation.json"
     assert run_cli(["validate", folder, calibrated, "--tool", tool, "--truth", truth, "--json", validation]) == 0
@@ -57,3 +61,9 @@ def test_loop_robot_pipeline(tmp_path, model, tool, planar) -> None:
 @pytest.mark.parametrize(("model", "tool", "planar"), HEAVY)
 def test_heavy_loop_robot_pipeline(tmp_path, model, tool, planar) -> None:
     _pipeline(tmp_path, model, tool, planar)
+
+
+@pytest.mark.loop_robots
+@pytest.mark.parametrize(("model", "tool", "seed"), SEEDS)
+def test_heavy_loop_robot_pipeline_other_seeds(tmp_path, model, tool, seed) -> None:
+    _pipeline(tmp_path, model, tool, False, seed)

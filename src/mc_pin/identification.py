@@ -284,7 +284,7 @@ def reference_tolerance(data: Identification, structural: Identification) -> flo
     pivots = np.sort(data.pivots)[::-1]
     if int(np.sum(pivots > RANK_TOLERANCE)) >= rank or pivots.size < rank or not pivots[rank - 1] > COVERAGE_SLACK * RANK_TOLERANCE:
         return None
-    return float(np.nextafter(pivots[rank - 1], 0.0))
+    return float(pivots[rank - 1] * (1.0 - 1e-6))  # just below: the same pivot, recomputed, may differ in its last digits
 
 
 def check_coverage(data: Identification, structural: Identification, poses: int) -> None:
