@@ -152,6 +152,51 @@ def test_over_fitting_is_caught_by_cross_validation(ur5):
     assert np.linalg.norm(predicted - truth.positions) < np.linalg.norm(wider - truth.positions)
 
 
+def test_a_lower_held_out_rms_by_chance_is_not_taken(ur5):
+    """Only the base and the tool are off; on these 20 poses the encoder offsets' leave-one-out RMS is lower by chance.
+
+    The offsets fit noise (their error at fresh poses against the truth is
+    higher): a rule that takes the lowest held-out RMS takes them, the
+    signed-rank test over the poses does not.
+    """
+    params = ParameterSet(ur5)
+    delta = parameter_errors(params, np.random.default_rng(5), 1e-3, 1e-3, 1e-3)
+    actual = params.apply(np.where([g in ("base", "tool") for g in params.groups], delta, 0.0))
+    data = measure(ur5, actual, 20, seed=12, noise=5e-4)
+    result = estimate(ur5, params, data, sd_pos=5e-4)
+    by_name = {level.name: level for level in result.levels}
+    assert by_name["+offsets"].validation.rms < by_name["base+tool"].validation.rms  # the premise of the case
+    assert result.chosen_level == "base+tool"
+    truth = measure(ur5, actual, 30, seed=6, noise=0.0)
+    errors = {}
+    for name in ("base+tool", "+offsets"):
+        by_name[name].fit.mechanism.arm_limit_margin = 0.05
+        predicted = np.array([p.translation for p in by_name[name].fit.mechanism.tool_pose_from_readings(truth.readings)])
+        errors[name] = np.linalg.norm(predicted - truth.positions)
+    assert errors["base+tool"] < errors["+offsets"]
+
+
+def test_real_geometry_errors_are_taken_by_cross_validation(ur5):
+    """Joint placements off by 0.2 mm / 0.2 mrad, 15 poses, noise 0.3 mm: the geometry level is kept, and predicts fresh poses best.
+
+    The converse of the over-fitting case: a rule that keeps the smaller set
+    on evidence this clear (base and tool, or the encoder offsets) fails here.
+    """
+    params = ParameterSet(ur5)
+    actual = params.apply(parameter_errors(params, np.random.default_rng(22), 2e-4, 2e-4, 2e-4, exact=("base", "tool")))
+    data = measure(ur5, actual, 15, seed=32, noise=3e-4)
+    result = estimate(ur5, params, data, sd_pos=3e-4)
+    assert result.converged and result.chosen_level == "+geometry"
+    truth = measure(ur5, actual, 30, seed=62, noise=0.0)
+    errors = {}
+    for level in result.levels:
+        level.fit.mechanism.arm_limit_margin = 0.05
+        predicted = np.array([p.translation for p in level.fit.mechanism.tool_pose_from_readings(truth.readings)])
+        errors[level.name] = np.sqrt(np.mean(np.sum((predicted - truth.positions) ** 2, axis=1)))
+    assert min(errors, key=errors.get) == "+geometry", errors
+    assert errors["+geometry"] < 0.7 * errors["base+tool"]
+
+
 def test_tool_pose_from_readings_applies_the_offsets(ur5, perturbed):
     _, actual = perturbed
     reading = np.full(6, 0.3)

@@ -24,6 +24,15 @@ its markers are held out together):
   poses did not converge makes the estimate "not converged" (the comparison
   is then not finished); an unfinished ``+re-identified`` is listed, not
   chosen.
+
+The rule was checked on data not used to set it (``scripts/selection_study.py``:
+120 simulated campaigns on six example-robot-data arms with gear and elastic
+errors no geometric model contains, test postures inside and outside the
+training ranges): its test error is about 4 % above the best level's on
+average, 1.6 times at worst (the full identifiable set: 17 % above outside
+the ranges, base+tool: twice); the same test at 2.5 % or 5 % and a
+one-standard-error rule differ from it by about 1 %, within the study's
+sampling noise, so SIGNIFICANCE stays.
 """
 
 from __future__ import annotations
@@ -43,10 +52,10 @@ if TYPE_CHECKING:
     from .estimation import Fit
 
 #: A larger level is kept only if a one-sided signed-rank test at this level
-#: says it predicts the held-out poses better.  1 %, not 5 %: the levels are
-#: tested in a chain (up to three tests), and a level added on weak evidence
-#: costs more where held-out postures lie outside the training ranges than a
-#: gain within the noise of the held-out poses is worth.
+#: says it predicts the held-out poses better.  1 %: the levels are tested in
+#: a chain (up to three tests), so the chance of keeping a level that only
+#: fits noise stays near 3 %; 2.5 % or 5 % predict no better (the selection
+#: study of the module docstring).
 SIGNIFICANCE = 0.01
 #: Re-identification at the estimate adds a parameter only with a pivot above this fraction of the largest.
 REIDENTIFY_TOLERANCE = 1e-3
@@ -152,10 +161,11 @@ class CrossValidation:
 
 @dataclass(frozen=True)
 class Level:
-    """One level of the selection and its cross-validation."""
+    """One level of the selection: its name, its cross-validation, and its fit on all poses."""
 
     name: str
     validation: CrossValidation
+    fit: Fit | None = field(default=None, repr=False, compare=False)
 
     def summary(self) -> dict:
         return {"level": self.name, **self.validation.summary()}
@@ -310,7 +320,7 @@ def select_level(
         evaluations += level_fit.evaluations
         validation = _score(problem, level_params, level_fit, folds, loss)
         evaluations += validation.evaluations
-        levels.append(Level(name, validation))
+        levels.append(Level(name, validation, level_fit))
         fits.append((level_params, level_fit))
         vector = full_vector(params, level_fit, problem.extra)
     more = reidentified(problem, params, fits[-1][1], loss, max_evaluations) if levels else None
@@ -319,7 +329,7 @@ def select_level(
         evaluations += more.evaluations
         validation = _score(problem, params, more, folds, loss)
         evaluations += validation.evaluations
-        levels.append(Level("+re-identified", validation))
+        levels.append(Level("+re-identified", validation, more))
         fits.append((params, more))
     chosen = _choose(levels, [f.converged or level.name != "+re-identified" for level, (_, f) in zip(levels, fits)])
     result = fits[chosen][1]
@@ -336,7 +346,7 @@ def _squared(level: Level) -> np.ndarray:
     return np.where(np.isfinite(errors), errors, np.inf) ** 2
 
 
-def _choose(levels: list[Level], eligible: list[bool]) -> int:
+def _choose(levels: list[Level], eligible: list[bool], significance: float = SIGNIFICANCE) -> int:
     """Index of the kept level: each next level must predict significantly better than the one kept so far.
 
     Wilcoxon's signed-rank test, one-sided, over the held-out poses, of the
@@ -355,7 +365,7 @@ def _choose(levels: list[Level], eligible: list[bool]) -> int:
         gain = _squared(levels[chosen]) - _squared(levels[k])
         if not eligible[k] or not np.all(np.isfinite(gain)) or np.count_nonzero(gain) < 2:
             continue
-        if scipy.stats.wilcoxon(gain, alternative="greater").pvalue < SIGNIFICANCE:
+        if scipy.stats.wilcoxon(gain, alternative="greater").pvalue < significance:
             chosen = k
     return chosen
 
