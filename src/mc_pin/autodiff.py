@@ -521,26 +521,12 @@ class SymbolicMechanism:
         cs = casadi()
         rows, cols = (list(k) for k in key)
         nv, nq, n_par, n_act = self.nv, self.nq, self.n_params, self.n_act
-        actuated = set(self.act_v.tolist())
-        fixed = [v for v in range(nv) if v not in cols and v not in actuated]
-
-        # z: actuators from readings and offsets, unknowns x, the other coordinates from z0.
         p = cs.SX.sym("p", n_par)
         r = cs.SX.sym("r", n_act)
         z0 = cs.SX.sym("z0", nv)
         qref = cs.SX.sym("qref", nq)
         x = cs.SX.sym("x", len(cols))
-        entries = [None] * nv
-        for k, v in enumerate(self.act_v):
-            value = r[k] + float(self.offsets[k])
-            if self.offset_params[k] >= 0:
-                value = value + p[int(self.offset_params[k])]
-            entries[v] = value
-        for k, v in enumerate(cols):
-            entries[v] = x[k]
-        for v in fixed:
-            entries[v] = z0[v]
-        z = cs.vertcat(*entries) if nv else cs.SX.zeros(0)
+        z = self._coordinates(p, r, z0, x, cols)
         parameters = cs.vertcat(p, r, z0, qref)
         pose = cs.Function("tool_pose_x", [x, parameters], [self.pose_fun(z, qref, p)])
 
@@ -570,6 +556,24 @@ class SymbolicMechanism:
         )
         self._selections[key] = function
         return function
+
+    def _coordinates(self, p, r, z0, x, cols: list[int]):
+        """The symbolic velocity-space coordinates z: actuators from the readings ``r``, their offsets and offset
+        parameters in ``p``; the unknowns ``x`` at ``cols``; every other coordinate from ``z0``."""
+        cs = casadi()
+        entries = [None] * self.nv
+        for k, v in enumerate(self.act_v):
+            value = r[k] + float(self.offsets[k])
+            if self.offset_params[k] >= 0:
+                value = value + p[int(self.offset_params[k])]
+            entries[v] = value
+        for k, v in enumerate(cols):
+            entries[v] = x[k]
+        actuated = set(self.act_v.tolist())
+        for v in range(self.nv):
+            if v not in cols and v not in actuated:
+                entries[v] = z0[v]
+        return cs.vertcat(*entries) if self.nv else cs.SX.zeros(0)
 
     def tool_pose(self, delta: np.ndarray, reading: np.ndarray, q: np.ndarray) -> np.ndarray:
         """[p; vec(R)] of the tool at configuration q with the actuators from ``reading`` (for checks)."""

@@ -100,35 +100,54 @@ def commands_for_poses(
     first, guesses = _guesses(mech, guess, len(targets))
     home = mech.arm_values(mech.q_home)
     ranges = mech.arm_ranges()
-    # Tool positions leave n - 3 arm joints free: warm starts would carry the
-    # previous pose's free joints along (the commands would depend on the row
-    # order and drift to the limits), so every pose starts from the same guess.
-    redundant = position_only and mech.n_arm > 3
+    redundant = position_only and mech.n_arm > 3  # n - 3 arm joints free: see _starts
     commands = np.zeros((len(targets), mech.n_actuated))
     residuals = np.zeros(len(targets))
     j_v, q = None, None
     for k, (target, label) in enumerate(zip(targets, labels)):
-        if not isinstance(target, pin.SE3) or not np.all(np.isfinite(target.homogeneous)):
-            raise KinematicsError(label, "the target pose is not a finite placement")
-        if guesses is not None:
-            starts = [guesses[k], home]
-        elif j_v is None:
-            starts = [home if first is None else first]
-        elif redundant:
-            starts = [home if first is None else first, j_v]
-        else:
-            starts = [j_v, home]
+        _check_target(target, label)
+        starts = _starts(None if guesses is None else guesses[k], first, home, j_v, redundant)
         j_v, residual = _inverse_tool_pose(mech, target, starts, position_only, ranges)
-        if max_residual is not None and not residual <= max_residual:
-            raise WorkspaceError(
-                label,
-                f"the target is out of reach: f^-1 residual {residual:.3g} (bound {max_residual:.3g})",
-                "the calibrated arm cannot reach this pose",
-            )
+        _check_reached(label, residual, max_residual)
         q = mech.configuration_from_joints(j_v, q, where=label)
         commands[k] = mech.actuator_values(q) - mech.offsets
         residuals[k] = residual
     return commands, residuals
+
+
+def _starts(guess: np.ndarray | None, first: np.ndarray | None, home: np.ndarray, previous: np.ndarray | None, redundant: bool) -> list[np.ndarray]:
+    """Arm joints f^-1 starts from for one pose, in order: the pose's own ``guess`` then home; for the first
+    pose ``first`` (or home); then the ``previous`` solution then home.
+
+    ``redundant`` targets (tool positions on more than 3 joints) leave n - 3
+    arm joints free: warm starts would carry the previous pose's free joints
+    along (the commands would depend on the row order and drift to the
+    limits), so every pose starts from ``first`` (or home), the previous
+    solution its fallback.
+    """
+    if guess is not None:
+        return [guess, home]
+    if previous is None:
+        return [home if first is None else first]
+    if redundant:
+        return [home if first is None else first, previous]
+    return [previous, home]
+
+
+def _check_target(target: pin.SE3, label: str) -> None:
+    """KinematicsError naming the pose when a target is not a finite placement."""
+    if not isinstance(target, pin.SE3) or not np.all(np.isfinite(target.homogeneous)):
+        raise KinematicsError(label, "the target pose is not a finite placement")
+
+
+def _check_reached(label: str, residual: float, max_residual: float | None) -> None:
+    """WorkspaceError when an f^-1 residual exceeds ``max_residual`` (when given): the target is out of reach."""
+    if max_residual is not None and not residual <= max_residual:
+        raise WorkspaceError(
+            label,
+            f"the target is out of reach: f^-1 residual {residual:.3g} (bound {max_residual:.3g})",
+            "the calibrated arm cannot reach this pose",
+        )
 
 
 def _inverse_tool_pose(
@@ -185,8 +204,7 @@ def commands_by_actuators(
     residuals = np.zeros(len(targets))
     q = mech.q_home
     for k, (target, label) in enumerate(zip(targets, labels)):
-        if not isinstance(target, pin.SE3) or not np.all(np.isfinite(target.homogeneous)):
-            raise KinematicsError(label, "the target pose is not a finite placement")
+        _check_target(target, label)
         q, residual = _reach_by_actuators(mech, target, q if starts is None else starts[k], rows, weight, label)
         if max_residual is not None and not residual <= max_residual:
             raise WorkspaceError(label, f"the target is out of reach: residual {residual:.3g} (bound {max_residual:.3g})")

@@ -203,14 +203,32 @@ def _with_mimics(model: pin.Model, mimics: MimicSet, source: str) -> pin.Model:
         raise MalformedXMLError(source, f"Pinocchio cannot build the mimic joints: {str(error).strip().splitlines()[-1]}") from error
 
 
-def _rebuild_kinds(  # noqa: C901 (to split)
+def _rebuild_kinds(
     root: etree._Element, sidecar: dict | None, joints: dict[str, dict], source: str
 ) -> tuple[dict[str, str], tuple[str, ...]]:
     """Joints to rebuild, name -> type in lower case, from the sidecar's joint_name / joint_type or ``<joint_type>``.
 
     Also returns the notes on sidecar entries naming joints the URDF does not have.
     """
-    entries = []  # (joint, type, where)
+    rebuilt: dict[str, str] = {}
+    ignored: list[str] = []
+    for name, kind, where in _rebuild_entries(root, sidecar, source):
+        kind = kind.strip().lower()
+        if kind not in REBUILD_TYPES:
+            raise MalformedXMLError(where, f"joint type '{kind.upper()}' of '{name}' is not one of " + ", ".join(t.upper() for t in REBUILD_TYPES))
+        if name not in joints:
+            if where.endswith("<joint_type>"):
+                raise UnknownJointError(where, f"unknown joint '{name}'")
+            # Gepetto's loader rebuilds the joints the URDF has and passes over the others.
+            ignored.append(f"{where}: no joint '{name}' in the URDF, its {kind.upper()} entry is ignored")
+        elif _rebuilds(name, kind, where, joints, rebuilt):
+            rebuilt[name] = kind
+    return rebuilt, tuple(ignored)
+
+
+def _rebuild_entries(root: etree._Element, sidecar: dict | None, source: str) -> list[tuple[str, str, str]]:
+    """(joint, type as written, where) of every rebuild entry: the sidecar's joint_name / joint_type lists, then ``<joint_type>`` elements."""
+    entries = []
     if sidecar is not None:
         where = sidecar["__path__"]
         names, kinds = sidecar.get("joint_name") or [], sidecar.get("joint_type") or []
@@ -222,28 +240,20 @@ def _rebuild_kinds(  # noqa: C901 (to split)
     for element in root.iter("joint_type"):
         where = f"{source}: <joint_type>"
         entries.append((_attribute(element, "joint", where), _attribute(element, "type", where), where))
-    rebuilt: dict[str, str] = {}
-    ignored: list[str] = []
-    for name, kind, where in entries:
-        kind = kind.strip().lower()
-        if kind not in REBUILD_TYPES:
-            raise MalformedXMLError(where, f"joint type '{kind.upper()}' of '{name}' is not one of " + ", ".join(t.upper() for t in REBUILD_TYPES))
-        if name not in joints:
-            if where.endswith("<joint_type>"):
-                raise UnknownJointError(where, f"unknown joint '{name}'")
-            # Gepetto's loader rebuilds the joints the URDF has and passes over the others.
-            ignored.append(f"{where}: no joint '{name}' in the URDF, its {kind.upper()} entry is ignored")
-            continue
-        if name in rebuilt:
-            raise MalformedXMLError(where, f"joint '{name}' is rebuilt twice")
-        if joints[name]["type"] == "fixed":
-            if kind == "fixed":
-                continue  # already fixed in the URDF
-            raise MalformedXMLError(where, f"joint '{name}' is fixed in the URDF, it cannot become {kind.upper()}")
-        if kind.startswith("ujoint_") and any(n in joints for n in universal_names(name, kind)):
-            raise MalformedXMLError(where, f"the universal joint's names {' and '.join(universal_names(name, kind))} are taken")
-        rebuilt[name] = kind
-    return rebuilt, tuple(ignored)
+    return entries
+
+
+def _rebuilds(name: str, kind: str, where: str, joints: dict[str, dict], rebuilt: dict[str, str]) -> bool:
+    """Whether the URDF joint ``name`` is rebuilt as ``kind`` (False: fixed already); MalformedXMLError when it cannot be."""
+    if name in rebuilt:
+        raise MalformedXMLError(where, f"joint '{name}' is rebuilt twice")
+    if joints[name]["type"] == "fixed":
+        if kind == "fixed":
+            return False  # already fixed in the URDF
+        raise MalformedXMLError(where, f"joint '{name}' is fixed in the URDF, it cannot become {kind.upper()}")
+    if kind.startswith("ujoint_") and any(n in joints for n in universal_names(name, kind)):
+        raise MalformedXMLError(where, f"the universal joint's names {' and '.join(universal_names(name, kind))} are taken")
+    return True
 
 
 # --- XML helpers -------------------------------------------------------------
@@ -361,49 +371,63 @@ def _check_link_numbers(link: etree._Element, where: str) -> None:
             origin_placement(element.find("origin"), f"{where} <{tag}><origin>")
 
 
-def _joints(root: etree._Element, source: str, links: list[str]) -> dict[str, dict]:  # noqa: C901 (to split)
+def _joints(root: etree._Element, source: str, links: list[str]) -> dict[str, dict]:
+    """Every ``<joint>``, name -> {type, parent, child}, checked as urdfdom would (it refuses the whole file otherwise)."""
     joints: dict[str, dict] = {}
     for element in root.findall("joint"):
         name = _attribute(element, "name", f"{source}: <joint>")
         where = f"{source}: joint '{name}'"
         if name in joints:
             raise MalformedXMLError(where, "duplicate joint name")
-        kind = _attribute(element, "type", where)
-        if kind not in JOINT_TYPES:
-            raise MalformedXMLError(where, f"unknown joint type '{kind}'", "one of " + ", ".join(JOINT_TYPES))
-        ends = {}
-        for end in ("parent", "child"):
-            child = element.find(end)
-            if child is None:
-                raise MalformedXMLError(where, f"missing <{end}>")
-            link = _attribute(child, "link", f"{where} <{end}>")
-            if link not in links:
-                raise UnknownFrameError(where, f"{end} link '{link}' is not defined")
-            ends[end] = link
-        origin_placement(element.find("origin"), f"{where} <origin>")
-        axis = element.find("axis")
-        if axis is not None and kind in ("revolute", "continuous", "prismatic"):
-            vector = floats(axis.get("xyz"), 3, f"{where} <axis>", (1.0, 0.0, 0.0))
-            if np.linalg.norm(vector) < 1e-9:
-                raise MalformedXMLError(f"{where} <axis>", "zero axis")
-        limit = element.find("limit")
-        if limit is not None:
-            for attribute in ("effort", "velocity"):  # urdfdom requires them
-                _attribute(limit, attribute, f"{where} <limit>")
-            for attribute in ("lower", "upper", "effort", "velocity"):
-                if limit.get(attribute) is not None:
-                    value = floats(limit.get(attribute), 1, f"{where} <limit {attribute}>")[0]
-                    if attribute in ("effort", "velocity") and value < 0:
-                        raise MalformedXMLError(f"{where} <limit {attribute}>", f"negative {attribute} {value:g}")
-        elif kind in ("revolute", "prismatic"):
-            raise MalformedXMLError(where, f"a {kind} joint needs a <limit>")
-        for tag, attributes in (("calibration", ("rising", "falling")), ("mimic", ("multiplier", "offset"))):
-            for child in element.findall(tag):  # urdfdom refuses the whole file for a bad number here
-                for attribute in attributes:
-                    if child.get(attribute) is not None:
-                        floats(child.get(attribute), 1, f"{where} <{tag} {attribute}>")
-        joints[name] = {"type": kind, **ends}
+        joints[name] = _joint(element, where, links)
     return joints
+
+
+def _joint(element: etree._Element, where: str, links: list[str]) -> dict:
+    """One ``<joint>``: its type, parent and child links (defined), origin, axis (not zero), limit and numbers checked."""
+    kind = _attribute(element, "type", where)
+    if kind not in JOINT_TYPES:
+        raise MalformedXMLError(where, f"unknown joint type '{kind}'", "one of " + ", ".join(JOINT_TYPES))
+    ends = {end: _joint_end(element, end, where, links) for end in ("parent", "child")}
+    origin_placement(element.find("origin"), f"{where} <origin>")
+    axis = element.find("axis")
+    if axis is not None and kind in ("revolute", "continuous", "prismatic"):
+        vector = floats(axis.get("xyz"), 3, f"{where} <axis>", (1.0, 0.0, 0.0))
+        if np.linalg.norm(vector) < 1e-9:
+            raise MalformedXMLError(f"{where} <axis>", "zero axis")
+    _check_limit(element.find("limit"), kind, where)
+    for tag, attributes in (("calibration", ("rising", "falling")), ("mimic", ("multiplier", "offset"))):
+        for child in element.findall(tag):  # urdfdom refuses the whole file for a bad number here
+            for attribute in attributes:
+                if child.get(attribute) is not None:
+                    floats(child.get(attribute), 1, f"{where} <{tag} {attribute}>")
+    return {"type": kind, **ends}
+
+
+def _joint_end(element: etree._Element, end: str, where: str, links: list[str]) -> str:
+    """The link of a joint's ``<parent>`` or ``<child>`` (``end``), which must be defined."""
+    child = element.find(end)
+    if child is None:
+        raise MalformedXMLError(where, f"missing <{end}>")
+    link = _attribute(child, "link", f"{where} <{end}>")
+    if link not in links:
+        raise UnknownFrameError(where, f"{end} link '{link}' is not defined")
+    return link
+
+
+def _check_limit(limit: etree._Element | None, kind: str, where: str) -> None:
+    """A joint's ``<limit>``: effort and velocity present and not negative, every bound a number; required by revolute and prismatic joints."""
+    if limit is None:
+        if kind in ("revolute", "prismatic"):
+            raise MalformedXMLError(where, f"a {kind} joint needs a <limit>")
+        return
+    for attribute in ("effort", "velocity"):  # urdfdom requires them
+        _attribute(limit, attribute, f"{where} <limit>")
+    for attribute in ("lower", "upper", "effort", "velocity"):
+        if limit.get(attribute) is not None:
+            value = floats(limit.get(attribute), 1, f"{where} <limit {attribute}>")[0]
+            if attribute in ("effort", "velocity") and value < 0:
+                raise MalformedXMLError(f"{where} <limit {attribute}>", f"negative {attribute} {value:g}")
 
 
 def _check_tree(links: list[str], joints: dict[str, dict], source: str) -> None:

@@ -251,32 +251,11 @@ def read(
     header_row, header, records = read_table(path)
     skipped = [str(name) for name in ignored if str(name) not in actuated + optional and str(name) not in RESERVED]
     layout = _header(header, source, header_row, actuated, optional, skipped)
-    columns = layout.columns
-    present_arm = [name for name in optional if name in columns]
-    pose_ids: list[str] = []
-    first_row: dict[str, int] = {}
-    numeric = [c for c in columns if c != POSE]
-    values: dict[str, list[float]] = {c: [] for c in numeric}
-    quaternions = []
-    for row, cells in records:
-        if len(cells) != len(header):
-            raise MeasurementError(
-                f"{source}:row {row}", f"{len(cells)} cells, but the header has {len(header)} columns"
-            )
-        cell = {name: cells[index] for name, index in columns.items()}
-        pose = _pose_id(cell[POSE] if layout.has_pose else str(row), f"{source}:row {row}, column '{POSE}'")
-        if pose in first_row:
-            raise MeasurementError(
-                f"{source}:row {row}, column '{POSE}'", f"duplicate pose id '{pose}' (first in row {first_row[pose]})"
-            )
-        first_row[pose] = row
-        pose_ids.append(pose)
-        for name in numeric:
-            values[name].append(parse_number(cell[name], f"{source}:row {row}, column '{name}'"))
-        _check_row(values, layout, f"{source}:row {row}")
-        if layout.orientation is not None:
-            components = ORIENTATIONS[layout.orientation]
-            quaternions.append(_quaternion(layout.orientation, [values[n][-1] for n in components], f"{source}:row {row}"))
+    present_arm = [name for name in optional if name in layout.columns]
+    values: dict[str, list[float]] = {c: [] for c in layout.columns if c != POSE}
+    quaternions: list[list[float]] = []
+    first_row: dict[str, int] = {}  # pose id -> its row
+    pose_ids = [_read_row(cells, row, len(header), layout, source, first_row, values, quaternions) for row, cells in records]
 
     def column(names: Sequence[str], width: int) -> np.ndarray:
         return np.array([values[n] for n in names], dtype=float).T.reshape(len(pose_ids), width)
@@ -296,6 +275,34 @@ def read(
         other_markers=np.stack(markers[1:], axis=1) if len(markers) > 1 else None,
         orientation_layout=layout.orientation,
     )
+
+
+def _read_row(
+    cells: list[str],
+    row: int,
+    width: int,
+    layout: Layout,
+    source: str,
+    first_row: dict[str, int],
+    values: dict[str, list[float]],
+    quaternions: list[list[float]],
+) -> str:
+    """One data row: its pose id (the row number without a pose column), new in ``first_row``; its numbers
+    appended to ``values`` (per column) and its orientation, as a quaternion, to ``quaternions``, each checked."""
+    if len(cells) != width:
+        raise MeasurementError(f"{source}:row {row}", f"{len(cells)} cells, but the header has {width} columns")
+    cell = {name: cells[index] for name, index in layout.columns.items()}
+    pose = _pose_id(cell[POSE] if layout.has_pose else str(row), f"{source}:row {row}, column '{POSE}'")
+    if pose in first_row:
+        raise MeasurementError(f"{source}:row {row}, column '{POSE}'", f"duplicate pose id '{pose}' (first in row {first_row[pose]})")
+    first_row[pose] = row
+    for name in values:
+        values[name].append(parse_number(cell[name], f"{source}:row {row}, column '{name}'"))
+    _check_row(values, layout, f"{source}:row {row}")
+    if layout.orientation is not None:
+        components = ORIENTATIONS[layout.orientation]
+        quaternions.append(_quaternion(layout.orientation, [values[n][-1] for n in components], f"{source}:row {row}"))
+    return pose
 
 
 def _check_joint_names(source: str, actuated: list[str], optional: list[str]) -> None:
@@ -633,7 +640,7 @@ def save(path: str | Path, measurements: Measurements, inputs: Iterable[str | Pa
     )
 
 
-def _write(  # noqa: C901 (to split)
+def _write(
     path: str | Path,
     pose_ids: Sequence[str],
     actuated: Sequence[str],
@@ -647,11 +654,61 @@ def _write(  # noqa: C901 (to split)
     arm_values: np.ndarray | None,
     other_markers: np.ndarray | None = None,
 ) -> Path:
+    """The CSV of :func:`write` and :func:`save`: the columns laid out (:func:`_columns`), each row checked as ``read`` would."""
     source = str(path)
     pose_ids = [str(p) for p in pose_ids]
     actuated = [str(a) for a in actuated]
     arm_joints = [str(a) for a in arm_joints]
-    count = len(pose_ids)
+    columns = _columns(source, len(pose_ids), actuated, readings, positions, quaternions, sd_pos, sd_rot, arm_joints, arm_values, other_markers)
+    for name in actuated + arm_joints:
+        if name in RESERVED or (actuated + arm_joints).count(name) > 1:
+            raise MeasurementError(f"{source}: column '{name}'", f"joint column '{name}' is reserved or repeated")
+    if not pose_ids:
+        raise MeasurementError(source, "no poses to write")
+    table = np.hstack(columns.blocks)
+    seen: set[str] = set()
+    lines = [columns.header]
+    for k, pose in enumerate(pose_ids):
+        row = f"{source}:row {k + 2}"
+        if not pose.strip() or pose != pose.strip() or any(c in pose for c in "\r\n\x00"):
+            raise MeasurementError(
+                f"{row}, column '{POSE}'", f"pose id {pose!r} is blank, has surrounding spaces, a line break or a NUL"
+            )
+        if pose in seen:
+            raise MeasurementError(f"{row}, column '{POSE}'", f"duplicate pose id '{pose}'")
+        seen.add(pose)
+        _check_written_row(columns, table[k], row)
+        lines.append([pose] + [repr(float(v)) for v in table[k]])
+    buffer = io.StringIO(newline="")
+    csv.writer(buffer, lineterminator="\n").writerows(lines)
+    return write_text(path, buffer.getvalue(), inputs)
+
+
+@dataclass(frozen=True)
+class _Columns:
+    """The columns of a CSV to write: ``header`` (pose first), the (K, c) ``blocks`` of values in header order
+    after the pose, the position column names (checked in metres) and whether orientations are written."""
+
+    header: list[str]
+    blocks: list[np.ndarray]
+    position_names: set[str]
+    oriented: bool
+
+
+def _columns(
+    source: str,
+    count: int,
+    actuated: list[str],
+    readings: np.ndarray,
+    positions: np.ndarray,
+    quaternions: np.ndarray | None,
+    sd_pos: np.ndarray | Sequence[float] | None,
+    sd_rot: np.ndarray | Sequence[float] | None,
+    arm_joints: list[str],
+    arm_values: np.ndarray | None,
+    other_markers: np.ndarray | None,
+) -> _Columns:
+    """pose, actuators, arm joints, x y z (or x1 y1 z1 ... per marker), qw qx qy qz, sd_pos, sd_rot: those given."""
     blocks = [np.asarray(readings, dtype=float).reshape(count, len(actuated))]
     header = [POSE, *actuated]
     if arm_joints:
@@ -675,36 +732,21 @@ def _write(  # noqa: C901 (to split)
         if array is not None:
             blocks.append(np.asarray(array, dtype=float).reshape(count, 1))
             header.append(name)
-    for name in actuated + arm_joints:
-        if name in RESERVED or (actuated + arm_joints).count(name) > 1:
-            raise MeasurementError(f"{source}: column '{name}'", f"joint column '{name}' is reserved or repeated")
-    if not count:
-        raise MeasurementError(source, "no poses to write")
-    table = np.hstack(blocks)
-    seen: set[str] = set()
-    lines = [header]
-    for k, pose in enumerate(pose_ids):
-        row = f"{source}:row {k + 2}"
-        if not pose.strip() or pose != pose.strip() or any(c in pose for c in "\r\n\x00"):
-            raise MeasurementError(
-                f"{row}, column '{POSE}'", f"pose id {pose!r} is blank, has surrounding spaces, a line break or a NUL"
-            )
-        if pose in seen:
-            raise MeasurementError(f"{row}, column '{POSE}'", f"duplicate pose id '{pose}'")
-        seen.add(pose)
-        for name, value in zip(header[1:], table[k]):
-            if not math.isfinite(value):
-                raise MeasurementError(f"{row}, column '{name}'", f"value {value} is not finite")
-            if name in position_names and abs(value) > MAX_POSITION:
-                raise MeasurementError(f"{row}, column '{name}'", "looks like millimetres, positions must be in metres")
-            if name in (SD_POS, SD_ROT):
-                check_sd(name, value, row)
-        if quaternions is not None:
-            unit_quaternion(list(table[k, header.index("qw") - 1 : header.index("qz")]), row)
-        lines.append([pose] + [repr(float(v)) for v in table[k]])
-    buffer = io.StringIO(newline="")
-    csv.writer(buffer, lineterminator="\n").writerows(lines)
-    return write_text(path, buffer.getvalue(), inputs)
+    return _Columns(header=header, blocks=blocks, position_names=position_names, oriented=quaternions is not None)
+
+
+def _check_written_row(columns: _Columns, values: np.ndarray, row: str) -> None:
+    """One row's values as ``read`` checks them: finite, positions in metres, SDs in range, a unit quaternion."""
+    header = columns.header
+    for name, value in zip(header[1:], values):
+        if not math.isfinite(value):
+            raise MeasurementError(f"{row}, column '{name}'", f"value {value} is not finite")
+        if name in columns.position_names and abs(value) > MAX_POSITION:
+            raise MeasurementError(f"{row}, column '{name}'", "looks like millimetres, positions must be in metres")
+        if name in (SD_POS, SD_ROT):
+            check_sd(name, value, row)
+    if columns.oriented:
+        unit_quaternion(list(values[header.index("qw") - 1 : header.index("qz")]), row)
 
 
 __all__ = ["Measurements", "read", "write", "save", "check_enough", "MeasurementError"]

@@ -179,6 +179,32 @@ def _check_mimics(
             )
 
 
+def _joint(model: pin.Model, j: int) -> Joint:
+    """Joint ``j`` of the model: its indices, one-coordinate limits (else +-inf) and unit (m for prismatic, else rad)."""
+    joint = model.joints[j]
+    one = joint.nq == 1
+    return Joint(
+        model.names[j],
+        j,
+        joint.idx_q,
+        joint.idx_v,
+        joint.nq,
+        joint.nv,
+        float(model.lowerPositionLimit[joint.idx_q]) if one else -np.inf,
+        float(model.upperPositionLimit[joint.idx_q]) if one else np.inf,
+        "m" if joint.shortname().startswith("JointModelP") else "rad",
+    )
+
+
+def _check_one_dof(source: str, arm: list[Joint], actuated: list[Joint]) -> None:
+    """RobotFileError for an arm or actuated joint of more than one degree of freedom."""
+    arm_names = {j.name for j in arm}
+    for joint in arm + actuated:
+        if joint.nv != 1:
+            kind = "arm" if joint.name in arm_names else "actuated"
+            raise RobotFileError(f"{source}: joint '{joint.name}'", f"{kind} joints must have one degree of freedom (this one has {joint.nv})")
+
+
 def _check_movable(source: str, model: pin.Model, tool: str, arm: list) -> None:
     """Refuse, at load, a robot nothing can be computed on: no movable joint, or a tool
     frame no joint moves (fixed to the base).
@@ -228,21 +254,7 @@ class Mechanism:
         self.ignored.update({name: "transmission on a fixed joint" for name in description.fixed_transmissions})
         #: Closures of loops that cannot move the tool (left out).
         self.ignored_closures = relevance.ignored_closures
-        joints = {
-            model.names[j]: Joint(
-                model.names[j],
-                j,
-                model.joints[j].idx_q,
-                model.joints[j].idx_v,
-                model.joints[j].nq,
-                model.joints[j].nv,
-                float(model.lowerPositionLimit[model.joints[j].idx_q]) if model.joints[j].nq == 1 else -np.inf,
-                float(model.upperPositionLimit[model.joints[j].idx_q]) if model.joints[j].nq == 1 else np.inf,
-                "m" if model.joints[j].shortname().startswith("JointModelP") else "rad",
-            )
-            for j in range(1, model.njoints)
-            if j in relevance.joints
-        }
+        joints = {model.names[j]: _joint(model, j) for j in range(1, model.njoints) if j in relevance.joints}
         #: The joints that matter, by name (arm, actuated and passive joints).
         self.joints = joints
         self.arm = [joints[model.names[j]] for j in relevance.path]
@@ -262,18 +274,29 @@ class Mechanism:
         arm_names = {j.name for j in self.arm}
         act_names = {j.name for j in self.actuated}
         self.passive = [j for n, j in joints.items() if n not in arm_names and n not in act_names]
-        for joint in self.arm + self.actuated:
-            if joint.nv != 1:
-                kind = "arm" if joint.name in arm_names else "actuated"
-                raise RobotFileError(
-                    f"{self.source}: joint '{joint.name}'",
-                    f"{kind} joints must have one degree of freedom (this one has {joint.nv})",
-                )
+        _check_one_dof(self.source, self.arm, self.actuated)
         self.offsets = np.array([description.offsets.get(j.name, 0.0) for j in self.actuated])
+        self._index_joints()
+        self._local = threading.local()
+        self.q_home = self._assemble_home(q_guess)
+        self.mobility, self.independent = self._analyse()
+        #: Arm joints and actuators may leave their limits by this fraction of
+        #: their range in the solutions of g.  Estimation sets 5 % on its intermediate models: a
+        #: measured pose was reached by the robot, and an arm limit at the edge
+        #: of the drawn poses (a hexapod's virtual arm) must not veto it, while
+        #: the limits still keep g on its assembly branch (a flipped wrist is far
+        #: beyond them).
+        self.arm_limit_margin = 0.0
+        #: The base correction applied to this model (world to root link, see
+        #: ParameterSet.apply): the export writes it once, at the root.
+        self.world_to_root = pin.SE3.Identity()
+
+    def _index_joints(self) -> None:
+        """The read-only index arrays of the joint classes into the model's velocity (and configuration) vectors."""
         self._arm_v = np.array([j.idx_v for j in self.arm], dtype=int)
         self._act_v = np.array([j.idx_v for j in self.actuated], dtype=int)
         #: Velocity indices of the joints that matter (the others never move).
-        self._matter_v = np.array(sorted(j.idx_v + k for j in joints.values() for k in range(j.nv)), dtype=int)
+        self._matter_v = np.array(sorted(j.idx_v + k for j in self.joints.values() for k in range(j.nv)), dtype=int)
         self._nonact_v = np.setdiff1d(self._matter_v, self._act_v)
         self._nonarm_v = np.setdiff1d(self._matter_v, self._arm_v)
         # Rows of dq_nonarm that are actuators, and actuators that are arm joints.
@@ -291,19 +314,6 @@ class Mechanism:
         for optional_index in (self._arm_q, self._act_q):
             if optional_index is not None:
                 optional_index.flags.writeable = False
-        self._local = threading.local()
-        self.q_home = self._assemble_home(q_guess)
-        self.mobility, self.independent = self._analyse()
-        #: Arm joints and actuators may leave their limits by this fraction of
-        #: their range in the solutions of g.  Estimation sets 5 % on its intermediate models: a
-        #: measured pose was reached by the robot, and an arm limit at the edge
-        #: of the drawn poses (a hexapod's virtual arm) must not veto it, while
-        #: the limits still keep g on its assembly branch (a flipped wrist is far
-        #: beyond them).
-        self.arm_limit_margin = 0.0
-        #: The base correction applied to this model (world to root link, see
-        #: ParameterSet.apply): the export writes it once, at the root.
-        self.world_to_root = pin.SE3.Identity()
 
     # ------------------------------------------------------------------ set-up
 
