@@ -38,6 +38,12 @@ The tools:
   second, labelled row runs mc-pin on measurements pre-registered to the
   nominal model by a closed-form rigid registration (Kabsch on the measured vs
   nominal tool positions); ``--prealign`` adds that row everywhere.
+- mc-pin, FIGAROH's task: the same, with ``select="all"`` (``mc-pin
+  calibrate --params '*'``): one fit of every identifiable parameter, as
+  FIGAROH fits its one selected set, where the defaults fit and score the
+  nested levels of the model selection (about 20 fits).  The parameter sets
+  differ in name (the two tools parameterise joint errors differently) but
+  span the same model: the identifiable rank of the data.
 
 Times: "solve" is the fit alone (FIGAROH: ``solve_optimisation``, its
 least-squares loop, without its parameter selection; mc-pin: the whole
@@ -50,8 +56,10 @@ Usage:
     /tmp/venv/bin/python scripts/compare_figaroh.py [--seed 0] [--json FILE]
         [--prealign] [--keep] [--figaroh-version 1.0.2]
 
-Targets (the issue): on every row, mc-pin's validation error at most that of
-FIGAROH's better method, and its solve at least 3 times faster.
+Targets (the issue): on every row, mc-pin on FIGAROH's task (one fit of the
+fixed set) with a validation error at most that of FIGAROH's better method,
+and its solve at least 5 times faster; the defaults' figures are printed
+alongside (the same task plus the model selection).
 """
 
 from __future__ import annotations
@@ -77,7 +85,7 @@ TOOL_OFFSET = (np.array([0.03, -0.02, 0.12]), np.array([0.02, -0.04, 0.08]))  # 
 NOISE_POS, NOISE_ROT = 5e-5, 1e-4  # measurement noise: m per axis, rad per axis
 POSES, VALIDATION = (50, 200), 200
 ELBOW_RANGE = 0.95 * np.pi
-TARGET_SPEEDUP = 3.0
+TARGET_SPEEDUP = 5.0
 TOOL_FRAME = "tool0"
 
 
@@ -267,8 +275,13 @@ def kabsch(source: np.ndarray, target: np.ndarray):
     return rotation, ct - rotation @ cs
 
 
-def run_mcpin(sim: dict, count: int, position_only: bool, prealign: bool) -> dict:
-    """mc-pin with its defaults on one row; optionally on measurements registered to the nominal model."""
+def run_mcpin(sim: dict, count: int, position_only: bool, prealign: bool, fixed: bool = False) -> dict:
+    """mc-pin with its defaults on one row; optionally on measurements registered to the nominal model.
+
+    ``fixed``: FIGAROH's task, one fit of a fixed set: every identifiable
+    parameter, no level selection (``select="all"``, what ``mc-pin calibrate
+    --params '*'`` runs), instead of the default cross-validated levels.
+    """
     import pinocchio as pin
 
     from mc_pin.estimation import estimate
@@ -300,9 +313,10 @@ def run_mcpin(sim: dict, count: int, position_only: bool, prealign: bool) -> dic
         actuated=[j.name for j in mech.actuated],
     )
     ready = time.perf_counter()
-    out = {"tool": "mc-pin", "method": "lm, base pre-aligned (Kabsch)" if prealign else "lm (defaults)", "prealigned": prealign}
+    method = "lm, base pre-aligned (Kabsch)" if prealign else "lm, fixed set (--params '*')" if fixed else "lm (defaults)"
+    out = {"tool": "mc-pin", "method": method, "prealigned": prealign, "fixed": fixed}
     try:
-        result = estimate(mech, params, data, "lm", sd_pos=NOISE_POS, sd_rot=NOISE_ROT)
+        result = estimate(mech, params, data, "lm", sd_pos=NOISE_POS, sd_rot=NOISE_ROT, select="all" if fixed else "crossval")
     except McPinError as error:
         out.update(error=f"{type(error).__name__}: {error}", solve_s=time.perf_counter() - ready, total_s=time.perf_counter() - start)
         return out
@@ -337,11 +351,11 @@ def run_mcpin(sim: dict, count: int, position_only: bool, prealign: bool) -> dic
 # --------------------------------------------------------------------- FIGAROH
 
 
-def run_mcpin_timed(sim: dict, count: int, position_only: bool, prealign: bool, repeat: int) -> dict:
+def run_mcpin_timed(sim: dict, count: int, position_only: bool, prealign: bool, repeat: int, fixed: bool = False) -> dict:
     """:func:`run_mcpin`, timings the best of ``repeat`` identical runs (results of the first)."""
-    out = run_mcpin(sim, count, position_only, prealign)
+    out = run_mcpin(sim, count, position_only, prealign, fixed)
     for _ in range(repeat - 1):
-        again = run_mcpin(sim, count, position_only, prealign)
+        again = run_mcpin(sim, count, position_only, prealign, fixed)
         for key in ("solve_s", "total_s"):
             out[key] = min(out[key], again[key])
     return out
@@ -414,11 +428,13 @@ TIE = 1e-3
 
 
 def verdicts(rows: list[dict]) -> list[dict]:
-    """Per row: mc-pin (defaults) against FIGAROH's better method."""
+    """Per row: mc-pin on FIGAROH's task (one fit of a fixed set) against FIGAROH's better method; the
+    defaults' speed (with the level selection, about 20 fits) alongside."""
     out = []
     for row in rows:
         figaroh = [e for e in row["entries"] if e["tool"] == "FIGAROH" and "validation_rms_m" in e]
-        mine = next(e for e in row["entries"] if e["tool"] == "mc-pin" and not e["prealigned"])
+        mine = next(e for e in row["entries"] if e["tool"] == "mc-pin" and e.get("fixed"))
+        default = next(e for e in row["entries"] if e["tool"] == "mc-pin" and not e["prealigned"] and not e.get("fixed"))
         best = None
         if figaroh:  # the more accurate method; of two tied ones, the faster
             floor = min(e["validation_rms_m"] for e in figaroh)
@@ -430,6 +446,9 @@ def verdicts(rows: list[dict]) -> list[dict]:
             verdict["speedup_vs_best"] = best["solve_s"] / mine["solve_s"]
             verdict["speedup_ok"] = verdict["speedup_vs_best"] >= TARGET_SPEEDUP
             verdict["mcpin_converged"] = mine["converged"]
+            verdict["speedup_defaults_vs_best"] = best["solve_s"] / default["solve_s"]
+            if "validation_rms_m" in default:
+                verdict["accuracy_ratio_defaults"] = default["validation_rms_m"] / best["validation_rms_m"]
         out.append(verdict)
     return out
 
@@ -464,8 +483,9 @@ def print_table(rows: list[dict], checks: list[dict]) -> None:
         "mc-pin residual + analytic Jacobian evaluations"
     )
     print(
-        f"targets: mc-pin (defaults) validation RMS <= FIGAROH's better method (ties within {TIE:.1%} count), "
-        f"solve >= {TARGET_SPEEDUP:g}x faster than it"
+        f"targets: mc-pin on FIGAROH's task (one fit of every identifiable parameter, --params '*') validation RMS "
+        f"<= FIGAROH's better method (ties within {TIE:.1%} count), solve >= {TARGET_SPEEDUP:g}x faster than it; "
+        "the defaults (level selection by leave-one-out, about 20 fits) alongside"
     )
     for check in checks:
         if "accuracy_ok" not in check:
@@ -475,6 +495,8 @@ def print_table(rows: list[dict], checks: list[dict]) -> None:
             f"  {check['row']:<15} vs FIGAROH {check['figaroh_best']:<10}: accuracy x{check['accuracy_ratio']:.3f} "
             f"{'met' if check['accuracy_ok'] else 'MISSED'}; solve {check['speedup_vs_best']:.2f}x as fast "
             f"{'met' if check['speedup_ok'] else 'MISSED'}" + ("" if check["mcpin_converged"] else "  (mc-pin lm did not converge)")
+            + f"; defaults: solve {check['speedup_defaults_vs_best']:.2f}x as fast"
+            + (f", accuracy x{check['accuracy_ratio_defaults']:.3f}" if "accuracy_ratio_defaults" in check else "")
         )
 
 
@@ -524,6 +546,7 @@ def main(argv: list[str] | None = None) -> int:
             key = f"N{count}-{'pos' if position_only else 'pose'}"
             entries = [figaroh["runs"][f"{key}-structural"], figaroh["runs"][f"{key}-excitation"]]
             default = run_mcpin_timed(sim, count, position_only, False, max(1, args.repeat))
+            entries.append(run_mcpin_timed(sim, count, position_only, False, max(1, args.repeat), fixed=True))
             entries.append(default)
             if args.prealign or "error" in default or not default.get("converged", False):
                 entries.append(run_mcpin_timed(sim, count, position_only, True, max(1, args.repeat)))
@@ -541,7 +564,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     checks = verdicts(rows)
     print_table(rows, checks)
-    defaults = [e for row in rows for e in row["entries"] if e["tool"] == "mc-pin" and not e["prealigned"]]
+    defaults = [e for row in rows for e in row["entries"] if e["tool"] == "mc-pin" and not e["prealigned"] and not e["fixed"]]
     failed = [row["row"] for row, e in zip(rows, defaults) if "error" in e or not e.get("converged", False)]
     print(
         f"mc-pin lm from the nominal model (base {BASE_DISTANCE} m / {BASE_ANGLE} rad away): "

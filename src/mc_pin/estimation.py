@@ -445,9 +445,8 @@ def identify_set(problem: Problem, params: ParameterSet, start: np.ndarray, tole
         residuals = problem.evaluate(params, np.zeros(len(params) + problem.extra))
     size = len(params)
     markers = list(range(size, size + problem.extra))
-    assert residuals.jacobian is not None
     return identify(
-        residuals.jacobian,
+        residuals.compressed()[0],  # J, or the streamed factor with its normal equations
         problem.names(params),
         len(problem.data),
         keep=markers + list(keep or []),
@@ -482,7 +481,8 @@ def fit(
     first = problem.evaluate(kept, x_start * scales, trial=True)
     if not np.all(np.isfinite(first.weighted)):
         raise EstimationError(problem.data.source, "the model cannot reach the poses at the start of the fit", "check the data or the model")
-    step = np.linalg.lstsq(first.jacobian * scales, -first.weighted, rcond=None)[0]
+    matrix, vector = first.compressed()  # J and r, or the streamed factor with their normal equations
+    step = np.linalg.lstsq(matrix * scales, -vector, rcond=None)[0]
     if method == "linear":
         x, converged, status, evaluations, message, last = x_start + step, True, 1, 1, "one-shot pseudo-inverse", float(np.linalg.norm(step * scales))
     else:
@@ -663,6 +663,7 @@ def estimate(
         check_enough(data, len(structural.kept))
         check_coverage(identification, structural, len(data))
     levels, chosen_level = [], None
+    progress = _evaluation_progress(problem, progress)
     if automatic and method == "lm" and select == "crossval":
         from .selection import select_level
 
@@ -680,9 +681,7 @@ def estimate(
         result, outliers, more = _reject_outliers(problem, params, result, max_evaluations)
         iterations += more
     final = problem.evaluate(result.params, result.vector)
-    assert final.jacobian is not None
-    used = problem.row_weight > 0
-    covariance = _covariance(final.jacobian[used], final.weighted[used])
+    covariance = _covariance(final.compressed()[0], float(final.weighted @ final.weighted), int(np.sum(problem.row_weight > 0)))
     return Estimate(
         fit=result,
         covariance=covariance,
@@ -699,6 +698,21 @@ def estimate(
         iterations=iterations,
         outliers=outliers,
     )
+
+
+def _evaluation_progress(problem: Problem, progress):
+    """``progress`` (a stage's text) that also gets the evaluation count of ``problem``'s streamed
+    evaluations (large data sets: each takes seconds) after the current stage's text."""
+    if progress is None:
+        return None
+    stage = ["fit"]
+
+    def report(text: str) -> None:
+        stage[0] = text
+        progress(text)
+
+    problem.on_evaluation = lambda count: progress(f"{stage[0]}: evaluation {count} ({len(problem.data)} poses, streamed)")
+    return report
 
 
 def _widened(problem: Problem, params: ParameterSet, result: Fit, loss: str, max_evaluations: int) -> tuple[Fit, int]:
@@ -794,13 +808,16 @@ def _least_squares(
     Returns (x, converged, status, evaluations, message, last step norm (m, rad)).
     """
     steps = [x0.copy()]
+    dense = loss != "linear"  # a robust loss reweights rows: no streamed factor
 
+    # Large problems give least_squares the streamed factor's (b, A) in place of
+    # (r, J): the same normal equations and cost, so the same steps and answer.
     def residual(x: np.ndarray) -> np.ndarray:
         steps.append(x.copy())
-        return problem.evaluate(kept, x * scales, trial=True).weighted
+        return problem.evaluate(kept, x * scales, trial=True, dense=dense).compressed()[1]
 
     def jacobian(x: np.ndarray) -> np.ndarray:  # at a point just evaluated: Problem's memo
-        return problem.evaluate(kept, x * scales, trial=True).jacobian * scales
+        return problem.evaluate(kept, x * scales, trial=True, dense=dense).compressed()[0] * scales
 
     solution = scipy.optimize.least_squares(
         residual,
@@ -826,11 +843,11 @@ def _least_squares(
     return solution.x, converged, status, int(solution.nfev), message, last_step
 
 
-def _covariance(weighted_jacobian: np.ndarray, weighted_residual: np.ndarray) -> np.ndarray:
-    """s^2 (J^T W J)^-1 with s^2 = RSS / (rows - unknowns)."""
-    rows, cols = weighted_jacobian.shape
-    variance = float(weighted_residual @ weighted_residual) / max(rows - cols, 1)
-    return variance * np.linalg.pinv(weighted_jacobian.T @ weighted_jacobian)
+def _covariance(matrix: np.ndarray, rss: float, rows: int) -> np.ndarray:
+    """s^2 (J^T W J)^-1 with s^2 = RSS / (rows - unknowns); ``matrix`` is W J or any A with A^T A = J^T W J
+    (:meth:`~mc_pin.problem.Residuals.compressed`), ``rows`` the measurement rows in use."""
+    variance = rss / max(rows - matrix.shape[1], 1)
+    return variance * np.linalg.pinv(matrix.T @ matrix)
 
 
 __all__ = ["estimate", "fit", "identify_set", "fit_test", "Estimate", "Fit", "Evaluation", "FitTest", "Problem", "Noise"]

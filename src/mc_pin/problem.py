@@ -17,12 +17,14 @@ axes), moved to each marker point (v - skew(R o_m) w), and R_k for o_m.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 import pinocchio as pin
 
 from . import batched
+from .streaming import Factor, leverage_basis
 from .exceptions import EstimationError, RobotFileError
 from .measurements import Measurements
 from .mechanism import Mechanism
@@ -37,6 +39,13 @@ DEFAULT_SD_ROT = float(np.deg2rad(0.01))
 ESTIMATION_ARM_MARGIN = 0.05
 #: Jacobians larger than this (bytes) are memoised at two points only.
 MEMO_JACOBIAN_BYTES = 32 * 2**20
+#: A weighted Jacobian (rows x unknowns) larger than this (bytes) is never held:
+#: with the linear loss each evaluation streams it, pose chunk by pose chunk,
+#: into the triangular factor of its normal equations (:mod:`mc_pin.streaming`);
+#: 64 MB is about 1,400 MultiCraft poses with every parameter.
+STREAM_BYTES = 64 * 2**20
+#: Poses per chunk of a streamed evaluation (a chunk's rows: 6 x 64 x unknowns doubles).
+STREAM_POSES = 64
 
 
 @dataclass(frozen=True)
@@ -65,9 +74,12 @@ class Residuals:
     Attributes:
         mechanism: The mechanism with the errors applied.
         weighted: Weighted residual (rows / SD, rejected poses 0).
-        jacobian: Weighted Jacobian (rows x unknowns), or None.
+        jacobian: Weighted Jacobian (rows x unknowns), or None (not asked
+            for, or streamed: then ``factor``).
         position_errors: (K, M, 3) model minus measured marker positions (m).
         rotation_errors: (K, 3) log3 of model times measured^T (rad), or None.
+        factor: A streamed evaluation's (A, b) (:meth:`Factor.compressed`:
+            A^T A = J^T J, A^T b = J^T r, |b| = |r|), else None.
     """
 
     mechanism: Mechanism | None
@@ -75,6 +87,15 @@ class Residuals:
     jacobian: np.ndarray | None
     position_errors: np.ndarray
     rotation_errors: np.ndarray | None
+    factor: tuple[np.ndarray, np.ndarray] | None = None
+
+    def compressed(self) -> tuple[np.ndarray, np.ndarray]:
+        """(A, b) with J's normal equations and r's norm: (J, r) itself when held, else the streamed factor's."""
+        if self.factor is not None:
+            return self.factor
+        if self.jacobian is None:
+            raise ValueError("an evaluation without its Jacobian has no normal equations")
+        return self.jacobian, self.weighted
 
 
 class Problem:
@@ -95,6 +116,12 @@ class Problem:
         self.row_sd = np.column_stack(blocks).reshape(-1)
         #: 1 for rows in use, 0 for rows of poses rejected as outliers.
         self.row_weight = np.ones(self.row_sd.size)
+        #: Weighted Jacobians above this size (bytes) are streamed, this many poses a chunk.
+        self.stream_bytes, self.stream_poses = STREAM_BYTES, STREAM_POSES
+        #: Evaluations computed (memo hits not counted), and a callback given their count after each
+        #: streamed one (a long command's progress: one evaluation of 100,000 poses takes seconds).
+        self.evaluations = 0
+        self.on_evaluation: Callable[[int], object] | None = None
         #: Start of g at each pose: the nominal's configuration, solved from home (set on the first solve).
         self._guesses: list[np.ndarray | None] | None = None
         self._memo: dict[tuple, Residuals] = {}
@@ -115,30 +142,46 @@ class Problem:
             mask[3:6] = True
         return np.tile(mask, len(self.data))
 
+    def streams(self, width: int, loss: str = "linear") -> bool:
+        """Whether a Jacobian of ``width`` unknowns is streamed (too large to hold; only with the linear loss)."""
+        return loss == "linear" and len(self.data) * self.rows * width * 8 > self.stream_bytes
+
     def used_poses(self) -> np.ndarray:
         """Mask of the poses in use (not rejected)."""
         return self.row_weight.reshape(len(self.data), self.rows)[:, 0] > 0
 
-    def evaluate(self, params: ParameterSet, vector: np.ndarray, jacobian: bool = True, trial: bool = False) -> Residuals:
+    def evaluate(
+        self, params: ParameterSet, vector: np.ndarray, jacobian: bool = True, trial: bool = False, dense: bool = False
+    ) -> Residuals:
         """The residual at unknowns ``vector`` = [errors of ``params``; marker offsets] (m, rad).
 
-        A ``trial`` point of the solver that the model cannot assemble (an
-        offset step beyond an actuator limit) gives an infinite residual,
-        which makes the trust region shrink, instead of an error.
+        With ``jacobian``, its weighted Jacobian too: held whole, or, when
+        larger than ``stream_bytes`` and not ``dense`` (robust losses need
+        the rows), streamed into :attr:`Residuals.factor`.  A ``trial`` point
+        of the solver that the model cannot assemble (an offset step beyond
+        an actuator limit) gives an infinite residual, which makes the trust
+        region shrink, instead of an error.
         """
         vector = np.asarray(vector, dtype=float)
+        width = len(params) + self.extra
+        stream = jacobian and not dense and self.streams(width)
         key = (tuple(params.names), vector.tobytes(), self.row_weight.tobytes())
         known = self._memo.get(key)
-        if known is not None and (known.jacobian is not None or not jacobian):
+        if known is not None and (not jacobian or known.jacobian is not None or (stream and known.factor is not None)):
             return known  # the solver's last points, the final covariance: each evaluated once
+        self.evaluations += 1
         try:
-            result = self._evaluate(params, vector, jacobian)
+            result = self._evaluate(params, vector, jacobian, Factor(width) if stream else None)
         except EstimationError:
             if not trial:
                 raise
-            size, width = len(self.data) * self.rows, len(params) + self.extra
+            size = len(self.data) * self.rows
             inf = np.full(size, np.inf)
-            return Residuals(None, inf, np.zeros((size, width)), np.full((len(self.data), self.markers, 3), np.inf), None)
+            factor = (np.zeros((width + 1, width)), np.full(width + 1, np.inf)) if stream else None
+            held = None if stream else np.zeros((size, width))
+            return Residuals(None, inf, held, np.full((len(self.data), self.markers, 3), np.inf), None, factor)
+        if stream and self.on_evaluation is not None:
+            self.on_evaluation(self.evaluations)
         # Four points (least_squares' last ones, the final covariance), or two when
         # the Jacobians are large: memory stays a few Jacobians, not a growing list.
         held = 4 if result.jacobian is None or result.jacobian.nbytes <= MEMO_JACOBIAN_BYTES else 2
@@ -147,7 +190,34 @@ class Problem:
         self._memo[key] = result
         return result
 
-    def _evaluate(self, params: ParameterSet, vector: np.ndarray, jacobian: bool) -> Residuals:
+    def pose_leverages(self, params: ParameterSet, vector: np.ndarray, relative: float) -> np.ndarray:
+        """(K, rows, rows): the pose blocks H_kk = J_k (J^T J)^+ J_k^T of the weighted Jacobian's hat matrix at ``vector``.
+
+        The pseudo-inverse keeps the singular values above ``relative`` times
+        the largest.  From J's left singular vectors when J is held; streamed,
+        by a second pass over the pose chunks (:func:`~mc_pin.streaming.leverage_basis`).
+        """
+        residuals = self.evaluate(params, vector)
+        count, rows = len(self.data), self.rows
+        if residuals.jacobian is not None:
+            u, singular, _ = np.linalg.svd(residuals.jacobian, full_matrices=False)
+            basis = u[:, singular > singular[0] * relative] if singular.size else u[:, :0]
+            blocks = basis.reshape(count, rows, -1)
+            return np.einsum("kir,kjr->kij", blocks, blocks)
+        mapping, _ = leverage_basis(residuals.compressed()[0], relative)
+        out = np.empty((count, rows, rows))
+
+        def consume(chunk: slice, jacobian_rows: np.ndarray, _: np.ndarray) -> None:
+            block = (jacobian_rows @ mapping).reshape(-1, rows, mapping.shape[1])
+            out[chunk] = np.einsum("kir,kjr->kij", block, block)
+
+        self._evaluate(params, vector, True, consume)
+        return out
+
+    def _evaluate(self, params: ParameterSet, vector: np.ndarray, jacobian: bool, sink=None) -> Residuals:
+        """The residual and, with ``jacobian``, the weighted Jacobian: held, or each pose chunk's rows
+        given to ``sink`` (a :class:`Factor`, whose (A, b) the result carries, or a callable
+        ``sink(poses, weighted rows, weighted residual)``)."""
         delta, offsets = vector[: len(params)], vector[len(params) :].reshape(-1, 3)
         try:
             # Zero errors: the nominal itself, not a rebuilt copy (round-off in the copy can
@@ -162,14 +232,17 @@ class Problem:
         mech.arm_limit_margin = ESTIMATION_ARM_MARGIN  # measured poses were reached: limits must not veto them
         count, orientation = len(self.data), not self.data.position_only
         solutions = self._solve(mech)
+        scale = self.row_weight / self.row_sd
         residual = np.empty((count, self.rows))
-        matrix = np.zeros((count, self.rows, len(params) + self.extra)) if jacobian else None
+        matrix = np.zeros((count, self.rows, len(params) + self.extra)) if jacobian and sink is None else None
         positions = np.empty((count, self.markers, 3))
         rotations = np.empty((count, 3)) if orientation else None
+        give = (lambda _, rows, residual: sink.add(rows, residual)) if isinstance(sink, Factor) else sink
         # Poses in chunks: each chunk's kinematics (Pinocchio once per pose, the
         # closure Jacobians of the solves) serve its residual and Jacobian rows.
-        for start in range(0, count, batched.CHUNK):
-            chunk = slice(start, min(start + batched.CHUNK, count))
+        step = batched.CHUNK if sink is None else self.stream_poses
+        for start in range(0, count, step):
+            chunk = slice(start, min(start + step, count))
             kin = batched.pose_kinematics(mech, [s.q for s in solutions[chunk]], [s.jacobian for s in solutions[chunk]])
             errors = batched.tool_pose_errors(kin, self._measured_rotation[chunk], self._measured_translation[chunk])
             arms = np.einsum("kij,mj->kmi", kin.tool_rotation, offsets)  # R_k o_m
@@ -181,13 +254,17 @@ class Problem:
                 rotations[chunk] = errors[:, 3:]
             if matrix is not None:
                 matrix[chunk] = self._jacobian_rows(mech, params, delta, kin, arms, chunk)
-        scale = self.row_weight / self.row_sd
+            elif give is not None and jacobian:
+                rows = scale[chunk.start * self.rows : chunk.stop * self.rows]
+                block = self._jacobian_rows(mech, params, delta, kin, arms, chunk).reshape(rows.size, -1)
+                give(chunk, block * rows[:, None], residual[chunk].reshape(-1) * rows)
         weighted = residual.reshape(-1) * scale
         weighted_jacobian = None
         if matrix is not None:  # scaled in place: one (rows x unknowns) array, not two
             weighted_jacobian = matrix.reshape(weighted.size, -1)
             weighted_jacobian *= scale[:, None]
-        return Residuals(mech, weighted, weighted_jacobian, positions, rotations)
+        factor = sink.compressed() if isinstance(sink, Factor) else None
+        return Residuals(mech, weighted, weighted_jacobian, positions, rotations, factor)
 
     def _jacobian_rows(self, mech: Mechanism, params: ParameterSet, delta: np.ndarray, kin, arms: np.ndarray, chunk: slice) -> np.ndarray:
         """(chunk, rows, unknowns): tool point, [rotation], other markers (v - skew(R o_m) w), R_k for o_m."""
@@ -248,6 +325,7 @@ class Problem:
         """
         poses = np.asarray(poses, dtype=int)
         sub = Problem(self.nominal, self.params, self.data.subset(poses), self.noise)
+        sub.stream_bytes, sub.stream_poses = self.stream_bytes, self.stream_poses
         starts = self._starts()
         sub._guesses = [starts[k] for k in poses]
         return sub

@@ -213,32 +213,30 @@ def leave_one_out(problem: Problem, result, params: ParameterSet | None = None, 
     without it a parameter is not identified) gets an infinite error: the
     level cannot be scored there.  Rejected poses are left out.
     """
-    residuals = problem.evaluate(result.params, result.vector)
-    assert residuals.jacobian is not None
-    u, singular, _ = np.linalg.svd(residuals.jacobian, full_matrices=False)
-    basis = u[:, singular > singular[0] * LEVERAGE_TOLERANCE] if singular.size else u[:, :0]
-    rows, sd = problem.rows, problem.row_sd
+    leverages = problem.pose_leverages(result.params, result.vector, LEVERAGE_TOLERANCE)  # (K, rows, rows), H_kk
+    residuals = problem.evaluate(result.params, result.vector, jacobian=False)
+    rows, count = problem.rows, len(problem.data)
     position = ~problem.rotation_rows()[:rows]
+    poses = np.flatnonzero(problem.used_poses())
+    # Every pose at once (stacked eigenvalues, conditions and solves): K small systems, no Python loop.
+    largest = np.linalg.eigvalsh(leverages[poses])[:, -1] if poses.size else np.zeros(0)
+    spared = np.eye(rows) - leverages[poses]
+    solvable = np.linalg.cond(spared) <= 1.0 / LEVERAGE_TOLERANCE if poses.size else np.zeros(0, dtype=bool)
+    errors = np.full((poses.size, rows), np.inf)
+    weighted = residuals.weighted.reshape(count, rows)[poses]
+    errors[solvable] = np.linalg.solve(spared[solvable], weighted[solvable][..., None])[..., 0] * problem.row_sd.reshape(count, rows)[poses][solvable]
+    position_errors = np.sqrt(np.mean(np.sum(errors[:, position].reshape(poses.size, -1, 3) ** 2, axis=2), axis=1))
+    rotation_errors = None if problem.data.position_only else np.linalg.norm(errors[:, 3:6], axis=1)
     out: list[Fold] = []
     evaluations = 0
-    for k in np.flatnonzero(problem.used_poses()):
-        block = slice(k * rows, (k + 1) * rows)
-        leverage = basis[block] @ basis[block].T
-        if params is not None and np.linalg.eigvalsh(leverage)[-1] > LEVERAGE_REFIT:
+    for i, k in enumerate(poses):
+        if params is not None and largest[i] > LEVERAGE_REFIT:
             fold, used = _refitted(problem, params, result, np.array([k]), len(out), loss)
             out.append(fold)
             evaluations += used
             continue
-        spared = np.eye(rows) - leverage
-        if np.linalg.cond(spared) > 1.0 / LEVERAGE_TOLERANCE:
-            position_error, rotation_error = np.inf, np.inf
-        else:
-            error = np.linalg.solve(spared, residuals.weighted[block]) * sd[block]
-            points = error[position].reshape(-1, 3)
-            position_error = float(np.sqrt(np.mean(np.sum(points**2, axis=1))))
-            rotation_error = float(np.linalg.norm(error[3:6])) if not problem.data.position_only else np.nan
-        rotation = None if problem.data.position_only else np.array([rotation_error])
-        out.append(Fold(len(out), [problem.data.pose_ids[k]], np.array([position_error]), rotation))
+        rotation = None if rotation_errors is None else rotation_errors[i : i + 1]
+        out.append(Fold(len(out), [problem.data.pose_ids[k]], position_errors[i : i + 1], rotation))
     return CrossValidation(result.params.names, out, result.evaluation.rms_position, evaluations)
 
 

@@ -42,21 +42,22 @@ def estimable(problem: Problem, sd_pos: float | None, sd_rot: float | None) -> b
     return not data.position_only and sd_pos is None and sd_rot is None and data.sd_pos is None and data.sd_rot is None
 
 
-def redundancies(jacobian: np.ndarray) -> np.ndarray:
-    """r_i = 1 - h_ii, h the hat matrix of the (weighted) Jacobian: the squared rows of its left singular vectors of nonzero singular value."""
-    u, singular, _ = np.linalg.svd(jacobian, full_matrices=False)
-    rank = int(np.sum(singular > singular[0] * max(jacobian.shape) * np.finfo(float).eps)) if singular.size else 0
-    return 1.0 - np.sum(u[:, :rank] ** 2, axis=1)
+def component_factors(problem: Problem, params: ParameterSet, vector: np.ndarray) -> tuple[float, float]:
+    """(s_pos^2, s_rot^2) at the unknowns ``vector`` of ``params``: each group's RSS over its redundancy,
+    in units of its current variance.
 
-
-def component_factors(problem: Problem, weighted: np.ndarray, jacobian: np.ndarray) -> tuple[float, float]:
-    """(s_pos^2, s_rot^2): each group's RSS over its redundancy, in units of its current variance."""
-    rotation = problem.rotation_rows() & (problem.row_weight > 0)
-    position = ~problem.rotation_rows() & (problem.row_weight > 0)
-    redundancy = redundancies(jacobian[problem.row_weight > 0])
-    used = np.flatnonzero(problem.row_weight > 0)
-    share = np.zeros(weighted.size)
-    share[used] = redundancy
+    r_i = 1 - h_ii, h the hat matrix of the weighted Jacobian (its rank: the
+    singular values above max(rows, unknowns) eps times the largest), from the
+    pose blocks of :meth:`~mc_pin.problem.Problem.pose_leverages` (streamed on
+    large problems).
+    """
+    weighted = problem.evaluate(params, vector).weighted
+    used = problem.row_weight > 0
+    relative = max(int(np.sum(used)), len(params) + problem.extra) * np.finfo(float).eps
+    diagonal = np.einsum("kii->ki", problem.pose_leverages(params, vector, relative)).reshape(-1)
+    share = np.where(used, 1.0 - diagonal, 0.0)
+    rotation = problem.rotation_rows() & used
+    position = ~problem.rotation_rows() & used
     factors = []
     for mask in (position, rotation):
         factors.append(float(weighted[mask] @ weighted[mask]) / max(float(np.sum(share[mask])), 1.0))
@@ -83,10 +84,9 @@ def estimate_noise(problem: Problem, params: ParameterSet, start: np.ndarray) ->
         current = Problem(problem.nominal, params, problem.data, noise)
         identification = identify_set(current, level, vector)
         result = fit(current, level, identification, vector, "lm", "linear", ROUND_EVALUATIONS)
-        residuals = current.evaluate(result.params, result.vector)
-        if residuals.jacobian is None or not np.all(np.isfinite(residuals.weighted)):
+        if not np.all(np.isfinite(current.evaluate(result.params, result.vector, jacobian=False).weighted)):
             return problem.noise
-        s_pos, s_rot = component_factors(current, residuals.weighted, residuals.jacobian)
+        s_pos, s_rot = component_factors(current, result.params, result.vector)
         if not (s_pos > 0 and s_rot > 0):
             return problem.noise
         ratio = (noise.sd_rot * np.sqrt(s_rot)) / (noise.sd_pos * np.sqrt(s_pos))
@@ -95,4 +95,4 @@ def estimate_noise(problem: Problem, params: ParameterSet, start: np.ndarray) ->
     return noise
 
 
-__all__ = ["estimate_noise", "estimable", "redundancies", "component_factors", "ROUNDS"]
+__all__ = ["estimate_noise", "estimable", "component_factors", "ROUNDS"]
