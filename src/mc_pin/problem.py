@@ -24,11 +24,11 @@ import numpy as np
 import pinocchio as pin
 
 from . import batched
-from .streaming import Factor, leverage_basis
 from .exceptions import EstimationError, RobotFileError
 from .measurements import Measurements
 from .mechanism import Mechanism
 from .parameters import ParameterSet
+from .streaming import Factor, leverage_basis
 
 #: Default measurement standard deviations when neither the file nor the user
 #: states them: 0.1 mm and 0.01 deg (the paper's study, row 2).
@@ -178,8 +178,8 @@ class Problem:
             size = len(self.data) * self.rows
             inf = np.full(size, np.inf)
             factor = (np.zeros((width + 1, width)), np.full(width + 1, np.inf)) if stream else None
-            held = None if stream else np.zeros((size, width))
-            return Residuals(None, inf, held, np.full((len(self.data), self.markers, 3), np.inf), None, factor)
+            zeros = None if stream else np.zeros((size, width))
+            return Residuals(None, inf, zeros, np.full((len(self.data), self.markers, 3), np.inf), None, factor)
         if stream and self.on_evaluation is not None:
             self.on_evaluation(self.evaluations)
         # Four points (least_squares' last ones, the final covariance), or two when

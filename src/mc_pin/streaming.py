@@ -73,7 +73,7 @@ class Factor:
     def _reduce(self) -> None:
         if self._pending:
             stacked = np.vstack([self._triangle, *self._pending])
-            self._triangle = np.linalg.qr(stacked, mode="r")
+            self._triangle = np.asarray(np.linalg.qr(stacked, mode="r"))
             self._pending, self._pending_rows = [], 0
 
     def triangle(self) -> np.ndarray:
