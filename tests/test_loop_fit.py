@@ -182,3 +182,40 @@ def test_a_perturbed_leg_spin_stays_internal() -> None:
     actual = params.apply(parameter_errors(params, np.random.default_rng(0)))
     # the bent spin turns every revolute of the leg's end spheres a little, not only the one on its axis
     assert nominal.internal_arm_joints and set(nominal.internal_arm_joints) <= set(actual.internal_arm_joints)
+
+
+def test_a_perturbed_foot_keeps_the_mobility_of_its_nominal() -> None:
+    """Mobility of the WL16-like foot, nominal and perturbed: the foot's six degrees of freedom, no leg spin counted.
+
+    Checked against an independent figure: the rank of the foot's twist per
+    actuator motion, J_tool dq/da (the implicit function theorem on the
+    closures), which the spins cannot change.  An absolute rank test on the
+    perturbed closures counted each leg's second-order spin as a degree of freedom (12).
+    """
+    nominal = mc_pin.load(REPO / "tests" / "models" / "wl16_like", tool="foot")
+    params, _ = closable(ParameterSet(nominal))
+    actual = params.apply(parameter_errors(params, np.random.default_rng(0)))
+    for mech in (nominal, actual):
+        twist_per_actuator = mech.tool_jacobian_at(mech.q_home) @ mech.configuration_from_actuator_tangent(mech.q_home)
+        s = np.linalg.svd(twist_per_actuator, compute_uv=False)
+        assert mech.mobility == int(np.sum(s > 1e-6 * s[0])) == 6
+
+
+def test_simulated_poses_stay_on_the_nominal_assembly_branch() -> None:
+    """The planar delta, whose only joint limit cuts an assembly branch: the true errors reproduce the data exactly.
+
+    Solved from the nominal's configuration, the actual robot at one pose
+    (seed 0) passed the limit of free2_rod1 on the nominal's branch; the solver
+    then fell back to starts from home and landed on another assembly mode,
+    millimetres away.  The fit, which follows the nominal's branch continuously,
+    could not reach that pose at the true parameters.  Such a pose is redrawn.
+    """
+    delta_robot = mc_pin.load(REPO / "tests" / "models" / "robot_delta", tool="eff")
+    params, _ = closable(ParameterSet(delta_robot))
+    rng = np.random.default_rng(0)
+    true_errors = parameter_errors(params, rng, exact=("base", "tool"))
+    actual = params.apply(true_errors)
+    data = simulate(delta_robot, actual, workspace(delta_robot), 35, rng).measurements([j.name for j in delta_robot.actuated], False)
+    at_truth = Problem(delta_robot, params, data).evaluate(params, true_errors, jacobian=False)
+    assert np.abs(at_truth.position_errors).max() < 1e-9
+    assert np.abs(at_truth.rotation_errors).max() < 1e-9

@@ -408,17 +408,39 @@ class Mechanism:
                     "the actuators do not determine these arm joints",
                     "add a transmission or a loop closure",
                 )
-        # Passive motions that move neither arm nor actuators (the revolute pair
-        # at the 5-bar's 6d closure) are internal, not degrees of freedom.
-        passive_v = np.array([j.idx_v + k for j in self.passive for k in range(j.nv)], dtype=int)
-        internal = passive_v.size - _rank(jacobian[:, passive_v]) if passive_v.size else 0
-        mobility -= internal
+        mobility -= self._internal_motions(jacobian)
         independent = (
             len(self.arm) == len(self.actuated)
             and _rank(jacobian[:, self._nonarm_v]) == rank_all
             and not self.internal_arm_joints
         )
         return mobility, independent
+
+    def _internal_motions(self, jacobian: np.ndarray) -> int:
+        """How many independent motions of the closed mechanism at home move neither the tool nor an actuator.
+
+        The closed mechanism's motions are the null space of the closure
+        Jacobian (over the joints that matter, rank relative to its largest
+        singular value).  Along a motion v of it the tool moves by J_tool v and
+        the actuators by their components of v: a motion is internal (the
+        revolute pair at a 6d closure, a sphere-prism-sphere leg's spin) when
+        that stacked motion is at most :data:`INTERNAL_MOTION` times the tool
+        Jacobian's scale, the same test as determinacy's.  A perturbed leg's
+        spin moves the tool at second order (1e-6 of its scale) and stays
+        internal: an absolute rank test counted each as a degree of freedom.
+        """
+        closure = jacobian[:, self._matter_v]
+        _, s, vt = np.linalg.svd(closure)
+        tol = max(closure.shape) * np.finfo(float).eps * (s[0] if s.size and s[0] > 0 else 1.0) * 1e3
+        null = vt[int(np.sum(s > tol)) :]
+        if not null.shape[0]:
+            return 0
+        tool = self.tool_jacobian_at(self.q_home)[:, self._matter_v]
+        actuators = np.zeros((self.n_actuated, self._matter_v.size))
+        actuators[np.arange(self.n_actuated), np.searchsorted(self._matter_v, self._act_v)] = 1.0
+        moved = np.linalg.svd(np.vstack([tool, actuators]) @ null.T, compute_uv=False)
+        scale = max(float(np.abs(tool).max()), 1.0)
+        return null.shape[0] - int(np.sum(moved > INTERNAL_MOTION * scale))
 
     # -------------------------------------------------------------- accessors
 

@@ -24,10 +24,12 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
-from .exceptions import KinematicsError, ParameterError, WorkspaceError
+from .closure import solve
+from .exceptions import ConvergenceError, KinematicsError, ParameterError, WorkspaceError
 from .measurements import Measurements
 from .mechanism import DEFAULT_WINDOW, LOOP_WINDOW, Mechanism
 from .parameters import MANUFACTURING_SD, ParameterSet
+from .solvers import with_joint_values
 
 #: Two closure solutions whose tool poses are this close (homogeneous matrix entries, m or 1) are one.
 SAME_CONFIGURATION = 1e-6
@@ -232,6 +234,7 @@ def simulate(
                 q_nominal = nominal.configuration_from_actuators(reading + nominal.offsets, where="simulated pose")
             # The nominal configuration keeps the actual robot on the same assembly branch.
             q_actual = actual.configuration_from_actuators(reading + actual.offsets, q_nominal, where="simulated pose")
+            _check_same_branch(actual, reading, q_nominal, q_actual)
             # Only poses well inside home's basin: the actual robot solved from home
             # puts the tool at the same place (near the edge of the workspace a
             # small parameter change moves the legs far, and the fit cannot follow).
@@ -268,6 +271,33 @@ def _check_reached_from_home(mech: Mechanism, reading: np.ndarray, q: np.ndarray
     moved = (mech.tool_pose_at(from_home).inverse() * mech.tool_pose_at(q)).homogeneous - np.eye(4)
     if not np.abs(moved).max() < SAME_CONFIGURATION:
         raise WorkspaceError("simulated pose", f"{robot} robot's tool pose depends on the start")
+
+
+def _check_same_branch(actual: Mechanism, reading: np.ndarray, q_nominal: np.ndarray, q_actual: np.ndarray) -> None:
+    """Refuse a simulated pose where the actual robot is not on the nominal's assembly branch.
+
+    The parameter errors are small, so Newton started from the nominal
+    configuration (``q_nominal``, at the same readings) follows its branch to
+    the actual robot.  The actual solve may have fallen back to other starts
+    (home) because that branch's answer passes a joint limit: it then lands on
+    another assembly mode, a configuration no fitted model reaches
+    continuously from the nominal, and the pose is not one the actual robot
+    can reach without being taken apart.
+
+    Raises:
+        WorkspaceError: Newton from ``q_nominal`` does not converge, or puts the
+            tool SAME_CONFIGURATION or more (m, rad) away from ``q_actual``'s.
+    """
+    start = with_joint_values(q_nominal, actual.actuated, reading + actual.offsets)
+    try:
+        followed = solve(actual.system, start, actual.nonactuated_v, where="simulated pose").q
+    except ConvergenceError as error:
+        raise WorkspaceError("simulated pose", "the actual robot cannot follow the nominal's assembly branch here") from error
+    moved = (actual.tool_pose_at(followed).inverse() * actual.tool_pose_at(q_actual)).homogeneous - np.eye(4)
+    if not np.abs(moved).max() < SAME_CONFIGURATION:
+        raise WorkspaceError(
+            "simulated pose", "the actual robot's solution is on another assembly branch than the nominal's (a joint limit cuts the branch)"
+        )
 
 
 def truth_document(nominal: Mechanism, params: ParameterSet, delta: np.ndarray, actual: Mechanism, **settings) -> dict:
