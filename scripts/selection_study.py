@@ -1,6 +1,6 @@
 """Benchmark (not a test): which level-selection rule predicts best on data not used to tune it.
 
-    python scripts/selection_study.py [--quick] [--per-robot N] [--json study.json]
+    python scripts/selection_study.py [--quick] [--per-robot N] [--first-seed S] [--json study.json] [--plot study.png]
 
 Simulated campaigns on example-robot-data's arms (UR10, Panda, TIAGo, z1,
 Kinova Jaco 2, xArm 7), each drawn at random from its seed:
@@ -47,7 +47,6 @@ extrapolation); always the full identifiable set; always base+tool.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 from dataclasses import asdict, dataclass
@@ -58,6 +57,7 @@ import pinocchio as pin
 from mc_pin.estimation import estimate
 from mc_pin.exceptions import McPinError
 from mc_pin.mocap import inner_ranges, observe, outside
+from mc_pin.outputs import write_json
 from mc_pin.pipeline import parameters
 from mc_pin.problem import Problem
 from mc_pin.robots import example_robot_data_dir, load_robot
@@ -344,17 +344,8 @@ def summarise(results: list[dict]) -> None:
     print("| rule | inside mean | inside worst | outside mean | outside worst | oracle picked (outside) |")
     print("|---|---|---|---|---|---|")
     for name, rule in RULES.items():
-        ratios: dict[str, list[float]] = {"inside": [], "outside": []}
-        hits = 0
-        for result in results:
-            levels = result["levels"]
-            chosen = rule(levels)
-            for where in ratios:
-                if where in levels[0]:
-                    ratios[where].append(levels[chosen][where] / min(row[where] for row in levels))
-            if "outside" in levels[0]:
-                hits += levels[chosen]["outside"] == min(row["outside"] for row in levels)
-        inside, beyond = np.array(ratios["inside"]), np.array(ratios["outside"])
+        inside, beyond = ratios(results, rule, "inside"), ratios(results, rule, "outside")
+        hits = int(np.count_nonzero(beyond == 1.0))
         print(
             f"| {name} | {inside.mean():.3f} | {inside.max():.3f} | {beyond.mean():.3f} | {beyond.max():.3f} | "
             f"{hits}/{beyond.size} |"
@@ -374,6 +365,32 @@ def summarise(results: list[dict]) -> None:
     print()
 
 
+def ratios(results: list[dict], rule, where: str) -> np.ndarray:
+    """Per campaign with test postures ``where``, the rule's test RMS over the oracle's."""
+    out = []
+    for result in results:
+        levels = result["levels"]
+        if where in levels[0]:
+            out.append(levels[rule(levels)][where] / min(row[where] for row in levels))
+    return np.array(out)
+
+
+def plot(results: list[dict], path: str):
+    """Box plot per rule of the test RMS / oracle's outside the training ranges (log scale)."""
+    from mc_pin.plots import _figure, _save
+
+    fig, ax = _figure(8.0, 4.5)
+    names = list(RULES)
+    ax.boxplot([ratios(results, RULES[name], "outside") for name in names], vert=False, whis=(0, 100))
+    ax.set_yticks(range(1, len(names) + 1), names)
+    ax.invert_yaxis()
+    ax.set_xscale("log")
+    ax.set_xlabel("test RMS outside the training ranges / the best level's")
+    ax.set_title(f"{len(results)} simulated campaigns (box: quartiles, whiskers: min and max)")
+    ax.grid(True, which="both", alpha=0.3)
+    return _save(fig, path)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--quick", action="store_true", help="2 campaigns per robot, at most 50 poses (a few minutes)")
@@ -381,6 +398,7 @@ def main() -> None:
     parser.add_argument("--first-seed", type=int, default=0, help="campaign seeds start here (another set of campaigns)")
     parser.add_argument("--robots", nargs="*", default=list(ROBOTS), choices=list(ROBOTS))
     parser.add_argument("--json", default=None, help="write every campaign's levels and errors here")
+    parser.add_argument("--plot", default=None, help="PNG/PDF/SVG: each rule's test RMS / oracle's outside the training ranges")
     args = parser.parse_args()
     per_robot = args.per_robot or (2 if args.quick else 8)
     results, refused, started = [], [], time.monotonic()
@@ -401,9 +419,10 @@ def main() -> None:
         line = f"[{k + 1}/{len(todo)}] {campaign.robot} seed {campaign.seed}: default {results[-1]['default']} ({elapsed:.0f} s)"
         print(line, file=sys.stderr, flush=True)
     if args.json:
-        with open(args.json, "w", encoding="utf-8") as handle:
-            json.dump(results, handle)
+        write_json(args.json, results)
     summarise(results)
+    if args.plot:
+        print(f"wrote {plot(results, args.plot)}")
     for line in refused:
         print(f"refused by the defaults: {line}")
 
