@@ -394,13 +394,13 @@ def plot(results: list[dict], path: str):
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--quick", action="store_true", help="2 campaigns per robot, at most 50 poses (a few minutes)")
-    parser.add_argument("--per-robot", type=int, default=None, help="campaigns per robot (default 8, 2 with --quick)")
+    parser.add_argument("--per-robot", type=int, default=None, help="campaigns per robot (default 10, 2 with --quick)")
     parser.add_argument("--first-seed", type=int, default=0, help="campaign seeds start here (another set of campaigns)")
     parser.add_argument("--robots", nargs="*", default=list(ROBOTS), choices=list(ROBOTS))
     parser.add_argument("--json", default=None, help="write every campaign's levels and errors here")
     parser.add_argument("--plot", default=None, help="PNG/PDF/SVG: each rule's test RMS / oracle's outside the training ranges")
     args = parser.parse_args()
-    per_robot = args.per_robot or (2 if args.quick else 8)
+    per_robot = args.per_robot or (2 if args.quick else 10)
     results, refused, started = [], [], time.monotonic()
     mechanisms = {}
     todo = [c for c in campaigns(per_robot, args.quick, args.first_seed) if c.robot in args.robots]
