@@ -381,7 +381,7 @@ def plot(results: list[dict], path: str):
 
     fig, ax = _figure(8.0, 4.5)
     names = list(RULES)
-    ax.boxplot([ratios(results, RULES[name], "outside") for name in names], vert=False, whis=(0, 100))
+    ax.boxplot([ratios(results, RULES[name], "outside") for name in names], orientation="horizontal", whis=(0, 100))
     ax.set_yticks(range(1, len(names) + 1), names)
     ax.invert_yaxis()
     ax.set_xscale("log")
