@@ -2,7 +2,8 @@
 
 - each name in ``__all__`` resolves (the lazy ``Mechanism`` too) and has a docstring;
 - ``mc_pin.load`` takes the names the command line takes, and files;
-- ``__version__`` and ``mc-pin --version`` are the installed distribution's version;
+- ``__version__`` and ``mc-pin --version`` are the installed distribution's version, and
+  ``python -m mc_pin`` is the same command line;
 - importing mc_pin changes no environment variable and loads neither numpy nor Pinocchio.
 """
 
@@ -50,6 +51,15 @@ def test_version_is_the_installed_metadata(capsys) -> None:
         main(["--version"])
     assert exit_info.value.code in (0, None)
     assert capsys.readouterr().out.strip() == f"mc-pin {metadata.version('mc-pin')}"
+
+
+@pytest.mark.parametrize("module", ["mc_pin", "mc_pin.cli"])
+def test_python_dash_m_runs_the_command_line(module: str) -> None:
+    """``python -m mc_pin`` (and ``-m mc_pin.cli``) is the ``mc-pin`` entry point: its version, and its one-line errors."""
+    run = subprocess.run([sys.executable, "-m", module, "--version"], capture_output=True, text=True, timeout=120)
+    assert (run.returncode, run.stdout.strip()) == (0, f"mc-pin {metadata.version('mc-pin')}")
+    wrong = subprocess.run([sys.executable, "-m", module, "info", "--no-such-option"], capture_output=True, text=True, timeout=120)
+    assert wrong.returncode == 2 and wrong.stderr.startswith("mc-pin: error: ") and len(wrong.stderr.strip().splitlines()) == 1
 
 
 def test_import_has_no_process_wide_side_effects() -> None:

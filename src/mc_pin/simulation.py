@@ -232,13 +232,7 @@ def simulate(
                 # Each pose on the nominal robot's branch from home, as a fit starts it: warm
                 # starts from the previous random pose can flip a four-bar to its other branch.
                 q_nominal = nominal.configuration_from_actuators(reading + nominal.offsets, where="simulated pose")
-            # The nominal configuration keeps the actual robot on the same assembly branch.
-            q_actual = actual.configuration_from_actuators(reading + actual.offsets, q_nominal, where="simulated pose")
-            _check_same_branch(actual, reading, q_nominal, q_actual)
-            # Only poses well inside home's basin: the actual robot solved from home
-            # puts the tool at the same place (near the edge of the workspace a
-            # small parameter change moves the legs far, and the fit cannot follow).
-            _check_reached_from_home(actual, reading, q_actual, "the actual")
+            q_actual = _actual_configuration(actual, reading, q_nominal)
         except KinematicsError:
             redrawn += 1
             continue
@@ -251,14 +245,26 @@ def simulate(
         configurations.append(q_actual)
         if progress is not None:
             progress(len(readings))
-    return SimulatedData(
-        np.array(commanded) if space.space == "arm" else None,
-        np.array(readings),
-        actual_poses,
-        measured,
-        np.array(configurations),
-        redrawn,
-    )
+    arm_draws = np.array(commanded) if space.space == "arm" else None
+    return SimulatedData(arm_draws, np.array(readings), actual_poses, measured, np.array(configurations), redrawn)
+
+
+def _actual_configuration(actual: Mechanism, reading: np.ndarray, q_nominal: np.ndarray) -> np.ndarray:
+    """The actual robot's configuration at the nominal's ``reading``, solved from the nominal configuration.
+
+    The nominal configuration keeps the actual robot on the same assembly
+    branch (checked); only poses well inside home's basin are kept: the
+    actual robot solved from home puts the tool at the same place (near the
+    edge of the workspace a small parameter change moves the legs far, and
+    the fit cannot follow).
+
+    Raises:
+        KinematicsError: the pose is to be redrawn.
+    """
+    q_actual = actual.configuration_from_actuators(reading + actual.offsets, q_nominal, where="simulated pose")
+    _check_same_branch(actual, reading, q_nominal, q_actual)
+    _check_reached_from_home(actual, reading, q_actual, "the actual")
+    return q_actual
 
 
 def _check_reached_from_home(mech: Mechanism, reading: np.ndarray, q: np.ndarray, robot: str) -> None:
