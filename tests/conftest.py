@@ -45,6 +45,18 @@ def paper_poses(count: int, seed: int, wrist_rotation: bool = False) -> np.ndarr
     return np.column_stack(columns)
 
 
+def load_script(name: str):
+    """The module of ``scripts/<name>.py`` (the scripts are no package)."""
+    import importlib.util
+    import sys
+
+    spec = importlib.util.spec_from_file_location(name, REPO / "scripts" / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module  # dataclasses look their module up
+    spec.loader.exec_module(module)
+    return module
+
+
 def write(tmp_path: Path, text: str, name: str = "robot.urdf") -> Path:
     """Write a robot file into tmp_path and return its path."""
     path = tmp_path / name

@@ -18,7 +18,6 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import os
 import re
@@ -50,7 +49,7 @@ from mc_pin.mechanism import SINGULARITY_BOUND
 from mc_pin.paper.multicraft import load_multicraft
 from mc_pin.parameters import ParameterSet
 
-from conftest import REPO, write
+from conftest import REPO, load_script, write
 
 URDF_DIR = REPO / "src" / "mc_pin" / "urdf"
 XACRO_FILES = sorted(URDF_DIR.glob("*.xacro"))
@@ -58,15 +57,7 @@ ENV = {**os.environ, "OPENBLAS_NUM_THREADS": "1"}
 SPECIFIC = (WorkspaceError, ActuatorLimitError, SingularityError, ConvergenceError)
 
 
-def _load_sweep():
-    spec = importlib.util.spec_from_file_location("workspace_sweep", REPO / "scripts" / "workspace_sweep.py")
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module  # dataclasses look their module up
-    spec.loader.exec_module(module)
-    return module
-
-
-sweep = _load_sweep()
+sweep = load_script("workspace_sweep")
 
 
 def mc_pin_run(*args: str, cwd: Path | None = None, timeout: float = 120) -> subprocess.CompletedProcess:

@@ -9,6 +9,7 @@ the placement of a spherical joint composed with numpy.
 
 from __future__ import annotations
 
+import re
 import shutil
 from pathlib import Path
 
@@ -22,9 +23,11 @@ from mc_pin.exceptions import MalformedXMLError, MissingFileError, RobotFileErro
 from mc_pin.export import to_urdf
 from mc_pin.parameters import ParameterSet
 
-from conftest import FIVEBAR, REPO
+from conftest import FIVEBAR, REPO, load_script
 
 MODELS = REPO / "tests" / "models"
+#: scripts/closure_multistart.py: multi-start least squares on the closures, Pinocchio frames and SciPy only.
+closure_check = load_script("closure_multistart")
 
 
 def _copy(tmp_path: Path, name: str, yaml_text: str | None = None, urdf_name: str = "robot.urdf") -> Path:
@@ -66,27 +69,7 @@ def test_without_the_spherical_joints_the_loops_stay_open(tmp_path) -> None:
     message = str(caught.value)
     assert "cannot assemble" in message and "residual" in message
     assert "closure 'loop" in message and "closedloop" in message
-    assert _least_squares_closure(folder, 5) > 1e-3  # an independent solver cannot close them either
-
-
-def _least_squares_closure(folder: Path, starts: int) -> float:
-    """Smallest max |closure residual| over multi-start least squares, Pinocchio frames and SciPy only."""
-    import yaml
-    from scipy.optimize import least_squares
-
-    model = pin.buildModelFromUrdf(str(folder / "robot.urdf"))
-    data = model.createData()
-    sidecar = yaml.safe_load((folder / "robot.yaml").read_text())
-    pairs = [(model.getFrameId(a), model.getFrameId(b), t.lower()) for (a, b), t in zip(sidecar["closed_loop"], sidecar["type"])]
-
-    def residual(v):
-        pin.framesForwardKinematics(model, data, pin.integrate(model, pin.neutral(model), v))
-        errors = [data.oMf[a].actInv(data.oMf[b]) for a, b, _ in pairs]
-        return np.concatenate([m.translation if t == "3d" else pin.log6(m).vector for m, (_, _, t) in zip(errors, pairs)])
-
-    rng = np.random.default_rng(0)
-    starts_v = [np.zeros(model.nv)] + [rng.uniform(-np.pi, np.pi, model.nv) for _ in range(starts - 1)]
-    return min(float(np.abs(least_squares(residual, v, xtol=1e-15, ftol=1e-15, gtol=1e-15).fun).max()) for v in starts_v)
+    assert closure_check.closest(folder, 5).best > 1e-3  # an independent solver cannot close them either
 
 
 def test_spherical_placement_is_the_joint_placement_times_the_rotation() -> None:
@@ -233,6 +216,19 @@ def test_loops_that_cannot_close_as_written_are_refused() -> None:
         mc_pin.load(MODELS / "kangaroo_like_2legs", tool="foot_right")
     message = str(caught.value)
     assert "cannot assemble" in message and "closure 'loop" in message and ("_3D" in message or "_6D" in message)
+    # Independently (Pinocchio's frames, SciPy's least squares, none of mc-pin): the loop named cannot close even alone.
+    frame_a = re.search(r"closure '[^']+' \([36]d, (\S+) to ", message).group(1)
+    alone = closure_check.closest(MODELS / "kangaroo_like_2legs", 5, only=frame_a)
+    assert alone.best > 1e-2
+
+
+@pytest.mark.loop_robots
+def test_no_configuration_closes_the_kangaroo_like_loops() -> None:
+    """Multi-start least squares over the whole configuration, 100 starts: every start leaves the 24 loops open by > 1 cm."""
+    check = closure_check.closest(MODELS / "kangaroo_like_2legs", 100)
+    assert check.best > 1e-2
+    # The same search closes loops that can close: Gepetto's planar delta, to round-off.
+    assert closure_check.closest(MODELS / "robot_delta", 3).best < 1e-12
 
 
 # --- export -------------------------------------------------------------------
