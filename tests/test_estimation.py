@@ -277,3 +277,62 @@ def test_held_out_poses_evaluated_together_match_one_by_one(nominal, params) -> 
         residuals, row = found
         np.testing.assert_allclose(residuals.position_errors[row], alone.position_errors[0], rtol=0, atol=1e-12)
     assert together[5] is None
+
+
+# ------------------------------------------------------------ stated noise
+
+
+def _chi2_bounds(dof: int, probability: float = 1e-3) -> tuple[float, float]:
+    """Two-sided bounds of a variance factor s^2 = chi2_dof / dof at ``probability`` each side."""
+    import scipy.stats
+
+    return float(scipy.stats.chi2.ppf(probability, dof)) / dof, float(scipy.stats.chi2.ppf(1.0 - probability, dof)) / dof
+
+
+def test_simulated_noise_is_the_noise_the_fit_is_told():
+    """At the true parameters, the residual of simulated data weighted by the simulation's SDs is chi-square:
+    each of position and orientation rows, independently (a rotation noise applied at the world origin
+    would move the positions by eps_r x p too: at 1 mrad and 0.8 m, 8 times the 0.1 mm stated)."""
+    from mc_pin.problem import Noise
+
+    ur5 = load_robot("ur5")
+    params = ParameterSet(ur5)
+    scenario = Scenario(ur5, params, seed=21, well_conditioned=True)
+    data = scenario.data(200, False, noise_pos=1e-4, noise_rot=1e-3)
+    assert np.median(np.linalg.norm(data.positions, axis=1)) > 0.4  # the tool far from the world origin
+    residual = Problem(ur5, params, data, Noise(1e-4, 1e-3, True)).evaluate(params, scenario.delta, jacobian=False).weighted
+    rows = residual.reshape(len(data), 6)
+    for group in (rows[:, :3], rows[:, 3:]):
+        low, high = _chi2_bounds(group.size)
+        assert low < np.mean(group**2) < high
+    # positions and orientations independent: their cross-correlation is that of independent samples
+    correlation = np.corrcoef(rows[:, :3].T, rows[:, 3:].T)[:3, 3:]
+    assert np.abs(correlation).max() < 4.0 / np.sqrt(len(data))
+
+
+@pytest.mark.parametrize("seed", [2])
+def test_multicraft_at_the_papers_pose_count_with_stated_noise_is_an_honest_fit(seed):
+    """K = 35 full poses, 0.1 mm and 0.01 deg stated: the default calibration (level selection) passes
+    its fit test with a variance factor inside its chi-square bounds, recovers the true errors within
+    its own SDs, and cuts the error at fresh test poses.
+
+    The true errors of all 142 parameters are compared in the identified set: the least-squares
+    combination of the identified columns that moves the tool poses as the true errors do (the
+    dropped parameters' effect carried by those they depend on).
+    """
+    from mc_pin.pipeline import round_trip
+
+    nominal = load_multicraft()
+    trip = round_trip(nominal, np.random.default_rng(seed), poses=35, noise_pos=1e-4, noise_rot=np.deg2rad(0.01), sd_pos=1e-4, sd_rot=np.deg2rad(0.01))
+    result = trip.estimate
+    assert result.converged and result.test is not None and not result.test.poor, result.test.verdict()
+    low, high = _chi2_bounds(result.test.dof)
+    assert low < result.test.variance_factor < high
+    everything = trip.truth.params
+    jacobian = Problem(nominal, everything, trip.data, result.noise).evaluate(everything, np.zeros(len(everything))).jacobian
+    identified = [everything.names.index(name) for name in result.params.names]
+    equivalent = np.linalg.lstsq(jacobian[:, identified], jacobian @ trip.truth.delta, rcond=None)[0]
+    standardised = (result.values - equivalent) / result.sd
+    assert np.mean(np.abs(standardised) < 3.0) > 0.95
+    assert np.sqrt(np.mean(standardised**2)) < 1.5
+    assert trip.validation.reduction_percent > 50.0

@@ -12,9 +12,15 @@
 3. The controller commands the nominal actuators a_v^N = g^-1_N(j_v) (encoder
    readings); the actual robot reaches f_A(g_A(a_v^N + offsets_A)).  Poses the
    actual robot cannot reach are redrawn.
-4. Measurement noise by eq. 35: T_M = [exp3(eps_r), eps_p] T_A, the error
-   applied at the world origin as the paper writes it (so rotation noise also
-   moves the measured position by eps_r x p).
+4. Measurement noise by eq. 35's 3 + 3 independent Gaussians, applied where
+   the fit's residual is taken (:mod:`mc_pin.problem`: at the tool point, in
+   world axes): p_M = p_A + eps_p, R_M = exp3(eps_r) R_A.  Not at the world
+   origin as eq. 35's product [exp3(eps_r), eps_p] T_A has it (the paper's
+   error vector is referred to the base frame): there the rotation noise also
+   moves the measured position by eps_r x p_A (0.2 mm at 1.2 m for 0.01 deg),
+   so the positions would be noisier than ``noise_pos`` states, and
+   correlated with the orientations; a fit told the SDs would find a variance
+   factor of 2 to 4 on a correct model.
 """
 
 from __future__ import annotations
@@ -240,11 +246,11 @@ def simulate(
             redrawn += 1
             continue
         pose = actual.tool_pose_at(q_actual)
-        noise = pin.SE3(pin.exp3(rng.normal(0.0, noise_rot, 3)), rng.normal(0.0, noise_pos, 3))
+        rotation_noise, position_noise = pin.exp3(rng.normal(0.0, noise_rot, 3)), rng.normal(0.0, noise_pos, 3)
         commanded.append(draw)
         readings.append(reading)
         actual_poses.append(pose)
-        measured.append(noise * pose)  # eq. 35
+        measured.append(pin.SE3(rotation_noise @ pose.rotation, pose.translation + position_noise))  # eq. 35, at the tool point
         configurations.append(q_actual)
         if progress is not None:
             progress(len(readings))
