@@ -323,7 +323,8 @@ def test_multicraft_at_the_papers_pose_count_with_stated_noise_is_an_honest_fit(
     from mc_pin.pipeline import round_trip
 
     nominal = load_multicraft()
-    trip = round_trip(nominal, np.random.default_rng(seed), poses=35, noise_pos=1e-4, noise_rot=np.deg2rad(0.01), sd_pos=1e-4, sd_rot=np.deg2rad(0.01))
+    noise = {"noise_pos": 1e-4, "noise_rot": np.deg2rad(0.01), "sd_pos": 1e-4, "sd_rot": np.deg2rad(0.01)}
+    trip = round_trip(nominal, np.random.default_rng(seed), poses=35, **noise)
     result = trip.estimate
     assert result.converged and result.test is not None and not result.test.poor, result.test.verdict()
     low, high = _chi2_bounds(result.test.dof)
