@@ -189,6 +189,25 @@ def analysis(nominal, params):
     return data, identify(weighted, params.names, len(data)), raw
 
 
+def test_additions_the_data_cannot_tell_from_their_tolerance_are_dropped():
+    """Judged with the noise: an added column whose SD (given the kept ones) exceeds its tolerance is dropped,
+    with the SD ratio of the full least-squares covariance (an independent computation: the Schur complement)."""
+    from mc_pin.identification import noise_limited
+
+    rng = np.random.default_rng(4)
+    matrix = rng.normal(size=(60, 6)) * 50.0
+    matrix[:, 5] = 0.9 * matrix[:, 0] + 0.02 * rng.normal(size=60)  # almost what column 0 does: weakly determined
+    prior = np.full(6, 1e-2)
+    kept, limited = noise_limited(matrix, np.arange(6), [0, 1, 2], prior, variance=1.0)
+    full_sd = np.sqrt(np.diag(np.linalg.inv(matrix.T @ matrix)))
+    assert full_sd[5] > prior[5] and np.all(full_sd[3:5] < prior[3:5])
+    assert list(limited) == [5] and kept.tolist() == [0, 1, 2, 3, 4]
+    assert f"{full_sd[5] / prior[5]:.3g} times its manufacturing tolerance" in limited[5]
+    # a smaller variance factor (less noise) tells it apart: kept
+    kept, limited = noise_limited(matrix, np.arange(6), [0, 1, 2], prior, variance=0.5 * (prior[5] / full_sd[5]) ** 2)
+    assert not limited and kept.tolist() == list(range(6))
+
+
 def test_parameter_without_effect_is_dropped(nominal, params, analysis):
     data, identification, raw = analysis
     scale = np.abs(raw).max()
@@ -310,7 +329,7 @@ def test_simulated_noise_is_the_noise_the_fit_is_told():
     assert np.abs(correlation).max() < 4.0 / np.sqrt(len(data))
 
 
-@pytest.mark.parametrize("seed", [2])
+@pytest.mark.parametrize("seed", [2, 5])
 def test_multicraft_at_the_papers_pose_count_with_stated_noise_is_an_honest_fit(seed):
     """K = 35 full poses, 0.1 mm and 0.01 deg stated: the default calibration (level selection) passes
     its fit test with a variance factor inside its chi-square bounds, recovers the true errors within

@@ -442,11 +442,18 @@ def _finite(value):
 # --------------------------------------------------------------------- stages
 
 
-def identify_set(problem: Problem, params: ParameterSet, start: np.ndarray, tolerance: float | None = None, keep=None) -> Identification:
+def identify_set(
+    problem: Problem, params: ParameterSet, start: np.ndarray, tolerance: float | None = None, keep=None, variance: float | None = None
+) -> Identification:
     """Identifiable subset of ``params`` (plus every marker offset) at the unknowns ``start``.
 
     Dependent parameters are chosen in :data:`~mc_pin.identification.PRIORITY`
     order; the marker offsets are always kept (each marker needs its own).
+    ``variance`` (a fit's variance factor s^2): the parameters added beyond
+    ``keep`` are judged with the noise, and those whose SD from these data
+    (s^2 (J^T W J)^-1, as the report states it) exceeds their manufacturing
+    tolerance (:data:`~mc_pin.parameters.MANUFACTURING_SD`) are dropped
+    (:func:`~mc_pin.identification.noise_limited`).
     """
     residuals = problem.evaluate(params, start, trial=True)
     if not np.all(np.isfinite(residuals.weighted)):
@@ -461,6 +468,8 @@ def identify_set(problem: Problem, params: ParameterSet, start: np.ndarray, tole
         keep=markers + list(keep or []),
         priority=priority_groups(params.groups),
         tolerance=RANK_TOLERANCE if tolerance is None else tolerance,
+        prior_sd=None if variance is None else np.concatenate([params.tolerances, np.full(problem.extra, np.inf)]),
+        variance=1.0 if variance is None else variance,
     )
 
 

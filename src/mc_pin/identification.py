@@ -10,6 +10,9 @@ pose, each divided by its measurement SD; columns: the requested parameters).
   columns already kept.  Each dropped parameter gets its reason: no effect at
   all on the tool pose, or the kept parameters it depends on (least-squares
   coefficients of its column on the kept columns).
+- Judged with the noise (:func:`noise_limited`, on request): a parameter
+  added beyond ``keep`` whose standard deviation from these data exceeds its
+  manufacturing tolerance is not identifiable from them, whatever its pivot.
 - The paper's diagnostic (section 5.1): the most parallel column pairs and the
   angles between them.
 - The condition number and the observability indices O1-O5 from the singular
@@ -129,6 +132,8 @@ def identify(
     keep: list[int] | None = None,
     reasons: bool = True,
     priority: Sequence[Sequence[int]] | None = None,
+    prior_sd: np.ndarray | None = None,
+    variance: float = 1.0,
 ) -> Identification:
     """Identifiable subset of the columns of W J, with reasons for the others.
 
@@ -145,6 +150,12 @@ def identify(
     columns in no group come last.  Of several dependent parameters the one of
     the earliest group is kept (:data:`PRIORITY` is the documented order).
 
+    ``prior_sd``: per column, the SD of the parameter's error before any
+    measurement (its manufacturing tolerance, np.inf for none); given, the
+    columns added beyond ``keep`` are judged with the noise
+    (:func:`noise_limited`, ``variance`` the variance factor the SDs are
+    scaled by) and those the data cannot tell from their tolerance dropped.
+
     Raises:
         IdentifiabilityError: no parameter at all is identifiable.
     """
@@ -159,9 +170,14 @@ def identify(
     if candidates.size == 0:
         shown = ", ".join(names[:5]) + (" ..." if len(names) > 5 else "")
         raise IdentifiabilityError(f"parameters {shown}", "no requested parameter has any effect on the measurements")
-    kept, relative = _choose(scaled, candidates, [k for k in (keep or []) if effective[k]], priority or [], tolerance)
+    first = [k for k in (keep or []) if effective[k]]
+    kept, relative = _choose(scaled, candidates, first, priority or [], tolerance)
+    limited: dict[int, str] = {}
+    if prior_sd is not None:
+        kept, limited = noise_limited(matrix, kept, first, np.asarray(prior_sd, dtype=float), variance)
+        dropped.update({names[k]: reason for k, reason in limited.items()})
     kept_matrix = scaled[:, kept]
-    others = np.sort(np.setdiff1d(candidates, kept))
+    others = np.sort(np.setdiff1d(candidates, [*kept, *limited]))
     if not reasons:
         dropped.update({names[k]: "dependent on the identified parameters" for k in others})
         others = others[:0]
@@ -222,6 +238,50 @@ def _choose(
         kept += chosen.tolist()
         placed.update(chosen.tolist())
     return np.sort(np.array(kept, dtype=int)), np.concatenate(relative) if relative else np.zeros(0)
+
+
+def noise_limited(
+    weighted_jacobian: np.ndarray, kept: np.ndarray, first: list[int], prior_sd: np.ndarray, variance: float = 1.0
+) -> tuple[np.ndarray, dict[int, str]]:
+    """Of the columns of ``kept`` beyond ``first``, drop those whose SD from these data exceeds ``prior_sd``.
+
+    The SDs of the added parameters are those of a least-squares fit of all
+    of ``kept`` (weighted rows, so in the parameters' units, m or rad):
+    sqrt(variance diag((A^T A)^-1)), A the added columns with what ``first``
+    spans projected out (the Schur complement: the information the added
+    columns bring beyond the kept ones).  While the largest ratio SD /
+    ``prior_sd`` exceeds 1 that column is dropped and the rest judged again.
+    A parameter a tolerance-sized error of which moves the weighted residual
+    by less than one noise SD beyond what the others can absorb is not
+    identifiable from these data: fitting it follows the noise (or the model's
+    curvature) far along a weak direction, to estimates hundreds of
+    tolerances away (a rotation of a joint about its own centre, whose only
+    effect is second order in the other errors).
+
+    Returns:
+        (the kept columns, sorted; {dropped column: reason}).
+    """
+    added = [int(k) for k in kept if int(k) not in set(first)]
+    if not added:
+        return kept, {}
+    columns = weighted_jacobian[:, added]
+    if first:
+        basis = np.linalg.qr(weighted_jacobian[:, first])[0]
+        columns = columns - basis @ (basis.T @ columns)
+    limited: dict[int, str] = {}
+    while added:
+        sd = np.sqrt(max(variance, 0.0) * np.clip(np.diag(np.linalg.pinv(columns.T @ columns)), 0.0, None))
+        ratio = sd / prior_sd[added]
+        worst = int(np.argmax(ratio))
+        if not ratio[worst] > 1.0:
+            break
+        limited[added[worst]] = (
+            f"not identifiable from these data: its SD from them, {ratio[worst]:.3g} times its manufacturing "
+            "tolerance, beyond what the identified parameters explain"
+        )
+        del added[worst]
+        columns = np.delete(columns, worst, axis=1)
+    return np.sort(np.array([int(k) for k in kept if int(k) not in limited], dtype=int)), limited
 
 
 def parallel_pairs(scaled: np.ndarray, names: list[str], count: int = 10) -> list[tuple[str, str, float]]:

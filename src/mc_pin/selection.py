@@ -9,7 +9,8 @@ its markers are held out together):
 - levels, nested: ``base+tool`` (what registration sets); ``+offsets``
   (encoder offsets); ``+geometry`` (every identifiable parameter requested);
   ``+re-identified`` (what the identification at the ``+geometry`` estimate
-  adds, pivots above REIDENTIFY_TOLERANCE);
+  adds, pivots above REIDENTIFY_TOLERANCE and SDs from the data within the
+  manufacturing tolerance);
 - each level is fitted on all poses and scored by leave-one-pose-out, by the
   hat matrix (:func:`leave_one_out`: the refit without each pose in one SVD).
   k-fold (training poses refitted, warm-started; pose k in fold k mod folds)
@@ -385,13 +386,16 @@ def reidentified(problem: Problem, params: ParameterSet, geometry, loss: str, ma
 
     Identifiability depends on the model it is judged at: at the nominal a
     parameter can have no effect (a tool point on the last joint axis) that
-    the estimate gives it.
+    the estimate gives it.  What is added is judged with the noise: a
+    parameter whose SD from these data exceeds its manufacturing tolerance
+    is not added (:func:`~mc_pin.identification.noise_limited`).
     """
     from .estimation import fit, full_vector, identify_set
 
     vector = full_vector(params, geometry, problem.extra)
     keep = [int(k) for k in geometry.identification.kept if k < len(params)]
-    again = identify_set(problem, params, vector, tolerance=REIDENTIFY_TOLERANCE, keep=keep)
+    variance = geometry.evaluation.variance_factor  # what is added must be told from its tolerance by these data
+    again = identify_set(problem, params, vector, tolerance=REIDENTIFY_TOLERANCE, keep=keep, variance=variance)
     if len(again.kept) <= len(geometry.identification.kept):
         return None
     return fit(problem, params, again, vector, "lm", loss, max_evaluations)
