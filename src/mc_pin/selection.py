@@ -25,6 +25,15 @@ its markers are held out together):
   poses did not converge makes the estimate "not converged" (the comparison
   is then not finished); an unfinished ``+re-identified`` is listed, not
   chosen.
+
+The rule was checked on data not used to set it (``scripts/selection_study.py``:
+120 simulated campaigns on six example-robot-data arms with gear and elastic
+errors no geometric model contains, test postures inside and outside the
+training ranges): its test error is about 4 % above the best level's on
+average, 1.6 times at worst (the full identifiable set: 17 % above outside
+the ranges, base+tool: twice); the same test at 2.5 % or 5 % and a
+one-standard-error rule differ from it by about 1 %, within the study's
+sampling noise, so SIGNIFICANCE stays.
 """
 
 from __future__ import annotations
@@ -44,10 +53,10 @@ if TYPE_CHECKING:
     from .estimation import Fit
 
 #: A larger level is kept only if a one-sided signed-rank test at this level
-#: says it predicts the held-out poses better.  1 %, not 5 %: the levels are
-#: tested in a chain (up to three tests), and a level added on weak evidence
-#: costs more where held-out postures lie outside the training ranges than a
-#: gain within the noise of the held-out poses is worth.
+#: says it predicts the held-out poses better.  1 %: the levels are tested in
+#: a chain (up to three tests), so the chance of keeping a level that only
+#: fits noise stays near 3 %; 2.5 % or 5 % predict no better (the selection
+#: study of the module docstring).
 SIGNIFICANCE = 0.01
 #: Re-identification at the estimate adds a parameter only with a pivot above this fraction of the largest.
 REIDENTIFY_TOLERANCE = 1e-3
@@ -153,10 +162,11 @@ class CrossValidation:
 
 @dataclass(frozen=True)
 class Level:
-    """One level of the selection and its cross-validation."""
+    """One level of the selection: its name, its cross-validation, and its fit on all poses."""
 
     name: str
     validation: CrossValidation
+    fit: Fit | None = field(default=None, repr=False, compare=False)
 
     def summary(self) -> dict:
         return {"level": self.name, **self.validation.summary()}
@@ -214,32 +224,30 @@ def leave_one_out(problem: Problem, result, params: ParameterSet | None = None, 
     without it a parameter is not identified) gets an infinite error: the
     level cannot be scored there.  Rejected poses are left out.
     """
-    residuals = problem.evaluate(result.params, result.vector)
-    assert residuals.jacobian is not None
-    u, singular, _ = np.linalg.svd(residuals.jacobian, full_matrices=False)
-    basis = u[:, singular > singular[0] * LEVERAGE_TOLERANCE] if singular.size else u[:, :0]
-    rows, sd = problem.rows, problem.row_sd
+    leverages = problem.pose_leverages(result.params, result.vector, LEVERAGE_TOLERANCE)  # (K, rows, rows), H_kk
+    residuals = problem.evaluate(result.params, result.vector, jacobian=False)
+    rows, count = problem.rows, len(problem.data)
     position = ~problem.rotation_rows()[:rows]
+    poses = np.flatnonzero(problem.used_poses())
+    # Every pose at once (stacked eigenvalues, conditions and solves): K small systems, no Python loop.
+    largest = np.linalg.eigvalsh(leverages[poses])[:, -1] if poses.size else np.zeros(0)
+    spared = np.eye(rows) - leverages[poses]
+    solvable = np.linalg.cond(spared) <= 1.0 / LEVERAGE_TOLERANCE if poses.size else np.zeros(0, dtype=bool)
+    errors = np.full((poses.size, rows), np.inf)
+    weighted = residuals.weighted.reshape(count, rows)[poses]
+    errors[solvable] = np.linalg.solve(spared[solvable], weighted[solvable][..., None])[..., 0] * problem.row_sd.reshape(count, rows)[poses][solvable]
+    position_errors = np.sqrt(np.mean(np.sum(errors[:, position].reshape(poses.size, -1, 3) ** 2, axis=2), axis=1))
+    rotation_errors = None if problem.data.position_only else np.linalg.norm(errors[:, 3:6], axis=1)
     out: list[Fold] = []
     evaluations = 0
-    for k in np.flatnonzero(problem.used_poses()):
-        block = slice(k * rows, (k + 1) * rows)
-        leverage = basis[block] @ basis[block].T
-        if params is not None and np.linalg.eigvalsh(leverage)[-1] > LEVERAGE_REFIT:
+    for i, k in enumerate(poses):
+        if params is not None and largest[i] > LEVERAGE_REFIT:
             fold, used = _refitted(problem, params, result, np.array([k]), len(out), loss)
             out.append(fold)
             evaluations += used
             continue
-        spared = np.eye(rows) - leverage
-        if np.linalg.cond(spared) > 1.0 / LEVERAGE_TOLERANCE:
-            position_error, rotation_error = np.inf, np.inf
-        else:
-            error = np.linalg.solve(spared, residuals.weighted[block]) * sd[block]
-            points = error[position].reshape(-1, 3)
-            position_error = float(np.sqrt(np.mean(np.sum(points**2, axis=1))))
-            rotation_error = float(np.linalg.norm(error[3:6])) if not problem.data.position_only else np.nan
-        rotation = None if problem.data.position_only else np.array([rotation_error])
-        out.append(Fold(len(out), [problem.data.pose_ids[k]], np.array([position_error]), rotation))
+        rotation = None if rotation_errors is None else rotation_errors[i : i + 1]
+        out.append(Fold(len(out), [problem.data.pose_ids[k]], position_errors[i : i + 1], rotation))
     return CrossValidation(result.params.names, out, result.evaluation.rms_position, evaluations)
 
 
@@ -311,7 +319,7 @@ def select_level(
         evaluations += level_fit.evaluations
         validation = _score(problem, level_params, level_fit, folds, loss)
         evaluations += validation.evaluations
-        levels.append(Level(name, validation))
+        levels.append(Level(name, validation, level_fit))
         fits.append((level_params, level_fit))
         vector = full_vector(params, level_fit, problem.extra)
     more = reidentified(problem, params, fits[-1][1], loss, max_evaluations) if levels else None
@@ -320,7 +328,7 @@ def select_level(
         evaluations += more.evaluations
         validation = _score(problem, params, more, folds, loss)
         evaluations += validation.evaluations
-        levels.append(Level("+re-identified", validation))
+        levels.append(Level("+re-identified", validation, more))
         fits.append((params, more))
     chosen = _choose(levels, [f.converged or level.name != "+re-identified" for level, (_, f) in zip(levels, fits)])
     result = fits[chosen][1]
@@ -337,7 +345,7 @@ def _squared(level: Level) -> np.ndarray:
     return np.where(np.isfinite(errors), errors, np.inf) ** 2
 
 
-def _choose(levels: list[Level], eligible: list[bool]) -> int:
+def _choose(levels: list[Level], eligible: list[bool], significance: float = SIGNIFICANCE) -> int:
     """Index of the kept level: each next level must predict significantly better than the one kept so far.
 
     Wilcoxon's signed-rank test, one-sided, over the held-out poses, of the
@@ -356,7 +364,7 @@ def _choose(levels: list[Level], eligible: list[bool]) -> int:
         gain = _squared(levels[chosen]) - _squared(levels[k])
         if not eligible[k] or not np.all(np.isfinite(gain)) or np.count_nonzero(gain) < 2:
             continue
-        if scipy.stats.wilcoxon(gain, alternative="greater").pvalue < SIGNIFICANCE:
+        if scipy.stats.wilcoxon(gain, alternative="greater").pvalue < significance:
             chosen = k
     return chosen
 
