@@ -442,25 +442,33 @@ def _finite(value):
 # --------------------------------------------------------------------- stages
 
 
-def identify_set(problem: Problem, params: ParameterSet, start: np.ndarray, tolerance: float | None = None, keep=None) -> Identification:
+def identify_set(
+    problem: Problem, params: ParameterSet, start: np.ndarray, tolerance: float | None = None, keep=None, variance: float | None = None
+) -> Identification:
     """Identifiable subset of ``params`` (plus every marker offset) at the unknowns ``start``.
 
     Dependent parameters are chosen in :data:`~mc_pin.identification.PRIORITY`
     order; the marker offsets are always kept (each marker needs its own).
+    ``variance`` (a fit's variance factor s^2): the parameters added beyond
+    ``keep`` are judged with the noise, and those whose SD from these data
+    (s^2 (J^T W J)^-1, as the report states it) exceeds their manufacturing
+    tolerance (:data:`~mc_pin.parameters.MANUFACTURING_SD`) are dropped
+    (:func:`~mc_pin.identification.noise_limited`).
     """
     residuals = problem.evaluate(params, start, trial=True)
     if not np.all(np.isfinite(residuals.weighted)):
         residuals = problem.evaluate(params, np.zeros(len(params) + problem.extra))
     size = len(params)
     markers = list(range(size, size + problem.extra))
-    assert residuals.jacobian is not None
     return identify(
-        residuals.jacobian,
+        residuals.compressed()[0],  # J, or the streamed factor with its normal equations
         problem.names(params),
         len(problem.data),
         keep=markers + list(keep or []),
         priority=priority_groups(params.groups),
         tolerance=RANK_TOLERANCE if tolerance is None else tolerance,
+        prior_sd=None if variance is None else np.concatenate([params.tolerances, np.full(problem.extra, np.inf)]),
+        variance=1.0 if variance is None else variance,
     )
 
 
@@ -490,7 +498,8 @@ def fit(
     first = problem.evaluate(kept, x_start * scales, trial=True)
     if not np.all(np.isfinite(first.weighted)):
         raise EstimationError(problem.data.source, "the model cannot reach the poses at the start of the fit", "check the data or the model")
-    step = np.linalg.lstsq(first.jacobian * scales, -first.weighted, rcond=None)[0]
+    matrix, vector = first.compressed()  # J and r, or the streamed factor with their normal equations
+    step = np.linalg.lstsq(matrix * scales, -vector, rcond=None)[0]
     if method == "linear":
         solved = _Solved(x_start + step, True, 1, 1, "one-shot pseudo-inverse", float(np.linalg.norm(step * scales)))
     else:
@@ -778,8 +787,24 @@ def _select_level(
     """Stage 3 (automatic set, lm): the nested level of smallest held-out error (:func:`mc_pin.selection.select_level`)."""
     from .selection import select_level
 
+    progress = _evaluation_progress(start.problem, progress)
     selection = select_level(start.problem, params, start.vector, reduction, loss, max_evaluations, folds, progress)
     return Chosen(fit=selection.fit, evaluations=selection.evaluations, levels=selection.levels, chosen_level=selection.chosen)
+
+
+def _evaluation_progress(problem: Problem, progress):
+    """``progress`` (a stage's text) that also gets the evaluation count of ``problem``'s streamed
+    evaluations (large data sets: each takes seconds) after the current stage's text."""
+    if progress is None:
+        return None
+    stage = ["fit"]
+
+    def report(text: str) -> None:
+        stage[0] = text
+        progress(text)
+
+    problem.on_evaluation = lambda count: progress(f"{stage[0]}: evaluation {count} ({len(problem.data)} poses, streamed)")
+    return report
 
 
 def _fit(start: Start, params: ParameterSet, reduction: Identification, method: str, loss: str, max_evaluations: int, widen: bool) -> Chosen:
@@ -827,11 +852,10 @@ def _finish(start: Start, chosen: Chosen, refit: OutlierRefit, method: str, loss
     """Stage 5: the covariance s^2 (J^T W J)^-1 at the estimate over the poses in use, the fit test, the :class:`Estimate`."""
     problem, result = start.problem, refit.fit
     final = problem.evaluate(result.params, result.vector)
-    assert final.jacobian is not None
-    used = problem.row_weight > 0
+    rows = int(np.sum(problem.row_weight > 0))
     return Estimate(
         fit=result,
-        covariance=_covariance(final.jacobian[used], final.weighted[used]),
+        covariance=_covariance(final.compressed()[0], float(final.weighted @ final.weighted), rows),
         before_raw=start.before_raw,
         before=start.before,
         after=result.evaluation,
@@ -918,13 +942,16 @@ def _least_squares(
 ) -> _Solved:
     """scipy's trust-region least squares in scaled coordinates x = unknowns / scales."""
     steps = [x0.copy()]
+    dense = loss != "linear"  # a robust loss reweights rows: no streamed factor
 
+    # Large problems give least_squares the streamed factor's (b, A) in place of
+    # (r, J): the same normal equations and cost, so the same steps and answer.
     def residual(x: np.ndarray) -> np.ndarray:
         steps.append(x.copy())
-        return problem.evaluate(kept, x * scales, trial=True).weighted
+        return problem.evaluate(kept, x * scales, trial=True, dense=dense).compressed()[1]
 
     def jacobian(x: np.ndarray) -> np.ndarray:  # at a point just evaluated: Problem's memo
-        return problem.evaluate(kept, x * scales, trial=True).jacobian * scales
+        return problem.evaluate(kept, x * scales, trial=True, dense=dense).compressed()[0] * scales
 
     solution = scipy.optimize.least_squares(
         residual,
@@ -950,11 +977,11 @@ def _least_squares(
     return _Solved(solution.x, converged, status, int(solution.nfev), message, last_step)
 
 
-def _covariance(weighted_jacobian: np.ndarray, weighted_residual: np.ndarray) -> np.ndarray:
-    """s^2 (J^T W J)^-1 with s^2 = RSS / (rows - unknowns)."""
-    rows, cols = weighted_jacobian.shape
-    variance = float(weighted_residual @ weighted_residual) / max(rows - cols, 1)
-    return variance * np.linalg.pinv(weighted_jacobian.T @ weighted_jacobian)
+def _covariance(matrix: np.ndarray, rss: float, rows: int) -> np.ndarray:
+    """s^2 (J^T W J)^-1 with s^2 = RSS / (rows - unknowns); ``matrix`` is W J or any A with A^T A = J^T W J
+    (:meth:`~mc_pin.problem.Residuals.compressed`), ``rows`` the measurement rows in use."""
+    variance = rss / max(rows - matrix.shape[1], 1)
+    return variance * np.linalg.pinv(matrix.T @ matrix)
 
 
 __all__ = ["estimate", "fit", "identify_set", "fit_test", "Estimate", "Fit", "Evaluation", "FitTest", "Problem", "Noise"]
