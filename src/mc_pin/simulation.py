@@ -12,9 +12,15 @@
 3. The controller commands the nominal actuators a_v^N = g^-1_N(j_v) (encoder
    readings); the actual robot reaches f_A(g_A(a_v^N + offsets_A)).  Poses the
    actual robot cannot reach are redrawn.
-4. Measurement noise by eq. 35: T_M = [exp3(eps_r), eps_p] T_A, the error
-   applied at the world origin as the paper writes it (so rotation noise also
-   moves the measured position by eps_r x p).
+4. Measurement noise by eq. 35's 3 + 3 independent Gaussians, applied where
+   the fit's residual is taken (:mod:`mc_pin.problem`: at the tool point, in
+   world axes): p_M = p_A + eps_p, R_M = exp3(eps_r) R_A.  Not at the world
+   origin as eq. 35's product [exp3(eps_r), eps_p] T_A has it (the paper's
+   error vector is referred to the base frame): there the rotation noise also
+   moves the measured position by eps_r x p_A (0.2 mm at 1.2 m for 0.01 deg),
+   so the positions would be noisier than ``noise_pos`` states, and
+   correlated with the orientations; a fit told the SDs would find a variance
+   factor of 2 to 4 on a correct model.
 """
 
 from __future__ import annotations
@@ -232,33 +238,39 @@ def simulate(
                 # Each pose on the nominal robot's branch from home, as a fit starts it: warm
                 # starts from the previous random pose can flip a four-bar to its other branch.
                 q_nominal = nominal.configuration_from_actuators(reading + nominal.offsets, where="simulated pose")
-            # The nominal configuration keeps the actual robot on the same assembly branch.
-            q_actual = actual.configuration_from_actuators(reading + actual.offsets, q_nominal, where="simulated pose")
-            _check_same_branch(actual, reading, q_nominal, q_actual)
-            # Only poses well inside home's basin: the actual robot solved from home
-            # puts the tool at the same place (near the edge of the workspace a
-            # small parameter change moves the legs far, and the fit cannot follow).
-            _check_reached_from_home(actual, reading, q_actual, "the actual")
+            q_actual = _actual_configuration(actual, reading, q_nominal)
         except KinematicsError:
             redrawn += 1
             continue
         pose = actual.tool_pose_at(q_actual)
-        noise = pin.SE3(pin.exp3(rng.normal(0.0, noise_rot, 3)), rng.normal(0.0, noise_pos, 3))
+        rotation_noise, position_noise = pin.exp3(rng.normal(0.0, noise_rot, 3)), rng.normal(0.0, noise_pos, 3)
         commanded.append(draw)
         readings.append(reading)
         actual_poses.append(pose)
-        measured.append(noise * pose)  # eq. 35
+        measured.append(pin.SE3(rotation_noise @ pose.rotation, pose.translation + position_noise))  # eq. 35, at the tool point
         configurations.append(q_actual)
         if progress is not None:
             progress(len(readings))
-    return SimulatedData(
-        np.array(commanded) if space.space == "arm" else None,
-        np.array(readings),
-        actual_poses,
-        measured,
-        np.array(configurations),
-        redrawn,
-    )
+    arm_draws = np.array(commanded) if space.space == "arm" else None
+    return SimulatedData(arm_draws, np.array(readings), actual_poses, measured, np.array(configurations), redrawn)
+
+
+def _actual_configuration(actual: Mechanism, reading: np.ndarray, q_nominal: np.ndarray) -> np.ndarray:
+    """The actual robot's configuration at the nominal's ``reading``, solved from the nominal configuration.
+
+    The nominal configuration keeps the actual robot on the same assembly
+    branch (checked); only poses well inside home's basin are kept: the
+    actual robot solved from home puts the tool at the same place (near the
+    edge of the workspace a small parameter change moves the legs far, and
+    the fit cannot follow).
+
+    Raises:
+        KinematicsError: the pose is to be redrawn.
+    """
+    q_actual = actual.configuration_from_actuators(reading + actual.offsets, q_nominal, where="simulated pose")
+    _check_same_branch(actual, reading, q_nominal, q_actual)
+    _check_reached_from_home(actual, reading, q_actual, "the actual")
+    return q_actual
 
 
 def _check_reached_from_home(mech: Mechanism, reading: np.ndarray, q: np.ndarray, robot: str) -> None:
