@@ -24,7 +24,9 @@ FAST = [("5bar_linkage", "effector", True), ("5bar_linkage.xml", "effector", Tru
 HEAVY = [
     pytest.param(
         "robot_delta", "eff", True,
-        marks=pytest.mark.xfail(reason="open: the assembled home depends on the start (0.065 rad apart), the fit ends at 3 mm"),
+        marks=pytest.mark.xfail(
+            reason="open: 5 parameter directions observable only at second order at the nominal (rank 25, 30 at the truth); the fit stops at 0.18 mm"
+        ),
     ),
     ("digit_like_2legs_6D", "foot", False),
     pytest.param("disney_robot", "right_foot", False, marks=pytest.mark.xfail(reason="open: lm crawls on 57 parameters")),
