@@ -741,7 +741,7 @@ def _start(nominal: Mechanism, params: ParameterSet, data: Measurements, method:
         vector[len(params) :] = registration.marker_offsets.reshape(-1)
         if estimable(problem, sd_pos, sd_rot):
             noise = estimate_noise(problem, params, vector)
-            problem = Problem(nominal, params, data, noise)
+            problem = problem.with_noise(noise)
     before_raw = Evaluation.of(problem, problem.evaluate(params, zero, jacobian=False))
     before = Evaluation.of(problem, problem.evaluate(params, vector, jacobian=False))
     if data.marker_count == 1 and not before.rms_position < REGISTRATION_GAIN * before_raw.rms_position:

@@ -316,6 +316,13 @@ class Problem:
             self._guesses = [None if s is None else s.q for s in solutions]
         return self._guesses
 
+    def with_noise(self, noise: Noise) -> Problem:
+        """The same problem with other measurement SDs, g's starts shared (the nominal is not solved again)."""
+        other = Problem(self.nominal, self.params, self.data, noise)
+        other.stream_bytes, other.stream_poses = self.stream_bytes, self.stream_poses
+        other._guesses = self._starts()
+        return other
+
     def subproblem(self, poses: np.ndarray | list[int]) -> Problem:
         """The same problem on the poses ``poses`` (row indices), each solve started where this problem's starts.
 

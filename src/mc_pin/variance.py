@@ -81,7 +81,7 @@ def estimate_noise(problem: Problem, params: ParameterSet, start: np.ndarray) ->
     vector = _restrict(params, level, start, problem.extra)
     noise = problem.noise
     for _ in range(ROUNDS):
-        current = Problem(problem.nominal, params, problem.data, noise)
+        current = problem.with_noise(noise)  # g's starts solved once, not once a round
         identification = identify_set(current, level, vector)
         result = fit(current, level, identification, vector, "lm", "linear", ROUND_EVALUATIONS)
         if not np.all(np.isfinite(current.evaluate(result.params, result.vector, jacobian=False).weighted)):
