@@ -50,7 +50,10 @@ least-squares loop, without its parameter selection; mc-pin: the whole
 ``estimate`` call, identification and covariance included), "total" is model
 loading + configuration + data + parameter selection + the whole solve call
 (FIGAROH's ``initialize()`` + ``solve()``, whose report it prints is kept out
-of sight in the work folder).  Import times are reported apart.
+of sight in the work folder).  Import times are reported apart.  Both sides
+run with single-threaded BLAS; "CPU" is the solve's process CPU time, what
+the speed-ups are computed from (on a shared machine other jobs add wall
+time unevenly; the wall-time ratio is printed alongside).
 
 Usage:
     /tmp/venv/bin/python scripts/compare_figaroh.py [--seed 0] [--json FILE]
@@ -66,13 +69,19 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
 
-import numpy as np
+# Both sides single-threaded BLAS (set before numpy loads; FIGAROH's process inherits it): on a
+# shared 2-core machine spinning BLAS threads make small fits several times slower, unevenly.
+for _variable in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_variable, "1")
+
+import numpy as np  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 VENV = ROOT / ".bench" / "figaroh-venv"
@@ -312,7 +321,7 @@ def run_mcpin(sim: dict, count: int, position_only: bool, prealign: bool, fixed:
         None if position_only else quaternions.copy(),
         actuated=[j.name for j in mech.actuated],
     )
-    ready = time.perf_counter()
+    ready, ready_cpu = time.perf_counter(), time.process_time()
     method = "lm, base pre-aligned (Kabsch)" if prealign else "lm, fixed set (--params '*')" if fixed else "lm (defaults)"
     out = {"tool": "mc-pin", "method": method, "prealigned": prealign, "fixed": fixed}
     try:
@@ -320,7 +329,7 @@ def run_mcpin(sim: dict, count: int, position_only: bool, prealign: bool, fixed:
     except McPinError as error:
         out.update(error=f"{type(error).__name__}: {error}", solve_s=time.perf_counter() - ready, total_s=time.perf_counter() - start)
         return out
-    done = time.perf_counter()
+    done, done_cpu = time.perf_counter(), time.process_time()
     calibrated = result.mechanism
     predicted, guess = [], None
     try:
@@ -343,6 +352,7 @@ def run_mcpin(sim: dict, count: int, position_only: bool, prealign: bool, fixed:
         message=result.message,
         training_rms_m=float(result.rms_position_after),
         solve_s=done - ready,
+        solve_cpu_s=done_cpu - ready_cpu,
         total_s=done - start,
     )
     return out
@@ -356,8 +366,9 @@ def run_mcpin_timed(sim: dict, count: int, position_only: bool, prealign: bool, 
     out = run_mcpin(sim, count, position_only, prealign, fixed)
     for _ in range(repeat - 1):
         again = run_mcpin(sim, count, position_only, prealign, fixed)
-        for key in ("solve_s", "total_s"):
-            out[key] = min(out[key], again[key])
+        for key in ("solve_s", "solve_cpu_s", "total_s"):
+            if key in out and key in again:
+                out[key] = min(out[key], again[key])
     return out
 
 
@@ -403,6 +414,7 @@ def run_figaroh(sim: dict, urdf: Path, folder: Path, repeat: int) -> dict:
                 message=run["message"],
                 training_rms_m=run["training_rmse_m"],
                 solve_s=run["timings"]["fit_s"],
+                solve_cpu_s=run["timings"]["fit_cpu_s"],
                 solve_call_s=run["timings"]["solve_call_s"],
                 initialize_s=run["timings"]["initialize_s"],
                 total_s=run["timings"]["total_s"],
@@ -443,10 +455,12 @@ def verdicts(rows: list[dict]) -> list[dict]:
         if best and "validation_rms_m" in mine:
             verdict["accuracy_ratio"] = mine["validation_rms_m"] / best["validation_rms_m"]
             verdict["accuracy_ok"] = verdict["accuracy_ratio"] <= 1.0 + TIE
-            verdict["speedup_vs_best"] = best["solve_s"] / mine["solve_s"]
+            # CPU time: what each solve costs (a shared machine's other jobs add wall time unevenly)
+            verdict["speedup_vs_best"] = best["solve_cpu_s"] / mine["solve_cpu_s"]
+            verdict["speedup_wall_vs_best"] = best["solve_s"] / mine["solve_s"]
             verdict["speedup_ok"] = verdict["speedup_vs_best"] >= TARGET_SPEEDUP
             verdict["mcpin_converged"] = mine["converged"]
-            verdict["speedup_defaults_vs_best"] = best["solve_s"] / default["solve_s"]
+            verdict["speedup_defaults_vs_best"] = best["solve_cpu_s"] / default["solve_cpu_s"]
             if "validation_rms_m" in default:
                 verdict["accuracy_ratio_defaults"] = default["validation_rms_m"] / best["validation_rms_m"]
         out.append(verdict)
@@ -461,7 +475,8 @@ def _calls(entry: dict) -> str:
 
 def print_table(rows: list[dict], checks: list[dict]) -> None:
     header = (
-        f"{'row':<15} {'tool':<7} {'method':<30} {'params':>6} {'val RMS (m)':>11} {'evals':>6} {'solve (s)':>9} {'total (s)':>9}  note"
+        f"{'row':<15} {'tool':<7} {'method':<30} {'params':>6} {'val RMS (m)':>11} {'evals':>6} {'solve (s)':>9} "
+        f"{'CPU (s)':>8} {'total (s)':>9}  note"
     )
     print(header)
     print("-" * len(header))
@@ -474,7 +489,7 @@ def print_table(rows: list[dict], checks: list[dict]) -> None:
                 note.append(f"NOT CONVERGED: {entry.get('message')}")
             print(
                 f"{row['row']:<15} {entry['tool']:<7} {entry['method']:<30} {entry.get('parameters', '-'):>6} "
-                f"{_m(entry.get('validation_rms_m')):>11} {_calls(entry):>6} {_s(entry.get('solve_s')):>9} "
+                f"{_m(entry.get('validation_rms_m')):>11} {_calls(entry):>6} {_s(entry.get('solve_s')):>9} {_s(entry.get('solve_cpu_s')):>8} "
                 f"{_s(entry.get('total_s')):>9}  {'; '.join(note)}"
             )
         print()
@@ -494,8 +509,9 @@ def print_table(rows: list[dict], checks: list[dict]) -> None:
         print(
             f"  {check['row']:<15} vs FIGAROH {check['figaroh_best']:<10}: accuracy x{check['accuracy_ratio']:.3f} "
             f"{'met' if check['accuracy_ok'] else 'MISSED'}; solve {check['speedup_vs_best']:.2f}x as fast "
+            f"(CPU; wall {check['speedup_wall_vs_best']:.2f}x) "
             f"{'met' if check['speedup_ok'] else 'MISSED'}" + ("" if check["mcpin_converged"] else "  (mc-pin lm did not converge)")
-            + f"; defaults: solve {check['speedup_defaults_vs_best']:.2f}x as fast"
+            + f"; defaults: solve {check['speedup_defaults_vs_best']:.2f}x as fast (CPU)"
             + (f", accuracy x{check['accuracy_ratio_defaults']:.3f}" if "accuracy_ratio_defaults" in check else "")
         )
 

@@ -137,11 +137,12 @@ def run_one(run: dict, spec: dict, arrays, folder: Path) -> dict:
 
             def timed_solve_optimisation(*args, **kwargs):
                 calls["cost"] = 0
-                t = time.perf_counter()
+                t, cpu = time.perf_counter(), time.process_time()
                 try:
                     return inner(*args, **kwargs)
                 finally:
                     fit["seconds"] = time.perf_counter() - t
+                    fit["cpu_seconds"] = time.process_time() - cpu
                     fit["calls"] = calls["cost"]
 
             def counted_cost(var):
@@ -154,6 +155,7 @@ def run_one(run: dict, spec: dict, arrays, folder: Path) -> dict:
             result = calib.solve(method="lm", enable_logging=False)
             timings["solve_call_s"] = time.perf_counter() - t0
             timings["fit_s"] = fit["seconds"]
+            timings["fit_cpu_s"] = fit["cpu_seconds"]
         timings["total_s"] = time.perf_counter() - start
         return calib, result, timings, fit["calls"]
 
