@@ -45,7 +45,7 @@ from .identification import RANK_TOLERANCE, Identification, check_coverage, iden
 from .measurements import Measurements, check_enough
 from .mechanism import READING_TOLERANCE, Mechanism
 from .parameters import ParameterSet
-from .problem import DEFAULT_SD_POS, DEFAULT_SD_ROT, Noise, Problem, Residuals
+from .problem import DEFAULT_SD_POS, DEFAULT_SD_ROT, SOLVE_BLOCK, Noise, Problem, Residuals
 from .registration import Registration, register
 from .variance import estimable, estimate_noise
 
@@ -596,13 +596,17 @@ def implausible_estimates(result: Fit) -> list[str]:
 def unreached_poses(mech: Mechanism, data: Measurements) -> list[str]:
     """Poses whose readings the (calibrated) model cannot assemble within its limits (READING_TOLERANCE of each range).
 
-    Every pose is solved from home, all at once (one batched Newton; a pose
-    that fails there is solved again alone, through every start).
+    Every pose is solved from home, SOLVE_BLOCK poses at once (one batched
+    Newton each; a pose that fails there is solved again alone, through every start).
     """
     mech.arm_limit_margin = READING_TOLERANCE
+    errors = {}
     try:
         wheres = [f"pose {pose}" for pose in data.pose_ids]
-        _, errors = mech.solver.solutions_from_actuators(data.readings + mech.offsets, None, wheres)
+        for begin in range(0, len(data), SOLVE_BLOCK):  # one batched Newton's arrays grow with its poses
+            block = slice(begin, begin + SOLVE_BLOCK)
+            _, found = mech.solver.solutions_from_actuators(data.readings[block] + mech.offsets, None, wheres[block])
+            errors.update({begin + k: error for k, error in found.items()})
     finally:
         mech.arm_limit_margin = 0.0
     return [f"{data.pose_ids[k]} ({errors[k].what})" for k in sorted(errors)]

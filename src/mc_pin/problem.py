@@ -46,6 +46,8 @@ MEMO_JACOBIAN_BYTES = 32 * 2**20
 STREAM_BYTES = 64 * 2**20
 #: Poses per chunk of a streamed evaluation (a chunk's rows: 6 x 64 x unknowns doubles).
 STREAM_POSES = 64
+#: Poses per batched closure solve from home (the starts): its arrays grow with the poses.
+SOLVE_BLOCK = 4096
 
 
 @dataclass(frozen=True)
@@ -124,6 +126,7 @@ class Problem:
         self.on_evaluation: Callable[[int], object] | None = None
         #: Start of g at each pose: the nominal's configuration, solved from home (set on the first solve).
         self._guesses: list[np.ndarray | None] | None = None
+        self._where_list: list[str] | None = None
         self._memo: dict[tuple, Residuals] = {}
 
     @property
@@ -231,7 +234,9 @@ class Problem:
             ) from error
         mech.arm_limit_margin = ESTIMATION_ARM_MARGIN  # measured poses were reached: limits must not veto them
         count, orientation = len(self.data), not self.data.position_only
-        solutions = self._solve(mech)
+        # Streamed: g is solved chunk by chunk too (K solutions, each with its closure
+        # Jacobian, are 4 kB a pose: 400 MB at K = 100,000).
+        solutions = self._solve(mech) if sink is None else None
         scale = self.row_weight / self.row_sd
         residual = np.empty((count, self.rows))
         matrix = np.zeros((count, self.rows, len(params) + self.extra)) if jacobian and sink is None else None
@@ -243,7 +248,8 @@ class Problem:
         step = batched.CHUNK if sink is None else self.stream_poses
         for start in range(0, count, step):
             chunk = slice(start, min(start + step, count))
-            kin = batched.pose_kinematics(mech, [s.q for s in solutions[chunk]], [s.jacobian for s in solutions[chunk]])
+            solved = solutions[chunk] if solutions is not None else self._solve(mech, chunk)
+            kin = batched.pose_kinematics(mech, [s.q for s in solved], [s.jacobian for s in solved])
             errors = batched.tool_pose_errors(kin, self._measured_rotation[chunk], self._measured_translation[chunk])
             arms = np.einsum("kij,mj->kmi", kin.tool_rotation, offsets)  # R_k o_m
             positions[chunk, 0] = errors[:, :3]
@@ -288,8 +294,8 @@ class Problem:
             row += 3
         return block
 
-    def _solve(self, mech: Mechanism) -> list:
-        """g at every pose, started from the nominal's configuration there (closure Solutions, in pose order).
+    def _solve(self, mech: Mechanism, poses: slice = slice(None)) -> list:
+        """g at the poses ``poses`` (all), started from the nominal's configuration there (closure Solutions, in pose order).
 
         The starts stay those of the nominal, solved once from home, never the
         last evaluation's: a trial point far off can put a leg on its other
@@ -298,22 +304,32 @@ class Problem:
 
         Raises EstimationError naming the first pose the model cannot reach.
         """
-        wheres = self._wheres()
-        solutions, errors = mech.solver.solutions_from_actuators(self.data.readings + mech.offsets, self._starts(), wheres, first_error=True)
+        wheres = self._wheres()[poses]
+        readings = self.data.readings[poses] + mech.offsets
+        solutions, errors = mech.solver.solutions_from_actuators(readings, self._starts()[poses], wheres, first_error=True)
         if errors:
             k = min(errors)
             raise EstimationError(wheres[k], f"the model cannot reach this pose: {errors[k].what}", "check the data or the model") from errors[k]
         return solutions
 
     def _wheres(self) -> list[str]:
-        return [f"{self.data.source}: pose {pose}" for pose in self.data.pose_ids]
+        """Where each pose is, for errors ("FILE: pose ID"), built once."""
+        if self._where_list is None:
+            self._where_list = [f"{self.data.source}: pose {pose}" for pose in self.data.pose_ids]
+        return self._where_list
 
     def _starts(self) -> list[np.ndarray | None]:
-        """The start of g at each pose: the nominal's configuration, solved from home once (None where it fails)."""
+        """The start of g at each pose: the nominal's configuration, solved from home once (None where it fails).
+
+        In blocks of SOLVE_BLOCK poses: one batched Newton's arrays grow with its poses.
+        """
         if self._guesses is None:
-            nominal = self.nominal
-            solutions, _ = nominal.solver.solutions_from_actuators(self.data.readings + nominal.offsets, None, self._wheres())
-            self._guesses = [None if s is None else s.q for s in solutions]
+            nominal, wheres, guesses = self.nominal, self._wheres(), []
+            for begin in range(0, len(self.data), SOLVE_BLOCK):
+                block = slice(begin, begin + SOLVE_BLOCK)
+                solutions, _ = nominal.solver.solutions_from_actuators(self.data.readings[block] + nominal.offsets, None, wheres[block])
+                guesses += [None if s is None else s.q for s in solutions]
+            self._guesses = guesses
         return self._guesses
 
     def with_noise(self, noise: Noise) -> Problem:
