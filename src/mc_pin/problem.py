@@ -46,7 +46,8 @@ MEMO_JACOBIAN_BYTES = 32 * 2**20
 STREAM_BYTES = 64 * 2**20
 #: Poses per chunk of a streamed evaluation (a chunk's rows: 6 x 64 x unknowns doubles).
 STREAM_POSES = 64
-#: Poses per batched closure solve from home (the starts): its arrays grow with the poses.
+#: Poses per batched closure solve (the starts from home, each evaluation's g): its
+#: arrays and the solutions held grow with the poses.
 SOLVE_BLOCK = 4096
 
 
@@ -234,9 +235,6 @@ class Problem:
             ) from error
         mech.arm_limit_margin = ESTIMATION_ARM_MARGIN  # measured poses were reached: limits must not veto them
         count, orientation = len(self.data), not self.data.position_only
-        # Streamed: g is solved chunk by chunk too (K solutions, each with its closure
-        # Jacobian, are 4 kB a pose: 400 MB at K = 100,000).
-        solutions = self._solve(mech) if sink is None else None
         scale = self.row_weight / self.row_sd
         residual = np.empty((count, self.rows))
         matrix = np.zeros((count, self.rows, len(params) + self.extra)) if jacobian and sink is None else None
@@ -245,10 +243,16 @@ class Problem:
         give = (lambda _, rows, residual: sink.add(rows, residual)) if isinstance(sink, Factor) else sink
         # Poses in chunks: each chunk's kinematics (Pinocchio once per pose, the
         # closure Jacobians of the solves) serve its residual and Jacobian rows.
+        # g is solved a block of whole chunks at a time (a pose's solution, with its
+        # closure Jacobian, is about 4 kB: 400 MB at K = 100,000 if all were held).
         step = batched.CHUNK if sink is None else self.stream_poses
+        block_size, begin = -(-SOLVE_BLOCK // step) * step, 0
+        held: list = []
         for start in range(0, count, step):
             chunk = slice(start, min(start + step, count))
-            solved = solutions[chunk] if solutions is not None else self._solve(mech, chunk)
+            if start >= begin + len(held):
+                begin, held = start, self._solve(mech, slice(start, min(start + block_size, count)))
+            solved = held[chunk.start - begin : chunk.stop - begin]
             kin = batched.pose_kinematics(mech, [s.q for s in solved], [s.jacobian for s in solved])
             errors = batched.tool_pose_errors(kin, self._measured_rotation[chunk], self._measured_translation[chunk])
             arms = np.einsum("kij,mj->kmi", kin.tool_rotation, offsets)  # R_k o_m
