@@ -172,7 +172,7 @@ def jacobian_us(mech, params, configurations: list, repeat: int) -> dict[str, fl
     return results
 
 
-def main(argv: list[str] | None = None) -> int:  # noqa: C901 (a script's report, one check after another)
+def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--poses", type=int, default=500)
     parser.add_argument("--repeat", type=int, default=3, help="passes; the best is reported")
@@ -180,9 +180,12 @@ def main(argv: list[str] | None = None) -> int:  # noqa: C901 (a script's report
     parser.add_argument("--wrist-rotation", action="store_true", help="n = 6 (theta6 actuated directly)")
     parser.add_argument("--json", help="also write the figures to this JSON file")
     parser.add_argument("--clock", choices=("cpu", "wall"), default="cpu", help="CPU time of this process (default) or wall time")
-    args = parser.parse_args(argv)
-    global CLOCK
-    CLOCK = time.process_time if args.clock == "cpu" else time.perf_counter
+    return parser.parse_args(argv)
+
+
+def measure(args: argparse.Namespace) -> dict:
+    """Every figure of the report (us per pose; batches as (time, failed poses))."""
+    from mc_pin.parameters import ParameterSet
 
     mech = load_multicraft(wrist_rotation=args.wrist_rotation)
     poses = random_poses(args.poses, args.wrist_rotation, args.seed)
@@ -208,8 +211,6 @@ def main(argv: list[str] | None = None) -> int:  # noqa: C901 (a script's report
         "g_batch_path_us": per_pose_batch_us(mech.joints_from_actuators, path_actuators, args.repeat),
         "floor_us": floor_us(mech, args.repeat),
     }
-    from mc_pin.parameters import ParameterSet
-
     params = ParameterSet(mech)
     nearby = params.apply(np.full(len(params), 1e-6))  # the previous evaluation of a calibration
     warm = [nearby.configuration_from_actuators(row + nearby.offsets) for row in actuators]
@@ -217,11 +218,25 @@ def main(argv: list[str] | None = None) -> int:  # noqa: C901 (a script's report
     figures["g_batched_warm_us"] = batched_g_us(mech, actuators, warm, args.repeat)
     figures["jacobian_us"] = jacobian_us(mech, params, warm[: min(len(warm), 200)], args.repeat)
     figures["parameters"] = len(params)
+    return figures
 
+
+def report_line(label: str, value, target: float, floor: float, unit: str = "us") -> str:
+    """One row: the figure, its ratio to the floor, the target (in us or in floors) and the verdict."""
+    failed = ""
+    if isinstance(value, tuple):  # a batch: (time, failed poses)
+        value, count = value
+        failed = f"  ({count} poses failed)" if count else ""
+    bound = target if unit == "us" else target * floor
+    verdict = "ok" if value <= bound else "MISSED"
+    return f"  {label:38s} {value:8.1f} us {value / floor:6.1f} floors  target <= {target:5g} {unit:6s} {verdict}{failed}"
+
+
+def print_report(figures: dict, args: argparse.Namespace) -> None:
     floor = figures["floor_us"]["forwardKinematics + computeJointJacobians"]
     print(figures["model"], f"- {args.poses} poses, {args.clock} time per pose (us), best of {args.repeat} passes")
     print("  single calls: median and mean over poses; batches (warm starts): batch time / poses")
-    rows = [
+    for label, value, target in (
         ("g^-1 single call (cold), median", figures["g_inv_single_us"][0], TARGET_GINV_US),
         ("g^-1 single call (cold), mean", figures["g_inv_single_us"][1], TARGET_GINV_US),
         ("g^-1 batch, random poses, mean", figures["g_inv_batch_random_us"], TARGET_GINV_US),
@@ -230,38 +245,37 @@ def main(argv: list[str] | None = None) -> int:  # noqa: C901 (a script's report
         ("g single call (cold), mean", figures["g_single_us"][1], TARGET_G_US),
         ("g batch, random poses, mean", figures["g_batch_random_us"], TARGET_G_US),
         ("g batch, smooth path, mean", figures["g_batch_path_us"], TARGET_G_US),
-    ]
-    for label, value, target in rows:
-        failed = ""
-        if isinstance(value, tuple):  # a batch: (time, failed poses)
-            value, count = value
-            failed = f"  ({count} poses failed)" if count else ""
-        verdict = "ok" if value <= target else "MISSED"
-        print(f"  {label:38s} {value:8.1f} us {value / floor:6.1f} floors  target <= {target:5.0f} us  {verdict}{failed}")
-    print(f"batched over poses ({figures['parameters']} parameters for the Jacobian), per pose:")
-    for label, (value, count) in (
-        ("g, all poses at once, cold starts", figures["g_batched_cold_us"]),
-        ("g, all poses at once, warm starts", figures["g_batched_warm_us"]),
     ):
-        verdict = "ok" if value <= TARGET_G_FLOORS * floor else "MISSED"
-        failed = f"  ({count} poses failed)" if count else ""
-        print(f"  {label:38s} {value:8.1f} us {value / floor:6.1f} floors  target <= {TARGET_G_FLOORS:g} floors  {verdict}{failed}")
+        print(report_line(label, value, target, floor))
+    print(f"batched over poses ({figures['parameters']} parameters for the Jacobian), per pose:")
+    print(report_line("g, all poses at once, cold starts", figures["g_batched_cold_us"], TARGET_G_FLOORS, floor, "floors"))
+    print(report_line("g, all poses at once, warm starts", figures["g_batched_warm_us"], TARGET_G_FLOORS, floor, "floors"))
     for name, value in figures["jacobian_us"].items():
-        verdict = "ok" if value <= TARGET_JACOBIAN_FLOORS * floor else "MISSED"
-        print(
-            f"  {'observation Jacobian, ' + name:38s} {value:8.1f} us {value / floor:6.1f} floors  "
-            f"target <= {TARGET_JACOBIAN_FLOORS:g} floors  {verdict}"
-        )
+        print(report_line("observation Jacobian, " + name, value, TARGET_JACOBIAN_FLOORS, floor, "floors"))
     print("floor, one call on the same model (us):")
     for name, value in figures["floor_us"].items():
         print(f"  {name:44s} {value:8.2f}")
+
+
+def write_json(figures: dict, path: str) -> None:
+    """The figures as JSON, each (time, count) pair split into two keys."""
+    out = dict(figures)
+    for key in ("g_inv_single_us", "g_single_us"):
+        out[key], out[key.replace("_us", "_mean_us")] = figures[key]
+    for key in ("g_inv_batch_random_us", "g_batch_random_us", "g_inv_batch_path_us", "g_batch_path_us", "g_batched_cold_us", "g_batched_warm_us"):
+        out[key], out[key.replace("_us", "_failed")] = figures[key]
+    with open(path, "w", encoding="utf-8") as stream:
+        json.dump(out, stream, indent=2)
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse_args(argv)
+    global CLOCK
+    CLOCK = time.process_time if args.clock == "cpu" else time.perf_counter
+    figures = measure(args)
+    print_report(figures, args)
     if args.json:
-        for key in ("g_inv_single_us", "g_single_us"):
-            figures[key], figures[key.replace("_us", "_mean_us")] = figures[key]
-        for key in ("g_inv_batch_random_us", "g_batch_random_us", "g_inv_batch_path_us", "g_batch_path_us", "g_batched_cold_us", "g_batched_warm_us"):
-            figures[key], figures[key.replace("_us", "_failed")] = figures[key]
-        with open(args.json, "w", encoding="utf-8") as stream:
-            json.dump(figures, stream, indent=2)
+        write_json(figures, args.json)
     return 0
 
 

@@ -12,12 +12,15 @@ from mc_pin.derivatives import Linearization, closable, pose_error, stacked_jaco
 from mc_pin.paper.multicraft import load_multicraft
 from mc_pin.parameters import ParameterSet
 from mc_pin.robots import load_robot
-from mc_pin.simulation import workspace
+from mc_pin.simulation import reachable_poses, workspace
 
-FIVE_BAR = Path(__file__).resolve().parent / "models" / "5bar_linkage"
+MODELS = Path(__file__).resolve().parent / "models"
+FIVE_BAR = MODELS / "5bar_linkage"
 
 
 def _readings(mech, count: int, seed: int, spread: float | None = None) -> np.ndarray:
+    if not mech.independent:  # the arm joints are not coordinates: poses drawn from the actuators
+        return reachable_poses(mech, workspace(mech), np.random.default_rng(seed), count)[1]
     if spread is None:
         draws = workspace(mech).sample(np.random.default_rng(seed), count)
     else:  # no joint limits: near the assembled home pose
@@ -28,7 +31,7 @@ def _readings(mech, count: int, seed: int, spread: float | None = None) -> np.nd
 
 @pytest.fixture(scope="module")
 def robots() -> dict:
-    """name -> (mechanism, parameters, readings): 3d closures, a 6d closure, a serial arm.
+    """name -> (mechanism, parameters, readings): 3d closures, 6d closures (rectangular and square blocks), a serial arm.
 
     MultiCraft gets more poses than one chunk, so that chunk boundaries are crossed.
     """
@@ -36,14 +39,17 @@ def robots() -> dict:
     for name, mech, count, spread in (
         ("multicraft", load_multicraft(), batched.CHUNK + 7, None),
         ("fivebar", load_robot(FIVE_BAR, "effector"), 12, 0.2),
+        ("digit", load_robot(MODELS / "digit_like_2legs_6D", "foot"), 8, None),
         ("ur5", load_robot("ur5"), 12, None),
     ):
         params = ParameterSet(mech)
-        out[name] = (mech, closable(params)[0] if mech.closures else params, _readings(mech, count, len(out), spread))
+        readings = _readings(mech, count, len(out), spread)
+        assert len(readings) == count
+        out[name] = (mech, closable(params)[0] if mech.closures else params, readings)
     return out
 
 
-@pytest.mark.parametrize("robot", ["multicraft", "fivebar", "ur5"])
+@pytest.mark.parametrize("robot", ["multicraft", "fivebar", "digit", "ur5"])
 def test_stacked_jacobians_equal_the_single_pose_linearization(robots, robot):
     """At a perturbed model, pose by pose: the stacked pinocchio method equals Linearization.pinocchio()."""
     nominal, params, readings = robots[robot]
@@ -54,6 +60,36 @@ def test_stacked_jacobians_equal_the_single_pose_linearization(robots, robot):
     for solution, block in zip(solutions, stacked):
         single = Linearization(mech, params, delta, solution.q).pinocchio()
         assert np.abs(block - single).max() <= 1e-12 * np.abs(single).max()
+
+
+@pytest.mark.parametrize("robot", ["multicraft", "digit"])
+def test_a_singular_closure_block_takes_the_minimum_norm_route(robots, robot):
+    """One pose's closure block made singular: that pose by least squares, the others folded, each as the direct computation."""
+    mech, params, readings = robots[robot]
+    delta = np.zeros(len(params))
+    solutions = [mech.solver.solution_from_actuators(r + mech.offsets) for r in readings[:6]]
+    kin = batched.pose_kinematics(mech, [s.q for s in solutions], [s.jacobian for s in solutions])
+    free = mech.nonactuated_v
+    kin.closure_jacobian[2, :, free[0]] = kin.closure_jacobian[2, :, free[1]]  # two equal columns
+    out = batched.observation_jacobians(mech, params, delta, kin)
+    closure_effect, tool_effect = batched.direct_effects(mech, params, kin, batched.world_twists(mech, params, delta, kin))
+    for k in range(len(solutions)):
+        dq_free = -np.linalg.lstsq(kin.closure_jacobian[k][:, free], closure_effect[k], rcond=1e-10)[0]
+        expected = tool_effect[k] + kin.tool_jacobian[k][:, free] @ dq_free
+        assert np.abs(out[k] - expected).max() <= 1e-12 * np.abs(expected).max()
+
+
+@pytest.mark.parametrize("robot", ["multicraft", "digit", "ur5"])
+def test_tool_frame_rotations_leave_the_tool_point_exactly(robots, robot):
+    """At the nominal, rotating the tool frame about its origin does not move the tool point: exact zeros, as the identification must see them."""
+    mech, params, readings = robots[robot]
+    delta = np.zeros(len(params))
+    rotations = [k for k, p in enumerate(params.parameters) if p.kind == "tool" and p.unit == "rad"]
+    assert rotations
+    solutions = [mech.solver.solution_from_actuators(r + mech.offsets) for r in readings[:5]]
+    stacked = stacked_jacobians(mech, params, delta, solutions)
+    assert np.all(stacked[:, :3, rotations] == 0.0)
+    assert np.abs(stacked[:, 3:, rotations]).max() > 0.5
 
 
 def test_closure_jacobians_of_the_solves_are_the_kinematics_jacobians(robots):

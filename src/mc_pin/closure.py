@@ -267,20 +267,12 @@ def solve(
         else:
             break
         q, residual, jacobian = q_try, residual_try, system._jacobian()
-    error = abs(residual).max() if residual.size else 0.0
-    failure = ConvergenceError(
-        where or "closure",
-        error,
-        iteration,
-        "the loops cannot be closed here: outside the workspace or a bad initial guess",
-    )
-    failure.q = q  # where the solver stopped, to say which closure stays open
-    raise failure
+    raise _failure(q, residual, iteration, where)
 
 
 def solve_many(
     system: ClosureSystem,
-    starts: list[np.ndarray],
+    starts: list[np.ndarray] | np.ndarray,
     free: np.ndarray,
     *,
     tol: float = RESIDUAL_TOLERANCE,
@@ -289,62 +281,98 @@ def solve_many(
 ) -> list[Solution | ConvergenceError]:
     """:func:`solve` at K starts at once: the same iterations, tolerances and failures, pose by pose.
 
-    Pinocchio is called per pose (residuals, Jacobians, ``integrate``); the
-    Gauss-Newton steps of all poses still iterating are one batched solve
-    (:func:`_least_squares_steps`).  A pose leaves the active set as soon as
-    it converges or fails.
+    The poses' configurations, residuals and Jacobians are stacked arrays
+    (K, nq), (K, rows), (K, rows, nv).  Pinocchio is called per pose where it
+    must be (``integrate``, the trial residual, the Jacobian of an accepted
+    step); the convergence tests and the Gauss-Newton steps of all poses
+    still iterating are each one stacked computation
+    (:func:`_least_squares_steps`).  A pose leaves the active set as soon as it
+    converges or fails.
 
     Returns, per start, its Solution or the ConvergenceError :func:`solve` would raise.
     """
     model = system.model
-    integrate, trial = pin.integrate, system._trial_residual
-    qs = [np.array(q, dtype=float) for q in starts]
-    evaluated = [system.residual_and_jacobian(q) for q in qs]
-    residuals = [r for r, _ in evaluated]
-    jacobians = [j for _, j in evaluated]
-    results: list[Solution | ConvergenceError | None] = [None] * len(qs)
-    size, tol2 = system.size, tol * tol
-    step = np.zeros(model.nv)
-    active = list(range(len(qs)))
-
-    def fail(k: int, iteration: int) -> ConvergenceError:
-        error = abs(residuals[k]).max() if residuals[k].size else 0.0
-        where = wheres[k] if wheres else ""
-        return ConvergenceError(
-            where or "closure", error, iteration, "the loops cannot be closed here: outside the workspace or a bad initial guess"
-        )
-
+    count, size, tol2 = len(starts), system.size, tol * tol
+    qs = np.array(starts, dtype=float).reshape(count, model.nq)
+    residuals, jacobians = np.empty((count, size)), np.empty((count, size, model.nv))
+    for k in range(count):
+        residuals[k], jacobians[k] = system.residual_and_jacobian(qs[k])
+    results: list[Solution | ConvergenceError | None] = [None] * count
+    active = np.arange(count)
     for iteration in range(max_iterations + 1):
-        iterating = []
-        for k in active:
-            residual = residuals[k]
-            norm = residual @ residual if size else 0.0
-            if norm < tol2 or (norm <= size * tol2 and abs(residual).max() < tol):
-                results[k] = Solution(qs[k], residual, jacobians[k], iteration)
-            elif iteration == max_iterations or free.size == 0:
-                results[k] = fail(k, iteration)
-            else:
-                iterating.append(k)
-        if not iterating:
+        current = residuals[active]
+        norms = np.einsum("ki,ki->k", current, current)
+        # max |r| < tol, as solve() tests it, the 2-norm deciding where it can.
+        closed = (norms < tol2) | ((norms <= size * tol2) & (np.abs(current).max(axis=1, initial=0.0) < tol))
+        for k in active[closed]:
+            results[k] = Solution(qs[k], residuals[k], jacobians[k], iteration)
+        active, norms = active[~closed], norms[~closed]
+        if iteration == max_iterations or free.size == 0:
+            for k in active:
+                results[k] = _failure(qs[k], residuals[k], iteration, wheres[k] if wheres else "")
             break
-        directions = _least_squares_steps(np.stack([jacobians[k][:, free] for k in iterating]), np.stack([residuals[k] for k in iterating]))
-        active = []
-        for k, direction in zip(iterating, directions):
-            norm = residuals[k] @ residuals[k]
-            alpha = 1.0
-            while alpha > 1e-6:
-                step[free] = direction if alpha == 1.0 else alpha * direction
-                q_try = integrate(model, qs[k], step)
-                residual_try = trial(q_try)
-                if residual_try @ residual_try < (1.0 - 1e-4 * alpha) * norm:
-                    break
-                alpha *= 0.5
-            else:
-                results[k] = fail(k, iteration)
-                continue
-            qs[k], residuals[k], jacobians[k] = q_try, residual_try, system._jacobian()
-            active.append(k)
+        if not active.size:
+            break
+        directions = _least_squares_steps(jacobians[active][:, :, free], residuals[active])
+        active = _line_searches(system, free, qs, residuals, jacobians, active, directions, norms, iteration, results, wheres)
     return results  # type: ignore[return-value]
+
+
+def _line_searches(
+    system: ClosureSystem,
+    free: np.ndarray,
+    qs: np.ndarray,
+    residuals: np.ndarray,
+    jacobians: np.ndarray,
+    active: np.ndarray,
+    directions: np.ndarray,
+    norms: np.ndarray,
+    iteration: int,
+    results: list,
+    wheres: list[str] | None,
+) -> np.ndarray:
+    """One step of :func:`solve` at each active pose (in place): the full step, else backtracking; the poses still going."""
+    model = system.model
+    integrate, trial, jacobian = pin.integrate, system._trial_residual, system._jacobian
+    steps = np.zeros((len(active), model.nv))
+    steps[:, free] = directions
+    going = np.ones(len(active), dtype=bool)
+    thresholds = ((1.0 - 1e-4) * norms).tolist()  # Python floats and ints: the loop below is per pose
+    for i, k in enumerate(active.tolist()):
+        q_try = integrate(model, qs[k], steps[i])
+        residual_try = trial(q_try)
+        if not residual_try @ residual_try < thresholds[i]:
+            q_try, residual_try = _backtrack(system, qs[k], directions[i], free, norms[i])
+            if q_try is None:
+                results[k] = _failure(qs[k], residuals[k], iteration, wheres[k] if wheres else "")
+                going[i] = False
+                continue
+        qs[k], residuals[k], jacobians[k] = q_try, residual_try, jacobian()
+    return active[going]
+
+
+def _backtrack(system: ClosureSystem, q: np.ndarray, direction: np.ndarray, free: np.ndarray, norm: float) -> tuple:
+    """The line search of :func:`solve` past its full step: alpha = 1/2, 1/4 ... (q, residual), or (None, None)."""
+    step = np.zeros(system.model.nv)
+    alpha = 0.5
+    while alpha > 1e-6:
+        step[free] = alpha * direction
+        q_try = pin.integrate(system.model, q, step)
+        residual_try = system._trial_residual(q_try)
+        if residual_try @ residual_try < (1.0 - 1e-4 * alpha) * norm:
+            return q_try, residual_try
+        alpha *= 0.5
+    return None, None
+
+
+def _failure(q: np.ndarray, residual: np.ndarray, iteration: int, where: str) -> ConvergenceError:
+    """The ConvergenceError of a closure solve that stopped at q (``residual`` there) after ``iteration`` iterations."""
+    error = abs(residual).max() if residual.size else 0.0
+    failure = ConvergenceError(
+        where or "closure", error, iteration, "the loops cannot be closed here: outside the workspace or a bad initial guess"
+    )
+    failure.q = np.array(q)  # where the solver stopped, to say which closure stays open
+    return failure
 
 
 def _least_squares_steps(jacobians: np.ndarray, residuals: np.ndarray) -> np.ndarray:

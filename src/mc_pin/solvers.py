@@ -271,7 +271,7 @@ class Solver:
                 break
         return solutions, errors
 
-    def _solve_rows(  # noqa: C901 (to split)
+    def _solve_rows(
         self,
         a_v: np.ndarray,
         guesses: list,
@@ -282,34 +282,17 @@ class Solver:
         first_error: bool,
     ) -> None:
         """:meth:`solutions_from_actuators` on ``rows``: one batched Newton, then each failed pose alone (in place)."""
-        starts, batched = [], []
-        inside = (a_v >= self._act_lower) & (a_v <= self._act_upper) if a_v.shape[1] == self.mech.n_actuated else np.zeros(a_v.shape, bool)
-        for k in rows:
-            if not inside[k].all():
-                continue  # solved alone below (a bad input: its error)
-            guess = guesses[k]
-            if guess is None and not self.closures:
-                starts.append(self._with(self.mech.q_home, self.actuated, a_v[k]))
-            elif guess is None:
-                starts.append(self._predicted(self.mech.q_home, self._home_jacobian, self.actuated, self._act_v, self._nonact_v, a_v[k]))
-            else:
-                guess = np.asarray(guess, dtype=float)
-                base = self.mech.with_arm(self.mech.q_home, guess) if guess.shape == (self.mech.n_arm,) else guess
-                starts.append(self._with(base, self.actuated, a_v[k]))
-            batched.append(k)
+        if a_v.shape[1] == self.mech.n_actuated:
+            inside = ((a_v[rows.start : rows.stop] >= self._act_lower) & (a_v[rows.start : rows.stop] <= self._act_upper)).all(axis=1)
+            batched = [k for k, ok in zip(rows, inside) if ok]  # the others are solved alone below (a bad input: its error)
+        else:
+            batched = []
+        starts = self._first_starts(a_v[batched], [guesses[k] for k in batched])
         if self.closures:
             results: list = solve_many(self.system, starts, self._nonact_v, wheres=[wheres[k] or "g" for k in batched])
         else:  # a serial arm: nothing to iterate, the limits checked for all poses at once below
             results = [Solution(q, _NO_ROWS, self._no_rows_jacobian, 0) for q in starts]
-        converged = [(k, result) for k, result in zip(batched, results) if isinstance(result, Solution)]
-        passed = self._passes_checks([result for _, result in converged])
-        for (k, result), ok in zip(converged, passed):
-            if not ok:  # the single-pose check: a revolute angle a turn away, a margin, or the error
-                try:
-                    self._check_solution(result, wheres[k])
-                except KinematicsError:
-                    continue  # solved again alone below, from every start
-            solutions[k] = result
+        self._keep_checked(batched, results, wheres, solutions)
         for k in rows:
             if solutions[k] is None:
                 try:
@@ -318,6 +301,52 @@ class Solver:
                     errors[k] = error
                     if first_error:
                         return
+
+    def _first_starts(self, a_v: np.ndarray, guesses: list) -> np.ndarray:
+        """(K, nq) first starts of g at actuator values a_v (K, m): each guess, or home moved to first order (None).
+
+        A guess is arm joints (n,) or a configuration (nq,); its actuated
+        coordinates are set to a_v.  The moves from home are one product
+        with the tangent at home (what :meth:`_predicted` does pose by pose).
+        """
+        starts = np.empty((len(a_v), self.model.nq))
+        cold = [i for i, guess in enumerate(guesses) if guess is None]
+        if cold:
+            starts[cold] = self._home_starts(a_v[cold]) if self.closures else self.mech.q_home
+        for i, guess in enumerate(guesses):
+            if guess is not None:
+                guess = np.asarray(guess, dtype=float)
+                starts[i] = self.mech.with_arm(self.mech.q_home, guess) if guess.shape == (self.mech.n_arm,) else guess
+        if self._act_q is not None:
+            starts[:, self._act_q] = a_v
+        else:
+            for i, values in enumerate(a_v):
+                starts[i] = with_joint_values(starts[i], self.actuated, values)
+        return starts
+
+    def _home_starts(self, a_v: np.ndarray) -> np.ndarray:
+        """(K, nq) home with the non-actuated coordinates moved to first order towards actuator values a_v (K, m)."""
+        tangent = self._tangent_at(self._home_jacobian, self._act_v, self._nonact_v)
+        deltas = a_v - joint_values(self.model, self.actuated, self.mech.q_home)
+        continuous = [k for k, joint in enumerate(self.actuated) if joint.nq == 2]
+        if continuous:  # the shorter way round, as math.remainder
+            deltas[:, continuous] -= 2.0 * np.pi * np.round(deltas[:, continuous] / (2.0 * np.pi))
+        steps = np.zeros((len(a_v), self.model.nv))
+        steps[:, self._nonact_v] = deltas @ tangent.T
+        integrate, model, home = pin.integrate, self.model, self.mech.q_home
+        return np.array([integrate(model, home, step) for step in steps]).reshape(len(a_v), model.nq)
+
+    def _keep_checked(self, rows: list[int], results: list, wheres: list[str], solutions: list[Solution | None]) -> None:
+        """Store the converged ``results`` (of poses ``rows``) that pass the checks, judged at once then one by one."""
+        converged = [(k, result) for k, result in zip(rows, results) if isinstance(result, Solution)]
+        passed = self._passes_checks([result for _, result in converged])
+        for (k, result), ok in zip(converged, passed):
+            if not ok:  # the single-pose check: a revolute angle a turn away, a margin, or the error
+                try:
+                    self._check_solution(result, wheres[k])
+                except KinematicsError:
+                    continue  # solved again alone, from every start
+            solutions[k] = result
 
     def _solve_from_actuators(
         self, a_v: np.ndarray, guess: np.ndarray | None, where: str, previous: Solution | None = None
@@ -412,16 +441,7 @@ class Solver:
         T = -(dc/dq_free)^+ dc/dq_fixed, the closure Jacobian taken at ``base``
         (assembled).  It spares Newton about one iteration.
         """
-        key = id(jacobian), id(free_v)
-        cached = self._tangents.get(key)
-        if cached is not None and cached[0] is jacobian:
-            tangent = cached[1]
-        elif free_v is self._nonarm_v and self._solution_tangent[0] is jacobian:
-            tangent = self._solution_tangent[1]  # computed by _check_solution
-        else:
-            tangent = _tangent(jacobian, free_v, fixed_v)
-            if jacobian is self._home_jacobian:
-                self._tangents[key] = (jacobian, tangent)
+        tangent = self._tangent_at(jacobian, fixed_v, free_v)
         delta = values - (self.mech.arm_values(base) if fixed is self.arm else joint_values(self.model, fixed, base))
         if fixed is not self.arm or self._arm_q is None:
             for k, joint in enumerate(fixed):
@@ -430,6 +450,19 @@ class Solver:
         step = np.zeros(self.model.nv)
         step[free_v] = tangent @ delta
         return self._with(pin.integrate(self.model, base, step), fixed, values)
+
+    def _tangent_at(self, jacobian: np.ndarray, fixed_v: np.ndarray, free_v: np.ndarray) -> np.ndarray:
+        """dq_free/dq_fixed at a configuration of closure Jacobian ``jacobian`` (home's and the last checked solution's cached)."""
+        key = id(jacobian), id(free_v)
+        cached = self._tangents.get(key)
+        if cached is not None and cached[0] is jacobian:
+            return cached[1]
+        if free_v is self._nonarm_v and self._solution_tangent[0] is jacobian:
+            return self._solution_tangent[1]  # computed by _check_solution
+        tangent = _tangent(jacobian, free_v, fixed_v)
+        if jacobian is self._home_jacobian:
+            self._tangents[key] = (jacobian, tangent)
+        return tangent
 
     def _with(self, q: np.ndarray, fixed: list[Joint], values: np.ndarray) -> np.ndarray:
         """A copy of q with the joints ``fixed`` (the arm, the actuators or another list) at ``values``."""
