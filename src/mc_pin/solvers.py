@@ -332,7 +332,8 @@ class Solver:
         if continuous:  # the shorter way round, as math.remainder
             deltas[:, continuous] -= 2.0 * np.pi * np.round(deltas[:, continuous] / (2.0 * np.pi))
         steps = np.zeros((len(a_v), self.model.nv))
-        steps[:, self._nonact_v] = deltas @ tangent.T
+        for step, delta in zip(steps, deltas):  # one product per pose: the same round-off as _predicted
+            step[self._nonact_v] = tangent @ delta
         integrate, model, home = pin.integrate, self.model, self.mech.q_home
         return np.array([integrate(model, home, step) for step in steps]).reshape(len(a_v), model.nq)
 
