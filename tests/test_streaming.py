@@ -90,11 +90,10 @@ def test_streamed_leverages_equal_the_hat_matrix_blocks(setting, streamed):
     np.testing.assert_allclose(problem.pose_leverages(frame, point, 1e-10), blocks, rtol=0, atol=1e-12)
     np.testing.assert_allclose(dense.pose_leverages(frame, point, 1e-10), blocks, rtol=0, atol=1e-12)
     assert streamed and max(streamed) <= CHUNK_POSES * problem.rows  # never more rows than a chunk at once
-    # every parameter (rank deficient, singular values over 17 decades): the same truncated hat matrix,
-    # to what the round-off of the Jacobian leaves of the directions near the truncation (1e-7 measured)
+    # every parameter (rank deficient, singular values over 17 decades): the same truncated hat matrix
     point = np.random.default_rng(2).normal(0.0, 1e-5, len(params))
     leverages = problem.pose_leverages(params, point, 1e-10)
-    np.testing.assert_allclose(leverages, dense.pose_leverages(params, point, 1e-10), rtol=0, atol=1e-6)
+    np.testing.assert_allclose(leverages, dense.pose_leverages(params, point, 1e-10), rtol=0, atol=1e-7)
 
 
 def _compare(dense, streamed_estimate, relative=1e-9):
