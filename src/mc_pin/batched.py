@@ -66,29 +66,31 @@ class PoseKinematics:
 def pose_kinematics(
     mech: Mechanism, configurations: Sequence[np.ndarray] | np.ndarray, closure_jacobians: list[np.ndarray] | None = None
 ) -> PoseKinematics:
-    """Pinocchio's placements and Jacobians at K configurations (one pass per pose, own scratch data).
+    """Pinocchio's placements and Jacobians at K configurations (one pass per pose, this thread's scratch data).
 
     ``closure_jacobians``: the closure Jacobians at these configurations when
     known (from the solves that assembled them); computed otherwise.
     """
     model, tool_frame = mech.model, mech.tool_frame
-    data = model.createData()  # per call: concurrent calls share nothing
-    configurations = np.atleast_2d(np.asarray(configurations, dtype=float))
+    data = mech.linearization_data  # this thread's scratch data (threads share nothing)
+    configurations = np.asarray(configurations, dtype=float).reshape(-1, model.nq)
     count, njoints = len(configurations), model.njoints
-    homogeneous = np.empty((count, njoints, 4, 4))
     tool = np.empty((count, 4, 4))
     tool_jacobian = np.empty((count, 6, model.nv))
-    closure = np.empty((count, mech.system.size, model.nv))
+    # References into data.oMi (updated by each computeJointJacobians): one
+    # list for all poses, their matrices gathered in one concatenate.
+    placements, joint_frames = data.oMi.tolist(), []
     compute, update, frame_jacobian, world = pin.computeJointJacobians, pin.updateFramePlacement, pin.getFrameJacobian, pin.LOCAL_WORLD_ALIGNED
     for k, q in enumerate(configurations):
         compute(model, data, q)
         tool[k] = update(model, data, tool_frame).homogeneous
         tool_jacobian[k] = frame_jacobian(model, data, tool_frame, world)
-        homogeneous[k] = [placement.homogeneous for placement in data.oMi]
-        if closure_jacobians is None:
-            closure[k] = mech.system.residual_and_jacobian(q)[1]
-        else:
-            closure[k] = closure_jacobians[k]
+        joint_frames += [placement.homogeneous for placement in placements]
+    homogeneous = np.concatenate(joint_frames).reshape(count, njoints, 4, 4) if count else np.empty((0, njoints, 4, 4))
+    if closure_jacobians is None:
+        closure = np.array([mech.system.residual_and_jacobian(q)[1] for q in configurations]).reshape(count, mech.system.size, model.nv)
+    else:
+        closure = np.asarray(closure_jacobians, dtype=float).reshape(count, mech.system.size, model.nv)
     return PoseKinematics(
         configurations,
         closure,
