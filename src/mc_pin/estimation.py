@@ -483,7 +483,9 @@ def identify_set(
     )
 
 
-def _reference_rank(problem: Problem, params: ParameterSet, start: np.ndarray, identification: Identification, structural: Identification) -> Identification:
+def _reference_rank(
+    problem: Problem, params: ParameterSet, start: np.ndarray, identification: Identification, structural: Identification
+) -> Identification:
     """The data identified again at the reference's rank when the coverage check let a weak direction through.
 
     See :func:`~mc_pin.identification.reference_tolerance`; the effect test
