@@ -191,8 +191,9 @@ def identify(
     scales = np.where(effective, 1.0 / np.where(effective, norms, 1.0), 0.0)
     scaled = matrix * scales
     dropped: dict[str, str] = {names[k]: "no effect on the measured tool pose" for k in np.flatnonzero(~effective & ~weak)}
-    second_order = f"effect at manufacturing tolerance below {effect_tolerance:g} of the strongest (second order)"
-    dropped.update({names[k]: second_order for k in np.flatnonzero(weak)})
+    if weak.any():
+        second_order = f"effect at manufacturing tolerance below {effect_tolerance:g} of the strongest (second order)"
+        dropped.update({names[k]: second_order for k in np.flatnonzero(weak)})
     candidates = np.flatnonzero(effective)
     if candidates.size == 0:
         shown = ", ".join(names[:5]) + (" ..." if len(names) > 5 else "")
