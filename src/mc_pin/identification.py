@@ -127,6 +127,57 @@ def observability_indices(singular_values: np.ndarray, poses: int) -> dict[str, 
     }
 
 
+def _screen(
+    matrix: np.ndarray, names: list[str], keep: list[int] | None, tolerances: np.ndarray | None, effect_tolerance: float
+) -> tuple[np.ndarray, dict[str, str]]:
+    """Columns of W J with an effect (a boolean mask), and why each other one was dropped.
+
+    No effect: a norm below NO_EFFECT times the largest, or below
+    NO_EFFECT_FLOOR.  With ``tolerances`` (m or rad per column), also a
+    column whose effect at its tolerance (norm times tolerance) is at most
+    ``effect_tolerance`` times the strongest column's (columns of ``keep``
+    excepted): unit-norm scaling hides a column's size, and a parameter that
+    moves the tool only at second order (its error times the others', at a
+    perturbed model: a joint placement's rotation about the joint's own axis)
+    looks as independent as any.  Fitting it follows the curvature: lm crawls,
+    its steps in the column's scale reach metres (the Disney leg at the
+    registration start: columns 1e-7 of the strongest, Gauss-Newton steps of
+    100 m), or it wanders to tenths of a radian.
+    """
+    norms = np.linalg.norm(matrix, axis=0)
+    largest = norms.max() if norms.size else 0.0
+    effective = norms > max(NO_EFFECT * largest, NO_EFFECT_FLOOR)
+    weak = np.zeros(norms.size, dtype=bool)
+    if tolerances is not None:
+        effects = norms * np.asarray(tolerances, dtype=float)
+        weak = effective & (effects <= effect_tolerance * effects.max())
+        weak[list(keep or [])] = False  # judged already
+        effective &= ~weak
+    dropped = {names[k]: "no effect on the measured tool pose" for k in np.flatnonzero(~effective & ~weak)}
+    if weak.any():
+        second_order = f"effect at manufacturing tolerance below {effect_tolerance:g} of the strongest (second order)"
+        dropped.update({names[k]: second_order for k in np.flatnonzero(weak)})
+    return effective, dropped
+
+
+def _dependencies(scaled: np.ndarray, kept: list[int], others: np.ndarray, names: list[str]) -> dict[str, str]:
+    """Why each column of ``others`` was dropped: the kept columns it depends on, largest coefficients first.
+
+    Every dropped column is regressed on the kept ones at once (one
+    least-squares solve over the scaled columns); up to three coefficients
+    above 1e-6 are named.
+    """
+    if not others.size:
+        return {}
+    coefficients = np.linalg.lstsq(scaled[:, kept], scaled[:, others], rcond=None)[0]
+    why: dict[str, str] = {}
+    for column, k in enumerate(others):
+        order = np.argsort(-np.abs(coefficients[:, column]))[:3]
+        parts = ", ".join(f"{names[kept[i]]} ({coefficients[i, column]:+.3g})" for i in order if abs(coefficients[i, column]) > 1e-6)
+        why[names[k]] = f"depends on {parts}" if parts else "not identifiable from these poses"
+    return why
+
+
 def identify(
     weighted_jacobian: np.ndarray,
     names: list[str],
@@ -163,37 +214,18 @@ def identify(
     scaled by) and those the data cannot tell from their tolerance dropped.
 
     ``tolerances``: per column, a plausible error of its parameter (m or rad,
-    the manufacturing tolerance).  A column whose effect at that error (norm
-    times tolerance) is at most ``effect_tolerance`` (default ``tolerance``)
-    times the strongest column's is dropped before the pivoting (columns of
-    ``keep`` excepted): unit-norm scaling hides a column's size, and a
-    parameter that moves the tool only at second order (its error times the
-    others', at a perturbed model: a joint placement's rotation about the
-    joint's own axis) looks as independent as any.  Fitting it follows the
-    curvature: lm crawls, its steps in the column's scale reach metres (the
-    Disney leg at the registration start: columns 1e-7 of the strongest,
-    Gauss-Newton steps of 100 m), or it wanders to tenths of a radian.
+    the manufacturing tolerance); a column whose effect at it is at most
+    ``effect_tolerance`` (default ``tolerance``) of the strongest's is
+    dropped before the pivoting (:func:`_screen` says why).
 
     Raises:
         IdentifiabilityError: no parameter at all is identifiable.
     """
     matrix = np.asarray(weighted_jacobian, dtype=float)
+    effective, dropped = _screen(matrix, names, keep, tolerances, tolerance if effect_tolerance is None else effect_tolerance)
     norms = np.linalg.norm(matrix, axis=0)
-    largest = norms.max() if norms.size else 0.0
-    effective = norms > max(NO_EFFECT * largest, NO_EFFECT_FLOOR)
-    weak = np.zeros(norms.size, dtype=bool)
-    if tolerances is not None:
-        effects = norms * np.asarray(tolerances, dtype=float)
-        effect_tolerance = tolerance if effect_tolerance is None else effect_tolerance
-        weak = effective & (effects <= effect_tolerance * effects.max())
-        weak[list(keep or [])] = False  # judged already
-        effective &= ~weak
     scales = np.where(effective, 1.0 / np.where(effective, norms, 1.0), 0.0)
     scaled = matrix * scales
-    dropped: dict[str, str] = {names[k]: "no effect on the measured tool pose" for k in np.flatnonzero(~effective & ~weak)}
-    if weak.any():
-        second_order = f"effect at manufacturing tolerance below {effect_tolerance:g} of the strongest (second order)"
-        dropped.update({names[k]: second_order for k in np.flatnonzero(weak)})
     candidates = np.flatnonzero(effective)
     if candidates.size == 0:
         shown = ", ".join(names[:5]) + (" ..." if len(names) > 5 else "")
@@ -206,16 +238,10 @@ def identify(
         dropped.update({names[k]: reason for k, reason in limited.items()})
     kept_matrix = scaled[:, kept]
     others = np.sort(np.setdiff1d(candidates, [*kept, *limited]))
-    if not reasons:
+    if reasons:
+        dropped.update(_dependencies(scaled, kept, others, names))
+    else:
         dropped.update({names[k]: "dependent on the identified parameters" for k in others})
-        others = others[:0]
-    # every dropped column on the kept ones at once: one least-squares solve
-    all_coefficients = np.linalg.lstsq(kept_matrix, scaled[:, others], rcond=None)[0] if others.size else np.zeros((0, 0))
-    for column, k in enumerate(others):
-        coefficients = all_coefficients[:, column]
-        order = np.argsort(-np.abs(coefficients))[:3]
-        parts = ", ".join(f"{names[kept[i]]} ({coefficients[i]:+.3g})" for i in order if abs(coefficients[i]) > 1e-6)
-        dropped[names[k]] = f"depends on {parts}" if parts else "not identifiable from these poses"
     singular_values = np.linalg.svd(kept_matrix, compute_uv=False)
     singular_all = np.linalg.svd(scaled[:, candidates], compute_uv=False)
     return Identification(
