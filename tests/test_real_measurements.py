@@ -248,6 +248,17 @@ def test_data_of_another_robot_is_refused_naming_it(tmp_path, capsys, ur5):
     refused(tmp_path, capsys, data, "does not match the robot")
 
 
+def test_data_of_another_robot_is_refused_without_stated_noise(tmp_path, capsys, ur5):
+    """Same structure, other lengths: the fit bends links by decimetres to within the absolute bound; no file."""
+    data = measure(ur5, load_robot("ur10"), 25, seed=9, markers=np.zeros((0, 3)))
+    csv = save(tmp_path / "data.csv", data)
+    out = tmp_path / "cal.urdf"
+    assert run(["calibrate", "ur5", str(csv), "--out", str(out)]) == 2
+    assert not out.exists()
+    line = capsys.readouterr().err.strip().splitlines()[-1]
+    assert line.startswith("mc-pin: error:") and "implausible estimates" in line and "data of another robot" in line, line
+
+
 def test_validate_and_crossval_on_measured_data(tmp_path, capsys, ur5, perturbed):
     _, actual = perturbed
     train = save(tmp_path / "train.csv", measure(ur5, actual, 30, seed=10))

@@ -574,7 +574,8 @@ def fit_test(problem: Problem, result: Fit) -> FitTest:
     dof).  Unstated: poor when the RMS position or rotation error exceeds
     UNSTATED_BOUND_POS / UNSTATED_BOUND_ROT.  Either way poor when the
     calibrated model cannot reach a training pose within its limits, or when
-    a robot parameter's estimate is implausible (PLAUSIBLE_ERROR).
+    a robot parameter's estimate is implausible (PLAUSIBLE_ERROR), stated
+    noise or not.
     """
     evaluation = result.evaluation
     dof = evaluation.dof
@@ -588,9 +589,9 @@ def fit_test(problem: Problem, result: Fit) -> FitTest:
         bound = None
         rotation = evaluation.rms_rotation
         poor = evaluation.rms_position > UNSTATED_BOUND_POS or (rotation is not None and rotation > UNSTATED_BOUND_ROT)
-    # Implausible robot estimates make a poor fit where the noise is stated (with
-    # the defaults a noise-free simulation's weak directions may wander).
-    implausible = implausible_estimates(result) if problem.noise.stated else []
+    # Implausible robot estimates make a poor fit whether or not the noise is
+    # stated: a robot file bent by decimetres to fit is not a calibration.
+    implausible = implausible_estimates(result)
     noise_poor = bool(poor)
     poor = poor or bool(implausible)
     causes = []
