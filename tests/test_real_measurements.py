@@ -248,6 +248,19 @@ def test_data_of_another_robot_is_refused_naming_it(tmp_path, capsys, ur5):
     refused(tmp_path, capsys, data, "does not match the robot")
 
 
+@pytest.mark.parametrize("stated", [("--sd-pos", "5e-4"), ("--sd-rot", "0.001")])
+def test_one_noise_stated_of_two_needed_is_refused_naming_the_other(tmp_path, capsys, ur5, perturbed, stated):
+    """Orientations measured and only sd_pos stated (or sd_rot alone): refused up front, not ignored."""
+    _, actual = perturbed
+    csv = save(tmp_path / "data.csv", measure(ur5, actual, 12, seed=11, markers=np.zeros((0, 3)), orientation=True))
+    out = tmp_path / "cal.urdf"
+    assert run(["calibrate", "ur5", str(csv), "--out", str(out), *stated]) == 2
+    assert not out.exists()
+    line = capsys.readouterr().err.strip().splitlines()[-1]
+    missing = "sd_rot" if stated[0] == "--sd-pos" else "sd_pos"
+    assert line.startswith("mc-pin: error:") and f"without {missing}" in line, line
+
+
 def test_data_of_another_robot_is_refused_without_stated_noise(tmp_path, capsys, ur5):
     """Same structure, other lengths: the fit bends links by decimetres to within the absolute bound; no file."""
     data = measure(ur5, load_robot("ur10"), 25, seed=9, markers=np.zeros((0, 3)))

@@ -928,9 +928,23 @@ def _check_options(method: str, loss: str, select: str, folds: int | None) -> No
 
 
 def _noise(data: Measurements, sd_pos: float | None, sd_rot: float | None) -> Noise:
-    """The SDs used, and whether they were stated (by the user, or by the file's columns)."""
+    """The SDs used, and whether they were stated (by the user, or by the file's columns).
+
+    Raises:
+        EstimationError: one SD stated and the other needed (orientations
+            measured, or an orientation SD without a position SD): the
+            chi-square test needs both, and the stated one would be ignored.
+    """
     stated_pos = sd_pos is not None or data.sd_pos is not None
     stated_rot = data.position_only or sd_rot is not None or data.sd_rot is not None
+    explicit_rot = sd_rot is not None or data.sd_rot is not None
+    if (stated_pos and not stated_rot) or (explicit_rot and not stated_pos):
+        given, missing = ("sd_pos", "sd_rot") if stated_pos else ("sd_rot", "sd_pos")
+        raise EstimationError(
+            f"{given} stated without {missing}",
+            "the chi-square fit test needs the noise of positions and orientations both",
+            f"state {missing} too (command line --{missing.replace('_', '-')}), or neither for the absolute bounds",
+        )
     return Noise(
         DEFAULT_SD_POS if sd_pos is None else float(sd_pos),
         DEFAULT_SD_ROT if sd_rot is None else float(sd_rot),
