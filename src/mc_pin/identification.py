@@ -160,7 +160,7 @@ def _screen(
     return effective, dropped
 
 
-def _dependencies(scaled: np.ndarray, kept: list[int], others: np.ndarray, names: list[str]) -> dict[str, str]:
+def _dependencies(scaled: np.ndarray, kept: np.ndarray | list[int], others: np.ndarray, names: list[str]) -> dict[str, str]:
     """Why each column of ``others`` was dropped: the kept columns it depends on, largest coefficients first.
 
     Every dropped column is regressed on the kept ones at once (one

@@ -237,14 +237,14 @@ def _verdict(report: dict) -> str:
     """The fit-versus-noise test: poor or consistent, with its bound and likely causes.
 
     Without a stated noise the test only checks absolute bounds on the RMS error
-    (:data:`mc_pin.estimation.UNSTATED_BOUND_POS`, ``_ROT``): the page says so."""
+    (:data:`mc_pin.goodness.UNSTATED_BOUND_POS`, ``_ROT``): the page says so."""
     test = report.get("fit_test")
     if not isinstance(test, dict) or "poor" not in test:
         return _NOT_AVAILABLE
     bound = test.get("bound")
     limit = f" (s² bound {_number(['fit_test', 'bound'], bound, 1.0, 3)})" if _is_number(bound) else ""
     if test.get("noise_stated") is False:
-        from ..estimation import UNSTATED_BOUND_POS, UNSTATED_BOUND_ROT
+        from ..goodness import UNSTATED_BOUND_POS, UNSTATED_BOUND_ROT
 
         limit = (
             f" <small>no noise stated: only the absolute bounds, RMS under {format_number(1e3 * UNSTATED_BOUND_POS)} mm"
