@@ -10,9 +10,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from mc_pin import estimation as estimation_module
+from mc_pin import goodness, streaming
 from mc_pin import problem as problem_module
-from mc_pin import streaming
 from mc_pin.derivatives import closable
 from mc_pin.estimation import estimate, identify_set
 from mc_pin.paper.multicraft import load_multicraft, paper_workspace
@@ -43,7 +42,7 @@ def streamed(monkeypatch):
     monkeypatch.setattr(problem_module, "STREAM_POSES", CHUNK_POSES)
     monkeypatch.setattr(streaming, "BLOCK_ROWS", 16)
     monkeypatch.setattr(problem_module, "SOLVE_BLOCK", 7)  # the starts solved from home, 7 poses a batch
-    monkeypatch.setattr(estimation_module, "SOLVE_BLOCK", 7)  # the fit test's poses solved from home
+    monkeypatch.setattr(goodness, "SOLVE_BLOCK", 7)  # the fit test's poses solved from home
     seen: list[int] = []
     add = Factor.add
 
