@@ -285,6 +285,23 @@ def test_validate_and_crossval_on_measured_data(tmp_path, capsys, ur5, perturbed
     summary = json.loads(report.read_text())
     assert summary["poses"] == 10
     assert summary["calibrated_rms_m"] < 2.0 * np.sqrt(3.0) * NOISE < summary["nominal_rms_m"]
+    # "before": the nominal's base and tool fitted on the training poses (where the calibration's were), not on the scored ones
+    assert summary["nominal_registered_on"] == "training"
+    from mc_pin.registration import register
+
+    names = [j.name for j in ur5.actuated]
+    fitted = register(ur5, read(train, names))
+    held_data = read(held, names)
+    tool_point = fitted.tool_offset.translation
+    expected = [
+        np.linalg.norm(fitted.world_to_measurement.act(ur5.tool_pose_from_readings(r).act(tool_point)) - p)
+        for r, p in zip(held_data.readings, held_data.positions)
+    ]
+    assert np.allclose([row["nominal_m"] for row in summary["per_pose"]], expected, atol=1e-9)
+    without = tmp_path / "v_alone.json"
+    assert run(["validate", "ur5", str(cal), "--data", str(held), "--json", str(without)]) == 0
+    alone = json.loads(without.read_text())
+    assert alone["nominal_registered_on"] == "held-out" and alone["nominal_rms_m"] < summary["nominal_rms_m"]  # fitted to what it is scored on
     # a held-out pose the calibrated model refuses (a reading far past a joint limit): counted and named, line and JSON
     bad = measure(ur5, actual, 10, seed=11)
     bad.readings[3, 0] = ur5.actuated[0].upper + 0.5

@@ -225,8 +225,8 @@ def validation_document(
 ) -> dict:
     """The document of ``mc-pin validate --data`` (JSON and page): ``result``'s summary and the held-out diagnostics.
 
-    "Before" is the nominal model after the best-fit base and tool on the held-out
-    poses themselves (``result.registration``), "after" the calibrated model
+    "Before" is the nominal model after the best-fit base and tool on the training
+    poses, or the held-out poses themselves without them (``result.registration``), "after" the calibrated model
     ``model`` as it is.  With per-pose SDs in the file, ``after.variance_factor`` is
     the held-out residuals' mean square in units of the stated variance (1: at the noise).
     ``training`` names the calibration data the poses outside its joint ranges refer to.
@@ -234,7 +234,8 @@ def validation_document(
     placement = Placement.of(result.registration)
     diag = diagnostics(nominal, calibrated, held_out, placement=placement)
     if placement is not None:
-        diag["poses"]["before"]["model"] = "nominal, best-fit base and tool on these poses"
+        on = "the training poses" if result.registered_on == "training" else "these poses"
+        diag["poses"]["before"]["model"] = f"nominal, best-fit base and tool on {on}"
     diag["poses"]["outside_training"] = [pose in set(result.outside) for pose in held_out.pose_ids]
     summary = result.summary()
     document = {

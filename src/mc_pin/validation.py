@@ -3,8 +3,12 @@
 Measured held-out poses (:func:`validate_measured`): the calibrated model
 predicts the tool point (marker 1) of each pose from its encoder readings, in
 the measurement frame its base was calibrated to; the nominal model is
-compared after a best-fit base and tool on the held-out poses themselves
-(closed-form registration), what a user would otherwise get.  A pose a model
+compared after a best-fit base and tool (closed-form registration), what a
+user would otherwise get: fitted on the training poses when they are given
+(the same data the calibrated model's base and tool came from), else on the
+held-out poses themselves, which favours the nominal (its base and tool are
+fitted to the very poses it is scored on: with a handful of held-out poses
+it can look better than a calibration that is not).  A pose a model
 refuses is counted and named, never silently left out.
 
 The paper's test:
@@ -24,6 +28,7 @@ import numpy as np
 import pinocchio as pin
 
 from .compensation import commands_for_poses
+from .exceptions import EstimationError
 from .measurements import Measurements
 from .mechanism import Mechanism
 from .registration import Registration, register
@@ -44,7 +49,8 @@ class MeasuredValidation:
         calibrated: (K,) calibrated position errors (m).
         calibrated_rotation: (K,) calibrated rotation errors (rad), or None.
         outside: Poses with a reading outside the training data's range of that joint.
-        registration: The nominal model's best-fit base and tool on the held-out poses it reaches.
+        registration: The nominal model's best-fit base and tool.
+        registered_on: Where that fit was made: "training" poses or the "held-out" poses.
         refused: Pose id -> why the calibrated model cannot predict it.
         nominal_refused: Pose id -> why the nominal model cannot.
     """
@@ -55,6 +61,7 @@ class MeasuredValidation:
     calibrated_rotation: np.ndarray | None
     outside: list[str]
     registration: Registration | None = None
+    registered_on: str = "held-out"
     refused: dict[str, str] = field(default_factory=dict)
     nominal_refused: dict[str, str] = field(default_factory=dict)
 
@@ -74,6 +81,7 @@ class MeasuredValidation:
             "nominal_poses": int(np.sum(np.isfinite(self.nominal))),
             "nominal_rms_m": _rms(self.nominal),
             "nominal_max_m": _max(self.nominal),
+            "nominal_registered_on": self.registered_on,
             "calibrated_rms_m": _rms(self.calibrated),
             "calibrated_max_m": _max(self.calibrated),
             "calibrated_rms_rotation_rad": None if self.calibrated_rotation is None else _rms(self.calibrated_rotation),
@@ -118,8 +126,15 @@ def validate_measured(nominal: Mechanism, calibrated: Mechanism, held_out: Measu
     reached = [k for k, pose in enumerate(reference) if pose is not None]
     nominal_errors = np.full(len(held_out), np.nan)
     registration = None
-    if len(reached) >= 3:  # Kabsch needs three points; with fewer the nominal has no best-fit base
-        registration = register(nominal, held_out.subset(reached))
+    basis = held_out.subset(reached)
+    if training is not None and len(training) >= 3:
+        try:
+            registration, basis = register(nominal, training), training
+        except EstimationError:  # a training pose the nominal cannot reach: fitted on the held-out poses
+            registration = None
+    if registration is None and len(basis) >= 3:  # Kabsch needs three points; with fewer the nominal has no best-fit base
+        registration = register(nominal, basis)
+    if registration is not None:
         moved = registration.world_to_measurement
         for k in reached:
             pose = reference[k]
@@ -136,14 +151,15 @@ def validate_measured(nominal: Mechanism, calibrated: Mechanism, held_out: Measu
         low, high = training.readings.min(axis=0), training.readings.max(axis=0)
         outside = [p for p, r in zip(held_out.pose_ids, held_out.readings) if np.any((r < low) | (r > high))]
     return MeasuredValidation(
-        list(held_out.pose_ids),
-        nominal_errors,
-        calibrated_errors,
-        None if held_out.position_only else rotations,
-        outside,
-        registration,
-        refused,
-        nominal_refused,
+        pose_ids=list(held_out.pose_ids),
+        nominal=nominal_errors,
+        calibrated=calibrated_errors,
+        calibrated_rotation=None if held_out.position_only else rotations,
+        outside=outside,
+        registration=registration,
+        registered_on="training" if basis is training else "held-out",
+        refused=refused,
+        nominal_refused=nominal_refused,
     )
 
 

@@ -125,7 +125,10 @@ def _validation_line(summary: dict) -> str:
         over = "" if count == summary["poses"] else f" over {count} of {summary['poses']} poses ({summary['poses'] - count} refused)"
         return f"{1e3 * rms:.4f} / {1e3 * worst:.4f} mm{over}"
 
-    return f"held-out RMS / max position error: nominal after best-fit base and tool {part('nominal')}, calibrated {part('calibrated')}"
+    on = "on the training poses"
+    if summary["nominal_registered_on"] != "training":
+        on = "on these held-out poses (optimistic: --training fits it where the calibration did)"
+    return f"held-out RMS / max position error: nominal after best-fit base and tool {on} {part('nominal')}, calibrated {part('calibrated')}"
 
 
 @command()
