@@ -151,7 +151,7 @@ def test_validation_diagnostics_agree_with_the_validation(ur10e_pages):
         norms = np.linalg.norm(np.array(poses[which]["residual"])[:, :3], axis=1)
         np.testing.assert_allclose(norms, [per_pose[p][key] for p in poses["ids"]], rtol=1e-9, atol=1e-12)
     assert document["rms_position_after_m"] == document["calibrated_rms_m"]
-    assert poses["before"]["model"] == "nominal, best-fit base and tool on these poses"
+    assert poses["before"]["model"] == "nominal, best-fit base and tool on the training poses"  # validated with --training
 
 
 def test_validation_page_flags_the_poses_outside_the_training_ranges(ur10e_pages):
