@@ -261,6 +261,18 @@ def test_one_noise_stated_of_two_needed_is_refused_naming_the_other(tmp_path, ca
     assert line.startswith("mc-pin: error:") and f"without {missing}" in line, line
 
 
+def test_a_marker_away_from_the_tool_frame_does_not_name_the_robot_file(tmp_path, capsys, ur5, perturbed):
+    """Noise stated far too small for good data whose marker is 12 cm off the tool frame: the noise is named, not the file."""
+    _, actual = perturbed
+    rng = np.random.default_rng(12)
+    actual.arm_limit_margin = 0.05
+    data = observe(actual, poses(ur5, 25, rng), FRAME, np.array([[0.1, 0.05, 0.06]]), NOISE, rng, False)
+    csv = save(tmp_path / "data.csv", data)
+    assert run(["calibrate", "ur5", str(csv), "--out", str(tmp_path / "cal.urdf"), "--sd-pos", str(NOISE / 100)]) == 2
+    line = capsys.readouterr().err.strip().splitlines()[-1]
+    assert "poor fit" in line and "noise" in line and "distances between poses" not in line and "does not match" not in line, line
+
+
 def test_data_of_another_robot_is_refused_without_stated_noise(tmp_path, capsys, ur5):
     """Same structure, other lengths: the fit bends links by decimetres to within the absolute bound; no file."""
     data = measure(ur5, load_robot("ur10"), 25, seed=9, markers=np.zeros((0, 3)))

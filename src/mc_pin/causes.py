@@ -2,7 +2,7 @@
 
 - Units and robot: distances between the measured tool points of two poses
   do not depend on the measurement frame, so they are compared with the
-  nominal model's directly (a ratio near 1000: millimetres; a large mismatch:
+  nominal model's directly (the model's at marker 1's best-fit place on the tool) (a ratio near 1000: millimetres; a large mismatch:
   data of another robot or a robot file that does not match).
 - Orientation convention: the relative rotation R_i^T R_j between two poses
   does not depend on the measurement frame, and the tool's rotation error
@@ -46,7 +46,7 @@ def likely_causes(problem: Problem, result, unreached: list[str], poor: bool = T
     except McPinError:
         model = None
     if model is not None:
-        causes += _distances(problem, model) + _orientations(problem, model) + _frame(problem, result)
+        causes += _distances(problem, model, _tool_point(problem)) + _orientations(problem, model) + _frame(problem, result)
     causes += _worst_poses(result) + _noise(problem, result)
     return causes
 
@@ -56,9 +56,22 @@ def _pairs(count: int) -> tuple[np.ndarray, np.ndarray]:
     return i, j
 
 
-def _distances(problem: Problem, model: list[pin.SE3]) -> list[str]:
+def _tool_point(problem: Problem) -> np.ndarray:
+    """Marker 1 in the nominal tool frame (m), best-fit in closed form with the frame; zero where that fails.
+
+    A tracker target or marker 1 is rarely at the tool frame's origin: the
+    model's distances are those of this point, not of the origin.
+    """
+    try:
+        return register(problem.nominal, problem.data).tool_offset.translation
+    except McPinError:
+        return np.zeros(3)
+
+
+def _distances(problem: Problem, model: list[pin.SE3], tool_point: np.ndarray) -> list[str]:
+    """Distances between the measured points of two poses against the model's (``tool_point`` in the tool frame)."""
     measured = problem.data.positions
-    points = np.array([p.translation for p in model])
+    points = np.array([p.act(tool_point) for p in model])
     i, j = _pairs(len(points))
     d_model = np.linalg.norm(points[i] - points[j], axis=1)
     d_measured = np.linalg.norm(measured[i] - measured[j], axis=1)
