@@ -136,7 +136,7 @@ def fit_test(problem: Problem, result: Fit) -> FitTest:
     evaluation = result.evaluation
     dof = evaluation.dof
     used = problem.used_poses()
-    starts = [start for start, kept in zip(problem._starts(), used) if kept]
+    starts = [start for start, kept in zip(problem.starts(), used) if kept]
     unreached = unreached_poses(result.mechanism, problem.data.subset(used), starts)
     if problem.noise.stated:
         bound = max(POOR_FIT_FACTOR**2, float(_chi2_upper_quantile(POOR_FIT_PROBABILITY, dof)) / dof)

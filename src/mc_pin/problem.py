@@ -310,7 +310,7 @@ class Problem:
         """
         wheres = self._wheres()[poses]
         readings = self.data.readings[poses] + mech.offsets
-        solutions, errors = mech.solver.solutions_from_actuators(readings, self._starts()[poses], wheres, first_error=True)
+        solutions, errors = mech.solver.solutions_from_actuators(readings, self.starts()[poses], wheres, first_error=True)
         if errors:
             k = min(errors)
             raise EstimationError(wheres[k], f"the model cannot reach this pose: {errors[k].what}", "check the data or the model") from errors[k]
@@ -322,7 +322,7 @@ class Problem:
             self._where_list = [f"{self.data.source}: pose {pose}" for pose in self.data.pose_ids]
         return self._where_list
 
-    def _starts(self) -> list[np.ndarray | None]:
+    def starts(self) -> list[np.ndarray | None]:
         """The start of g at each pose: the nominal's configuration, solved from home once (None where it fails).
 
         In blocks of SOLVE_BLOCK poses: one batched Newton's arrays grow with its poses.
@@ -340,7 +340,7 @@ class Problem:
         """The same problem with other measurement SDs, g's starts shared (the nominal is not solved again)."""
         other = Problem(self.nominal, self.params, self.data, noise)
         other.stream_bytes, other.stream_poses = self.stream_bytes, self.stream_poses
-        other._guesses = self._starts()
+        other._guesses = self.starts()
         return other
 
     def subproblem(self, poses: np.ndarray | list[int]) -> Problem:
@@ -353,7 +353,7 @@ class Problem:
         poses = np.asarray(poses, dtype=int)
         sub = Problem(self.nominal, self.params, self.data.subset(poses), self.noise)
         sub.stream_bytes, sub.stream_poses = self.stream_bytes, self.stream_poses
-        starts = self._starts()
+        starts = self.starts()
         sub._guesses = [starts[k] for k in poses]
         return sub
 
