@@ -52,8 +52,7 @@ def row(spec: str, work: Path) -> dict:
     name = Path(folder).name
     out = {"model": name, "tool": tool}
     start = time.perf_counter()
-    steps = work / name
-    steps.mkdir()
+    steps = Path(tempfile.mkdtemp(prefix=f"{name}_", dir=work))  # one folder per row: a model may be run twice
     ok, text = run("info", folder, "--tool", tool, "--json", str(steps / "info.json"))
     if not ok:
         return out | {"loads": f"no: {text}", "seconds": time.perf_counter() - start}

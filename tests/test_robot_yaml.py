@@ -170,6 +170,43 @@ def test_universal_joint_from_a_yaml_beside_a_differently_named_urdf(tmp_path) -
     assert np.abs(mech.tool_pose(j_v).homogeneous - written.tool_pose(j_v).homogeneous).max() < 1e-12
 
 
+def test_cardan_is_a_universal_joint_xy() -> None:
+    """CARDAN, the name earlier releases of Gepetto's loader gave UJOINT_XY, builds the same two revolute joints."""
+    rebuilt = mc_pin.Mechanism(parse(_chain_rebuilt("CARDAN"), "rebuilt"), tool="tool")
+    written = mc_pin.Mechanism(parse(_chain_written_out("UJOINT_XY"), "written"), tool="tool")
+    assert rebuilt.description.rebuilt == {"u": "ujoint_xy"}
+    assert [j.name for j in rebuilt.arm] == [j.name for j in written.arm]
+    j_v = np.array([0.3, -0.4, 0.5])
+    assert np.abs(rebuilt.tool_pose(j_v).homogeneous - written.tool_pose(j_v).homogeneous).max() < 1e-12
+
+
+_LOOP = "closed_loop: [['closedloop1_A', 'closedloop1_B']]\ntype: ['6D']\n"
+
+
+def test_earlier_yaml_layout_reads_as_the_lists(tmp_path) -> None:
+    """``name_mot: PATTERN`` / ``rotule_name: PATTERN`` (earlier releases' layout) = the joints listed by name."""
+    earlier = read(_copy(tmp_path, "5bar_linkage", "name_mot: mot\nrotule_name: free\nLidmot: [0, 3]\n" + _LOOP))
+    (tmp_path / "lists").mkdir()
+    listed = read(
+        _copy(tmp_path / "lists", "5bar_linkage", _LOOP + "name_mot: ['mot1', 'mot2']\n"
+              "joint_name: ['free1', 'free2']\njoint_type: ['SPHERICAL', 'SPHERICAL']\n")
+    )
+    assert earlier.rebuilt == listed.rebuilt == {"free1": "spherical", "free2": "spherical"}
+    assert sorted(earlier.actuated) == sorted(listed.actuated) == ["mot1", "mot2"]
+    order = list(earlier.model.names)
+    assert earlier.actuated == sorted(earlier.actuated, key=order.index)  # model order, as that loader took them
+    assert earlier.model.nq == listed.model.nq
+
+
+def test_earlier_layout_patterns(tmp_path) -> None:
+    """A rotule_name no joint matches rebuilds nothing (that loader wrote it by default); a name_mot none matches is refused."""
+    assert read(_copy(tmp_path, "5bar_linkage", "name_mot: mot\nrotule_name: to_rotule\n" + _LOOP)).rebuilt == {}
+    (tmp_path / "none").mkdir()
+    with pytest.raises(UnknownJointError) as caught:
+        read(_copy(tmp_path / "none", "5bar_linkage", "name_mot: motor\n" + _LOOP))
+    assert "name_mot" in str(caught.value) and "'motor'" in str(caught.value)
+
+
 # --- closure types, folders, refusals -------------------------------------------
 
 

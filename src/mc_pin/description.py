@@ -12,7 +12,11 @@ example-parallel-robots loads the same way, read as that project's
 (frame names), ``type: ['3d'|'6d', ...]`` (case-insensitive, 6d when the key
 is absent), ``name_mot: [joint, ...]`` and ``joint_name`` / ``joint_type``, the
 joints rebuilt as spherical, fixed or universal joints before the loops are
-closed (:mod:`mc_pin.rebuild`).  The folder's files are ``robot.urdf`` and
+closed (:mod:`mc_pin.rebuild`).  The layout of that loader's earlier releases
+loads too: ``name_mot: PATTERN`` (the joints whose name contains it, in model
+order, are the actuated ones), ``rotule_name: PATTERN`` (those joints are
+made spherical), ``joint_type: CARDAN`` (``UJOINT_XY``); its ``Lidmot`` /
+``Lidvmot`` (indices derived from those) are not read.  The folder's files are ``robot.urdf`` and
 ``robot.yaml``, or its only URDF and its only YAML file.  A URDF may rebuild
 joints itself with ``<joint_type joint="NAME" type="SPHERICAL"/>``.
 
@@ -50,7 +54,7 @@ from .exceptions import (
 )
 from .mimic import MimicSet, apply_mimics, read_mimics
 from .mjcf import is_mjcf, mjcf_to_urdf
-from .rebuild import REBUILD_TYPES, rebuild_joints, universal_names
+from .rebuild import REBUILD_ALIASES, REBUILD_TYPES, rebuild_joints, universal_names
 
 #: A decimal number as urdfdom reads it (no hex, underscores or non-ASCII digits).
 _NUMBER = re.compile(r"[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?|[+-]?(?:nan|inf|infinity)", re.ASCII | re.IGNORECASE)
@@ -213,7 +217,7 @@ def _rebuild_kinds(
     rebuilt: dict[str, str] = {}
     ignored: list[str] = []
     for name, kind, where in _rebuild_entries(root, sidecar, source):
-        kind = kind.strip().lower()
+        kind = REBUILD_ALIASES.get(kind.strip().lower(), kind.strip().lower())
         if kind not in REBUILD_TYPES:
             raise MalformedXMLError(where, f"joint type '{kind.upper()}' of '{name}' is not one of " + ", ".join(t.upper() for t in REBUILD_TYPES))
         if name not in joints:
@@ -237,10 +241,47 @@ def _rebuild_entries(root: etree._Element, sidecar: dict | None, source: str) ->
         if len(names) != len(kinds):
             raise MalformedXMLError(where, f"{len(names)} joint_name entries but {len(kinds)} joint_type entries")
         entries = [(str(n), str(k), f"{where}: joint_name[{i}]") for i, (n, k) in enumerate(zip(names, kinds))]
+        entries += _pattern_entries(sidecar, "rotule_name", _movable_urdf_joints(root), "spherical")
     for element in root.iter("joint_type"):
         where = f"{source}: <joint_type>"
         entries.append((_attribute(element, "joint", where), _attribute(element, "type", where), where))
     return entries
+
+
+def _movable_urdf_joints(root: etree._Element) -> list[str]:
+    """Names of the URDF's joints that are not fixed, in file order."""
+    return [str(element.get("name")) for element in root.findall("joint") if element.get("type") != "fixed"]
+
+
+def _pattern_entries(sidecar: dict, key: str, joints: list[str], kind: str) -> list[tuple[str, str, str]]:
+    """Rebuild entries of the earlier robot.yaml layout: ``key: PATTERN``, every joint whose name contains it.
+
+    Earlier releases of Gepetto's loader wrote ``rotule_name: to_rotule`` and
+    made every joint whose name matches it (``re.search``) spherical; a
+    pattern no joint matches rebuilds none (that loader wrote the key by default).
+    """
+    pattern = sidecar.get(key)
+    if pattern is None:
+        return []
+    where = f"{sidecar['__path__']}: {key}"
+    return [(name, kind, where) for name in _matching_joints(pattern, joints, where, required=False)]
+
+
+def _matching_joints(pattern: object, joints: list[str], where: str, required: bool = True) -> list[str]:
+    """The joints whose name contains the regular expression ``pattern`` (``re.search``), in the order given.
+
+    UnknownJointError when none does and ``required``.
+    """
+    if not isinstance(pattern, str) or not pattern:
+        raise MalformedXMLError(where, f"expected a joint name pattern (a string), got {pattern!r}")
+    try:
+        expression = re.compile(pattern)
+    except re.error as error:
+        raise MalformedXMLError(where, f"'{pattern}' is not a regular expression: {error}") from error
+    found = [name for name in joints if expression.search(name)]
+    if not found and required:
+        raise UnknownJointError(where, f"no joint name contains '{pattern}'")
+    return found
 
 
 def _rebuilds(name: str, kind: str, where: str, joints: dict[str, dict], rebuilt: dict[str, str]) -> bool:
@@ -523,6 +564,8 @@ def _sidecar_closures(
     # Gepetto's loader closes loops in 6d unless told 3d; without a type list every loop is 6d.
     kinds = sidecar.get("type", ["6d"] * len(pairs) if isinstance(pairs, list) else []) or []
     motors = sidecar.get("name_mot") or []
+    if isinstance(motors, str):  # earlier layout: the joints whose name contains it, in model order
+        motors = _matching_joints(motors, [n for n in model.names[1:] if n in movable], f"{where}: name_mot")
     if not isinstance(pairs, list) or not isinstance(kinds, list) or not isinstance(motors, list):
         raise MalformedXMLError(where, "closed_loop, type and name_mot must be lists")
     if len(kinds) != len(pairs):

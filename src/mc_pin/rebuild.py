@@ -14,7 +14,8 @@ types, case-insensitive, are those of Gepetto's example-parallel-robots loader:
   joint frame's first and second axis, named ``<joint>_X`` and ``<joint>_Y``
   (and so on); the first takes the joint's placement, the second sits on it
   with the identity placement and carries the child link, its frames and
-  every joint below.
+  every joint below.  ``CARDAN``, the name earlier releases of that loader
+  gave it, is ``UJOINT_XY``.
 
 The joints are rebuilt before the loops are closed, the fixed ones last.
 Inertias, frames and the limits of the joints kept are carried over.
@@ -27,6 +28,9 @@ import pinocchio as pin
 
 #: Joint types a robot file may ask for, in lower case.
 REBUILD_TYPES = ("spherical", "fixed", "ujoint_xy", "ujoint_yz", "ujoint_zx", "ujoint_zy")
+
+#: Names earlier releases of Gepetto's loader gave those types (lower case).
+REBUILD_ALIASES = {"cardan": "ujoint_xy"}
 
 _REVOLUTE = {"x": pin.JointModelRX, "y": pin.JointModelRY, "z": pin.JointModelRZ}
 
@@ -92,4 +96,4 @@ def copy_joint(model: pin.Model, j: int, rebuilt: pin.Model, parent: int) -> int
     )
 
 
-__all__ = ["REBUILD_TYPES", "copy_joint", "rebuild_joints", "universal_names"]
+__all__ = ["REBUILD_ALIASES", "REBUILD_TYPES", "copy_joint", "rebuild_joints", "universal_names"]
