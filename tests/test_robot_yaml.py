@@ -19,7 +19,7 @@ import pytest
 
 import mc_pin
 from mc_pin.description import parse, read
-from mc_pin.exceptions import MalformedXMLError, MissingFileError, RobotFileError, UnknownJointError
+from mc_pin.exceptions import MalformedXMLError, MissingFileError, OveractuatedError, RobotFileError, UnknownJointError
 from mc_pin.export import to_urdf
 from mc_pin.parameters import ParameterSet
 
@@ -324,3 +324,46 @@ def test_observation_jacobians_agree_on_every_loop_robot(folder, tool) -> None:
     reference = observation_jacobian(mech, params, readings[0], "pinocchio")
     other = observation_jacobian(mech, params, readings[0], "autodiff")
     assert np.abs(other - reference).max() < 1e-9 * np.abs(reference).max()
+
+
+# --- actuators the loops constrain -------------------------------------------------
+
+FOURBAR = MODELS / "fourbar_two_motors"
+
+
+def _fourbar_closure_residual(fixed: dict[str, float]) -> float:
+    """Smallest 6d closure residual of the four-bar with the joints ``fixed`` held (Pinocchio and SciPy only)."""
+    from scipy.optimize import least_squares
+
+    model = pin.buildModelFromUrdf(str(FOURBAR / "robot.urdf"))
+    data = model.createData()
+    a, b = model.getFrameId("coupler_end"), model.getFrameId("pin_end")
+    held = {model.joints[model.getJointId(n)].idx_q: v for n, v in fixed.items()}
+    free = [i for i in range(model.nq) if i not in held]
+
+    def residual(x: np.ndarray) -> np.ndarray:
+        q = np.zeros(model.nq)
+        q[free] = x
+        for i, v in held.items():
+            q[i] = v
+        pin.framesForwardKinematics(model, data, q)
+        return pin.log6(data.oMf[a].inverse() * data.oMf[b]).vector
+
+    return float(np.abs(least_squares(residual, np.zeros(len(free)), xtol=1e-15, ftol=1e-15).fun).max())
+
+
+def test_actuators_the_loops_constrain_are_refused(tmp_path) -> None:
+    """A four-bar (one degree of freedom) with two motors: refused naming them; one motor loads with mobility 1.
+
+    Independently (SciPy on Pinocchio frames): the crank alone moved leaves the
+    loop closable, crank and rocker moved independently do not.
+    """
+    with pytest.raises(OveractuatedError) as caught:
+        mc_pin.load(FOURBAR, tool="tool")
+    message = str(caught.value)
+    assert "robot.urdf" in message and "j1, j3" in message and "only 1 of these 2" in message
+    folder = _copy(tmp_path, "fourbar_two_motors", (FOURBAR / "robot.yaml").read_text().replace("['j1', 'j3']", "['j1']"))
+    mech = mc_pin.load(folder, tool="tool")
+    assert mech.mobility == 1 and [j.name for j in mech.actuated] == ["j1"]
+    assert _fourbar_closure_residual({"j1": 0.2}) < 1e-8
+    assert _fourbar_closure_residual({"j1": 0.2, "j3": -0.2}) > 1e-3

@@ -74,6 +74,10 @@ class UnderdeterminedError(RobotFileError):
     """The actuators do not determine the arm joints."""
 
 
+class OveractuatedError(RobotFileError):
+    """The loops do not let the actuators move independently (fewer degrees of freedom than actuators)."""
+
+
 # --- kinematics --------------------------------------------------------------
 
 

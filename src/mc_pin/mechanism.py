@@ -43,6 +43,7 @@ from .exceptions import (
     DegenerateRobotError,
     KinematicsError,
     NonFiniteInputError,
+    OveractuatedError,
     RobotFileError,
     UnderdeterminedError,
     UnknownFrameError,
@@ -389,6 +390,7 @@ class Mechanism:
         _, jacobian = self.system.residual_and_jacobian(self.q_home)
         rank_all = _rank(jacobian)
         mobility = len(self._matter_v) - rank_all  # joints that cannot move the tool are no degree of freedom
+        self._check_actuators_free(jacobian, rank_all)
         nonact = jacobian[:, self._nonact_v]
         _, s, vt = np.linalg.svd(nonact)
         tol = max(nonact.shape) * np.finfo(float).eps * (s[0] if s.size else 1.0) * 1e3
@@ -425,6 +427,28 @@ class Mechanism:
             and not self.internal_arm_joints
         )
         return mobility, independent
+
+    def _check_actuators_free(self, jacobian: np.ndarray, rank_all: int) -> None:
+        """OveractuatedError when the loops constrain the actuators themselves.
+
+        Any small change of the actuators can be met by the other joints
+        closing the loops exactly when the closure Jacobian restricted to the
+        non-actuated coordinates has the rank of the whole one (ranks relative
+        to the largest singular value, at the assembled home).  Otherwise the
+        loops leave fewer degrees of freedom than there are actuators: the
+        commands cannot be drawn or set independently (a joint meant to be
+        spherical written as revolute, a motor listed on a passive joint).
+        """
+        lost = rank_all - _rank(jacobian[:, self._nonact_v])
+        if lost <= 0:
+            return
+        raise OveractuatedError(
+            f"{self.source}: actuated joints {', '.join(j.name for j in self.actuated)}",
+            f"the loops let only {self.n_actuated - lost} of these {self.n_actuated} actuators move independently "
+            "(the other joints cannot close the loops for every change of the commands)",
+            "actuate only joints the loops leave free, or check the joint types (a joint meant to be spherical or universal "
+            "written as revolute)",
+        )
 
     def _internal_motions(self, jacobian: np.ndarray) -> int:
         """How many independent motions of the closed mechanism at home move neither the tool nor an actuator.
