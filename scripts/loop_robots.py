@@ -10,7 +10,9 @@ planar one, whose tool cannot leave its plane): ``mc-pin info``,
 ``mc-pin validate`` (the section 5.2 test on 20 fresh poses).  A model that a
 step refuses gets that step's one-line error in the table.  Prints a Markdown
 table: loads, closures, mobility, actuators, independent or constrained,
-Jacobian agreement, reduction %, seconds.
+Jacobian agreement, reduction %, seconds; below 6 degrees of freedom also how
+far the program poses are out of the actual robot's reach and the reduction
+measured from its best reach (``mc-pin validate``'s second line).
 """
 
 from __future__ import annotations
@@ -82,7 +84,10 @@ def row(spec: str, work: Path) -> dict:
             out["reduction"] = f"{command[0]} refused: {text}"
             break
     else:
-        out["reduction"] = json.loads((steps / "validation.json").read_text())["reduction_percent"]
+        figures = json.loads((steps / "validation.json").read_text())
+        out["reduction"] = figures["reduction_percent"]
+        out["from_reach"] = figures.get("reduction_from_reach_percent")
+        out["out_of_reach"] = None if "mean_out_of_reach_m" not in figures else 1e3 * figures["mean_out_of_reach_m"]
     return out | {"seconds": time.perf_counter() - start}
 
 
@@ -95,8 +100,11 @@ def cell(value) -> str:
 
 
 def main(specs: list[str]) -> None:
-    columns = ["model", "tool", "loads", "closures", "mobility", "actuators", "arm", "jacobian", "reduction", "seconds"]
-    print("| model | tool | loads | closures | mobility | actuators | arm joints | Jacobian: autodiff vs pinocchio | reduction % | seconds |")
+    columns = ["model", "tool", "loads", "closures", "mobility", "actuators", "arm", "jacobian", "reduction", "out_of_reach", "from_reach", "seconds"]
+    print(
+        "| model | tool | loads | closures | mobility | actuators | arm joints | Jacobian: autodiff vs pinocchio | reduction % "
+        "| out of reach (mm, mean) | reduction from the best reach % | seconds |"
+    )
     print("|" + "---|" * len(columns))
     with tempfile.TemporaryDirectory() as folder:
         for spec in specs:

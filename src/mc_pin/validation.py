@@ -18,6 +18,17 @@ actuator readings a^N = g_N^-1(j_v) - offsets_N; the calibrated controller
 sends a^C = g_C^-1(f_C^-1(T^N)) - offsets_C (:mod:`mc_pin.compensation`).  The
 actual robot reaches f_A(g_A(a + offsets_A)).  The position errors
 delta^A = |x^A - x^N| and delta^C = |x^C - x^N| are compared.
+
+A mechanism with fewer than 6 degrees of freedom moves its tool on a
+manifold of fewer dimensions than a pose: the actual robot's differs from
+the nominal's, so a program pose of the nominal can be out of the actual
+robot's reach, and no controller brings delta below that distance (a 2-DOF
+planar linkage whose perturbed joints tilt its plane: the target sits off
+the actual plane).  The test then also measures both controllers from the
+actual robot's own best reach x^* = f_A(g_A(a^*)), a^* = g_A^-1(f_A^-1(T^N))
+solved by the same least squares as the calibrated controller's: a perfect
+calibration sends the robot to x^*, the uncalibrated controller misses it
+by the in-reach part of its error.
 """
 
 from __future__ import annotations
@@ -165,15 +176,32 @@ def validate_measured(nominal: Mechanism, calibrated: Mechanism, held_out: Measu
 
 @dataclass
 class Validation:
-    """Per-pose position errors (m) of the uncalibrated and the calibrated controller."""
+    """Per-pose position errors (m) of the uncalibrated and the calibrated controller.
+
+    Attributes:
+        before, after: delta^A and delta^C, from the program pose (m).
+        residuals: The calibrated controller's f^-1 residuals, or None.
+        reach: For a mechanism with fewer than 6 degrees of freedom, per pose:
+            the distance from the program pose to the actual robot's best
+            reach x^* (no controller does better, m) and both controllers'
+            distances to x^* (``floor``, ``before``, ``after``); else None.
+    """
 
     before: np.ndarray
     after: np.ndarray
     residuals: np.ndarray | None = None
+    reach: dict[str, np.ndarray] | None = None
 
     @property
     def reduction_percent(self) -> float:
         return float(100.0 * (1.0 - np.mean(self.after) / np.mean(self.before)))
+
+    @property
+    def reach_reduction_percent(self) -> float | None:
+        """The reduction of the errors measured from the actual robot's best reach (None with 6 DOF)."""
+        if self.reach is None:
+            return None
+        return float(100.0 * (1.0 - np.mean(self.reach["after"]) / np.mean(self.reach["before"])))
 
     def summary(self) -> dict[str, float]:
         return {
@@ -185,6 +213,17 @@ class Validation:
             "reduction_percent": self.reduction_percent,
             # f^-1 residual of the calibrated controller (least squares below 6 DOF: m, with rad at 1e-3 m/rad)
             "max_target_residual": float(np.max(self.residuals)) if self.residuals is not None else 0.0,
+        } | self._reach_summary()
+
+    def _reach_summary(self) -> dict[str, float]:
+        if self.reach is None:
+            return {}
+        return {
+            "mean_out_of_reach_m": float(np.mean(self.reach["floor"])),
+            "max_out_of_reach_m": float(np.max(self.reach["floor"])),
+            "mean_error_before_from_reach_m": float(np.mean(self.reach["before"])),
+            "mean_error_after_from_reach_m": float(np.mean(self.reach["after"])),
+            "reduction_from_reach_percent": self.reach_reduction_percent,
         }
 
 
@@ -223,10 +262,30 @@ def validate(nominal: Mechanism, calibrated: Mechanism, actual: Mechanism, progr
     else:
         guess = np.array(configurations)
     commands, residuals = commands_for_poses(calibrated, targets, guess=guess)
+    reached_before, reached_after = [], []
     for target, reading, command, q_n in zip(targets, nominal_readings, commands, configurations):
         # The nominal configuration keeps the actual robot on the same assembly branch.
-        reached, _ = reached_position(actual, reading, q_n)
-        before.append(np.linalg.norm(reached - target.translation))
-        reached, _ = reached_position(actual, command, q_n)
-        after.append(np.linalg.norm(reached - target.translation))
-    return Validation(np.array(before), np.array(after), residuals)
+        reached_before.append(reached_position(actual, reading, q_n)[0])
+        reached_after.append(reached_position(actual, command, q_n)[0])
+        before.append(np.linalg.norm(reached_before[-1] - target.translation))
+        after.append(np.linalg.norm(reached_after[-1] - target.translation))
+    reach = None
+    if actual.mobility < 6:
+        reach = _from_best_reach(actual, targets, configurations, np.array(reached_before), np.array(reached_after))
+    return Validation(np.array(before), np.array(after), residuals, reach)
+
+
+def _from_best_reach(
+    actual: Mechanism, targets: list[pin.SE3], configurations: list[np.ndarray], before: np.ndarray, after: np.ndarray
+) -> dict[str, np.ndarray]:
+    """The actual robot's best reach x^* of each target (its own least squares, see the module docstring) and
+    the distances of the program poses (``floor``) and of the reached points ``before`` / ``after`` (K x 3) to it (m)."""
+    guess = np.array([actual.arm_values(q) for q in configurations]) if actual.independent else np.array(configurations)
+    commands, _ = commands_for_poses(actual, targets, guess=guess)
+    best = np.array([reached_position(actual, c, q)[0] for c, q in zip(commands, configurations)])
+    points = np.array([t.translation for t in targets])
+    return {
+        "floor": np.linalg.norm(best - points, axis=1),
+        "before": np.linalg.norm(before - best, axis=1),
+        "after": np.linalg.norm(after - best, axis=1),
+    }

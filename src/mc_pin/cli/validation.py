@@ -73,6 +73,14 @@ def validate(
     table.add_row("calibrated", f"{1e3 * summary['mean_error_after_m']:.6f}", f"{1e3 * summary['max_error_after_m']:.6f}")
     console.print(table)
     console.print(f"reduction {summary['reduction_percent']:.3f} %")
+    if "reduction_from_reach_percent" in summary:  # fewer than 6 DOF: the targets can be out of the actual robot's reach
+        console.print(
+            f"out of the actual robot's reach by {1e3 * summary['mean_out_of_reach_m']:.4f} mm mean "
+            f"({1e3 * summary['max_out_of_reach_m']:.4f} max: no controller does better); from its best reach: "
+            f"uncalibrated {1e3 * summary['mean_error_before_from_reach_m']:.4f} mm, "
+            f"calibrated {1e3 * summary['mean_error_after_from_reach_m']:.6f} mm, "
+            f"reduction {summary['reduction_from_reach_percent']:.3f} %"
+        )
     save_json(json, summary)
 
 
