@@ -266,3 +266,56 @@ def test_offset_errors_add_to_the_offsets(multicraft):
     reading = multicraft.actuator_values(_arm_configuration(multicraft, 6)) - multicraft.offsets
     moved = changed.tool_pose_at(changed.configuration_from_actuators(reading + changed.offsets))
     assert not _same(moved, multicraft.tool_pose_at(multicraft.configuration_from_actuators(reading + multicraft.offsets)), 1e-6)
+
+
+MODELS = Path(__file__).resolve().parent / "models"
+
+
+def _derived_cases():
+    return {
+        "multicraft": load_multicraft,
+        "ur5": lambda: load_robot("ur5"),
+        "fivebar": lambda: load_robot(FIVE_BAR, "effector"),
+        "cassie": lambda: load_robot(MODELS / "cassie_like", "foot"),
+        "mimic": lambda: load_robot(MODELS / "mimic_arm.urdf", "tool"),
+    }
+
+
+@pytest.mark.parametrize("robot", ["multicraft", "ur5", "fivebar", "cassie", "mimic"])
+def test_apply_equals_a_rebuild_from_the_new_description(robot):
+    """params.apply derives the mechanism from the nominal's tree (placements changed in place on a copy):
+    every attribute, home and the solves equal those of a mechanism rebuilt from the new description."""
+    from mc_pin.derivatives import closable
+    from mc_pin.mechanism import Mechanism
+
+    nominal = _derived_cases()[robot]()
+    params = closable(ParameterSet(nominal))[0] if nominal.closures else ParameterSet(nominal)
+    delta = parameter_errors(params, np.random.default_rng(3))
+    derived = params.apply(delta)
+    rebuilt = Mechanism(derived.description, nominal.tool_name, q_guess=nominal.q_home)
+    rebuilt.world_to_root = derived.world_to_root
+    assert sorted(vars(derived)) == sorted(vars(rebuilt))
+    for name, value in vars(rebuilt).items():
+        if name == "_local":
+            continue
+        mine = getattr(derived, name)
+        if isinstance(value, np.ndarray):
+            assert np.array_equal(mine, value), name
+        elif isinstance(value, pin.SE3):
+            assert np.array_equal(mine.homogeneous, value.homogeneous), name
+        elif name == "closures":
+            assert [(c.name, c.joint1, c.joint2) for c in mine] == [(c.name, c.joint1, c.joint2) for c in value]
+            for a, b in zip(mine, value):
+                assert np.array_equal(a.frame1_to_joint1.homogeneous, b.frame1_to_joint1.homogeneous)
+                assert np.array_equal(a.frame2_to_joint2.homogeneous, b.frame2_to_joint2.homogeneous)
+        elif name not in ("model", "description"):
+            assert mine == value, name
+    assert derived.model is rebuilt.model  # the rebuild was made from the derived description
+    assert not np.array_equal(derived.q_home, nominal.q_home) or not nominal.closures  # not vacuous: home moved
+    # The solves from the derived mechanism are those of the rebuilt one, bit for bit.
+    readings = np.array([nominal.actuator_values(nominal.q_home) + 0.01 * k for k in range(3)])
+    for reading in readings:
+        a = derived.solver.solution_from_actuators(reading + derived.offsets)
+        b = rebuilt.solver.solution_from_actuators(reading + rebuilt.offsets)
+        assert np.array_equal(a.q, b.q) and np.array_equal(a.jacobian, b.jacobian)
+    assert np.array_equal(derived.home_closure_jacobian, rebuilt.system.residual_and_jacobian(rebuilt.q_home)[1])

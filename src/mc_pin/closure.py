@@ -127,16 +127,25 @@ class ClosureSystem:
             generic = pin.ConstraintModel(cmodel)
             self._generic_models.append(generic)
             self._generic_datas.append(generic.createData())
-        self._fast = []
-        row = 0
-        for (kind, _, _), generic, gdata in zip(self._constraints, self._generic_models, self._generic_datas):
-            size = 3 if kind == "3d" else 6
-            self._fast.append((kind, generic, gdata, gdata.extract(), row, row + size))
-            row += size
-        self._six = [(start, stop, typed) for kind, _, _, typed, start, stop in self._fast if kind == "6d"]
-        # Only 3d closures (MultiCraft): calc all, then one concatenate.
-        self._calcs = [(generic, gdata) for _, generic, gdata, _, _, _ in self._fast] if not self._six else None
-        self._errors = [typed for _, _, _, typed, _, _ in self._fast]
+        typed = [gdata.extract() for gdata in self._generic_datas]
+        #: (bound calc, its data) per closure: what _residual calls after the kinematics.
+        self._calcs = [(generic.calc, gdata) for generic, gdata in zip(self._generic_models, self._generic_datas)]
+        # The typed datas' members are numpy views into Pinocchio's memory, updated
+        # in place by each calc: held once, they are read without a Python attribute
+        # access per closure and per call.  Per closure: the 3d error R1^T (p2 - p1),
+        # or a 6d closure's c1Mc2 translation; and each 6d closure's (rows, c1Mc2, rotation view).
+        self._positions = [
+            data.constraint_position_error if kind == "3d" else data.c1Mc2.translation
+            for (kind, _, _), data in zip(self._constraints, typed)
+        ]
+        rows = np.cumsum([0] + [closure.size for closure in self.closures])
+        self._position_rows = np.concatenate([np.arange(a, a + 3) for a in rows[:-1]]) if self.closures else np.zeros(0, dtype=int)
+        self._six = [
+            (int(start), data.c1Mc2, data.c1Mc2.rotation)
+            for (kind, _, _), data, start in zip(self._constraints, typed, rows[:-1])
+            if kind == "6d"
+        ]
+        self._typed = typed  # the views above point into these datas
 
     def worst_closure(self, q: np.ndarray) -> tuple[Closure, float]:
         """The closure farthest from closed at q, and its residual (max |r|, m or rad)."""
@@ -173,29 +182,24 @@ class ClosureSystem:
     def _residual(self) -> np.ndarray:
         """Residual from the placements in ``self.data`` (after forward kinematics)."""
         model, data = self._kinematics_model, self.data
-        if self._calcs is not None:
-            for generic, gdata in self._calcs:
-                generic.calc(model, data, gdata)
-            return np.concatenate([typed.constraint_position_error for typed in self._errors])
+        for calc, gdata in self._calcs:
+            calc(model, data, gdata)
+        if not self._six:  # only 3d closures (MultiCraft): one concatenation of the views
+            return np.concatenate(self._positions)
         out = np.empty(self.size)
-        for kind, generic, gdata, typed, start, stop in self._fast:
-            generic.calc(model, data, gdata)
-            if kind == "3d":
-                out[start:stop] = typed.constraint_position_error
-            else:
-                c2_to_c1 = typed.c1Mc2
-                out[start : start + 3] = c2_to_c1.translation
-                out[start + 3 : stop] = pin.log3(c2_to_c1.rotation)
+        out[self._position_rows] = np.concatenate(self._positions)
+        for start, _, rotation in self._six:
+            out[start + 3 : start + 6] = pin.log3(rotation)
         return out
 
     def _jacobian(self) -> np.ndarray:
         """Exact residual Jacobian; valid right after ``computeJointJacobians`` and ``_residual`` at one q."""
         jac = pin.getConstraintsJacobian(self._kinematics_model, self.data, self._generic_models, self._generic_datas)
-        for start, stop, typed in self._six:
-            c2_to_c1 = typed.c1Mc2
+        for start, c2_to_c1, rotation in self._six:
+            stop = start + 6
             body = c2_to_c1.inverse().action @ jac[start:stop]
-            jac[start : start + 3] = c2_to_c1.rotation @ body[:3]
-            jac[start + 3 : stop] = pin.Jlog3(c2_to_c1.rotation) @ body[3:]
+            jac[start : start + 3] = rotation @ body[:3]
+            jac[start + 3 : stop] = pin.Jlog3(rotation) @ body[3:]
         return jac if self._unfolded is None else jac @ self._unfolded.tangent
 
     def _trial_residual(self, q: np.ndarray) -> np.ndarray:

@@ -31,6 +31,7 @@ from __future__ import annotations
 import math
 import threading
 from dataclasses import dataclass, replace
+from functools import cached_property
 
 import numpy as np
 import pinocchio as pin
@@ -277,6 +278,10 @@ class Mechanism:
         _check_one_dof(self.source, self.arm, self.actuated)
         self.offsets = np.array([description.offsets.get(j.name, 0.0) for j in self.actuated])
         self._index_joints()
+        self._assemble(q_guess)
+
+    def _assemble(self, q_guess: np.ndarray | None) -> None:
+        """What depends on the placements, not on the tree: home assembled (from ``q_guess``), mobility, independence."""
         self._local = threading.local()
         self.q_home = self._assemble_home(q_guess)
         self.mobility, self.independent = self._analyse()
@@ -320,14 +325,32 @@ class Mechanism:
     def derived(self, model: pin.Model, closures: list[Closure], offsets: np.ndarray | None = None) -> Mechanism:
         """A new mechanism with another model and closures, same file and classes.
 
-        Used by parameter application; the nominal mechanism is not touched.
+        Used by parameter application (once per evaluation of a fit); the
+        nominal mechanism is not touched.  ``model`` is a copy of this
+        mechanism's model with other joint and frame placements, ``closures``
+        this mechanism's closures with other frame placements: the tree, hence
+        the joint classes and the loops that matter, is this mechanism's, and
+        only what depends on the placements is computed again (home assembled
+        from this home, mobility, independence).  The result equals
+        ``Mechanism(description, tool, q_guess=self.q_home)``, a rebuild from
+        the new description, for a fraction of its cost.
         """
+        if model.njoints != self.model.njoints or list(model.parents) != list(self.model.parents) or model.nframes != self.model.nframes:
+            raise ValueError("derived: the model must be a copy of this mechanism's model (same joints and frames)")
         offsets_by_name = dict(zip([j.name for j in self.actuated], self.offsets if offsets is None else offsets))
         description = replace(
             self.description, model=model, closures=self._all_closures(closures), actuated=[j.name for j in self.actuated],
             offsets={k: float(v) for k, v in offsets_by_name.items()},
         )
-        return Mechanism(description, self.tool_name, q_guess=self.q_home)
+        mech = Mechanism.__new__(Mechanism)
+        for name in _TREE_ATTRIBUTES:
+            setattr(mech, name, getattr(self, name))
+        mech.description, mech.model = description, model
+        coupled = {closure.name for closure in self.closures}
+        mech.closures = [closure for closure in description.closures if closure.name in coupled]
+        mech.offsets = np.array([description.offsets.get(j.name, 0.0) for j in self.actuated])
+        mech._assemble(self.q_home)
+        return mech
 
     def _all_closures(self, closures: list[Closure]) -> list[Closure]:
         """``closures`` (replacing the coupled ones) and the file's uncoupled closures, in file order."""
@@ -343,20 +366,19 @@ class Mechanism:
         return q
 
     def _assemble_home(self, q_guess: np.ndarray | None) -> np.ndarray:
+        """Home assembled from ``q_guess`` (else the home guess and its perturbations); its closure Jacobian kept."""
         if not self.closures:
+            self._home_closure_jacobian = np.zeros((0, self.model.nv))
             return pin.neutral(self.model) if q_guess is None else np.array(q_guess, dtype=float)
-        guesses = [] if q_guess is None else [np.array(q_guess, dtype=float)]
-        guesses.append(self.home_guess())
-        # A singular start (a straight planar chain) traps Gauss-Newton: then
-        # retry from seeded perturbations of the home guess.
-        rng = np.random.default_rng(0)
-        for _ in range(8):
-            guesses.append(pin.integrate(self.model, guesses[-1 if q_guess is None else 1], rng.normal(0.0, 0.3, self.model.nv)))
         best: ConvergenceError | None = None
-        for guess in guesses:
+        starts = 0
+        for guess in self._home_guesses(q_guess):
+            starts += 1
             for free in (self._nonarm_v, self._matter_v):
                 try:
-                    return solve(self.system, guess, free, where=f"{self.source}: assembly").q
+                    solution = solve(self.system, guess, free, where=f"{self.source}: assembly")
+                    self._home_closure_jacobian = solution.jacobian
+                    return solution.q
                 except ConvergenceError as error:
                     if best is None or error.residual < best.residual:
                         best = error
@@ -365,10 +387,30 @@ class Mechanism:
         raise RobotFileError(
             self.source,
             f"cannot assemble the mechanism: the loops stay open by {best.residual:.3g} (m or rad) after "
-            f"{len(guesses)} starts; the farthest from closed is closure '{closure.name}' "
+            f"{starts} starts; the farthest from closed is closure '{closure.name}' "
             f"({closure.kind}, {closure.link1} to {closure.link2}), residual {residual:.3g}",
             "check the closure frames, the closure types and the joint limits",
         )
+
+    def _home_guesses(self, q_guess: np.ndarray | None):
+        """The starts of the assembly, made one at a time: ``q_guess``, the home guess, then seeded perturbations.
+
+        A singular start (a straight planar chain) traps Gauss-Newton: then the
+        perturbations of the home guess are tried.
+        """
+        if q_guess is not None:
+            yield np.array(q_guess, dtype=float)
+        home = self.home_guess()
+        yield home
+        rng, guess = np.random.default_rng(0), home
+        for _ in range(8):
+            guess = pin.integrate(self.model, guess if q_guess is None else home, rng.normal(0.0, 0.3, self.model.nv))
+            yield guess
+
+    @property
+    def home_closure_jacobian(self) -> np.ndarray:
+        """The closure Jacobian at :attr:`q_home` (rows x nv; no rows for a tree), computed by the assembly."""
+        return self._home_closure_jacobian
 
     def _analyse(self) -> tuple[int, bool]:
         """Mobility, and whether the arm joints are independent coordinates.
@@ -386,7 +428,7 @@ class Mechanism:
                     "add a transmission or a loop closure",
                 )
             return len(self.arm), len(self.arm) == len(self.actuated)
-        _, jacobian = self.system.residual_and_jacobian(self.q_home)
+        jacobian = self._home_closure_jacobian
         rank_all = _rank(jacobian)
         mobility = len(self._matter_v) - rank_all  # joints that cannot move the tool are no degree of freedom
         nonact = jacobian[:, self._nonact_v]
@@ -771,6 +813,13 @@ class Mechanism:
         }
 
 
+#: What a mechanism takes from its tree, its tool and its joint classes, not from
+#: the placements: shared by :meth:`Mechanism.derived` (never mutated after __init__).
+_TREE_ATTRIBUTES = (
+    "source", "tool_name", "tool_frame", "ignored", "ignored_closures", "joints", "arm", "mimics", "chain", "actuated",
+    "passive", "_arm_v", "_act_v", "_matter_v", "_nonact_v", "_nonarm_v", "_act_in_nonarm", "_act_in_arm", "_arm_q", "_act_q",
+)  # fmt: skip
+
 # --------------------------------------------------------------------- helpers
 
 
@@ -788,9 +837,17 @@ class Scratch:
     def __init__(self, mech: Mechanism) -> None:
         self.mech = mech
         self.system = ClosureSystem(mech.model, mech.closures)
-        self.data = mech.model.createData()
-        self.linearization = mech.model.createData()
         self._solver: Solver | None = None
+
+    @cached_property
+    def data(self) -> pin.Data:
+        """Pinocchio data for f (the tool pose and Jacobian at a configuration)."""
+        return self.mech.model.createData()
+
+    @cached_property
+    def linearization(self) -> pin.Data:
+        """Pinocchio data for mc_pin.derivatives.Linearization."""
+        return self.mech.model.createData()
 
     @property
     def solver(self) -> Solver:

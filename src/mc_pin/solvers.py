@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from functools import cached_property
 from typing import TYPE_CHECKING, Literal
 
 import numpy as np
@@ -113,10 +114,9 @@ class Solver:
         tolerance = np.array([j.reading_tolerance for j in self.actuated])
         self._act_lower = np.array([j.lower if j.has_range else -np.inf for j in self.actuated]) - LIMIT_SLACK - tolerance
         self._act_upper = np.array([j.upper if j.has_range else np.inf for j in self.actuated]) + LIMIT_SLACK + tolerance
-        self._data = model.createData()
         self._no_rows_jacobian = np.zeros((0, model.nv))
         # Closure Jacobian at home, for first-order starts of g and g^-1 (_predicted).
-        self._home_jacobian = self.system.residual_and_jacobian(mech.q_home)[1]
+        self._home_jacobian = mech.home_closure_jacobian
         self._tangents: dict = {}
         self._solution_tangent: tuple = (None, None)
 
@@ -182,6 +182,11 @@ class Solver:
             if converged:
                 break
         return self.mech.arm_values(q), error
+
+    @cached_property
+    def _data(self) -> pin.Data:
+        """Scratch data of f^-1 (made on first use)."""
+        return self.model.createData()
 
     def _pose_error(self, q: np.ndarray, target: pin.SE3, rows: slice, weight: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
         """Error of f(q) w.r.t. target: [p - p*; w log3(R R*^T)] in world axes, and its Jacobian."""
