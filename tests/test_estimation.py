@@ -250,6 +250,49 @@ def test_exact_duplicates_are_dropped_naming_their_twin(params, analysis):
                 assert any(np.allclose(raw[:, params.names.index(n)], column, atol=1e-10 * np.abs(column).max()) for n in named)
 
 
+def test_round_off_does_not_change_which_twin_is_kept(nominal, params, analysis):
+    """Exact twins (a universal joint's two placements along one axis): the same set whatever the round-off.
+
+    The weighted Jacobian perturbed by 1e-13 of each column's norm (random, ten draws) identifies
+    the same parameters; LAPACK's pivoting (no tie tolerance) chose between the twins by round-off.
+    Of each pair of twins the earlier parameter is kept (the documented tie rule).
+    """
+    from mc_pin.identification import priority_groups
+
+    data, _, _ = analysis
+    weighted = Problem(nominal, params, data).evaluate(params, np.zeros(len(params))).jacobian
+    groups = priority_groups(params.groups)
+    reference = identify(weighted, params.names, len(data), priority=groups).kept_names
+    scale = np.linalg.norm(weighted, axis=0) / np.sqrt(len(weighted))
+    for seed in range(10):
+        noise = 1e-13 * scale * np.random.default_rng(seed).normal(size=weighted.shape)
+        assert identify(weighted + noise, params.names, len(data), priority=groups).kept_names == reference
+    chosen = 0
+    for leg in range(1, 6):
+        first, second = (params.names.index(f"leg{leg}_u{u}.y") for u in (1, 2))
+        np.testing.assert_allclose(weighted[:, first], weighted[:, second], rtol=0, atol=1e-9 * np.abs(weighted[:, first]).max())
+        assert params.names[second] not in reference  # never both; never the later one
+        chosen += params.names[first] in reference
+    assert chosen >= 2  # the fixture has twins to choose between
+
+
+def test_pivoting_without_ties_is_lapacks():
+    """Away from ties the pivoted QR is LAPACK's (scipy's geqp3): same order, same |R_kk|; a tie goes to the earlier column."""
+    import scipy.linalg
+
+    from mc_pin.identification import pivoted_qr
+
+    matrix = np.random.default_rng(5).normal(size=(80, 30)) * np.linspace(1.0, 3.0, 30)
+    order, diagonal = pivoted_qr(matrix)
+    _, r, lapack = scipy.linalg.qr(matrix, mode="economic", pivoting=True)
+    assert order.tolist() == lapack.tolist()
+    np.testing.assert_allclose(diagonal, np.abs(np.diag(r)), rtol=1e-12)
+    twins = np.column_stack([matrix[:, :4], matrix[:, 2] * (1.0 + 1e-14), matrix[:, 2]])
+    for sign in (1.0, -1.0):
+        order, diagonal = pivoted_qr(twins * np.r_[1.0, 1.0, 1.0 + sign * 1e-15, 1.0, 1.0, 1.0])
+        assert 2 in order[:4].tolist() and diagonal[4] < 1e-12 * diagonal[0]
+
+
 def test_too_few_poses_for_the_identifiable_set_are_refused(nominal, params, analysis):
     """With the identifiable set fixed from a good data set, 3 poses (18 rows) cannot estimate it."""
     data, identification, _ = analysis

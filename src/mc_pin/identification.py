@@ -7,7 +7,10 @@ pose, each divided by its measurement SD; columns: the requested parameters).
 - The identifiable subset comes from QR with column pivoting of the scaled
   matrix: a column is kept while |R_kk| > :data:`RANK_TOLERANCE` |R_00|, i.e.
   while it adds a direction that is not (numerically) a combination of the
-  columns already kept.  Each dropped parameter gets its reason: no effect at
+  columns already kept.  Pivots that agree within :data:`PIVOT_TIE` are a
+  tie, and a tie goes to the earlier parameter (:func:`pivoted_qr`), so that
+  of two exactly dependent parameters the same one is kept whatever the
+  round-off of the Jacobian.  Each dropped parameter gets its reason: no effect at
   all on the tool pose, or the kept parameters it depends on (least-squares
   coefficients of its column on the kept columns).
 - Judged with the noise (:func:`noise_limited`, on request): a parameter
@@ -28,7 +31,6 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
-import scipy.linalg
 
 from .exceptions import IdentifiabilityError
 
@@ -56,6 +58,15 @@ NO_EFFECT = 1e-10
 #: (1 m or 1 rad) of the parameter moves the weighted residual by less than 1e-6
 #: (noise SDs, or m on unweighted rows); alone it would be "estimated" from round-off.
 NO_EFFECT_FLOOR = 1e-6
+#: Relative tolerance within which two pivot candidates (the norms of their
+#: columns with the chosen ones projected out) are a tie, broken by column
+#: order: the earlier parameter is chosen.  Exactly dependent parameters (a
+#: universal joint's two placements along the same axis) have equal candidate
+#: norms, and round-off of the Jacobian (1e-15 relative, amplified to at most
+#: 1e-15 / RANK_TOLERANCE = 1e-10 in a candidate norm above the rank
+#: threshold) decided between them in LAPACK's pivoting; 1e-6 is far above
+#: that and far below what matters for conditioning.
+PIVOT_TIE = 1e-6
 #: Of several dependent parameters, the one of the earliest group is kept (by
 #: ``Parameter.group``): base and tool (what registration sets), then encoder
 #: offsets, then joint placements and everything else.  So a base height is
@@ -283,15 +294,60 @@ def _choose(
         if kept:
             basis = np.linalg.qr(scaled[:, kept])[0]
             remainder = remainder - basis @ (basis.T @ remainder)
-        _, r, pivots = scipy.linalg.qr(remainder, mode="economic", pivoting=True)
-        diagonal = np.abs(np.diag(r))
+        pivots, diagonal = pivoted_qr(remainder)
         if reference is None:
             reference = float(diagonal[0])
         relative.append(diagonal / reference)
-        chosen = columns[pivots[: int(np.sum(diagonal > tolerance * reference))]]
+        chosen = columns[pivots[: _leading(diagonal > tolerance * reference)]]
         kept += chosen.tolist()
         placed.update(chosen.tolist())
     return np.sort(np.array(kept, dtype=int)), np.concatenate(relative) if relative else np.zeros(0)
+
+
+def pivoted_qr(matrix: np.ndarray, tie: float = PIVOT_TIE) -> tuple[np.ndarray, np.ndarray]:
+    """Column order and |R_kk| of a QR factorisation with column pivoting whose ties go to the earlier column.
+
+    Businger-Golub pivoting (LAPACK's ``geqp3``, ``scipy.linalg.qr(...,
+    pivoting=True)``): each step takes the column of largest norm with the
+    chosen ones projected out, except that every candidate within ``tie``
+    (relative) of the largest counts as largest and the first of them (in
+    column order) is taken.  LAPACK has no such tolerance: of two equal
+    candidates it took whichever round-off made larger.  The steps run on
+    the triangular factor of an unpivoted QR (the same column norms and
+    angles, at most as many rows as columns); each chosen direction is
+    projected out twice (classical Gram-Schmidt, orthogonal to round-off).
+
+    Returns:
+        (the column permutation, the min(rows, columns) values |R_kk| in
+        pivot order; columns left with no norm at all follow in their order
+        with R_kk = 0).
+    """
+    matrix = np.asarray(matrix, dtype=float)
+    residual = np.linalg.qr(matrix, mode="r") if matrix.shape[0] > matrix.shape[1] else matrix.copy()
+    steps = min(matrix.shape)
+    remaining = np.arange(matrix.shape[1])
+    order: list[int] = []
+    diagonal = np.zeros(steps)
+    for step in range(steps):
+        norms = np.linalg.norm(residual[:, remaining], axis=0)
+        best = norms.max()
+        if not best > 0.0:
+            break
+        pick = int(np.flatnonzero(norms >= (1.0 - tie) * best)[0])
+        unit = residual[:, remaining[pick]] / norms[pick]
+        order.append(int(remaining[pick]))
+        diagonal[step] = norms[pick]
+        remaining = np.delete(remaining, pick)
+        block = residual[:, remaining]
+        for _ in range(2):
+            block -= np.outer(unit, unit @ block)
+        residual[:, remaining] = block
+    return np.array(order + remaining.tolist(), dtype=int), diagonal
+
+
+def _leading(mask: np.ndarray) -> int:
+    """Number of leading True entries of a boolean vector."""
+    return int(np.argmin(mask)) if not mask.all() else mask.size
 
 
 def noise_limited(
