@@ -323,7 +323,7 @@ def pivoted_qr(matrix: np.ndarray, tie: float = PIVOT_TIE) -> tuple[np.ndarray, 
         with R_kk = 0).
     """
     matrix = np.asarray(matrix, dtype=float)
-    residual = np.linalg.qr(matrix, mode="r") if matrix.shape[0] > matrix.shape[1] else matrix.copy()
+    residual = np.array(np.linalg.qr(matrix, mode="r") if matrix.shape[0] > matrix.shape[1] else matrix, dtype=float)
     steps = min(matrix.shape)
     remaining = np.arange(matrix.shape[1])
     order: list[int] = []
