@@ -199,9 +199,7 @@ class Validation:
     @property
     def reach_reduction_percent(self) -> float | None:
         """The reduction of the errors measured from the actual robot's best reach (None with 6 DOF)."""
-        if self.reach is None:
-            return None
-        return float(100.0 * (1.0 - np.mean(self.reach["after"]) / np.mean(self.reach["before"])))
+        return None if self.reach is None else self._reach_summary()["reduction_from_reach_percent"]
 
     def summary(self) -> dict[str, float]:
         return {
@@ -223,7 +221,7 @@ class Validation:
             "max_out_of_reach_m": float(np.max(self.reach["floor"])),
             "mean_error_before_from_reach_m": float(np.mean(self.reach["before"])),
             "mean_error_after_from_reach_m": float(np.mean(self.reach["after"])),
-            "reduction_from_reach_percent": self.reach_reduction_percent,
+            "reduction_from_reach_percent": float(100.0 * (1.0 - np.mean(self.reach["after"]) / np.mean(self.reach["before"]))),
         }
 
 
