@@ -22,6 +22,7 @@ from mc_pin.description import parse, read
 from mc_pin.exceptions import MalformedXMLError, MissingFileError, OveractuatedError, RobotFileError, UnknownJointError
 from mc_pin.export import to_urdf
 from mc_pin.parameters import ParameterSet
+from mc_pin.rebuild import universal_names
 
 from conftest import FIVEBAR, REPO, load_script
 
@@ -279,6 +280,23 @@ def test_export_keeps_the_rebuilt_joints() -> None:
     back = mc_pin.Mechanism(parse(to_urdf(calibrated), "exported"), tool="right_foot", q_guess=calibrated.q_home)
     assert back.description.rebuilt == nominal.description.rebuilt
     assert np.abs(back.tool_pose_at(calibrated.q_home).homogeneous - calibrated.tool_pose_at(calibrated.q_home).homogeneous).max() < 1e-12
+
+
+@pytest.mark.parametrize("kind", ["UJOINT_XY", "UJOINT_ZY"])
+def test_export_writes_out_a_universal_joint_whose_second_axis_moved(kind) -> None:
+    """A calibration that moves a universal joint's second revolute joint (identity on the first in the file)
+    is written as the two revolute joints and a link between them: the file reloads with the same tool poses.
+    (Its halves are actuated here, a serial chain: their encoder offsets need elements of their own too.)"""
+    nominal = mc_pin.Mechanism(parse(_chain_rebuilt(kind), "rebuilt"), tool="tool")
+    second = universal_names("u", kind.lower())[1]
+    params = ParameterSet(nominal).select(f"{second}.*", "j1.*")
+    calibrated = params.apply(np.random.default_rng(4).normal(0.0, 1e-3, len(params)))
+    text = to_urdf(calibrated)
+    back = mc_pin.Mechanism(parse(text, "exported"), tool="tool")
+    assert back.description.rebuilt == {} and "<joint_type" not in text
+    assert [j.name for j in back.arm] == [j.name for j in nominal.arm]
+    for j_v in np.random.default_rng(5).uniform(-1, 1, (4, 3)):
+        assert np.abs(back.tool_pose(j_v).homogeneous - calibrated.tool_pose(j_v).homogeneous).max() < 1e-12
 
 
 # --- determinacy on the tool ------------------------------------------------------

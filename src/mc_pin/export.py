@@ -34,6 +34,7 @@ such a model are written into the exported URDF as ``<loop_closure>`` and
 
 from __future__ import annotations
 
+import copy
 import re
 from collections.abc import Iterable
 from pathlib import Path
@@ -102,12 +103,16 @@ def to_urdf(mech: Mechanism) -> str:
     by_name = {e.get("name"): e for e in joints}
     targets, new_tool = _link_targets(mech, nominal, by_name)
     _write_base(mech, root, joints, targets)
-    _rewrite_joint_origins(root, joints, nominal, calibrated, targets, mech.description.rebuilt)
+    actuated = {j.name for j in mech.actuated}  # an encoder offset needs a <joint> of its own
+    driven = {n for n, k in mech.description.rebuilt.items() if k.startswith("ujoint_") and actuated & set(universal_names(n, k))}
+    written_out = _rewrite_joint_origins(root, joints, nominal, calibrated, targets, mech.description.rebuilt, driven)
+    kept = {name: kind for name, kind in mech.description.rebuilt.items() if name not in written_out}
+    by_name = {e.get("name"): e for e in root.findall("joint") if e.get("name")}
     if new_tool is not None:
         _add_tool_link(root, mech.tool_name, *new_tool, targets)
 
     intermediate = _serialise(root)
-    rebuilt = build_model(intermediate, mech.description.rebuilt)
+    rebuilt = build_model(intermediate, kept)
     xml_closures = list(root.iter("loop_closure"))
     if xml_closures:
         _rewrite_xml_closures(mech, xml_closures, nominal, rebuilt)
@@ -115,7 +120,7 @@ def to_urdf(mech: Mechanism) -> str:
         _check_named_closures(mech, rebuilt)
     if mech.closures and not xml_closures:
         _declare_named_closures(mech, root)
-    _declare_rebuilt_joints(mech, root)
+    _declare_rebuilt_joints(kept, root)
     _write_offsets(mech, root, by_name)
     _provenance(root, source)
     result = _serialise(root)
@@ -141,10 +146,10 @@ def _declare_named_closures(mech: Mechanism, root: etree._Element) -> None:
             frame.set("rpy", "0 0 0")
 
 
-def _declare_rebuilt_joints(mech: Mechanism, root: etree._Element) -> None:
+def _declare_rebuilt_joints(rebuilt: dict[str, str], root: etree._Element) -> None:
     """Write a sidecar's rebuilt joints as ``<joint_type>`` elements (those the text does not declare)."""
     declared = {e.get("joint", "").strip() for e in root.iter("joint_type")}
-    for joint, kind in mech.description.rebuilt.items():
+    for joint, kind in rebuilt.items():
         if joint not in declared:
             element = _append_child(root, "joint_type")
             element.set("joint", joint)
@@ -315,12 +320,17 @@ def _rewrite_joint_origins(
     calibrated: pin.Model,
     targets: dict[str, pin.SE3],
     rebuilt: dict[str, str],
-) -> None:
+    driven: set[str],
+) -> set[str]:
     """Walk the tree from the root link: O = B_parent^-1 * (joint placement or link target).
 
     Joints rebuilt as fixed are fixed joints here; a universal joint's origin
-    is its first revolute joint's placement (the second one's, identity in
-    the file, cannot be written: the export's check refuses it if it moved).
+    is its first revolute joint's placement.  The second one sits on the first
+    with the identity placement in the file; when the calibration moved it, or
+    the joint is in ``driven`` (an actuated half needs its own element for its
+    encoder offset), the universal joint is written out as its two revolute
+    joints and the link between them (:func:`_write_out_universal`).  Returns
+    the names of those.
     """
     children: dict[str, list[etree._Element]] = {}
     child_links = set()
@@ -335,6 +345,7 @@ def _rewrite_joint_origins(
     unchanged = {name: True for name in roots}  # placement equals the nominal one exactly
     nominal_at = {name: pin.SE3.Identity() for name in roots}  # link -> its nominal placement (added links: their parent's)
     stack = list(reversed(roots))
+    written_out: set[str] = set()
     while stack:
         link = stack.pop()
         for element in children.get(link, []):
@@ -347,6 +358,11 @@ def _rewrite_joint_origins(
             else:
                 kind = rebuilt.get(name, "")
                 joint_id = calibrated.getJointId(universal_names(name, kind)[0] if kind.startswith("ujoint_") else name)
+                if kind.startswith("ujoint_"):
+                    inner = calibrated.jointPlacements[calibrated.getJointId(universal_names(name, kind)[1])]
+                    if name in driven or _distance(inner, pin.SE3.Identity()) > ROUND_OFF:
+                        _write_out_universal(root, element, kind, inner)
+                        written_out.add(name)
                 target, before = calibrated.jointPlacements[joint_id], nominal.jointPlacements[joint_id]
                 child_placement = pin.SE3.Identity()
             origin = placement[link].inverse() * target
@@ -360,6 +376,54 @@ def _rewrite_joint_origins(
             unchanged[child] = child_nominal is not None and _equal(child_placement, child_nominal)
             nominal_at[child] = child_nominal if child_nominal is not None else nominal_at[link]
             stack.append(child)
+    return written_out
+
+
+_AXES = {"x": "1 0 0", "y": "0 1 0", "z": "0 0 1"}
+
+
+def _write_out_universal(root: etree._Element, element: etree._Element, kind: str, inner: pin.SE3) -> None:
+    """The rebuilt universal joint ``element`` as two revolute URDF joints, named and placed as the rebuild does.
+
+    The first (``<joint>_X`` for UJOINT_XY, about the joint frame's first
+    axis) keeps the element and its origin and ends on a new link; the second
+    (about the second axis) goes from that link to the joint's child, with
+    origin ``inner`` (the calibrated placement the file had as identity).
+    Position limits are dropped, as the rebuild drops them; a ``<joint_type>``
+    declaring the joint is removed.
+    """
+    name, axes = element.get("name", ""), kind.split("_")[1]
+    first, second = universal_names(name, kind)
+    links = {link.get("name") for link in root.iter("link")}
+    middle = f"{first}_link"
+    while middle in links:
+        middle += "_"
+    child = element.find("child")
+    assert child is not None  # validated on loading
+    end = child.get("link", "")
+    element.set("name", first)
+    child.set("link", middle)
+    for limit in element.findall("limit"):
+        for bound in ("lower", "upper"):
+            limit.attrib.pop(bound, None)
+    axis = element.find("axis")
+    if axis is None:
+        axis = _append_child(element, "axis")
+    axis.set("xyz", _AXES[axes[0]])
+    twin = copy.deepcopy(element)
+    twin.set("name", second)
+    twin.find("parent").set("link", middle)
+    twin.find("child").set("link", end)
+    twin.find("axis").set("xyz", _AXES[axes[1]])
+    _set_origin(twin, inner)
+    link = etree.Element("link")
+    link.set("name", middle)
+    link.tail, twin.tail = element.tail, element.tail
+    element.addnext(twin)
+    element.addnext(link)
+    for declared in list(root.iter("joint_type")):
+        if declared.get("joint", "").strip() == name:
+            declared.getparent().remove(declared)
 
 
 def _is_fixed(element: etree._Element, rebuilt: dict[str, str]) -> bool:
