@@ -62,3 +62,19 @@ def test_six_degrees_of_freedom_have_no_reach_figures() -> None:
     result = validate(robot, actual, actual, draw_test_program(robot, rng, count=3))
     assert result.reach is None and "reduction_from_reach_percent" not in result.summary()
     assert result.after.max() < 1e-9
+
+
+def test_a_test_pose_the_calibrated_model_cannot_command_is_named_and_left_out() -> None:
+    """A four-bar whose "calibrated" rocker is limited to +-0.02 rad: exactly the crank angles whose rocker
+    (SciPy on Pinocchio frames) passes that are left out, named; the others are compensated exactly."""
+    from test_simulated_commands import _FOURBAR, _LIMITED, _UNLIMITED, _rocker_angle
+
+    free = mc_pin.Mechanism(parse(_FOURBAR.format(limit=_UNLIMITED), "fourbar.urdf"), tool="tool")
+    limited = mc_pin.Mechanism(parse(_FOURBAR.format(limit=_LIMITED), "fourbar.urdf"), tool="tool")
+    program = np.array([[-0.5], [-0.1], [0.0], [0.05], [0.3], [0.6]])  # none within the reading tolerance of the limit
+    result = validate(free, limited, free, program)
+    expected = [k for k, (crank,) in enumerate(program) if abs(_rocker_angle(crank)) > 0.02]
+    assert expected and sorted(result.refused) == expected
+    assert all("j3" in reason for reason in result.refused.values())
+    assert result.after.size == len(program) - len(expected) and result.after.max() < 1e-9
+    assert [r["pose"] for r in result.summary()["refused_by_calibrated"]] == expected

@@ -229,7 +229,7 @@ def simulate(
         try:
             if space.space == "arm":
                 q_nominal = nominal.configuration_from_joints(draw, q_nominal, where="simulated pose")
-                reading = nominal.actuator_values(q_nominal) - nominal.offsets
+                reading = commanded_reading(nominal, q_nominal)
                 # g from home must find this configuration, as the fit will: an arm pose
                 # reached from the previous random pose may sit on another assembly branch.
                 _check_reached_from_home(nominal, reading, q_nominal, "the nominal")
@@ -253,6 +253,30 @@ def simulate(
             progress(len(readings))
     arm_draws = np.array(commanded) if space.space == "arm" else None
     return SimulatedData(arm_draws, np.array(readings), actual_poses, measured, np.array(configurations), redrawn)
+
+
+def commanded_reading(nominal: Mechanism, q: np.ndarray) -> np.ndarray:
+    """The encoder readings at an arm pose's configuration ``q``, a pose the robot can be commanded to.
+
+    An actuator without limits whose angle g^-1 found some turns away is read
+    within half a turn of its home value (Newton on a knee transmission can
+    land 2 pi k off: 17.1 rad for 4.56); an actuator outside its limits makes
+    the pose one the robot cannot be commanded to (the reading tolerance of
+    measured data is no licence for the simulated commands: a fitted offset
+    then pushes the reading past it).
+
+    Raises:
+        WorkspaceError: an actuator outside its limits (the pose is redrawn).
+    """
+    reading = nominal.actuator_values(q) - nominal.offsets
+    home = nominal.actuator_values(nominal.q_home) - nominal.offsets
+    for k, joint in enumerate(nominal.actuated):
+        if joint.has_range:
+            if not joint.lower <= reading[k] + nominal.offsets[k] <= joint.upper:
+                raise WorkspaceError("simulated pose", f"actuator '{joint.name}' outside its limits")
+        elif joint.unit == "rad":
+            reading[k] = home[k] + (reading[k] - home[k] + np.pi) % (2 * np.pi) - np.pi
+    return reading
 
 
 def _actual_configuration(actual: Mechanism, reading: np.ndarray, q_nominal: np.ndarray) -> np.ndarray:

@@ -34,12 +34,13 @@ by the in-reach part of its error.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 import pinocchio as pin
 
 from .compensation import commands_for_poses
-from .exceptions import EstimationError
+from .exceptions import EstimationError, KinematicsError, WorkspaceError
 from .measurements import Measurements
 from .mechanism import Mechanism
 from .registration import Registration, register
@@ -185,12 +186,15 @@ class Validation:
             the distance from the program pose to the actual robot's best
             reach x^* (no controller does better, m) and both controllers'
             distances to x^* (``floor``, ``before``, ``after``); else None.
+        refused: Test pose index -> why the calibrated model cannot command
+            it (left out of every figure, see :func:`_calibrated_commands`).
     """
 
     before: np.ndarray
     after: np.ndarray
     residuals: np.ndarray | None = None
     reach: dict[str, np.ndarray] | None = None
+    refused: dict[int, str] = field(default_factory=dict)
 
     @property
     def reduction_percent(self) -> float:
@@ -201,7 +205,7 @@ class Validation:
         """The reduction of the errors measured from the actual robot's best reach (None with 6 DOF)."""
         return None if self.reach is None else self._reach_summary()["reduction_from_reach_percent"]
 
-    def summary(self) -> dict[str, float]:
+    def summary(self) -> dict[str, Any]:
         return {
             "poses": int(self.before.size),
             "mean_error_before_m": float(np.mean(self.before)),
@@ -211,6 +215,7 @@ class Validation:
             "reduction_percent": self.reduction_percent,
             # f^-1 residual of the calibrated controller (least squares below 6 DOF: m, with rad at 1e-3 m/rad)
             "max_target_residual": float(np.max(self.residuals)) if self.residuals is not None else 0.0,
+            "refused_by_calibrated": [{"pose": k, "reason": r} for k, r in self.refused.items()],
         } | self._reach_summary()
 
     def _reach_summary(self) -> dict[str, float]:
@@ -259,7 +264,10 @@ def validate(nominal: Mechanism, calibrated: Mechanism, actual: Mechanism, progr
         guess = np.array([nominal.arm_values(q) for q in configurations])
     else:
         guess = np.array(configurations)
-    commands, residuals = commands_for_poses(calibrated, targets, guess=guess)
+    kept, commands, residuals, refused = _calibrated_commands(calibrated, targets, guess)
+    targets = [targets[k] for k in kept]
+    nominal_readings = [nominal_readings[k] for k in kept]
+    configurations = [configurations[k] for k in kept]
     reached_before, reached_after = [], []
     for target, reading, command, q_n in zip(targets, nominal_readings, commands, configurations):
         # The nominal configuration keeps the actual robot on the same assembly branch.
@@ -270,7 +278,33 @@ def validate(nominal: Mechanism, calibrated: Mechanism, actual: Mechanism, progr
     reach = None
     if actual.mobility < 6:
         reach = _from_best_reach(actual, targets, configurations, np.array(reached_before), np.array(reached_after))
-    return Validation(np.array(before), np.array(after), residuals, reach)
+    return Validation(np.array(before), np.array(after), residuals, reach, refused)
+
+
+def _calibrated_commands(
+    calibrated: Mechanism, targets: list[pin.SE3], guess: np.ndarray
+) -> tuple[list[int], np.ndarray, np.ndarray, dict[int, str]]:
+    """The calibrated controller's commands, pose by pose: the poses kept, their commands and f^-1 residuals, and
+    test pose index -> why the calibrated model cannot command the others.
+
+    A program pose of the nominal can sit where the calibrated model's loops no
+    longer close (a transmission near its dead point: parameters the tool pose
+    does not identify move it); that pose is named and left out, not the whole
+    test.  WorkspaceError when the calibrated model commands none.
+    """
+    kept, commands, residuals, refused = [], [], [], {}
+    for k, target in enumerate(targets):
+        try:
+            command, residual = commands_for_poses(calibrated, [target], guess=guess[k : k + 1], labels=[f"test pose {k}"])
+        except KinematicsError as error:
+            refused[k] = error.what
+            continue
+        kept.append(k)
+        commands.append(command[0])
+        residuals.append(residual[0])
+    if not kept:
+        raise WorkspaceError("validate", f"the calibrated model commands none of the {len(targets)} test poses: {refused[0]}")
+    return kept, np.array(commands), np.array(residuals), refused
 
 
 def _from_best_reach(

@@ -73,6 +73,8 @@ def validate(
     table.add_row("calibrated", f"{1e3 * summary['mean_error_after_m']:.6f}", f"{1e3 * summary['max_error_after_m']:.6f}")
     console.print(table)
     console.print(f"reduction {summary['reduction_percent']:.3f} %")
+    for refused in summary["refused_by_calibrated"]:
+        console.print(f"test pose {refused['pose']} left out: the calibrated model cannot command it ({refused['reason']})")
     if "reduction_from_reach_percent" in summary:  # fewer than 6 DOF: the targets can be out of the actual robot's reach
         console.print(
             f"out of the actual robot's reach by {1e3 * summary['mean_out_of_reach_m']:.4f} mm mean "
