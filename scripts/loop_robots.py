@@ -85,7 +85,10 @@ def row(spec: str, work: Path) -> dict:
             break
     else:
         figures = json.loads((steps / "validation.json").read_text())
+        left_out = len(figures.get("refused_by_calibrated", []))
         out["reduction"] = figures["reduction_percent"]
+        if left_out:
+            out["reduction"] = f"{figures['reduction_percent']:.3f} ({left_out} of {left_out + figures['poses']} test poses left out)"
         out["from_reach"] = figures.get("reduction_from_reach_percent")
         out["out_of_reach"] = None if "mean_out_of_reach_m" not in figures else 1e3 * figures["mean_out_of_reach_m"]
     return out | {"seconds": time.perf_counter() - start}

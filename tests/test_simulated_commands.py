@@ -89,3 +89,14 @@ def _closed_at(crank: float) -> np.ndarray:
     """The closed configuration at a crank angle past the rocker's limits (assembled with the limits lifted)."""
     free = mc_pin.Mechanism(parse(_FOURBAR.format(limit=_UNLIMITED), "fourbar.urdf"), tool="tool")
     return free.configuration_from_joints(np.array([crank]))
+
+
+def test_test_poses_keep_their_actuators_inside_the_limits_less_the_margin() -> None:
+    """The section 5.2 program (arm draws) keeps the rocker LIMIT_MARGIN inside its limits, as the arm joints."""
+    from mc_pin.pipeline import LIMIT_MARGIN, draw_test_program
+
+    nominal = mc_pin.Mechanism(parse(_FOURBAR.format(limit=_LIMITED), "fourbar.urdf"), tool="tool")
+    program = draw_test_program(nominal, np.random.default_rng(8), 12)
+    bound = 0.02 - LIMIT_MARGIN * 0.04
+    rockers = np.array([_rocker_angle(crank) for (crank,) in program])
+    assert np.all(np.abs(rockers) <= bound + 1e-9)

@@ -52,6 +52,8 @@ class Workspace:
         defaulted: Joints without limits drawn within the default window
             around home (:meth:`mc_pin.mechanism.Mechanism.sampling_range`).
         window: That window, as text (``+-3.142 rad / +-0.1 m``).
+        margin: Fraction of each joint-limit range left out at both ends,
+            of the drawn joints and (arm draws) of the actuators they move.
     """
 
     space: str
@@ -60,6 +62,7 @@ class Workspace:
     inner: np.ndarray
     defaulted: tuple[str, ...] = ()
     window: str = ""
+    margin: float = 0.0
 
     def note(self) -> str | None:
         """One line saying which joints are drawn within the default window, or None."""
@@ -132,6 +135,7 @@ def workspace(
         np.array(inner),
         tuple(defaulted),
         f"+-{half['rad']:.4g} rad / +-{half['m']:.4g} m",
+        margin,
     )
 
 
@@ -400,7 +404,8 @@ def reachable_poses(
     """
     draws: list[np.ndarray] = []
     readings: list[np.ndarray] = []
-    unreached, ill_conditioned = 0, 0
+    unreached, ill_conditioned, beyond = 0, 0, 0
+    low, high = _actuator_bounds(mech, space.margin)
     for _ in range(50):
         batch_draws = space.sample(rng, 2 * (count - len(draws)) + 1)
         if space.space == "arm":
@@ -409,6 +414,9 @@ def reachable_poses(
             batch = mech.joints_from_actuators(batch_draws + mech.offsets, on_error="skip")
         unreached += len(batch.errors)
         for k, row in zip(batch.index, batch.configurations):
+            if space.space == "arm" and not np.all((mech.actuator_values(row) >= low) & (mech.actuator_values(row) <= high)):
+                beyond += 1  # an arm pose whose actuators pass their limits (less the margin) cannot be commanded
+                continue
             if max_condition is not None and not _well_conditioned(mech, row, max_condition):
                 ill_conditioned += 1
                 continue
@@ -418,9 +426,18 @@ def reachable_poses(
         if len(draws) == count:
             return np.array(draws), np.array(readings)
     filters = f"{unreached} outside the workspace (the closures, limits or singularity checks refused them)"
+    if beyond:
+        filters += f", {beyond} with an actuator outside its limits"
     if max_condition is not None:
         filters += f", {ill_conditioned} refused by the conditioning filter (tool Jacobian condition number above {max_condition:g})"
     raise KinematicsError(mech.source, f"only {len(draws)} of {count} random poses could be reached: {filters}", "check --range")
+
+
+def _actuator_bounds(mech: Mechanism, margin: float) -> tuple[np.ndarray, np.ndarray]:
+    """Per actuator, its limits less ``margin`` of the range at both ends (+-inf without limits)."""
+    ranges = mech.actuator_ranges()
+    span = np.where(np.isfinite(ranges[:, 1] - ranges[:, 0]), ranges[:, 1] - ranges[:, 0], 0.0)
+    return ranges[:, 0] + margin * span, ranges[:, 1] - margin * span
 
 
 def _well_conditioned(mech: Mechanism, q: np.ndarray, max_condition: float) -> bool:
