@@ -252,3 +252,84 @@ def test_simulated_poses_stay_on_the_nominal_assembly_branch() -> None:
     at_truth = Problem(delta_robot, params, data).evaluate(params, true_errors, jacobian=False)
     assert np.abs(at_truth.position_errors).max() < 1e-9
     assert np.abs(at_truth.rotation_errors).max() < 1e-9
+
+
+# --- warm starts of g from the previous evaluation -----------------------------------
+
+
+def _delta_problem(poses: int = 12):
+    """The planar delta (assembly modes a few radians apart), its closable parameters, data of a perturbed robot."""
+    nominal = mc_pin.load(REPO / "tests" / "models" / "robot_delta", tool="eff")
+    params, _ = closable(ParameterSet(nominal))
+    rng = np.random.default_rng(0)
+    errors = parameter_errors(params, rng)
+    data = simulate(nominal, params.apply(errors), workspace(nominal), poses, rng).measurements([j.name for j in nominal.actuated], False)
+    return nominal, params, errors, data
+
+
+@pytest.mark.parametrize("robot", ["robot_delta", "cassie_like"])
+def test_warm_started_evaluations_equal_evaluations_from_the_nominal(robot) -> None:
+    """A sequence of evaluations moving towards the truth, each g started from the same pose's previous solution:
+    the tool poses, residuals and Jacobians of solves from the nominal's configurations, in fewer Newton iterations."""
+    from mc_pin.problem import ESTIMATION_ARM_MARGIN
+
+    tool = {"robot_delta": "eff", "cassie_like": "foot"}[robot]
+    nominal = mc_pin.load(REPO / "tests" / "models" / robot, tool=tool)
+    params, _ = closable(ParameterSet(nominal))
+    rng = np.random.default_rng(4)
+    errors = parameter_errors(params, rng)
+    data = simulate(nominal, params.apply(errors), workspace(nominal), 20, rng).measurements([j.name for j in nominal.actuated], False)
+    warm = Problem(nominal, params, data)
+    warm_iterations = cold_iterations = 0
+    for fraction in (0.5, 0.8, 0.9, 0.95, 1.0):
+        mech = params.apply(fraction * errors)
+        mech.arm_limit_margin = ESTIMATION_ARM_MARGIN
+        cold = Problem(nominal, params, data)._solve(mech)  # a new problem: every pose from the nominal's configuration
+        got = warm._solve(mech)
+        # Both solves converged to closure residuals below 1e-12 from different starts: the tool poses
+        # agree to that times the conditioning (the planar delta's legs, closed in 6d, keep a near-internal
+        # motion along which Newton's minimum-norm steps leave each start's own configuration).
+        for a, b in zip(got, cold):
+            assert np.abs(mech.tool_pose_at(a.q).homogeneous - mech.tool_pose_at(b.q).homogeneous).max() < 1e-9
+        cold_iterations += sum(s.iterations for s in cold)
+        warm_iterations += sum(s.iterations for s in got)
+    assert warm_iterations < cold_iterations
+    expected = Problem(nominal, params, data).evaluate(params, errors)
+    result = warm.evaluate(params, errors)
+    assert np.abs(result.position_errors - expected.position_errors).max() < 1e-9
+    assert np.abs(result.rotation_errors - expected.rotation_errors).max() < 1e-9
+    assert np.abs(result.jacobian - expected.jacobian).max() <= 1e-6 * np.abs(expected.jacobian).max()
+
+
+def test_a_warm_start_whose_solve_jumps_is_solved_again_from_the_nominal() -> None:
+    """A pose's previous solution replaced by a start from which Newton lands on another assembly mode: that
+    answer jumped more than WARM_START_STEP, so the pose is solved from the nominal's configuration instead."""
+    from mc_pin.problem import WARM_START_STEP
+
+    nominal, params, errors, data = _delta_problem()
+    problem = Problem(nominal, params, data)
+    vector = 0.5 * errors
+    expected = Problem(nominal, params, data).evaluate(params, vector, jacobian=False)
+    problem.evaluate(params, 0.4 * errors, jacobian=False)  # previous solutions for every pose
+    mech, rng = params.apply(vector), np.random.default_rng(1)
+    free_q = [j.idx_q for j in nominal.joints.values() if j.idx_v in nominal.nonactuated_v]
+    readings = data.readings[:1] + mech.offsets
+    for _ in range(100):  # a start 1.5 rad off, from which Newton finds the other mode
+        start = problem.starts()[0].copy()
+        start[free_q] += rng.uniform(-1.5, 1.5, len(free_q))
+        other = mech.solver.solutions_from_actuators(readings, [start], retry=False)[0][0]
+        if other is not None and np.abs(other.q - expected_q(problem, mech)).max() > 1e-3:
+            break
+    else:
+        pytest.fail("no start found that leads to another assembly mode")
+    assert np.abs(other.q - start).max() > WARM_START_STEP
+    problem._previous[0] = start
+    got = problem.evaluate(params, vector, jacobian=False)
+    assert np.abs(got.position_errors - expected.position_errors).max() < 1e-10
+    assert problem._previous[0] is start  # the jump is not continued: the next evaluation starts there again
+
+
+def expected_q(problem: Problem, mech) -> np.ndarray:
+    """Pose 0's configuration of ``mech`` solved from the nominal's configuration there."""
+    readings = problem.data.readings[:1] + mech.offsets
+    return mech.solver.solutions_from_actuators(readings, problem.starts()[:1])[0][0].q

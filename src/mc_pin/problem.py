@@ -46,6 +46,11 @@ MEMO_JACOBIAN_BYTES = 32 * 2**20
 STREAM_BYTES = 64 * 2**20
 #: Poses per chunk of a streamed evaluation (a chunk's rows: 6 x 64 x unknowns doubles).
 STREAM_POSES = 64
+#: A fit evaluation's g from a pose's previous solution is kept when it moved no configuration
+#: coordinate more than this (rad or m); else the pose is solved from the nominal's configuration.
+#: Between evaluations the parameters move a little and so do the solutions; a solve that lands
+#: on another assembly branch (a leg flipped) jumps by far more.
+WARM_START_STEP = 0.1
 #: Poses per batched closure solve (the starts from home, each evaluation's g): its
 #: arrays and the solutions held grow with the poses.
 SOLVE_BLOCK = 4096
@@ -127,6 +132,8 @@ class Problem:
         self.on_evaluation: Callable[[int], object] | None = None
         #: Start of g at each pose: the nominal's configuration, solved from home (set on the first solve).
         self._guesses: list[np.ndarray | None] | None = None
+        #: Each pose's last continued configuration: the next evaluation's start there (see _solve).
+        self._previous: list[np.ndarray | None] | None = None
         self._where_list: list[str] | None = None
         self._memo: dict[tuple, Residuals] = {}
 
@@ -299,10 +306,19 @@ class Problem:
         return block
 
     def _solve(self, mech: Mechanism, poses: slice = slice(None)) -> list:
-        """g at the poses ``poses`` (all), started from the nominal's configuration there (closure Solutions, in pose order).
+        """g at the poses ``poses`` (all): closure Solutions in pose order, each on the nominal's assembly branch.
 
-        The starts stay those of the nominal, solved once from home, never the
-        last evaluation's: a trial point far off can put a leg on its other
+        A pose's solve continues its branch from the nominal's configuration:
+        it starts from the pose's last *continued* solution (at first the
+        nominal's configuration there, solved from home once), and its answer
+        becomes the next start only when it moved no configuration coordinate
+        more than :data:`WARM_START_STEP` from this one.  Between evaluations
+        the parameters move a little and Newton needs fewer iterations than
+        from the nominal's configuration.  An answer that jumps (or a start
+        that does not converge within a few iterations) is not continued: the
+        pose is solved from the nominal's configuration, as without warm starts,
+        and its start is kept.  Starts never come from another pose, nor from a
+        solve that jumped: a trial point far off can put a leg on its other
         assembly branch, and a fit warm-started from there stays on it (lm then
         stops at a minimum tens of millimetres off, on Gepetto's Cassie-like leg).
 
@@ -310,10 +326,34 @@ class Problem:
         """
         wheres = self._wheres()[poses]
         readings = self.data.readings[poses] + mech.offsets
-        solutions, errors = mech.solver.solutions_from_actuators(readings, self.starts()[poses], wheres, first_error=True)
-        if errors:
-            k = min(errors)
-            raise EstimationError(wheres[k], f"the model cannot reach this pose: {errors[k].what}", "check the data or the model") from errors[k]
+        rows = np.arange(len(self.data))[poses]
+        nominal = self.starts()
+        if self._previous is None:
+            self._previous = list(nominal)
+        solutions: list = [None] * len(rows)
+        warm = [i for i, k in enumerate(rows) if self._previous[k] is not None]
+        if warm:
+            starts = [self._previous[rows[i]] for i in warm]
+            found, _ = mech.solver.solutions_from_actuators(readings[warm], starts, [wheres[i] for i in warm], retry=False)
+            for i, start, solution in zip(warm, starts, found):
+                if solution is None:
+                    continue
+                if np.abs(solution.q - start).max() <= WARM_START_STEP:
+                    solutions[i] = solution
+                    self._previous[rows[i]] = solution.q
+                elif start is nominal[rows[i]]:
+                    solutions[i] = solution  # what the solve from the nominal's configuration gives: not continued
+        cold = [i for i, solution in enumerate(solutions) if solution is None]
+        if cold:
+            found, errors = mech.solver.solutions_from_actuators(
+                readings[cold], [nominal[rows[i]] for i in cold], [wheres[i] for i in cold], first_error=True
+            )
+            if errors:
+                k = min(errors)
+                why = f"the model cannot reach this pose: {errors[k].what}"
+                raise EstimationError(wheres[cold[k]], why, "check the data or the model") from errors[k]
+            for i, solution in zip(cold, found):
+                solutions[i] = solution
         return solutions
 
     def _wheres(self) -> list[str]:

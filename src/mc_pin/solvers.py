@@ -59,6 +59,10 @@ LIMIT_SLACK = 1e-9
 #: Poses per batched Newton when the first failed pose ends the work (Solver.solutions_from_actuators).
 FIRST_ERROR_CHUNK = 64
 
+#: Newton iterations of a batch solved without retry (Solver.solutions_from_actuators): its starts
+#: are near their solutions (Newton converges quadratically there), a start that needs more is not.
+NO_RETRY_ITERATIONS = 8
+
 #: Steps of the continuation from home tried when a closure solve fails from its starts.
 CONTINUATION_STEPS = (4, 16)
 
@@ -246,6 +250,7 @@ class Solver:
         guesses: list[np.ndarray | None] | None = None,
         wheres: list[str] | None = None,
         first_error: bool = False,
+        retry: bool = True,
     ) -> tuple[list[Solution | None], dict[int, KinematicsError]]:
         """The solves behind g at K poses (K, m), each from its own guess (None: from home), at once.
 
@@ -259,7 +264,11 @@ class Solver:
         and the error of each failed pose, by row.  With ``first_error``, the
         first failed pose (in row order) ends the work: the poses after it are
         left None, not solved again (a trial point of a fit that leaves many
-        poses unreachable costs one failure, not one per pose).
+        poses unreachable costs one failure, not one per pose).  Without
+        ``retry``, only the batched Newton from each pose's first start runs:
+        a pose it does not solve within :data:`NO_RETRY_ITERATIONS` (or whose
+        solution fails the checks) is left None without an error (the caller
+        has a better start to try).
         """
         a_v = np.atleast_2d(np.asarray(a_v, dtype=float))
         guesses = [None] * len(a_v) if guesses is None else list(guesses)
@@ -271,7 +280,7 @@ class Solver:
         size = FIRST_ERROR_CHUNK if first_error else max(len(a_v), 1)
         for begin in range(0, len(a_v), size):
             rows = range(begin, min(begin + size, len(a_v)))
-            self._solve_rows(a_v, guesses, wheres, rows, solutions, errors, first_error)
+            self._solve_rows(a_v, guesses, wheres, rows, solutions, errors, first_error, retry)
             if errors and first_error:
                 break
         return solutions, errors
@@ -285,6 +294,7 @@ class Solver:
         solutions: list[Solution | None],
         errors: dict[int, KinematicsError],
         first_error: bool,
+        retry: bool = True,
     ) -> None:
         """:meth:`solutions_from_actuators` on ``rows``: one batched Newton, then each failed pose alone (in place)."""
         if a_v.shape[1] == self.mech.n_actuated:
@@ -294,10 +304,13 @@ class Solver:
             batched = []
         starts = self._first_starts(a_v[batched], [guesses[k] for k in batched])
         if self.closures:
-            results: list = solve_many(self.system, starts, self._nonact_v, wheres=[wheres[k] or "g" for k in batched])
+            iterations = {} if retry else {"max_iterations": NO_RETRY_ITERATIONS}
+            results: list = solve_many(self.system, starts, self._nonact_v, wheres=[wheres[k] or "g" for k in batched], **iterations)
         else:  # a serial arm: nothing to iterate, the limits checked for all poses at once below
             results = [Solution(q, _NO_ROWS, self._no_rows_jacobian, 0) for q in starts]
         self._keep_checked(batched, results, wheres, solutions)
+        if not retry:
+            return
         for k in rows:
             if solutions[k] is None:
                 try:
