@@ -64,7 +64,7 @@ def test_stacked_jacobians_equal_the_single_pose_linearization(robots, robot):
 
 @pytest.mark.parametrize("robot", ["multicraft", "digit"])
 def test_a_singular_closure_block_takes_the_minimum_norm_route(robots, robot):
-    """One pose's closure block made singular: that pose by least squares, the others by LU, each as the direct computation."""
+    """One pose's closure block made singular: that pose by least squares, the others folded, each as the direct computation."""
     mech, params, readings = robots[robot]
     delta = np.zeros(len(params))
     solutions = [mech.solver.solution_from_actuators(r + mech.offsets) for r in readings[:6]]

@@ -270,7 +270,7 @@ def test_round_off_does_not_change_which_twin_is_kept(nominal, params, analysis)
     chosen = 0
     for leg in range(1, 6):
         first, second = (params.names.index(f"leg{leg}_u{u}.y") for u in (1, 2))
-        np.testing.assert_allclose(weighted[:, first], weighted[:, second], rtol=0, atol=1e-9 * np.abs(weighted[:, first]).max())
+        np.testing.assert_allclose(weighted[:, first], weighted[:, second], rtol=0, atol=1e-12 * np.abs(weighted).max())
         assert params.names[second] not in reference  # never both; never the later one
         chosen += params.names[first] in reference
     assert chosen >= 2  # the fixture has twins to choose between

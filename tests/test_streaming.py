@@ -132,7 +132,9 @@ def test_streamed_calibration_equals_the_dense_one(setting, dense_estimate, stre
     assert streamed_estimate.converged
     assert held and not any(held)  # no evaluation held a Jacobian
     assert max(streamed) <= CHUNK_POSES * 6  # nor more rows than a chunk's at once
-    _compare(dense_estimate, streamed_estimate)
+    # lm stops on ftol 1e-12, where the cost is flat to its round-off: one more step of either fit moves
+    # the weak directions by 1e-7 relative (1e-7 of their SDs), so the estimates agree to 1e-6, not 1e-9
+    _compare(dense_estimate, streamed_estimate, relative=1e-6)
 
 
 def test_streamed_identification_finds_the_same_rank(setting, dense_estimate, streamed):

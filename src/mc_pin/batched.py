@@ -2,10 +2,15 @@
 
 Pinocchio is called once per pose where it must be (one
 ``computeJointJacobians`` at each assembled configuration, the tool frame's
-placement and Jacobian); everything after that is stacked over poses in numpy:
-the parameters' world twists, their direct effects on the closure residual and
-on the tool pose, the implicit function theorem (one batched inverse for all
-poses) and the chain rule.  The result equals
+placement and Jacobian); everything after that is stacked over poses in numpy.
+J = df/dp - J_tool,free A^-1 dc/dp (A = dc/dq_free, the implicit function
+theorem) is taken from the left: G = J_tool,free A^-1 (one batched inverse for
+all poses) is folded into the 6 x 6 maps of the tool point and of each
+closure, which are summed per parameter owner and meet Ad(anchor_to_world)
+and the owner's local twists last, so no (rows x P) matrix is formed.  Poses
+whose A is singular or rectangular take the direct route: the parameters'
+world twists, their direct effects on the closure residual and the tool pose,
+then minimum-norm least squares.  The result equals
 :meth:`mc_pin.derivatives.Linearization.pinocchio` pose by pose (to round-off).
 
 The closure Jacobian at each configuration is not recomputed: it is the one
@@ -24,7 +29,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 import pinocchio as pin
 
-from .closure import RCOND
+from .closure import RCOND, Closure
 
 if TYPE_CHECKING:
     from .mechanism import Mechanism
@@ -224,14 +229,224 @@ def observation_jacobians(mech: Mechanism, params: ParameterSet, delta: np.ndarr
     dq_free = -(dc/dq_free)^+ dc/dp (implicit function theorem on the stacked
     closure residual, every non-actuated coordinate free), then
     J = df/dp (direct) + J_tool[:, free] dq_free.
+
+    With square, well-conditioned closure blocks A = dc/dq_free the product is
+    taken the other way round: G = J_tool[:, free] A^-1 (6 x rows per pose)
+    first, folded into each closure's effect map (6 x 6), which then meets
+    only the parameter columns that move that closure's bodies
+    (:func:`_folded_jacobians`).  A pose whose A is (numerically) singular,
+    |A^-1|_F |A|_F > LU_BOUND, and every pose of a rectangular system, takes
+    the direct route with minimum-norm least squares (:func:`implicit_solve`).
     """
-    twists = world_twists(mech, params, delta, kin)
-    closure_effect, tool_effect = direct_effects(mech, params, kin, twists)
     free = mech.nonactuated_v
-    if not mech.system.size:
-        return tool_effect
-    dq_free = -implicit_solve(kin.closure_jacobian[:, :, free], closure_effect)
-    return tool_effect + kin.tool_jacobian[:, :, free] @ dq_free
+    count, rows = len(kin.q), mech.system.size
+    if not rows:
+        return direct_effects(mech, params, kin, world_twists(mech, params, delta, kin))[1]
+    out = np.empty((count, 6, len(params)))
+    matrices = kin.closure_jacobian[:, :, free]
+    direct = np.arange(count)
+    if rows == free.size and count:
+        gains, regular = _tool_gains(matrices, kin.tool_jacobian[:, :, free])
+        if regular.all():
+            out[:] = _folded_jacobians(mech, params, delta, kin, gains)
+        elif regular.any():
+            out[regular] = _folded_jacobians(mech, params, delta, _poses(kin, regular), gains[regular])
+        direct = np.flatnonzero(~regular)
+    if direct.size:
+        part = _poses(kin, direct)
+        closure_effect, tool_effect = direct_effects(mech, params, part, world_twists(mech, params, delta, part))
+        dq_free = -implicit_solve(matrices[direct], closure_effect)
+        out[direct] = tool_effect + part.tool_jacobian[:, :, free] @ dq_free
+    return out
+
+
+def _tool_gains(matrices: np.ndarray, tool_free: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """G = J_tool,free A^-1 (K, 6, rows) for square closure blocks A (K, rows, rows), and which poses may use it.
+
+    A pose may when |A^-1|_F |A|_F <= LU_BOUND: a bound on A's condition
+    number, so that no round-off of a (numerically) singular block is
+    amplified; the others (and all poses when one block is exactly
+    singular) are marked False.
+    """
+    count = len(matrices)
+    try:
+        inverses = np.linalg.inv(matrices)
+    except np.linalg.LinAlgError:
+        return np.zeros((count, 6, matrices.shape[1])), np.zeros(count, dtype=bool)
+    norm_inverse = np.einsum("kij,kij->k", inverses, inverses)
+    norm_matrix = np.einsum("kij,kij->k", matrices, matrices)
+    return tool_free @ inverses, norm_inverse * norm_matrix <= LU_BOUND**2
+
+
+def _folded_jacobians(mech: Mechanism, params: ParameterSet, delta: np.ndarray, kin: PoseKinematics, gains: np.ndarray) -> np.ndarray:
+    """(K, 6, P) J = df/dp - G dc/dp with the maps folded first (see :func:`observation_jacobians`).
+
+    The tool's direct effect and each closure's dc/dp are maps (6 x 6 after
+    G) applied to the world twists of the parameter columns that move their
+    bodies: the tool point's [I, -skew(p); 0, I], and per closure
+    +G_c map1 (columns moving frame 1's body) and -G_c map2 (frame 2's).  All
+    columns of one owner (a joint, a DH frame, a closure frame, the base, the
+    tool) share their anchor and these memberships (:class:`_Owners`), so per
+    owner the maps add up to one 6 x 6 matrix, times Ad(anchor_to_world),
+    times its local twists (:func:`mc_pin.derivatives._local_twists`): three
+    stacked products.
+    """
+    from .derivatives import TOOL, _local_twists
+
+    count = len(kin.q)
+    anchors, column_anchor, local = _local_twists(mech, params, delta)
+    layout = _owners(mech, params)
+    maps = np.stack([_tool_map(kin)] + [gain for pair in _closure_gains(mech.closures, kin, gains) for gain in pair], axis=1)
+    per_owner = (layout.incidence @ maps.reshape(count, maps.shape[1], 36)).reshape(count, -1, 6, 6)
+    # Anchor frames: the joints', then the tool's, then the world's (the base's anchor).
+    njoints = kin.joint_rotation.shape[1]
+    rows = [njoints + 1 if anchor is None else njoints if anchor == TOOL else anchor for anchor in anchors]
+    rotations = np.concatenate([kin.joint_rotation, kin.tool_rotation[:, None], np.broadcast_to(np.eye(3), (count, 1, 3, 3))], axis=1)[:, rows]
+    origins = np.concatenate([kin.joint_translation, kin.tool_translation[:, None], np.zeros((count, 1, 3))], axis=1)[:, rows]
+    owner_anchor = column_anchor[layout.first]
+    to_world = per_owner @ _actions(rotations, origins)[:, owner_anchor]
+    # The tool frame's own errors seen at the tool point: [R 0; 0 R] exactly (no
+    # lever arm), so that a rotation of the tool frame leaves the position rows
+    # exactly 0 (unidentifiable from positions, as the identification must see).
+    at_tool = np.flatnonzero([anchors[a] == TOOL for a in owner_anchor] & layout.tool_only)
+    if at_tool.size:
+        to_world[:, at_tool] = 0.0
+        to_world[:, at_tool, :3, :3] = to_world[:, at_tool, 3:, 3:] = kin.tool_rotation[:, None]
+    local_pad = np.concatenate([local, np.zeros((6, 1))], axis=1)[:, layout.padded].reshape(6, len(layout.first), -1).transpose(1, 0, 2)
+    padded = to_world @ local_pad  # (K, owners, 6, width)
+    out = padded.reshape(count, -1)[:, layout.gather]
+    out[:, :, layout.untargeted] = 0.0
+    for k, v in ((k, mech.actuated_v[index]) for k, index in params.offset_columns()):
+        out[:, :, k] = kin.tool_jacobian[:, :, v] - np.einsum("kir,kr->ki", gains, kin.closure_jacobian[:, :, v])
+    return out
+
+
+@dataclass(frozen=True)
+class _Owners:
+    """The parameter columns grouped by owner, and which maps of :func:`_folded_jacobians` act on each group.
+
+    Attributes:
+        first: (owners,) first column of each owner (its anchor's column).
+        padded: (owners * width,) each owner's columns padded with P (a zero column) to the widest owner.
+        gather: (6, P) where entry (row, column) of the Jacobian is in the (owners, 6, width) products,
+            flattened (``untargeted`` columns point at entry 0).
+        untargeted: the columns of no owner (encoder offsets).
+        incidence: (owners, 1 + 2 closures) +1/-1 where a map acts on the owner's columns, else 0:
+            the tool point's map, then each closure's frame-1 (+) and frame-2 (-) map.
+        tool_only: (owners,) whether only the tool point's map acts on the owner's columns.
+    """
+
+    first: np.ndarray
+    padded: np.ndarray
+    gather: np.ndarray
+    untargeted: np.ndarray
+    incidence: np.ndarray
+    tool_only: np.ndarray
+
+
+def _owners(mech: Mechanism, params: ParameterSet) -> _Owners:
+    """The :class:`_Owners` of ``params`` on the topology of ``mech`` (cached: the same for every evaluation of a fit)."""
+    tool_joint = mech.model.frames[mech.tool_frame].parentJoint
+    key = tool_joint, tuple((closure.joint1, closure.joint2) for closure in mech.closures)
+    cache = params.__dict__.setdefault("_batched_owners", {})
+    if key in cache:
+        return cache[key]
+    owners = [columns for (kind, _), columns in params.owner_columns().items() if kind != "offset"]
+    width = max((len(columns) for columns in owners), default=0)
+    padded = np.array([columns[n] if n < len(columns) else len(params) for columns in owners for n in range(width)], dtype=int)
+    masks = [(1.0, params.moves_body(tool_joint) | params.kind_mask("tool"))]
+    for index, closure in enumerate(mech.closures):
+        masks += [(1.0, params.moves_body(closure.joint1)), (-1.0, params.moves_body(closure.joint2) | params.kind_mask("frame2", index))]
+    incidence = np.array([[sign * bool(mask[columns[0]]) for sign, mask in masks] for columns in owners]).reshape(len(owners), len(masks))
+    gather = np.zeros((6, len(params)), dtype=int)
+    for owner, columns in enumerate(owners):
+        for slot, column in enumerate(columns):
+            gather[:, column] = (owner * 6 + np.arange(6)) * width + slot
+    layout = _Owners(
+        first=np.array([columns[0] for columns in owners], dtype=int),
+        padded=padded,
+        gather=gather,
+        untargeted=np.setdiff1d(np.arange(len(params)), [column for columns in owners for column in columns]),
+        incidence=incidence,
+        tool_only=(incidence[:, 0] == 1.0) & ~incidence[:, 1:].any(axis=1),
+    )
+    cache[key] = layout
+    return layout
+
+
+def _tool_map(kin: PoseKinematics) -> np.ndarray:
+    """(K, 6, 6) [I, -skew(p); 0, I]: world twists (at the origin) seen at the tool point p."""
+    out = np.zeros((len(kin.q), 6, 6))
+    out[:, :3, :3] = out[:, 3:, 3:] = np.eye(3)
+    out[:, :3, 3:] = _skews(-kin.tool_translation)
+    return out
+
+
+def _actions(rotations: np.ndarray, origins: np.ndarray) -> np.ndarray:
+    """(..., 6, 6) Ad(R, p) = [R, skew(p) R; 0, R] of stacked rotations (..., 3, 3) and origins (..., 3)."""
+    out = np.zeros(rotations.shape[:-2] + (6, 6))
+    out[..., :3, :3] = out[..., 3:, 3:] = rotations
+    out[..., :3, 3:] = _skews(origins) @ rotations
+    return out
+
+
+def _closure_gains(closures: list[Closure], kin: PoseKinematics, gains: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Per closure, G_c map1 and G_c map2 (K, 6, 6): G's block of its rows times its residual's change per
+    world twist of frame 1's body and of frame 2's body.
+
+    3d: map_i = R1^T [I, -skew(p_i)] (the residual R1^T (p2 - p1) at an
+    assembled configuration), so G_c map_i = [B, -B skew(p_i)] with
+    B = G_c R1^T: all 3d closures at once.  6d: map1 = map2 = [R12 0; 0 Jlog3(R12)] Ad(frame2_to_world)^-1
+    (Jlog3 by Pinocchio, per pose).
+    """
+    starts = np.cumsum([0] + [closure.size for closure in closures])
+    out: list = [None] * len(closures)
+    point = [c for c, closure in enumerate(closures) if closure.kind == "3d"]
+    if point:
+        rot1, p1 = _frames_in_world(kin, [closures[c].joint1 for c in point], [closures[c].frame1_to_joint1 for c in point])
+        _, p2 = _frames_in_world(kin, [closures[c].joint2 for c in point], [closures[c].frame2_to_joint2 for c in point])
+        blocks = np.stack([gains[:, :, starts[c] : starts[c] + 3] for c in point], axis=1)  # (K, closures, 6, 3)
+        b = blocks @ rot1.transpose(0, 1, 3, 2)
+        gain1 = np.concatenate([b, b @ _skews(-p1)], axis=3)
+        gain2 = np.concatenate([b, b @ _skews(-p2)], axis=3)
+        for i, c in enumerate(point):
+            out[c] = gain1[:, i], gain2[:, i]
+    for c, closure in enumerate(closures):
+        if closure.kind != "3d":
+            rot1, p1 = _frames_in_world(kin, [closure.joint1], [closure.frame1_to_joint1])
+            rot2, p2 = _frames_in_world(kin, [closure.joint2], [closure.frame2_to_joint2])
+            maps = np.empty((len(kin.q), 6, 6))
+            for k in range(len(kin.q)):
+                frame2_to_world = pin.SE3(rot2[k, 0], p2[k, 0])
+                c1_to_c2 = pin.SE3(rot1[k, 0], p1[k, 0]).inverse() * frame2_to_world
+                world_to_frame2 = frame2_to_world.inverse().action
+                maps[k, :3] = c1_to_c2.rotation @ world_to_frame2[:3]
+                maps[k, 3:] = pin.Jlog3(c1_to_c2.rotation) @ world_to_frame2[3:]
+            gain = gains[:, :, starts[c] : starts[c + 1]] @ maps
+            out[c] = gain, gain
+    return out
+
+
+def _frames_in_world(kin: PoseKinematics, joints: list[int], frames_to_joints: list[pin.SE3]) -> tuple[np.ndarray, np.ndarray]:
+    """(K, F, 3, 3) rotations and (K, F, 3) origins of F frames, each fixed on its joint, at every pose."""
+    rotation, origin = kin.joint_rotation[:, joints], kin.joint_translation[:, joints]
+    local_rotation = np.array([frame.rotation for frame in frames_to_joints])
+    local_origin = np.array([frame.translation for frame in frames_to_joints])
+    return rotation @ local_rotation, origin + np.einsum("kfij,fj->kfi", rotation, local_origin)
+
+
+def _skews(points: np.ndarray) -> np.ndarray:
+    """(..., 3, 3) skew(p) (p x . as a matrix) of stacked points (..., 3)."""
+    out = np.zeros(points.shape + (3,))
+    x, y, z = points[..., 0], points[..., 1], points[..., 2]
+    out[..., 0, 1], out[..., 0, 2], out[..., 1, 2] = -z, y, -x
+    out[..., 1, 0], out[..., 2, 0], out[..., 2, 1] = z, -y, x
+    return out
+
+
+def _poses(kin: PoseKinematics, index: np.ndarray) -> PoseKinematics:
+    """The kinematics of some of the poses (a boolean mask or row numbers)."""
+    return PoseKinematics(*(np.asarray(getattr(kin, name))[index] for name in PoseKinematics.__dataclass_fields__))
 
 
 def tool_pose_errors(kin: PoseKinematics, rotations: np.ndarray, translations: np.ndarray) -> np.ndarray:
