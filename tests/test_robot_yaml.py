@@ -19,7 +19,7 @@ import pytest
 
 import mc_pin
 from mc_pin.description import parse, read
-from mc_pin.exceptions import MalformedXMLError, MissingFileError, RobotFileError, UnknownJointError
+from mc_pin.exceptions import MalformedXMLError, MissingFileError, OveractuatedError, RobotFileError, UnknownJointError
 from mc_pin.export import to_urdf
 from mc_pin.parameters import ParameterSet
 
@@ -170,6 +170,43 @@ def test_universal_joint_from_a_yaml_beside_a_differently_named_urdf(tmp_path) -
     assert np.abs(mech.tool_pose(j_v).homogeneous - written.tool_pose(j_v).homogeneous).max() < 1e-12
 
 
+def test_cardan_is_a_universal_joint_xy() -> None:
+    """CARDAN, the name earlier releases of Gepetto's loader gave UJOINT_XY, builds the same two revolute joints."""
+    rebuilt = mc_pin.Mechanism(parse(_chain_rebuilt("CARDAN"), "rebuilt"), tool="tool")
+    written = mc_pin.Mechanism(parse(_chain_written_out("UJOINT_XY"), "written"), tool="tool")
+    assert rebuilt.description.rebuilt == {"u": "ujoint_xy"}
+    assert [j.name for j in rebuilt.arm] == [j.name for j in written.arm]
+    j_v = np.array([0.3, -0.4, 0.5])
+    assert np.abs(rebuilt.tool_pose(j_v).homogeneous - written.tool_pose(j_v).homogeneous).max() < 1e-12
+
+
+_LOOP = "closed_loop: [['closedloop1_A', 'closedloop1_B']]\ntype: ['6D']\n"
+
+
+def test_earlier_yaml_layout_reads_as_the_lists(tmp_path) -> None:
+    """``name_mot: PATTERN`` / ``rotule_name: PATTERN`` (earlier releases' layout) = the joints listed by name."""
+    earlier = read(_copy(tmp_path, "5bar_linkage", "name_mot: mot\nrotule_name: free\nLidmot: [0, 3]\n" + _LOOP))
+    (tmp_path / "lists").mkdir()
+    listed = read(
+        _copy(tmp_path / "lists", "5bar_linkage", _LOOP + "name_mot: ['mot1', 'mot2']\n"
+              "joint_name: ['free1', 'free2']\njoint_type: ['SPHERICAL', 'SPHERICAL']\n")
+    )
+    assert earlier.rebuilt == listed.rebuilt == {"free1": "spherical", "free2": "spherical"}
+    assert sorted(earlier.actuated) == sorted(listed.actuated) == ["mot1", "mot2"]
+    order = list(earlier.model.names)
+    assert earlier.actuated == sorted(earlier.actuated, key=order.index)  # model order, as that loader took them
+    assert earlier.model.nq == listed.model.nq
+
+
+def test_earlier_layout_patterns(tmp_path) -> None:
+    """A rotule_name no joint matches rebuilds nothing (that loader wrote it by default); a name_mot none matches is refused."""
+    assert read(_copy(tmp_path, "5bar_linkage", "name_mot: mot\nrotule_name: to_rotule\n" + _LOOP)).rebuilt == {}
+    (tmp_path / "none").mkdir()
+    with pytest.raises(UnknownJointError) as caught:
+        read(_copy(tmp_path / "none", "5bar_linkage", "name_mot: motor\n" + _LOOP))
+    assert "name_mot" in str(caught.value) and "'motor'" in str(caught.value)
+
+
 # --- closure types, folders, refusals -------------------------------------------
 
 
@@ -287,3 +324,46 @@ def test_observation_jacobians_agree_on_every_loop_robot(folder, tool) -> None:
     reference = observation_jacobian(mech, params, readings[0], "pinocchio")
     other = observation_jacobian(mech, params, readings[0], "autodiff")
     assert np.abs(other - reference).max() < 1e-9 * np.abs(reference).max()
+
+
+# --- actuators the loops constrain -------------------------------------------------
+
+FOURBAR = MODELS / "fourbar_two_motors"
+
+
+def _fourbar_closure_residual(fixed: dict[str, float]) -> float:
+    """Smallest 6d closure residual of the four-bar with the joints ``fixed`` held (Pinocchio and SciPy only)."""
+    from scipy.optimize import least_squares
+
+    model = pin.buildModelFromUrdf(str(FOURBAR / "robot.urdf"))
+    data = model.createData()
+    a, b = model.getFrameId("coupler_end"), model.getFrameId("pin_end")
+    held = {model.joints[model.getJointId(n)].idx_q: v for n, v in fixed.items()}
+    free = [i for i in range(model.nq) if i not in held]
+
+    def residual(x: np.ndarray) -> np.ndarray:
+        q = np.zeros(model.nq)
+        q[free] = x
+        for i, v in held.items():
+            q[i] = v
+        pin.framesForwardKinematics(model, data, q)
+        return pin.log6(data.oMf[a].inverse() * data.oMf[b]).vector
+
+    return float(np.abs(least_squares(residual, np.zeros(len(free)), xtol=1e-15, ftol=1e-15).fun).max())
+
+
+def test_actuators_the_loops_constrain_are_refused(tmp_path) -> None:
+    """A four-bar (one degree of freedom) with two motors: refused naming them; one motor loads with mobility 1.
+
+    Independently (SciPy on Pinocchio frames): the crank alone moved leaves the
+    loop closable, crank and rocker moved independently do not.
+    """
+    with pytest.raises(OveractuatedError) as caught:
+        mc_pin.load(FOURBAR, tool="tool")
+    message = str(caught.value)
+    assert "robot.urdf" in message and "j1, j3" in message and "only 1 of these 2" in message
+    folder = _copy(tmp_path, "fourbar_two_motors", (FOURBAR / "robot.yaml").read_text().replace("['j1', 'j3']", "['j1']"))
+    mech = mc_pin.load(folder, tool="tool")
+    assert mech.mobility == 1 and [j.name for j in mech.actuated] == ["j1"]
+    assert _fourbar_closure_residual({"j1": 0.2}) < 1e-8
+    assert _fourbar_closure_residual({"j1": 0.2, "j3": -0.2}) > 1e-3
