@@ -379,7 +379,7 @@ def test_actuators_the_loops_constrain_are_refused(tmp_path) -> None:
     with pytest.raises(OveractuatedError) as caught:
         mc_pin.load(FOURBAR, tool="tool")
     message = str(caught.value)
-    assert "robot.urdf" in message and "j1, j3" in message and "only 1 of these 2" in message
+    assert "robot.urdf" in message and "j1, j3" in message and "only 1 of these 2" in message and "opens closure 'loop1'" in message
     folder = _copy(tmp_path, "fourbar_two_motors", (FOURBAR / "robot.yaml").read_text().replace("['j1', 'j3']", "['j1']"))
     mech = mc_pin.load(folder, tool="tool")
     assert mech.mobility == 1 and [j.name for j in mech.actuated] == ["j1"]

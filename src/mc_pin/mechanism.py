@@ -88,6 +88,10 @@ INTERNAL_MOTION = 1e-5
 #: is a measurement (a real torso read 0.18 mm above its upper limit), not a
 #: user error.  See :attr:`Joint.reading_tolerance` and :meth:`Mechanism.check_readings`.
 READING_TOLERANCE = 0.01
+
+#: The actuator move (rad or m) whose loop opening names how far the loops
+#: constrain actuators they should leave free (Mechanism._check_actuators_free).
+ACTUATOR_PROBE = 0.1
 READING_FLOOR = 1e-3
 
 
@@ -484,12 +488,21 @@ class Mechanism:
         lost = rank_all - _rank(jacobian[:, self._nonact_v])
         if lost <= 0:
             return
+        # First order: the part of an actuator move the other joints cannot take up opens the loops.
+        others = jacobian[:, self._nonact_v]
+        opening = jacobian[:, self._act_v] - others @ np.linalg.lstsq(others, jacobian[:, self._act_v], rcond=None)[0]
+        _, s, vt = np.linalg.svd(opening)
+        rows = np.abs(opening @ vt[0]) * ACTUATOR_PROBE
+        sizes = np.cumsum([0] + [c.size for c in self.system.closures])
+        worst = int(np.argmax([rows[a:b].max() for a, b in zip(sizes[:-1], sizes[1:])]))
+        move = ", ".join(f"{j.name} {x:+.2f}" for j, x in zip(self.actuated, vt[0]) if abs(x) > 0.01)
         raise OveractuatedError(
             f"{self.source}: actuated joints {', '.join(j.name for j in self.actuated)}",
-            f"the loops let only {self.n_actuated - lost} of these {self.n_actuated} actuators move independently "
-            "(the other joints cannot close the loops for every change of the commands)",
+            f"the loops let only {self.n_actuated - lost} of these {self.n_actuated} actuators move independently: "
+            f"moving them {ACTUATOR_PROBE:g} (rad or m) along ({move}) opens closure '{self.system.closures[worst].name}' "
+            f"by {s[0] * ACTUATOR_PROBE:.3g} (m or rad, to first order)",
             "actuate only joints the loops leave free, or check the joint types (a joint meant to be spherical or universal "
-            "written as revolute)",
+            "written as revolute) and the axes (parallel ones written to a few digits)",
         )
 
     def _internal_motions(self, jacobian: np.ndarray) -> int:
