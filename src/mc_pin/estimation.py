@@ -54,6 +54,15 @@ ROBUST_SCALE = 3.0
 #: A fit whose weighted RMS residual is below this (in measurement SDs) has
 #: converged: what is left is far below anything the data can tell.
 NOISE_FLOOR = 1e-2
+#: lm (linear loss) stops at an accepted point where the Gauss-Newton step still
+#: open would lower chi^2 (the weighted RSS, in measurement variances) by less than
+#: this: the point is then within sqrt(STEP_CHI2) = 1e-3 standard deviations of the
+#: optimum (the step's Mahalanobis length; see :func:`remaining_chi2`).  Beyond it
+#: least_squares' relative tests at 1e-12 only shrink the trust region on
+#: round-off: 7 of a base+tool fit's 9 evaluations on 2,240 MultiCraft poses.
+STEP_CHI2 = 1e-6
+#: least_squares' status when the step test above stopped it (its callback's StopIteration).
+STOPPED = -2
 #: After a robust fit, poses with a residual beyond this many SDs are left out
 #: and the fit is repeated without them (reported in ``Estimate.outliers``).
 OUTLIER_BOUND = 5.0
@@ -429,7 +438,9 @@ def fit(
     kept_all = identification.kept
     geometric = kept_all[kept_all < size]
     kept = params.subset(geometric)
-    scales = identification.scales[kept_all]
+    # Column scales rounded to powers of two: x * scales gives back the unknowns bit for bit,
+    # so the points the identification and the solver evaluate are found in Problem's memo.
+    scales = np.exp2(np.round(np.log2(identification.scales[kept_all])))
     x_start = start[kept_all] / scales
     first = problem.evaluate(kept, x_start * scales, trial=True)
     if not np.all(np.isfinite(first.weighted)):
@@ -816,7 +827,11 @@ class _Solved:
 def _least_squares(
     problem: Problem, kept: ParameterSet, scales: np.ndarray, x0: np.ndarray, loss: str, max_evaluations: int, tolerance: float = 1e-12
 ) -> _Solved:
-    """scipy's trust-region least squares in scaled coordinates x = unknowns / scales."""
+    """scipy's trust-region least squares in scaled coordinates x = unknowns / scales.
+
+    With the linear loss it stops (status STOPPED) at the first accepted point,
+    ``x0`` included, whose remaining Gauss-Newton step is below STEP_CHI2.
+    """
     steps = [x0.copy()]
     dense = loss != "linear"  # a robust loss reweights rows: no streamed factor
 
@@ -829,6 +844,18 @@ def _least_squares(
     def jacobian(x: np.ndarray) -> np.ndarray:  # at a point just evaluated: Problem's memo
         return problem.evaluate(kept, x * scales, trial=True, dense=dense).compressed()[0] * scales
 
+    def settled(x: np.ndarray) -> bool:
+        """Whether the step still open at ``x`` (just evaluated, its Jacobian in the memo) is below STEP_CHI2."""
+        matrix, vector = problem.evaluate(kept, x * scales, trial=True).compressed()
+        return bool(np.all(np.isfinite(vector))) and remaining_chi2(matrix, vector) < STEP_CHI2
+
+    def stop(intermediate_result) -> None:
+        if settled(intermediate_result.x):
+            raise StopIteration
+
+    statistical = loss == "linear"
+    if statistical and settled(x0):
+        return _Solved(x0, True, STOPPED, 0, _SETTLED, 0.0)
     solution = scipy.optimize.least_squares(
         residual,
         x0,
@@ -840,17 +867,35 @@ def _least_squares(
         ftol=tolerance,
         gtol=tolerance,
         max_nfev=max_evaluations,
+        callback=stop if statistical else None,
     )
     last_step = float(np.linalg.norm((steps[-1] - steps[-2]) * scales)) if len(steps) > 1 else 0.0
     status = int(solution.status)
     converged, message = status > 0, str(solution.message)
     rows = max(int(np.sum(problem.row_weight > 0)), 1)
-    if not converged and float(solution.fun @ solution.fun) < NOISE_FLOOR**2 * rows:
+    if status == STOPPED:
+        converged, message = True, _SETTLED
+    elif not converged and float(solution.fun @ solution.fun) < NOISE_FLOOR**2 * rows:
         # Noise-free data: at a residual this far below the measurement SD the
         # relative tests (ftol, xtol) wait on round-off, not on the estimate
         # (the status stays least_squares' own, in Fit.status).
         converged, message = True, f"weighted RMS residual below {NOISE_FLOOR:g} measurement SD"
     return _Solved(solution.x, converged, status, int(solution.nfev), message, last_step)
+
+
+_SETTLED = f"the Gauss-Newton step left lowers chi-square by less than {STEP_CHI2:g} (within {np.sqrt(STEP_CHI2):g} SD of the optimum)"
+
+
+def remaining_chi2(matrix: np.ndarray, vector: np.ndarray) -> float:
+    """How much the Gauss-Newton step at (J, r) would lower |r|^2: |J s|^2, s = -J^+ r (|P r|^2, P the
+    projector onto J's columns; the same for a streamed (A, b)).
+
+    It is also s^T (J^T J) s, the squared length of the step in the metric of
+    the estimate's covariance (J^T J)^-1 at unit variance: how many standard
+    deviations the point is from the optimum of the linearised problem.
+    """
+    step = np.linalg.lstsq(matrix, vector, rcond=None)[0]
+    return float(np.sum((matrix @ step) ** 2))
 
 
 def _covariance(matrix: np.ndarray, rss: float, rows: int) -> np.ndarray:
