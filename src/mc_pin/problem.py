@@ -18,7 +18,7 @@ axes), moved to each marker point (v - skew(R o_m) w), and R_k for o_m.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import pinocchio as pin
@@ -337,10 +337,21 @@ class Problem:
         return self._guesses
 
     def with_noise(self, noise: Noise) -> Problem:
-        """The same problem with other measurement SDs, g's starts shared (the nominal is not solved again)."""
+        """The same problem with other measurement SDs, g's starts shared (the nominal is not solved again).
+
+        The evaluations held (with their Jacobian held, or none asked) carry
+        over, each row rescaled by old SD / new SD: the model is the same, only
+        the weights change (variance components re-weight at the last round's
+        estimate).  Streamed ones do not (their factor mixes the rows).
+        """
         other = Problem(self.nominal, self.params, self.data, noise)
         other.stream_bytes, other.stream_poses = self.stream_bytes, self.stream_poses
         other._guesses = self.starts()
+        ratio = self.row_sd / other.row_sd
+        for key, known in self._memo.items():
+            if known.factor is None and key[2] == other.row_weight.tobytes():
+                jacobian = None if known.jacobian is None else known.jacobian * ratio[:, None]
+                other._memo[key] = replace(known, weighted=known.weighted * ratio, jacobian=jacobian)
         return other
 
     def subproblem(self, poses: np.ndarray | list[int]) -> Problem:

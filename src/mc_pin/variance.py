@@ -79,9 +79,9 @@ def estimate_noise(problem: Problem, params: ParameterSet, start: np.ndarray) ->
         return problem.noise
     level = params.subset(columns)
     vector = _restrict(params, level, start, problem.extra)
-    noise = problem.noise
+    noise, current = problem.noise, problem
     for _ in range(ROUNDS):
-        current = problem.with_noise(noise)  # g's starts solved once, not once a round
+        current = current.with_noise(noise)  # g's starts solved once; the last round's evaluations re-weighted, not redone
         identification = identify_set(current, level, vector)
         result = fit(current, level, identification, vector, "lm", "linear", ROUND_EVALUATIONS)
         if not np.all(np.isfinite(current.evaluate(result.params, result.vector, jacobian=False).weighted)):
