@@ -99,6 +99,22 @@ def run_cli(argv: list) -> int:
     return 0
 
 
+def noisy_multicraft(poses: int, seed: int, noise_pos: float = 1e-4, noise_rot: float = float(np.deg2rad(0.01))):
+    """MultiCraft, every closable parameter, ``poses`` full poses of the paper's workspace with
+    simulated errors and noise: (nominal, parameters, measurements)."""
+    from mc_pin.derivatives import closable
+    from mc_pin.paper.multicraft import paper_workspace
+    from mc_pin.parameters import ParameterSet
+    from mc_pin.simulation import parameter_errors, simulate
+
+    nominal = load_multicraft()
+    params, _ = closable(ParameterSet(nominal))
+    rng = np.random.default_rng(seed)
+    actual = params.apply(parameter_errors(params, rng))
+    sim = simulate(nominal, actual, paper_workspace(nominal), poses, rng, noise_pos, noise_rot)
+    return nominal, params, sim.measurements([j.name for j in nominal.actuated], False)
+
+
 def simulate_paper(data: Path, truth: Path, seed: int, poses: int = 35, noise_pos: float = 0.0, noise_rot: float = 0.0) -> None:
     """``mc-pin simulate multicraft`` on the paper's calibration poses (extreme angles, section 5.1): the data set and TRUTH.json.
 

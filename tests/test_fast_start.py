@@ -59,7 +59,8 @@ def test_numpy_lapack_stand_in_agrees_with_scipy() -> None:
 
 
 def test_estimation_does_not_load_scipy_stats() -> None:
-    """The fit test's chi-square quantile comes from scipy.special: every calibration starts without scipy.stats."""
-    probe = "import sys, mc_pin.estimation; print('scipy.stats' in sys.modules, 'scipy.optimize' in sys.modules)"
+    """The fit test's chi-square quantile comes from scipy.special, the level selection's signed-rank test from
+    numpy (mc_pin.selection.signed_rank_greater): every calibration starts without scipy.stats."""
+    probe = "import sys, mc_pin.estimation, mc_pin.selection; print('scipy.stats' in sys.modules, 'scipy.optimize' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, check=True).stdout.split()
     assert out == ["False", "True"]

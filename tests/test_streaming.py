@@ -12,14 +12,12 @@ import pytest
 
 from mc_pin import goodness, streaming
 from mc_pin import problem as problem_module
-from mc_pin.derivatives import closable
 from mc_pin.estimation import estimate, identify_set
-from mc_pin.paper.multicraft import load_multicraft, paper_workspace
-from mc_pin.parameters import ParameterSet
 from mc_pin.problem import Noise, Problem
 from mc_pin.selection import leave_one_out
-from mc_pin.simulation import parameter_errors, simulate
 from mc_pin.streaming import Factor
+
+from conftest import noisy_multicraft
 
 CHUNK_POSES = 3
 
@@ -27,12 +25,7 @@ CHUNK_POSES = 3
 @pytest.fixture(scope="module")
 def setting():
     """MultiCraft, every closable parameter, 40 noisy full poses (no SD stated: the variance components run too)."""
-    nominal = load_multicraft()
-    params, _ = closable(ParameterSet(nominal))
-    rng = np.random.default_rng(21)
-    actual = params.apply(parameter_errors(params, rng))
-    sim = simulate(nominal, actual, paper_workspace(nominal), 40, rng, 1e-4, np.deg2rad(0.01))
-    return nominal, params, sim.measurements([j.name for j in nominal.actuated], False)
+    return noisy_multicraft(40, 21)
 
 
 @pytest.fixture

@@ -12,7 +12,8 @@ its markers are held out together):
   adds, pivots above REIDENTIFY_TOLERANCE and SDs from the data within the
   manufacturing tolerance);
 - each level is fitted on all poses and scored by leave-one-pose-out, by the
-  hat matrix (:func:`leave_one_out`: the refit without each pose in one SVD).
+  hat matrix (:func:`leave_one_out`: the refit without each pose in one SVD;
+  a pose of high leverage by a few chord steps, :func:`chord_left_out`).
   k-fold (training poses refitted, warm-started; pose k in fold k mod folds)
   when ``folds`` is given: with a few dozen poses k-fold fits on (k-1)/k of
   them, which penalises a larger level more than leave-one-out's n - 1 and
@@ -42,7 +43,7 @@ from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING
 
 import numpy as np
-import scipy.stats
+import scipy.special
 
 from .exceptions import EstimationError
 from .identification import Identification
@@ -69,8 +70,13 @@ FOLD_TOLERANCE = 1e-8
 #: its inverse has no redundancy.
 LEVERAGE_TOLERANCE = 1e-10
 #: ... and a pose of leverage above this (its held-out residual amplified more
-#: than twice) is refitted without it instead.
+#: than twice) is left out by evaluating the model without it instead.
 LEVERAGE_REFIT = 0.5
+#: ... by chord steps (:func:`chord_left_out`), until the next would move its weighted
+#: residual by less than this (measurement SDs: 0.1 um at 0.1 mm); a full refit after
+#: CHORD_STEPS evaluations that have not settled.
+CHORD_TOLERANCE = 1e-3
+CHORD_STEPS = 4
 
 
 @dataclass(frozen=True)
@@ -219,13 +225,14 @@ def leave_one_out(problem: Problem, result, params: ParameterSet | None = None, 
     and free: one SVD).  Where the pose's leverage (largest eigenvalue of
     H_kk) exceeds LEVERAGE_REFIT the step is long and (I - H_kk)^-1 amplifies
     what the fit left (round-off on noise-free data): with ``params`` (the
-    set ``result`` was identified from) such a pose is refitted without it
-    instead.  A pose whose block has no redundancy (I - H_kk singular:
+    set ``result`` was identified from) such a pose is left out by chord
+    steps from the hat matrix's (:func:`chord_left_out`, a few residual
+    evaluations), or refitted without it where they do not settle.  A pose whose block has no redundancy (I - H_kk singular:
     without it a parameter is not identified) gets an infinite error: the
     level cannot be scored there.  Rejected poses are left out.
     """
     leverages = problem.pose_leverages(result.params, result.vector, LEVERAGE_TOLERANCE)  # (K, rows, rows), H_kk
-    residuals = problem.evaluate(result.params, result.vector, jacobian=False)
+    residuals = at_fit = problem.evaluate(result.params, result.vector)  # held from pose_leverages (or streamed)
     rows, count = problem.rows, len(problem.data)
     position = ~problem.rotation_rows()[:rows]
     poses = np.flatnonzero(problem.used_poses())
@@ -242,13 +249,103 @@ def leave_one_out(problem: Problem, result, params: ParameterSet | None = None, 
     evaluations = 0
     for i, k in enumerate(poses):
         if params is not None and largest[i] > LEVERAGE_REFIT:
-            fold, used = _refitted(problem, params, result, np.array([k]), len(out), loss)
+            fold, used = _left_out(problem, params, result, at_fit, int(k), len(out), loss)
             out.append(fold)
             evaluations += used
             continue
         rotation = None if rotation_errors is None else rotation_errors[i : i + 1]
         out.append(Fold(len(out), [problem.data.pose_ids[k]], position_errors[i : i + 1], rotation))
     return CrossValidation(result.params.names, out, result.evaluation.rms_position, evaluations)
+
+
+def _left_out(problem: Problem, params: ParameterSet, result, at_fit, pose: int, index: int, loss: str) -> tuple[Fold, int]:
+    """The fold of one high-leverage pose: by chord steps (:func:`chord_left_out`) where they settle,
+    else refitted without it (:func:`_refitted`); and the evaluations spent."""
+    chord = chord_left_out(problem, result, pose, index, at_fit) if loss == "linear" else None
+    if chord is not None and chord.settled:
+        return chord.fold, chord.evaluations
+    fold, used = _refitted(problem, params, result, np.array([pose]), index, loss)
+    return fold, used + (chord.evaluations if chord is not None else 0)
+
+
+@dataclass(frozen=True)
+class Chord:
+    """Leave-one-out of one pose by chord steps (:func:`chord_left_out`).
+
+    Attributes:
+        fold: The pose's held-out errors at the last point evaluated.
+        settled: Whether the next step would move its weighted residual by less than CHORD_TOLERANCE.
+        change: That step's largest move of its weighted residual rows (measurement SDs).
+        evaluations: Residual evaluations spent (no Jacobian).
+    """
+
+    fold: Fold
+    settled: bool
+    change: float
+    evaluations: int
+
+
+def chord_left_out(problem: Problem, result, pose: int, index: int = 0, at_fit=None) -> Chord | None:
+    """The held-out errors of ``pose`` after the fit ``result`` is refitted without it, by chord steps.
+
+    Gauss-Newton on the other poses with the Jacobian J of the fit on all of
+    them, frozen (a chord method): x <- x - J_t^+ r_t(x), J_t and r_t the
+    weighted rows of the other poses.  The first step is the hat matrix's
+    (:func:`leave_one_out`: r_k + J_k s_1 = (I - H_kk)^-1 r_k); each step then
+    costs one residual evaluation of the problem (every pose, no Jacobian), and
+    the pose's residual is read at each point reached.  It has settled when the
+    next step would move that residual by less than CHORD_TOLERANCE measurement
+    SDs (J_k s, the error left in it to first order): in one or two steps on
+    35 MultiCraft poses and 57 parameters, where a full refit takes four
+    evaluations, Jacobians included.  The frozen Jacobian's fixed point
+    (J(x*)^T r_t = 0) is not quite the refit's (J(x)^T r_t = 0) where the
+    residual is not zero: 3e-3 SD apart at worst there, the tested agreement
+    1e-2 SD (tests/test_selection.py).  None when J is not held (streamed:
+    refit instead); not settled when a step leaves the model's reach, raises
+    the other poses' residual, or CHORD_STEPS pass.  ``at_fit``: the
+    evaluation at ``result`` with its Jacobian, when at hand.
+    """
+    at_fit = problem.evaluate(result.params, result.vector) if at_fit is None else at_fit
+    if at_fit.jacobian is None:
+        return None
+    rows = problem.rows
+    held = np.zeros(at_fit.weighted.size, dtype=bool)
+    held[pose * rows : (pose + 1) * rows] = True
+    training = np.where(held[:, None], 0.0, at_fit.jacobian)
+    norms = np.linalg.norm(training, axis=0)
+    scales = np.where(norms > 0, 1.0 / np.where(norms > 0, norms, 1.0), 0.0)
+    u, singular, vt = np.linalg.svd(training * scales, full_matrices=False)
+    spanned = singular > singular[0] * LEVERAGE_TOLERANCE if singular.size else np.zeros(0, dtype=bool)
+    u, singular, vt = u[:, spanned], singular[spanned], vt[spanned]
+
+    def step(weighted: np.ndarray) -> np.ndarray:  # -J_t^+ r_t in the unknowns
+        return -scales * (vt.T @ ((u.T @ np.where(held, 0.0, weighted)) / singular))
+
+    vector, residuals, evaluations = result.vector, at_fit, 0
+    cost = float(np.sum(np.where(held, 0.0, at_fit.weighted) ** 2))
+    change = np.inf
+    for _ in range(CHORD_STEPS):
+        move = step(residuals.weighted)
+        change = float(np.max(np.abs(at_fit.jacobian[held] @ move)))
+        if evaluations and change < CHORD_TOLERANCE:
+            break
+        vector = vector + move
+        residuals = problem.evaluate(result.params, vector, jacobian=False, trial=True)
+        evaluations += 1
+        trained = float(np.sum(np.where(held, 0.0, residuals.weighted) ** 2))
+        if not np.isfinite(trained) or trained > cost * (1.0 + 1e-9) + 1e-12:
+            return Chord(_pose_fold(problem, residuals, pose, index), False, np.inf, evaluations)
+        cost = trained
+    else:
+        change = float(np.max(np.abs(at_fit.jacobian[held] @ step(residuals.weighted))))
+    return Chord(_pose_fold(problem, residuals, pose, index), change < CHORD_TOLERANCE, change, evaluations)
+
+
+def _pose_fold(problem: Problem, residuals, pose: int, index: int) -> Fold:
+    """The fold of one held-out pose from an evaluation of every pose."""
+    position = np.sqrt(np.mean(np.sum(residuals.position_errors[pose] ** 2, axis=1)))
+    rotation = None if residuals.rotation_errors is None else np.array([np.linalg.norm(residuals.rotation_errors[pose])])
+    return Fold(index, [problem.data.pose_ids[pose]], np.array([position]), rotation)
 
 
 def _score(problem: Problem, params: ParameterSet, result, folds: int | None, loss: str) -> CrossValidation:
@@ -364,9 +461,45 @@ def _choose(levels: list[Level], eligible: list[bool], significance: float = SIG
         gain = _squared(levels[chosen]) - _squared(levels[k])
         if not eligible[k] or not np.all(np.isfinite(gain)) or np.count_nonzero(gain) < 2:
             continue
-        if scipy.stats.wilcoxon(gain, alternative="greater").pvalue < significance:
+        if signed_rank_greater(gain) < significance:
             chosen = k
     return chosen
+
+
+#: Up to this many differences the signed-rank p-value is exact (scipy.stats.wilcoxon's "auto").
+EXACT_SIGNED_RANK = 50
+
+
+def signed_rank_greater(differences: np.ndarray) -> float:
+    """One-sided p-value of Wilcoxon's signed-rank test that ``differences`` are centred above 0.
+
+    What ``scipy.stats.wilcoxon(differences, alternative="greater").pvalue`` returns
+    (its default "auto" method), without importing scipy.stats (0.4-0.5 s, most of a
+    small calibration's start) where the answer is a few lines: with no zero and no
+    tied magnitude, the exact null distribution of the rank sum of the positive
+    differences, T+, up to EXACT_SIGNED_RANK differences (the coefficients of
+    prod_i (1 + x^i) / 2, one convolution per rank), the normal approximation
+    N(n(n+1)/4, n(n+1)(2n+1)/24) beyond.  Zeros or ties (a permutation test or a
+    tie-corrected variance): scipy.stats itself.
+    """
+    differences = np.asarray(differences, dtype=float)
+    magnitudes = np.abs(differences)
+    order = np.argsort(magnitudes)
+    if np.any(magnitudes == 0) or np.any(np.diff(magnitudes[order]) == 0):
+        from scipy.stats import wilcoxon
+
+        return float(wilcoxon(differences, alternative="greater").pvalue)
+    count = differences.size
+    ranks = np.empty(count)
+    ranks[order] = np.arange(1, count + 1)
+    statistic = float(np.sum(ranks[differences > 0]))
+    if count > EXACT_SIGNED_RANK:
+        mean, variance = count * (count + 1) / 4, count * (count + 1) * (2 * count + 1) / 24
+        return float(scipy.special.ndtr(-(statistic - mean) / np.sqrt(variance)))
+    probabilities = np.ones(1)
+    for rank in range(1, count + 1):  # P(T+ = t) over the ranks 1..rank, each positive with probability 1/2
+        probabilities = 0.5 * (np.concatenate([probabilities, np.zeros(rank)]) + np.concatenate([np.zeros(rank), probabilities]))
+    return float(min(np.sum(probabilities[int(np.floor(statistic)) :]), 1.0))
 
 
 def _levels(problem: Problem, params: ParameterSet, identification: Identification, start: np.ndarray):
@@ -409,4 +542,4 @@ def reidentified(problem: Problem, params: ParameterSet, geometry, loss: str, ma
     return fit(problem, params, again, vector, "lm", loss, max_evaluations)
 
 
-__all__ = ["select_level", "cross_validate", "CrossValidation", "Level", "Selection", "Fold", "SIGNIFICANCE", "leave_one_out"]
+__all__ = ["select_level", "cross_validate", "CrossValidation", "Level", "Selection", "Fold", "SIGNIFICANCE", "leave_one_out", "signed_rank_greater"]

@@ -1,0 +1,105 @@
+"""The level selection's cheap parts agree with what they stand in for.
+
+- the signed-rank test without scipy.stats gives scipy.stats.wilcoxon's p-values;
+- leave-one-out of a high-leverage pose by chord steps (one residual evaluation
+  each, the fit's Jacobian frozen) agrees with a full refit without the pose;
+- lm's step test stops within its stated distance of the optimum;
+- a problem re-weighted with other SDs re-uses its evaluations, rescaled, and
+  they equal fresh ones.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import scipy.stats
+
+from mc_pin import estimation
+from mc_pin.estimation import _start, estimate, fit, full_vector
+from mc_pin.problem import Noise, Problem
+from mc_pin.selection import CHORD_TOLERANCE, LEVERAGE_REFIT, LEVERAGE_TOLERANCE, _held_out, chord_left_out, signed_rank_greater
+
+from conftest import noisy_multicraft
+
+SD_POS, SD_ROT = 1e-4, float(np.deg2rad(0.01))
+#: What the chord's held-out errors are allowed to differ from a full refit's (measurement SDs):
+#: the frozen Jacobian's fixed point is not the refit's (J(x*)^T r_t = 0, not J(x)^T r_t = 0),
+#: which is 3e-3 SD at worst on these data.
+CHORD_AGREEMENT = 1e-2
+
+
+@pytest.mark.parametrize("seed", range(2))
+def test_signed_rank_p_values_are_scipys(seed: int) -> None:
+    """Exact (no ties, up to 50 differences), normal (beyond), and ties or zeros (scipy's own): the same p-value."""
+    rng = np.random.default_rng(seed)
+    for count in [2, 5, 13, 14, 30, 50, 51, 120]:
+        shift = rng.normal(0.0, 0.5)
+        samples = [rng.normal(shift, 1.0, count), np.round(rng.normal(shift, 1.0, count), 1)]  # the second with ties
+        samples.append(np.concatenate([[0.0], samples[0][1:]]))  # a zero
+        for differences in samples:
+            expected = scipy.stats.wilcoxon(differences, alternative="greater").pvalue
+            assert signed_rank_greater(differences) == pytest.approx(expected, rel=1e-12, abs=1e-15), (count, differences)
+
+
+@pytest.fixture(scope="module")
+def noisy_fit():
+    """MultiCraft, 35 full poses at 0.1 mm and 0.01 deg, the default calibration's +geometry fit and its problem."""
+    nominal, params, data = noisy_multicraft(35, 7, SD_POS, SD_ROT)
+    result = estimate(nominal, params, data, "lm", sd_pos=SD_POS, sd_rot=SD_ROT, structural=None)
+    geometry = next(level.fit for level in result.levels if level.name == "+geometry")
+    problem = _start(nominal, params, data, "lm", SD_POS, SD_ROT).problem
+    return params, problem, geometry
+
+
+def test_chord_left_out_agrees_with_full_refits(noisy_fit, monkeypatch) -> None:
+    """At every pose of leverage above LEVERAGE_REFIT the chord settles and its held-out position
+    error is within CHORD_AGREEMENT SDs of the refit without the pose run to least_squares' own
+    tolerance; it costs a few residual evaluations where the refit took many with a Jacobian."""
+    params, problem, geometry = noisy_fit
+    leverages = np.linalg.eigvalsh(problem.pose_leverages(geometry.params, geometry.vector, LEVERAGE_TOLERANCE))[:, -1]
+    high = np.flatnonzero(leverages > LEVERAGE_REFIT)
+    assert high.size >= 5  # 57 parameters from 35 poses: many poses carry a parameter nearly alone
+    monkeypatch.setattr(estimation, "STEP_CHI2", 0.0)  # the reference: least_squares' own tests at 1e-14
+    chord_evaluations = refit_evaluations = 0
+    for pose in high:
+        chord = chord_left_out(problem, geometry, int(pose))
+        assert chord is not None and chord.settled and chord.change < CHORD_TOLERANCE
+        others = problem.subproblem(np.setdiff1d(np.arange(len(problem.data)), [pose]))
+        refit = fit(others, params, geometry.identification, full_vector(params, geometry, problem.extra), "lm", "linear", 200, 1e-14)
+        reference = _held_out(problem, refit, np.array([pose]), 0)
+        assert abs(chord.fold.position_errors[0] - reference.position_errors[0]) < CHORD_AGREEMENT * SD_POS, pose
+        assert abs(chord.fold.rotation_errors[0] - reference.rotation_errors[0]) < CHORD_AGREEMENT * SD_ROT, pose
+        chord_evaluations += chord.evaluations
+        refit_evaluations += refit.evaluations
+    assert chord_evaluations < refit_evaluations
+
+
+def test_lm_stops_within_its_step_test_of_the_optimum(noisy_fit, monkeypatch) -> None:
+    """The default fit (stopped once the Gauss-Newton step left lowers chi-square by less than
+    STEP_CHI2) is within 1e-2 SD of the optimum least_squares reaches at 1e-14, in the metric of
+    the estimate's covariance (J^T J)^-1: sqrt(d^T J^T J d)."""
+    params, problem, geometry = noisy_fit
+    start = full_vector(params, geometry, problem.extra)
+    start[: len(params)] *= 0.5  # half the estimated errors: a fit with a few steps to go
+    default = fit(problem, params, geometry.identification, start, "lm", "linear", 200)
+    monkeypatch.setattr(estimation, "STEP_CHI2", 0.0)
+    tight = fit(problem, params, geometry.identification, start, "lm", "linear", 200, 1e-14)
+    jacobian = problem.evaluate(tight.params, tight.vector).jacobian
+    distance = float(np.linalg.norm(jacobian @ (default.vector - tight.vector)))
+    assert default.converged and distance < 1e-2, distance
+    assert default.evaluations < tight.evaluations
+
+
+def test_problem_with_other_noise_reuses_its_evaluations_rescaled(noisy_fit) -> None:
+    """The evaluation carried over by with_noise equals a fresh one of a problem built with that noise."""
+    _, problem, geometry = noisy_fit
+    held = problem.evaluate(geometry.params, geometry.vector)
+    noise = Noise(2 * SD_POS, 0.5 * SD_ROT, True)
+    reweighted = problem.with_noise(noise)
+    before = reweighted.evaluations
+    carried = reweighted.evaluate(geometry.params, geometry.vector)
+    assert reweighted.evaluations == before  # from the memo
+    fresh = Problem(problem.nominal, problem.params, problem.data, noise).evaluate(geometry.params, geometry.vector)
+    np.testing.assert_allclose(carried.weighted, fresh.weighted, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(carried.jacobian, fresh.jacobian, rtol=1e-10, atol=1e-9 * np.abs(fresh.jacobian).max())
+    assert not np.allclose(carried.weighted, held.weighted)  # the rows really were re-weighted
