@@ -477,7 +477,9 @@ def test_interrupted_calibrate_leaves_nothing(data140, tmp_path) -> None:
     inputs = snapshot(data140, *XACRO_FILES)
     out = tmp_path / "out"
     out.mkdir()
-    process = _interrupt(["calibrate", "multicraft", data140, "--out", out / "c.urdf", "--report", out / "r.json"], tmp_path, 1.3)
+    # --folds 10: ten refits a level, about 2.5 s of CPU (the default leave-one-out finishes 140 poses in 1.4 s)
+    command = ["calibrate", "multicraft", data140, "--out", out / "c.urdf", "--report", out / "r.json", "--folds", 10]
+    process = _interrupt(command, tmp_path, 1.3)
     assert process.returncode != 0
     assert list(out.iterdir()) == []  # no output, no temporary file
     assert temporaries(data140.parent) == []
