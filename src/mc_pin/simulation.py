@@ -52,6 +52,8 @@ class Workspace:
         defaulted: Joints without limits drawn within the default window
             around home (:meth:`mc_pin.mechanism.Mechanism.sampling_range`).
         window: That window, as text (``+-3.142 rad / +-0.1 m``).
+        margin: Fraction of each joint-limit range left out at both ends,
+            of the drawn joints and (arm draws) of the actuators they move.
     """
 
     space: str
@@ -60,6 +62,7 @@ class Workspace:
     inner: np.ndarray
     defaulted: tuple[str, ...] = ()
     window: str = ""
+    margin: float = 0.0
 
     def note(self) -> str | None:
         """One line saying which joints are drawn within the default window, or None."""
@@ -132,6 +135,7 @@ def workspace(
         np.array(inner),
         tuple(defaulted),
         f"+-{half['rad']:.4g} rad / +-{half['m']:.4g} m",
+        margin,
     )
 
 
@@ -229,7 +233,7 @@ def simulate(
         try:
             if space.space == "arm":
                 q_nominal = nominal.configuration_from_joints(draw, q_nominal, where="simulated pose")
-                reading = nominal.actuator_values(q_nominal) - nominal.offsets
+                reading = commanded_reading(nominal, q_nominal)
                 # g from home must find this configuration, as the fit will: an arm pose
                 # reached from the previous random pose may sit on another assembly branch.
                 _check_reached_from_home(nominal, reading, q_nominal, "the nominal")
@@ -253,6 +257,30 @@ def simulate(
             progress(len(readings))
     arm_draws = np.array(commanded) if space.space == "arm" else None
     return SimulatedData(arm_draws, np.array(readings), actual_poses, measured, np.array(configurations), redrawn)
+
+
+def commanded_reading(nominal: Mechanism, q: np.ndarray) -> np.ndarray:
+    """The encoder readings at an arm pose's configuration ``q``, a pose the robot can be commanded to.
+
+    An actuator without limits whose angle g^-1 found some turns away is read
+    within half a turn of its home value (Newton on a knee transmission can
+    land 2 pi k off: 17.1 rad for 4.56); an actuator outside its limits makes
+    the pose one the robot cannot be commanded to (the reading tolerance of
+    measured data is no licence for the simulated commands: a fitted offset
+    then pushes the reading past it).
+
+    Raises:
+        WorkspaceError: an actuator outside its limits (the pose is redrawn).
+    """
+    reading = nominal.actuator_values(q) - nominal.offsets
+    home = nominal.actuator_values(nominal.q_home) - nominal.offsets
+    for k, joint in enumerate(nominal.actuated):
+        if joint.has_range:
+            if not joint.lower <= reading[k] + nominal.offsets[k] <= joint.upper:
+                raise WorkspaceError("simulated pose", f"actuator '{joint.name}' outside its limits")
+        elif joint.unit == "rad":
+            reading[k] = home[k] + (reading[k] - home[k] + np.pi) % (2 * np.pi) - np.pi
+    return reading
 
 
 def _actual_configuration(actual: Mechanism, reading: np.ndarray, q_nominal: np.ndarray) -> np.ndarray:
@@ -376,7 +404,8 @@ def reachable_poses(
     """
     draws: list[np.ndarray] = []
     readings: list[np.ndarray] = []
-    unreached, ill_conditioned = 0, 0
+    unreached, ill_conditioned, beyond = 0, 0, 0
+    low, high = _actuator_bounds(mech, space.margin)
     for _ in range(50):
         batch_draws = space.sample(rng, 2 * (count - len(draws)) + 1)
         if space.space == "arm":
@@ -385,6 +414,9 @@ def reachable_poses(
             batch = mech.joints_from_actuators(batch_draws + mech.offsets, on_error="skip")
         unreached += len(batch.errors)
         for k, row in zip(batch.index, batch.configurations):
+            if space.space == "arm" and not np.all((mech.actuator_values(row) >= low) & (mech.actuator_values(row) <= high)):
+                beyond += 1  # an arm pose whose actuators pass their limits (less the margin) cannot be commanded
+                continue
             if max_condition is not None and not _well_conditioned(mech, row, max_condition):
                 ill_conditioned += 1
                 continue
@@ -394,9 +426,18 @@ def reachable_poses(
         if len(draws) == count:
             return np.array(draws), np.array(readings)
     filters = f"{unreached} outside the workspace (the closures, limits or singularity checks refused them)"
+    if beyond:
+        filters += f", {beyond} with an actuator outside its limits"
     if max_condition is not None:
         filters += f", {ill_conditioned} refused by the conditioning filter (tool Jacobian condition number above {max_condition:g})"
     raise KinematicsError(mech.source, f"only {len(draws)} of {count} random poses could be reached: {filters}", "check --range")
+
+
+def _actuator_bounds(mech: Mechanism, margin: float) -> tuple[np.ndarray, np.ndarray]:
+    """Per actuator, its limits less ``margin`` of the range at both ends (+-inf without limits)."""
+    ranges = mech.actuator_ranges()
+    span = np.where(np.isfinite(ranges[:, 1] - ranges[:, 0]), ranges[:, 1] - ranges[:, 0], 0.0)
+    return ranges[:, 0] + margin * span, ranges[:, 1] - margin * span
 
 
 def _well_conditioned(mech: Mechanism, q: np.ndarray, max_condition: float) -> bool:
