@@ -100,6 +100,7 @@ def test_problem_with_other_noise_reuses_its_evaluations_rescaled(noisy_fit) -> 
     carried = reweighted.evaluate(geometry.params, geometry.vector)
     assert reweighted.evaluations == before  # from the memo
     fresh = Problem(problem.nominal, problem.params, problem.data, noise).evaluate(geometry.params, geometry.vector)
-    np.testing.assert_allclose(carried.weighted, fresh.weighted, rtol=1e-12, atol=1e-12)
-    np.testing.assert_allclose(carried.jacobian, fresh.jacobian, rtol=1e-10, atol=1e-9 * np.abs(fresh.jacobian).max())
-    assert not np.allclose(carried.weighted, held.weighted)  # the rows really were re-weighted
+    # Equal within g's tolerance (the fresh problem solves the poses again, from its own starts): 1e-6 SD.
+    np.testing.assert_allclose(carried.weighted, fresh.weighted, rtol=0, atol=1e-6)
+    np.testing.assert_allclose(carried.jacobian, fresh.jacobian, rtol=0, atol=1e-6 * np.abs(fresh.jacobian).max())
+    assert np.abs(carried.weighted - held.weighted).max() > 0.1  # the rows really were re-weighted
