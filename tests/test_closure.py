@@ -266,3 +266,43 @@ def test_iteration_limit_is_a_convergence_error(multicraft) -> None:
     assert caught.value.iterations == 1
     assert caught.value.residual > RESIDUAL_TOLERANCE
     assert solve(mech.system, q0, mech.nonarm_v).iterations > 1
+
+
+@pytest.mark.parametrize("robot", ["multicraft", "digit"])
+def test_chord_steps_land_where_newton_does_with_fewer_jacobians(robot, monkeypatch) -> None:
+    """Past a large decrease the solver takes a chord step (the last Jacobian): the configurations of plain
+    Newton (a Jacobian after every step) to 1e-12, with fewer Jacobian evaluations; warm and cold starts."""
+    import mc_pin.closure as closure
+    from mc_pin.paper.multicraft import load_multicraft
+    from mc_pin.parameters import ParameterSet
+    from mc_pin.simulation import workspace
+
+    from conftest import REPO
+
+    mech = load_multicraft() if robot == "multicraft" else mc_pin.load(REPO / "tests" / "models" / "digit_like_2legs_6D", tool="foot")
+    nearby = ParameterSet(mech).apply(np.full(len(ParameterSet(mech)), 1e-6))
+    system, free, rng = mech.system, mech.nonactuated_v, np.random.default_rng(2)
+    draws = workspace(mech).sample(rng, 6)
+    targets = mech.actuators_from_joints(draws, on_error="skip").configurations if mech.independent else [mech.q_home]
+    warm = [nearby.solver.solution_from_actuators(mech.actuator_values(q) - mech.offsets + nearby.offsets).q for q in targets]
+    starts = [*(mech.solver._first_starts(np.array([mech.actuator_values(q)]), [w])[0] for q, w in zip(targets, warm)),
+              *(mech.solver._first_starts(np.array([mech.actuator_values(q)]), [None])[0] for q in targets)]  # fmt: skip
+    counted = {"calls": 0}
+    jacobian = system._jacobian
+
+    def count():
+        counted["calls"] += 1
+        return jacobian()
+
+    monkeypatch.setattr(system, "_jacobian", count)
+    results = {}
+    for chord in (0.0, closure.CHORD_DECREASE):  # 0: every decrease is too small for a chord step
+        monkeypatch.setattr(closure, "CHORD_DECREASE", chord)
+        counted["calls"] = 0
+        results[chord] = ([solve(system, q, free) for q in starts], counted["calls"])
+    (newton, newton_calls), (chord, chord_calls) = results[0.0], results[closure.CHORD_DECREASE]
+    for a, b in zip(newton, chord):
+        np.testing.assert_allclose(b.q, a.q, rtol=0, atol=1e-12 * max(1.0, np.abs(a.q).max()))  # round-off of |q|
+        assert np.abs(b.residual).max() < RESIDUAL_TOLERANCE
+        np.testing.assert_array_equal(b.jacobian, system.residual_and_jacobian(b.q)[1])  # the solution's own Jacobian
+    assert chord_calls < newton_calls

@@ -21,8 +21,11 @@ One damped Gauss-Newton solver serves g (actuated coordinates fixed), g^-1
 coordinates, steps with ``pin.integrate`` (so free-flyer and spherical joints
 work), takes minimum-norm least-squares steps (rank-deficient but consistent
 Jacobians, such as planar loops closed in 6d, are fine), backtracks along the
-step until the residual decreases, and declares convergence only when every
-residual component is below ``tol`` (1e-12 m / 1e-12 rad by default).
+step until the residual decreases, follows a step that divided the residual by
+more than a thousand with a chord step (the same Jacobian: where Newton
+converges quadratically it lands as far, and saves a Jacobian), and declares
+convergence only when every residual component is below ``tol`` (1e-12 m /
+1e-12 rad by default), with the Jacobian at the answer.
 """
 
 from __future__ import annotations
@@ -38,6 +41,9 @@ from .exceptions import ConvergenceError
 #: Convergence threshold of a closure solve: the largest |residual| of the loop
 #: constraints (m for position rows, rad for rotation rows).
 RESIDUAL_TOLERANCE = 1e-12
+#: A Newton step that divides the residual norm by more than 1/CHORD_DECREASE is followed by a
+#: chord step (the same Jacobian), unless it converged (:func:`_wants_jacobian`).
+CHORD_DECREASE = 1e-3
 #: Minimum-norm least squares with a closure Jacobian (Gauss-Newton steps,
 #: dq/dp, dq/da): singular values below RCOND times the largest are dropped
 #: (relative, no unit; ``numpy.linalg.lstsq``'s ``rcond``).
@@ -248,12 +254,12 @@ def solve(
     integrate, trial = pin.integrate, system._trial_residual
     q = np.array(q0, dtype=float)
     residual, jacobian = system.residual_and_jacobian(q)
+    fresh = True  # jacobian is the Jacobian at q (else at q's predecessor: a chord step)
     step = np.zeros(model.nv)
     size, tol2 = residual.size, tol * tol
     for iteration in range(max_iterations + 1):
         norm = residual @ residual if size else 0.0
-        # max |r| < tol, without computing the maximum when the 2-norm decides.
-        if norm < tol2 or (norm <= size * tol2 and abs(residual).max() < tol):
+        if _closed(norm, residual, size, tol, tol2):
             return Solution(q, residual, jacobian, iteration)
         if iteration == max_iterations or free.size == 0:
             break
@@ -267,11 +273,38 @@ def solve(
             residual_try = trial(q_try)
             if residual_try @ residual_try < (1.0 - 1e-4 * alpha) * norm:
                 break
+            if not fresh:  # the chord step failed: Newton's, from the Jacobian at q
+                residual, jacobian = system.residual_and_jacobian(q)
+                direction, fresh = _least_squares_step(jacobian.T[free].T, residual), True
+                continue
             alpha *= 0.5
         else:
             break
-        q, residual, jacobian = q_try, residual_try, system._jacobian()
+        q, residual = q_try, residual_try
+        fresh = _wants_jacobian(residual @ residual, residual, norm, alpha, size, tol, tol2)
+        if fresh:
+            jacobian = system._jacobian()
     raise _failure(q, residual, iteration, where)
+
+
+def _closed(norm: float, residual: np.ndarray, size: int, tol: float, tol2: float) -> bool:
+    """max |r| < tol (``norm`` = |r|^2), without computing the maximum when the 2-norm decides."""
+    return norm < tol2 or (norm <= size * tol2 and abs(residual).max() < tol)
+
+
+def _wants_jacobian(norm: float, residual: np.ndarray, previous: float, alpha: float, size: int, tol: float, tol2: float) -> bool:
+    """After a step to a residual of squared norm ``norm`` from ``previous``: compute the Jacobian there (True), or take a
+    chord step with the last one (False).
+
+    A converged point always gets its Jacobian (the solution's); so does a
+    point reached by a damped step or by a decrease of less than
+    :data:`CHORD_DECREASE`.  Past such a decrease Newton converges
+    quadratically and the last Jacobian differs from the new one by about the
+    step: a chord step with it lands where Newton's would, to the square of
+    the step (a warm start: 1e-5 m, then 1e-10, then below round-off), and
+    saves a Jacobian.
+    """
+    return alpha < 1.0 or norm > CHORD_DECREASE**2 * previous or _closed(norm, residual, size, tol, tol2)
 
 
 def solve_many(
@@ -303,6 +336,7 @@ def solve_many(
         residuals[k], jacobians[k] = system.residual_and_jacobian(qs[k])
     results: list[Solution | ConvergenceError | None] = [None] * count
     active = np.arange(count)
+    fresh = np.ones(count, dtype=bool)  # jacobians[k] is at qs[k] (else at its predecessor: a chord step next)
     for iteration in range(max_iterations + 1):
         current = residuals[active]
         norms = np.einsum("ki,ki->k", current, current)
@@ -318,55 +352,70 @@ def solve_many(
         if not active.size:
             break
         directions = _least_squares_steps(jacobians[active][:, :, free], residuals[active])
-        active = _line_searches(system, free, qs, residuals, jacobians, active, directions, norms, iteration, results, wheres)
+        state = _State(qs, residuals, jacobians, fresh, results, wheres, tol)
+        active = _line_searches(system, free, state, active, directions, norms, iteration)
     return results  # type: ignore[return-value]
 
 
+@dataclass
+class _State:
+    """The stacked state of :func:`solve_many` that its line searches update in place."""
+
+    qs: np.ndarray
+    residuals: np.ndarray
+    jacobians: np.ndarray
+    fresh: np.ndarray
+    results: list
+    wheres: list[str] | None
+    tol: float
+
+
 def _line_searches(
-    system: ClosureSystem,
-    free: np.ndarray,
-    qs: np.ndarray,
-    residuals: np.ndarray,
-    jacobians: np.ndarray,
-    active: np.ndarray,
-    directions: np.ndarray,
-    norms: np.ndarray,
-    iteration: int,
-    results: list,
-    wheres: list[str] | None,
+    system: ClosureSystem, free: np.ndarray, state: _State, active: np.ndarray, directions: np.ndarray, norms: np.ndarray, iteration: int
 ) -> np.ndarray:
     """One step of :func:`solve` at each active pose (in place): the full step, else backtracking; the poses still going."""
-    model = system.model
+    model, size, tol = system.model, system.size, state.tol
+    tol2 = tol * tol
     integrate, trial, jacobian = pin.integrate, system._trial_residual, system._jacobian
+    qs, residuals, jacobians, fresh = state.qs, state.residuals, state.jacobians, state.fresh
     steps = np.zeros((len(active), model.nv))
     steps[:, free] = directions
     going = np.ones(len(active), dtype=bool)
-    thresholds = ((1.0 - 1e-4) * norms).tolist()  # Python floats and ints: the loop below is per pose
+    previous = norms.tolist()  # Python floats and ints: the loop below is per pose
     for i, k in enumerate(active.tolist()):
         q_try = integrate(model, qs[k], steps[i])
         residual_try = trial(q_try)
-        if not residual_try @ residual_try < thresholds[i]:
-            q_try, residual_try = _backtrack(system, qs[k], directions[i], free, norms[i])
+        norm, alpha = residual_try @ residual_try, 1.0
+        if not norm < (1.0 - 1e-4) * previous[i]:
+            direction, alpha = directions[i], 0.5
+            if not fresh[k]:  # the chord step failed: Newton's, from the Jacobian at q
+                residuals[k], jacobians[k] = system.residual_and_jacobian(qs[k])
+                direction, fresh[k], alpha = _least_squares_step(jacobians[k].T[free].T, residuals[k]), True, 1.0
+            q_try, residual_try, alpha = _backtrack(system, qs[k], direction, free, previous[i], alpha)
             if q_try is None:
-                results[k] = _failure(qs[k], residuals[k], iteration, wheres[k] if wheres else "")
+                state.results[k] = _failure(qs[k], residuals[k], iteration, state.wheres[k] if state.wheres else "")
                 going[i] = False
                 continue
-        qs[k], residuals[k], jacobians[k] = q_try, residual_try, jacobian()
+            norm = residual_try @ residual_try
+        qs[k], residuals[k] = q_try, residual_try
+        fresh[k] = _wants_jacobian(norm, residual_try, previous[i], alpha, size, tol, tol2)
+        if fresh[k]:
+            jacobians[k] = jacobian()
     return active[going]
 
 
-def _backtrack(system: ClosureSystem, q: np.ndarray, direction: np.ndarray, free: np.ndarray, norm: float) -> tuple:
-    """The line search of :func:`solve` past its full step: alpha = 1/2, 1/4 ... (q, residual), or (None, None)."""
+def _backtrack(system: ClosureSystem, q: np.ndarray, direction: np.ndarray, free: np.ndarray, norm: float, alpha: float = 0.5) -> tuple:
+    """The line search of :func:`solve` from step ``alpha`` (its full step failed: 1/2, 1/4 ...): (q, residual, alpha),
+    or (None, None, 0)."""
     step = np.zeros(system.model.nv)
-    alpha = 0.5
     while alpha > 1e-6:
-        step[free] = alpha * direction
+        step[free] = direction if alpha == 1.0 else alpha * direction
         q_try = pin.integrate(system.model, q, step)
         residual_try = system._trial_residual(q_try)
         if residual_try @ residual_try < (1.0 - 1e-4 * alpha) * norm:
-            return q_try, residual_try
+            return q_try, residual_try, alpha
         alpha *= 0.5
-    return None, None
+    return None, None, 0.0
 
 
 def _failure(q: np.ndarray, residual: np.ndarray, iteration: int, where: str) -> ConvergenceError:
