@@ -33,7 +33,11 @@ Each figure is the best of ``--repeat`` passes (the pass least disturbed by
 other processes): single calls give the median and the mean over poses,
 batches the batch time divided by the number of poses (a mean).
 
-Usage: python scripts/bench_kinematics.py [--poses 500] [--repeat 3] [--wrist-rotation] [--json FILE]
+``--profile N`` also runs the stacked observation Jacobian under cProfile
+and prints its N most expensive functions (internal time per pose): where the
+time beyond the floor goes.
+
+Usage: python scripts/bench_kinematics.py [--poses 500] [--repeat 3] [--wrist-rotation] [--json FILE] [--profile N]
 """
 
 from __future__ import annotations
@@ -151,12 +155,17 @@ def batched_g_us(mech, actuators: np.ndarray, guesses, repeat: int) -> tuple[flo
     return 1e6 * min(times), failed
 
 
+def jacobian_solutions(mech, configurations: list) -> list:
+    """The closure solutions at these configurations (what the Jacobian reuses: their closure Jacobians)."""
+    return [mech.solver.solution_from_actuators(mech.actuator_values(q), q) for q in configurations]
+
+
 def jacobian_us(mech, params, configurations: list, repeat: int) -> dict[str, float]:
     """Observation Jacobian (pinocchio method) per pose (us): single-pose Linearization and stacked, best of ``repeat``."""
     from mc_pin.derivatives import Linearization, stacked_jacobians
 
     delta = np.zeros(len(params))
-    solutions = [mech.solver.solution_from_actuators(mech.actuator_values(q), q) for q in configurations]
+    solutions = jacobian_solutions(mech, configurations)
     results = {}
     for name, call in (
         ("single-pose Linearization", lambda: [Linearization(mech, params, delta, s.q).pinocchio() for s in solutions]),
@@ -172,6 +181,32 @@ def jacobian_us(mech, params, configurations: list, repeat: int) -> dict[str, fl
     return results
 
 
+def profile_jacobian(mech, params, configurations: list, top: int, passes: int = 5) -> list[dict]:
+    """The ``top`` functions of the stacked Jacobian by internal time under cProfile, per pose (us), ``passes`` passes.
+
+    Profiling slows every Python call, so the figures add up to more than the
+    unprofiled time; their shares are what to read.
+    """
+    import cProfile
+    import pstats
+
+    from mc_pin.derivatives import stacked_jacobians
+
+    delta = np.zeros(len(params))
+    solutions = jacobian_solutions(mech, configurations)
+    stacked_jacobians(mech, params, delta, solutions)  # warm up (parameter caches)
+    profiler = cProfile.Profile()
+    for _ in range(passes):
+        profiler.runcall(stacked_jacobians, mech, params, delta, solutions)
+    stats = pstats.Stats(profiler).stats  # type: ignore[attr-defined]
+    poses = passes * len(solutions)
+    rows = sorted(stats.items(), key=lambda item: -item[1][2])[:top]
+    return [
+        {"function": f"{os.path.basename(file)}:{line}({name})", "calls_per_pose": calls / poses, "us_per_pose": 1e6 * internal / poses}
+        for (file, line, name), (_, calls, internal, _, _) in rows
+    ]
+
+
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--poses", type=int, default=500)
@@ -180,6 +215,7 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument("--wrist-rotation", action="store_true", help="n = 6 (theta6 actuated directly)")
     parser.add_argument("--json", help="also write the figures to this JSON file")
     parser.add_argument("--clock", choices=("cpu", "wall"), default="cpu", help="CPU time of this process (default) or wall time")
+    parser.add_argument("--profile", type=int, default=0, metavar="N", help="also print the N costliest functions of the stacked Jacobian")
     return parser.parse_args(argv)
 
 
@@ -218,6 +254,8 @@ def measure(args: argparse.Namespace) -> dict:
     figures["g_batched_warm_us"] = batched_g_us(mech, actuators, warm, args.repeat)
     figures["jacobian_us"] = jacobian_us(mech, params, warm[: min(len(warm), 200)], args.repeat)
     figures["parameters"] = len(params)
+    if args.profile > 0:
+        figures["jacobian_profile"] = profile_jacobian(mech, params, warm[: min(len(warm), 200)], args.profile)
     return figures
 
 
@@ -255,6 +293,10 @@ def print_report(figures: dict, args: argparse.Namespace) -> None:
     print("floor, one call on the same model (us):")
     for name, value in figures["floor_us"].items():
         print(f"  {name:44s} {value:8.2f}")
+    if "jacobian_profile" in figures:
+        print("stacked observation Jacobian under cProfile, internal time per pose (profiling inflates each call):")
+        for row in figures["jacobian_profile"]:
+            print(f"  {row['us_per_pose']:8.2f} us {row['calls_per_pose']:7.3f} calls  {row['function']}")
 
 
 def write_json(figures: dict, path: str) -> None:
