@@ -242,14 +242,14 @@ def observation_jacobians(mech: Mechanism, params: ParameterSet, delta: np.ndarr
     count, rows = len(kin.q), mech.system.size
     if not rows:
         return direct_effects(mech, params, kin, world_twists(mech, params, delta, kin))[1]
-    out = np.empty((count, 6, len(params)))
     matrices = kin.closure_jacobian[:, :, free]
     direct = np.arange(count)
+    out = np.empty((count, 6, len(params)))
     if rows == free.size and count:
         gains, regular = _tool_gains(matrices, kin.tool_jacobian[:, :, free])
         if regular.all():
-            out[:] = _folded_jacobians(mech, params, delta, kin, gains)
-        elif regular.any():
+            return _folded_jacobians(mech, params, delta, kin, gains)
+        if regular.any():
             out[regular] = _folded_jacobians(mech, params, delta, _poses(kin, regular), gains[regular])
         direct = np.flatnonzero(~regular)
     if direct.size:
