@@ -216,6 +216,7 @@ def simulate(
     poses, e.g. a planned pose set; an unreachable one is then left out.
     ``progress``, when given, is called with the number of poses done.
     """
+    noise_pos, noise_rot = float(noise_pos) + 0.0, float(noise_rot) + 0.0  # -0.0 is 0.0: NumPy refuses a negative zero scale
     commanded: list[np.ndarray] = []
     readings: list[np.ndarray] = []
     actual_poses: list[pin.SE3] = []
