@@ -270,7 +270,7 @@ def test_iteration_limit_is_a_convergence_error(multicraft) -> None:
 
 @pytest.mark.parametrize("robot", ["multicraft", "digit"])
 def test_chord_steps_land_where_newton_does_with_fewer_jacobians(robot, monkeypatch) -> None:
-    """Past a large decrease the solver takes a chord step (the last Jacobian): the configurations of plain
+    """Where a chord step (the last Jacobian) is predicted to converge the solver takes it: the configurations of plain
     Newton (a Jacobian after every step) to 1e-12, with fewer Jacobian evaluations; warm and cold starts."""
     import mc_pin.closure as closure
     from mc_pin.paper.multicraft import load_multicraft
@@ -296,13 +296,15 @@ def test_chord_steps_land_where_newton_does_with_fewer_jacobians(robot, monkeypa
 
     monkeypatch.setattr(system, "_jacobian", count)
     results = {}
-    for chord in (0.0, closure.CHORD_DECREASE):  # 0: every decrease is too small for a chord step
-        monkeypatch.setattr(closure, "CHORD_DECREASE", chord)
+    for chord in (0.0, closure.CHORD_SAFETY):  # 0: no chord step is predicted to converge
+        monkeypatch.setattr(closure, "CHORD_SAFETY", chord)
         counted["calls"] = 0
         results[chord] = ([solve(system, q, free) for q in starts], counted["calls"])
-    (newton, newton_calls), (chord, chord_calls) = results[0.0], results[closure.CHORD_DECREASE]
+    (newton, newton_calls), (chord, chord_calls) = results[0.0], results[closure.CHORD_SAFETY]
     for a, b in zip(newton, chord):
         np.testing.assert_allclose(b.q, a.q, rtol=0, atol=1e-12 * max(1.0, np.abs(a.q).max()))  # round-off of |q|
         assert np.abs(b.residual).max() < RESIDUAL_TOLERANCE
         np.testing.assert_array_equal(b.jacobian, system.residual_and_jacobian(b.q)[1])  # the solution's own Jacobian
-    assert chord_calls < newton_calls
+    # MultiCraft's warm starts (1e-5 m, 1e-10, then a chord step to 1e-15) save a Jacobian each; the Digit-like
+    # legs' one pose at home converges without a chord step: the same Jacobians, never more.
+    assert chord_calls < newton_calls if robot == "multicraft" else chord_calls <= newton_calls

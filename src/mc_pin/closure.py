@@ -21,9 +21,9 @@ One damped Gauss-Newton solver serves g (actuated coordinates fixed), g^-1
 coordinates, steps with ``pin.integrate`` (so free-flyer and spherical joints
 work), takes minimum-norm least-squares steps (rank-deficient but consistent
 Jacobians, such as planar loops closed in 6d, are fine), backtracks along the
-step until the residual decreases, follows a step that divided the residual by
-more than a thousand with a chord step (the same Jacobian: where Newton
-converges quadratically it lands as far, and saves a Jacobian), and declares
+step until the residual decreases, follows a step with a chord step (the same
+Jacobian) where Newton's quadratic convergence predicts that the chord step
+converges (it saves a Jacobian), and declares
 convergence only when every residual component is below ``tol`` (1e-12 m /
 1e-12 rad by default), with the Jacobian at the answer.
 """
@@ -41,9 +41,9 @@ from .exceptions import ConvergenceError
 #: Convergence threshold of a closure solve: the largest |residual| of the loop
 #: constraints (m for position rows, rad for rotation rows).
 RESIDUAL_TOLERANCE = 1e-12
-#: A Newton step that divides the residual norm by more than 1/CHORD_DECREASE is followed by a
-#: chord step (the same Jacobian), unless it converged (:func:`_wants_jacobian`).
-CHORD_DECREASE = 1e-3
+#: A Newton step is followed by a chord step (the same Jacobian) when that step is predicted to
+#: converge with this safety factor: |r|^2 / |r_before| below CHORD_SAFETY * tol (:func:`_wants_jacobian`).
+CHORD_SAFETY = 0.1
 #: Minimum-norm least squares with a closure Jacobian (Gauss-Newton steps,
 #: dq/dp, dq/da): singular values below RCOND times the largest are dropped
 #: (relative, no unit; ``numpy.linalg.lstsq``'s ``rcond``).
@@ -296,15 +296,17 @@ def _wants_jacobian(norm: float, residual: np.ndarray, previous: float, alpha: f
     """After a step to a residual of squared norm ``norm`` from ``previous``: compute the Jacobian there (True), or take a
     chord step with the last one (False).
 
-    A converged point always gets its Jacobian (the solution's); so does a
-    point reached by a damped step or by a decrease of less than
-    :data:`CHORD_DECREASE`.  Past such a decrease Newton converges
-    quadratically and the last Jacobian differs from the new one by about the
-    step: a chord step with it lands where Newton's would, to the square of
-    the step (a warm start: 1e-5 m, then 1e-10, then below round-off), and
-    saves a Jacobian.
+    Where Newton converges quadratically, |r_next| ~ |r|^2 / |r_before|, and a
+    chord step (the last Jacobian, which differs from the new one by about
+    the step) lands there too.  It is taken only when that prediction is
+    below ``CHORD_SAFETY * tol`` (a warm start: 1e-5 m, 1e-10, then 1e-15),
+    so it ends the solve and saves a Jacobian; a converged point, a point
+    reached by a damped step, or one whose chord step would not converge
+    gets its Jacobian (a chord step there costs an iteration more than it saves).
     """
-    return alpha < 1.0 or norm > CHORD_DECREASE**2 * previous or _closed(norm, residual, size, tol, tol2)
+    if alpha < 1.0 or not norm * norm < CHORD_SAFETY**2 * tol2 * previous:
+        return True
+    return _closed(norm, residual, size, tol, tol2)
 
 
 def solve_many(
