@@ -34,26 +34,13 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # before numpy: small matric
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
-import pinocchio as pin  # noqa: E402
+from bench_calibrate import floor_us  # noqa: E402  (the same floor: MultiCraft's forwardKinematics + computeJointJacobians)
 
 from mc_pin.derivatives import closable  # noqa: E402
 from mc_pin.paper.multicraft import load_multicraft, paper_workspace  # noqa: E402
 from mc_pin.parameters import ParameterSet  # noqa: E402
 from mc_pin.problem import Problem  # noqa: E402
 from mc_pin.simulation import parameter_errors, simulate  # noqa: E402
-
-
-def floor_us(mech, repeat: int = 5, number: int = 2000) -> float:
-    """One forwardKinematics + computeJointJacobians on the model (us, CPU time), the best of ``repeat`` passes."""
-    model, data, q = mech.model, mech.model.createData(), mech.q_home
-    best = []
-    for _ in range(repeat):
-        start = time.process_time()
-        for _ in range(number):
-            pin.forwardKinematics(model, data, q)
-            pin.computeJointJacobians(model, data, q)
-        best.append((time.process_time() - start) / number)
-    return 1e6 * min(best)
 
 
 def evaluation_ms(mech, params: ParameterSet, count: int, points: int, seed: int) -> dict[str, tuple[float, float]]:
@@ -89,7 +76,7 @@ def main(argv: list[str] | None = None) -> int:
     counts = [int(k) for k in args.poses.split(",") if k]
     mech = load_multicraft()
     params = closable(ParameterSet(mech))[0]
-    floor = floor_us(mech)
+    floor = floor_us()
     print(f"MultiCraft, {len(params)} parameters, full poses; Pinocchio floor {floor:.2f} us (CPU, this run)")
     print("| K | evaluation | median ms | best ms | median floors per pose |")
     print("|---|---|---|---|---|")
