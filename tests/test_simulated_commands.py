@@ -1,4 +1,4 @@
-"""Simulated commands are commands the robot takes: actuators inside their limits, unlimited angles within half a turn of home.
+"""Simulated commands are commands the robot takes: actuators inside their limits, unlimited angles in (-pi, pi].
 
 A four-bar written here: the tool on the crank (the arm, one joint), the
 rocker actuated.  Drawn crank angles whose rocker falls outside the rocker's
@@ -69,7 +69,7 @@ def test_simulated_readings_stay_inside_the_actuator_limits() -> None:
         assert abs(reading - _rocker_angle(crank)) < 1e-6
 
 
-def test_an_unlimited_actuator_is_read_within_half_a_turn_of_home() -> None:
+def test_an_unlimited_actuator_is_read_in_minus_pi_to_pi() -> None:
     nominal = mc_pin.Mechanism(parse(_FOURBAR.format(limit=_UNLIMITED), "fourbar.urdf"), tool="tool")
     q = nominal.configuration_from_joints(np.array([0.3]))
     turned = q.copy()

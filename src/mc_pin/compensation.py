@@ -20,7 +20,9 @@ the world frame, m) with optional ``qw, qx, qy, qz`` (tool orientation, unit
 quaternion, scalar first), or one column per arm joint, named after the joint
 (rad or m).  Position-only targets are solved for the position alone (the
 orientation is left to the arm).  Command files (``write_commands``) have
-``pose``, one column per actuated joint (the reading to command) and
+``pose``, one column per actuated joint (the reading to command, as an
+encoder reports it: a revolute actuator without limits in (-pi, pi], see
+:meth:`Mechanism.encoder_readings`) and
 ``ik_residual`` (the norm of the f^-1 residual, see ``commands_for_poses``;
 0 for joint targets).  An arm of fewer than 6 joints cannot reach every full
 pose: it reaches the position (to a few nm) and the orientation as closely as
@@ -114,7 +116,7 @@ def commands_for_poses(
         # Poses with their own guesses stand alone: the legs from home, not from
         # the previous pose (a chain of warm starts drifts from branch to branch).
         q = mech.configuration_from_joints(j_v, None if guesses is not None else q, where=label)
-        commands[k] = mech.actuator_values(q) - mech.offsets
+        commands[k] = mech.encoder_readings(mech.actuator_values(q))
         residuals[k] = residual
     return commands, residuals
 
@@ -212,7 +214,7 @@ def commands_by_actuators(
         q, residual = _reach_by_actuators(mech, target, q if starts is None else starts[k], rows, weight, label)
         if max_residual is not None and not residual <= max_residual:
             raise WorkspaceError(label, f"the target is out of reach: residual {residual:.3g} (bound {max_residual:.3g})")
-        commands[k] = mech.actuator_values(q) - mech.offsets
+        commands[k] = mech.encoder_readings(mech.actuator_values(q))
         residuals[k] = residual
     return commands, residuals
 
@@ -300,7 +302,7 @@ def commands_for_joints(mech: Mechanism, j_v: np.ndarray, labels: Sequence[str] 
         if not np.all(np.isfinite(row)):
             raise KinematicsError(label, "the target arm joints are not finite")
         q = mech.configuration_from_joints(row, q, where=label)
-        commands[k] = mech.actuator_values(q) - mech.offsets
+        commands[k] = mech.encoder_readings(mech.actuator_values(q))
     return commands
 
 

@@ -60,6 +60,7 @@ from .solvers import (  # noqa: F401  (re-exported: the mechanism's public const
     OnError,
     Solver,
     joint_values,
+    periodic,
     with_joint_values,
 )
 
@@ -590,6 +591,29 @@ class Mechanism:
         if self._act_q is not None:
             return np.asarray(q, dtype=float)[self._act_q]
         return joint_values(self.model, self.actuated, q)
+
+    def encoder_readings(self, a_v: np.ndarray) -> np.ndarray:
+        """The encoder readings (m,) an encoder reports at true actuator values a_v (m,): a_v - offsets (m or rad).
+
+        A revolute actuator's angle and the angle a whole turn away are the
+        same placement (Pinocchio's revolute joints are 2 pi periodic): its
+        whole turns are taken off, so that the true value lies within the
+        joint's limits where a turn of it fits there, and the reading lies in
+        (-pi, pi] for an actuator without limits.  Values a turn cannot bring
+        inside the limits are left as they are.
+        """
+        values = np.asarray(a_v, dtype=float).reshape(self.n_actuated)
+        readings = values - self.offsets
+        for k in np.flatnonzero(periodic(self.model, self.actuated)):
+            joint = self.actuated[k]
+            if not joint.has_range:
+                readings[k] = math.pi - (math.pi - readings[k]) % (2.0 * math.pi)
+                continue
+            lower, upper = joint.lower - LIMIT_SLACK, joint.upper + LIMIT_SLACK
+            shifted = values[k] - 2.0 * math.pi * round((values[k] - 0.5 * (joint.lower + joint.upper)) / (2.0 * math.pi))
+            if not lower <= values[k] <= upper and lower <= shifted <= upper:
+                readings[k] = shifted - self.offsets[k]
+        return readings
 
     def with_arm(self, q: np.ndarray, j_v: np.ndarray) -> np.ndarray:
         return with_joint_values(q, self.arm, j_v)

@@ -238,7 +238,7 @@ def simulate(
                 # reached from the previous random pose may sit on another assembly branch.
                 _check_reached_from_home(nominal, reading, q_nominal, "the nominal")
             else:
-                reading = draw
+                reading = encoder_readings(nominal, draw + nominal.offsets)
                 # Each pose on the nominal robot's branch from home, as a fit starts it: warm
                 # starts from the previous random pose can flip a four-bar to its other branch.
                 q_nominal = nominal.configuration_from_actuators(reading + nominal.offsets, where="simulated pose")
@@ -262,24 +262,30 @@ def simulate(
 def commanded_reading(nominal: Mechanism, q: np.ndarray) -> np.ndarray:
     """The encoder readings at an arm pose's configuration ``q``, a pose the robot can be commanded to.
 
-    An actuator without limits whose angle g^-1 found some turns away is read
-    within half a turn of its home value (Newton on a knee transmission can
-    land 2 pi k off: 17.1 rad for 4.56); an actuator outside its limits makes
-    the pose one the robot cannot be commanded to (the reading tolerance of
-    measured data is no licence for the simulated commands: a fitted offset
-    then pushes the reading past it).
+    Readings as an encoder reports them (:meth:`Mechanism.encoder_readings`):
+    an actuator without limits whose angle g^-1 found some turns away is read
+    in (-pi, pi] (Newton on a knee transmission can land 2 pi k off: 17.1 rad
+    for 4.56); an actuator outside its limits makes the pose one the robot
+    cannot be commanded to (the reading tolerance of measured data is no
+    licence for the simulated commands: a fitted offset then pushes the
+    reading past it).
 
     Raises:
         WorkspaceError: an actuator outside its limits (the pose is redrawn).
     """
-    reading = nominal.actuator_values(q) - nominal.offsets
-    home = nominal.actuator_values(nominal.q_home) - nominal.offsets
+    return encoder_readings(nominal, nominal.actuator_values(q))
+
+
+def encoder_readings(nominal: Mechanism, a_v: np.ndarray) -> np.ndarray:
+    """The readings an encoder reports at true actuator values a_v (:meth:`Mechanism.encoder_readings`), checked.
+
+    Raises:
+        WorkspaceError: an actuator outside its limits, even a whole turn away (the pose is redrawn).
+    """
+    reading = nominal.encoder_readings(a_v)
     for k, joint in enumerate(nominal.actuated):
-        if joint.has_range:
-            if not joint.lower <= reading[k] + nominal.offsets[k] <= joint.upper:
-                raise WorkspaceError("simulated pose", f"actuator '{joint.name}' outside its limits")
-        elif joint.unit == "rad":
-            reading[k] = home[k] + (reading[k] - home[k] + np.pi) % (2 * np.pi) - np.pi
+        if joint.has_range and not joint.lower <= reading[k] + nominal.offsets[k] <= joint.upper:
+            raise WorkspaceError("simulated pose", f"actuator '{joint.name}' outside its limits")
     return reading
 
 

@@ -24,7 +24,6 @@ mechanism, not shared between threads.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 from functools import cached_property
 from typing import TYPE_CHECKING, Literal
@@ -74,6 +73,9 @@ _NO_ROWS = np.zeros(0)
 #: a solution may be shifted by 2 pi on them.
 REVOLUTE_JOINTS = ("JointModelRX", "JointModelRY", "JointModelRZ", "JointModelRevoluteUnaligned")
 
+#: Pinocchio continuous (unbounded revolute) joints: the angle stored as (cos, sin).
+CONTINUOUS_JOINTS = ("JointModelRUBX", "JointModelRUBY", "JointModelRUBZ", "JointModelRevoluteUnboundedUnaligned")
+
 
 @dataclass
 class BatchResult:
@@ -110,6 +112,9 @@ class Solver:
         self._ranged_upper = np.array([j.upper + LIMIT_SLACK for j in ranged])
         self._ranged_revolute = np.array([model.joints[j.id].shortname() in REVOLUTE_JOINTS for j in ranged], dtype=bool)
         self._nonarm_arm_v = np.concatenate([self._nonarm_v, self._arm_v])
+        # Revolute arm joints and actuators: their values are compared modulo 2 pi (the same placement).
+        self._arm_periodic = periodic(model, self.arm)
+        self._act_periodic = periodic(model, self.actuated)
         self._act_rows_arm = np.flatnonzero(self._act_in_arm >= 0)
         self._act_rows_nonarm = np.flatnonzero(self._act_in_arm < 0)
         self._arm_lower = np.array([j.lower if j.has_range else -np.inf for j in self.arm]) - LIMIT_SLACK
@@ -345,10 +350,7 @@ class Solver:
     def _home_starts(self, a_v: np.ndarray) -> np.ndarray:
         """(K, nq) home with the non-actuated coordinates moved to first order towards actuator values a_v (K, m)."""
         tangent = self._tangent_at(self._home_jacobian, self._act_v, self._nonact_v)
-        deltas = a_v - joint_values(self.model, self.actuated, self.mech.q_home)
-        continuous = [k for k, joint in enumerate(self.actuated) if joint.nq == 2]
-        if continuous:  # the shorter way round, as math.remainder
-            deltas[:, continuous] -= 2.0 * np.pi * np.round(deltas[:, continuous] / (2.0 * np.pi))
+        deltas = shorter_way(a_v - joint_values(self.model, self.actuated, self.mech.q_home), self._act_periodic)
         steps = np.zeros((len(a_v), self.model.nv))
         for step, delta in zip(steps, deltas):  # one product per pose: the same round-off as _predicted
             step[self._nonact_v] = tangent @ delta
@@ -438,11 +440,12 @@ class Solver:
         ``failure`` (the direct solve's error) when no path converges.
         """
         start = joint_values(self.model, fixed, self.mech.q_home)
+        delta = shorter_way(values - start, self._periodic_of(fixed))
         for steps in CONTINUATION_STEPS:
             q, jacobian = self.mech.q_home, self._home_jacobian
             try:
                 for step in range(1, steps + 1):
-                    target = start + (values - start) * (step / steps)
+                    target = values if step == steps else start + delta * (step / steps)
                     solution = solve(self.system, self._predicted(q, jacobian, fixed, fixed_v, free_v, target), free_v, where=label)
                     q, jacobian = solution.q, solution.jacobian
                 self._check_solution(solution, where)
@@ -461,14 +464,17 @@ class Solver:
         (assembled).  It spares Newton about one iteration.
         """
         tangent = self._tangent_at(jacobian, fixed_v, free_v)
-        delta = values - (self.mech.arm_values(base) if fixed is self.arm else joint_values(self.model, fixed, base))
-        if fixed is not self.arm or self._arm_q is None:
-            for k, joint in enumerate(fixed):
-                if joint.nq == 2:  # continuous joint: the shorter way round
-                    delta[k] = math.remainder(delta[k], 2.0 * math.pi)
+        current = self.mech.arm_values(base) if fixed is self.arm else joint_values(self.model, fixed, base)
+        delta = shorter_way(values - current, self._periodic_of(fixed))
         step = np.zeros(self.model.nv)
         step[free_v] = tangent @ delta
         return self._with(pin.integrate(self.model, base, step), fixed, values)
+
+    def _periodic_of(self, fixed: list[Joint]) -> np.ndarray:
+        """Per joint of ``fixed`` (the arm, the actuators or another list), whether it is revolute (see :func:`periodic`)."""
+        if fixed is self.arm:
+            return self._arm_periodic
+        return self._act_periodic if fixed is self.actuated else periodic(self.model, fixed)
 
     def _tangent_at(self, jacobian: np.ndarray, fixed_v: np.ndarray, free_v: np.ndarray) -> np.ndarray:
         """dq_free/dq_fixed at a configuration of closure Jacobian ``jacobian`` (home's and the last checked solution's cached)."""
@@ -515,11 +521,14 @@ class Solver:
         errors: dict[int, McPinError] = {}
         # The inputs at home: arm joints for g^-1 (whose output is actuators), actuators for g.
         home_values = self.mech.arm_values(self.mech.q_home) if output == self.mech.actuator_values else self.mech.actuator_values(self.mech.q_home)
+        periodic_inputs = self._arm_periodic if output == self.mech.actuator_values else self._act_periodic
         q, previous, previous_row = guess, None, None
         prior: Solution | None
         for k, row in enumerate(inputs):
             start, prior = q, previous
-            if previous_row is not None and 16.0 * squares(row - previous_row) > squares(row - home_values):
+            if previous_row is not None and 16.0 * squares(shorter_way(row - previous_row, periodic_inputs)) > squares(
+                shorter_way(row - home_values, periodic_inputs)
+            ):
                 start, prior = None, None  # poses in random order: home is the nearer start
             try:
                 solution = solver(row, start, f"pose {k}", prior)
@@ -690,6 +699,20 @@ def _tangent(jacobian: np.ndarray, free_v: np.ndarray, fixed_v: np.ndarray) -> n
         if info == 0 and abs(solution).max() < 1e6:  # False for NaN too
             return -solution
     return -np.linalg.lstsq(free, fixed, rcond=RCOND)[0]
+
+
+def periodic(model: pin.Model, joints: list[Joint]) -> np.ndarray:
+    """Per 1-DoF joint, whether it is revolute: its angle and the angle 2 pi away are the same placement."""
+    return np.array([model.joints[j.id].shortname() in REVOLUTE_JOINTS + CONTINUOUS_JOINTS for j in joints], dtype=bool)
+
+
+def shorter_way(delta: np.ndarray, revolute: np.ndarray) -> np.ndarray:
+    """Differences of joint values (..., n) with the ``revolute`` columns taken the shorter way round, in [-pi, pi] (rad)."""
+    if not revolute.any():
+        return delta
+    delta = np.array(delta, dtype=float)
+    delta[..., revolute] -= 2.0 * np.pi * np.round(delta[..., revolute] / (2.0 * np.pi))
+    return delta
 
 
 def _vector(values: np.ndarray, size: int, what: str) -> np.ndarray:
