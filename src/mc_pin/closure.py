@@ -153,6 +153,11 @@ class ClosureSystem:
         ]
         self._typed = typed  # the views above point into these datas
 
+    @property
+    def kinematics_model(self) -> pin.Model:
+        """The model the kinematics run on: ``model``, or its unfolding when it has mimic joints."""
+        return self._kinematics_model
+
     def worst_closure(self, q: np.ndarray) -> tuple[Closure, float]:
         """The closure farthest from closed at q, and its residual (max |r|, m or rad)."""
         residual = np.abs(self.residual(q))

@@ -445,10 +445,7 @@ class Mechanism:
             # actuator (a sphere-prism-sphere leg spinning about its own axis) is
             # internal.  The solvers' minimum-norm steps never move along it, so
             # such a joint keeps its value of the assembled home configuration.
-            data = self.model.createData()
-            pin.computeJointJacobians(self.model, data, self.q_home)
-            pin.updateFramePlacements(self.model, data)
-            tool = pin.getFrameJacobian(self.model, data, self.tool_frame, pin.LOCAL_WORLD_ALIGNED)[:, self._nonact_v]
+            tool = self._home_tool_jacobian()[:, self._nonact_v]
             scale = max(float(np.abs(tool).max()), 1.0)
             if np.any(moved) and np.abs(tool @ null.T).max() <= INTERNAL_MOTION * scale:
                 names = [self.arm[i].name for i, v in enumerate(self._arm_v) if v in self._nonact_v]
@@ -492,6 +489,19 @@ class Mechanism:
             "written as revolute)",
         )
 
+    def _home_tool_jacobian(self) -> np.ndarray:
+        """The tool Jacobian at home, [linear; angular] in world axes (6 x nv), for the analysis.
+
+        Computed on the closure system's Pinocchio data when the system runs
+        this very model (no mimic joint unfolded): a mechanism derived once per
+        fit evaluation makes no data of its own for it.
+        """
+        system = self.system
+        data = system.data if system.kinematics_model is self.model else self.scratch().data
+        pin.computeJointJacobians(self.model, data, self.q_home)
+        pin.updateFramePlacement(self.model, data, self.tool_frame)
+        return pin.getFrameJacobian(self.model, data, self.tool_frame, pin.LOCAL_WORLD_ALIGNED)
+
     def _internal_motions(self, jacobian: np.ndarray) -> int:
         """How many independent motions of the closed mechanism at home move neither the tool nor an actuator.
 
@@ -511,7 +521,7 @@ class Mechanism:
         null = vt[int(np.sum(s > tol)) :]
         if not null.shape[0]:
             return 0
-        tool = self.tool_jacobian_at(self.q_home)[:, self._matter_v]
+        tool = self._home_tool_jacobian()[:, self._matter_v]
         actuators = np.zeros((self.n_actuated, self._matter_v.size))
         actuators[np.arange(self.n_actuated), np.searchsorted(self._matter_v, self._act_v)] = 1.0
         moved = np.linalg.svd(np.vstack([tool, actuators]) @ null.T, compute_uv=False)
