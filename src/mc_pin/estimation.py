@@ -60,6 +60,13 @@ OUTLIER_BOUND = 5.0
 #: lm starts from the registration only when it cuts the nominal's RMS position
 #: error below this fraction (a measurement frame away from the model's world).
 REGISTRATION_GAIN = 0.1
+#: lm starts from the one-shot step only when it achieves this fraction of the
+#: decrease its linear model predicts (least_squares' own test for a step the
+#: model describes): a step that lowers the cost but leaves the linear model
+#: lands a fit far along a curved valley (a planar delta's 25 parameters at
+#: the nominal: 37,800 -> 17,400 where 1,440 was predicted, then lm stopped at
+#: 0.2 mm instead of 23 um).
+ONE_SHOT_RATIO = 0.25
 #: With ``select="all"`` the parameters a re-identification at the estimate
 #: adds are kept only if the refit's RSS falls below this fraction.
 REIDENTIFY_GAIN = 0.8
@@ -431,6 +438,10 @@ def fit(
     kept = params.subset(geometric)
     scales = identification.scales[kept_all]
     x_start = start[kept_all] / scales
+    try:
+        problem.follow(kept, x_start * scales)  # the fit's path starts on the branch at its start
+    except EstimationError:
+        pass  # said just below
     first = problem.evaluate(kept, x_start * scales, trial=True)
     if not np.all(np.isfinite(first.weighted)):
         raise EstimationError(problem.data.source, "the model cannot reach the poses at the start of the fit", "check the data or the model")
@@ -442,7 +453,8 @@ def fit(
         x0 = x_start
         if loss == "linear":
             trial = problem.evaluate(kept, (x_start + step) * scales, trial=True)
-            if trial.weighted @ trial.weighted < first.weighted @ first.weighted:
+            cost, predicted = first.weighted @ first.weighted, np.sum((vector + (matrix * scales) @ step) ** 2)
+            if cost - trial.weighted @ trial.weighted >= ONE_SHOT_RATIO * (cost - predicted):
                 x0 = x_start + step
         solved = _least_squares(problem, kept, scales, x0, loss, max_evaluations, tolerance)
     unknowns = solved.x * scales
@@ -694,7 +706,7 @@ def _widened(problem: Problem, params: ParameterSet, result: Fit, loss: str, max
     wider = reidentified(problem, params, result, loss, min(max_evaluations, REIDENTIFY_EVALUATIONS))
     if wider is None:
         return Chosen(fit=result, evaluations=0)
-    kept = wider if wider.evaluation.weighted_rss < REIDENTIFY_GAIN * result.evaluation.weighted_rss else result
+    kept = wider.fit if wider.fit.evaluation.weighted_rss < REIDENTIFY_GAIN * result.evaluation.weighted_rss else result
     return Chosen(fit=kept, evaluations=wider.evaluations)
 
 
@@ -826,7 +838,8 @@ def _least_squares(
         steps.append(x.copy())
         return problem.evaluate(kept, x * scales, trial=True, dense=dense).compressed()[1]
 
-    def jacobian(x: np.ndarray) -> np.ndarray:  # at a point just evaluated: Problem's memo
+    def jacobian(x: np.ndarray) -> np.ndarray:  # at a point just evaluated and accepted: Problem's memo
+        problem.follow(kept, x * scales)  # later solves start from here, on the branch the fit follows
         return problem.evaluate(kept, x * scales, trial=True, dense=dense).compressed()[0] * scales
 
     solution = scipy.optimize.least_squares(
@@ -840,6 +853,7 @@ def _least_squares(
         ftol=tolerance,
         gtol=tolerance,
         max_nfev=max_evaluations,
+        x_scale="jac",  # More's scaling from the Jacobian's columns as the fit moves: the nominal's unit columns are not the estimate's
     )
     last_step = float(np.linalg.norm((steps[-1] - steps[-2]) * scales)) if len(steps) > 1 else 0.0
     status = int(solution.status)

@@ -83,6 +83,8 @@ class Residuals:
         rotation_errors: (K, 3) log3 of model times measured^T (rad), or None.
         factor: A streamed evaluation's (A, b) (:meth:`Factor.compressed`:
             A^T A = J^T J, A^T b = J^T r, |b| = |r|), else None.
+        configurations: Per pose, the configuration q of g there (rad, m),
+            or None (a point the model cannot assemble).
     """
 
     mechanism: Mechanism | None
@@ -91,6 +93,7 @@ class Residuals:
     position_errors: np.ndarray
     rotation_errors: np.ndarray | None
     factor: tuple[np.ndarray, np.ndarray] | None = None
+    configurations: list[np.ndarray] | None = None
 
     def compressed(self) -> tuple[np.ndarray, np.ndarray]:
         """(A, b) with J's normal equations and r's norm: (J, r) itself when held, else the streamed factor's."""
@@ -127,6 +130,8 @@ class Problem:
         self.on_evaluation: Callable[[int], object] | None = None
         #: Start of g at each pose: the nominal's configuration, solved from home (set on the first solve).
         self._guesses: list[np.ndarray | None] | None = None
+        #: ... or, once a fit has accepted a point (:meth:`follow`), the configurations there.
+        self._branch: list[np.ndarray] | None = None
         self._where_list: list[str] | None = None
         self._memo: dict[tuple, Residuals] = {}
 
@@ -164,7 +169,9 @@ class Problem:
         the rows), streamed into :attr:`Residuals.factor`.  A ``trial`` point
         of the solver that the model cannot assemble (an offset step beyond
         an actuator limit) gives an infinite residual, which makes the trust
-        region shrink, instead of an error.
+        region shrink, instead of an error; so does, once the fit follows a
+        branch (:meth:`follow`), a pose that g cannot solve from its
+        configuration there (no start from home, which may be another branch).
         """
         vector = np.asarray(vector, dtype=float)
         width = len(params) + self.extra
@@ -175,7 +182,7 @@ class Problem:
             return known  # the solver's last points, the final covariance: each evaluated once
         self.evaluations += 1
         try:
-            result = self._evaluate(params, vector, jacobian, Factor(width) if stream else None)
+            result = self._evaluate(params, vector, jacobian, Factor(width) if stream else None, stay=trial and self._branch is not None)
         except EstimationError:
             if not trial:
                 raise
@@ -218,10 +225,10 @@ class Problem:
         self._evaluate(params, vector, True, consume)
         return out
 
-    def _evaluate(self, params: ParameterSet, vector: np.ndarray, jacobian: bool, sink=None) -> Residuals:
+    def _evaluate(self, params: ParameterSet, vector: np.ndarray, jacobian: bool, sink=None, stay: bool = False) -> Residuals:
         """The residual and, with ``jacobian``, the weighted Jacobian: held, or each pose chunk's rows
         given to ``sink`` (a :class:`Factor`, whose (A, b) the result carries, or a callable
-        ``sink(poses, weighted rows, weighted residual)``)."""
+        ``sink(poses, weighted rows, weighted residual)``); ``stay``: g solved from the branch only (:meth:`_solve`)."""
         delta, offsets = vector[: len(params)], vector[len(params) :].reshape(-1, 3)
         try:
             # Zero errors: the nominal itself, not a rebuilt copy (round-off in the copy can
@@ -248,10 +255,12 @@ class Problem:
         step = batched.CHUNK if sink is None else self.stream_poses
         block_size, begin = -(-SOLVE_BLOCK // step) * step, 0
         held: list = []
+        configurations: list[np.ndarray] = []
         for start in range(0, count, step):
             chunk = slice(start, min(start + step, count))
             if start >= begin + len(held):
-                begin, held = start, self._solve(mech, slice(start, min(start + block_size, count)))
+                begin, held = start, self._solve(mech, slice(start, min(start + block_size, count)), stay)
+                configurations += [s.q for s in held]
             solved = held[chunk.start - begin : chunk.stop - begin]
             kin = batched.pose_kinematics(mech, [s.q for s in solved], [s.jacobian for s in solved])
             errors = batched.tool_pose_errors(kin, self._measured_rotation[chunk], self._measured_translation[chunk])
@@ -274,7 +283,7 @@ class Problem:
             weighted_jacobian = matrix.reshape(weighted.size, -1)
             weighted_jacobian *= scale[:, None]
         factor = sink.compressed() if isinstance(sink, Factor) else None
-        return Residuals(mech, weighted, weighted_jacobian, positions, rotations, factor)
+        return Residuals(mech, weighted, weighted_jacobian, positions, rotations, factor, configurations)
 
     def _jacobian_rows(self, mech: Mechanism, params: ParameterSet, delta: np.ndarray, kin, arms: np.ndarray, chunk: slice) -> np.ndarray:
         """(chunk, rows, unknowns): tool point, [rotation], other markers (v - skew(R o_m) w), R_k for o_m."""
@@ -298,23 +307,49 @@ class Problem:
             row += 3
         return block
 
-    def _solve(self, mech: Mechanism, poses: slice = slice(None)) -> list:
-        """g at the poses ``poses`` (all), started from the nominal's configuration there (closure Solutions, in pose order).
+    def _solve(self, mech: Mechanism, poses: slice = slice(None), stay: bool = False) -> list:
+        """g at the poses ``poses`` (all), started on the branch the fit follows (closure Solutions, in pose order).
 
-        The starts stay those of the nominal, solved once from home, never the
-        last evaluation's: a trial point far off can put a leg on its other
-        assembly branch, and a fit warm-started from there stays on it (lm then
-        stops at a minimum tens of millimetres off, on Gepetto's Cassie-like leg).
+        The starts are the configurations at the fit's last accepted point
+        (:meth:`follow`), or, before it accepted one, the nominal's, solved
+        once from home.  Never the last evaluation's: a trial point far off
+        can put a leg on its other assembly branch, and a fit warm-started
+        from there stays on it (lm then stops at a minimum tens of millimetres
+        off, on Gepetto's Cassie-like leg).  ``stay``: from these starts only
+        (:meth:`~mc_pin.solvers.Solver.solutions_from_actuators`).
 
         Raises EstimationError naming the first pose the model cannot reach.
         """
         wheres = self._wheres()[poses]
         readings = self.data.readings[poses] + mech.offsets
-        solutions, errors = mech.solver.solutions_from_actuators(readings, self.starts()[poses], wheres, first_error=True)
+        starts: list[np.ndarray | None] = self.starts() if self._branch is None else list(self._branch)
+        solutions, errors = mech.solver.solutions_from_actuators(readings, starts[poses], wheres, first_error=True, stay=stay)
         if errors:
             k = min(errors)
             raise EstimationError(wheres[k], f"the model cannot reach this pose: {errors[k].what}", "check the data or the model") from errors[k]
         return solutions
+
+    def follow(self, params: ParameterSet, vector: np.ndarray) -> None:
+        """Start every later solve of g from the configurations at ``vector`` (a point the fit accepted).
+
+        Continuation along the fit: from the nominal's configurations, Newton
+        converges to the branch of the data only near the nominal.  At an
+        estimate a few tenths of a degree away (links of a centimetre turned
+        by 9e-5 m errors), a pose near a singular configuration fails from
+        there and was solved again from home, on its other branch, or not,
+        under steps of 1e-12: the residual is not continuous there and lm
+        stops short (a planar delta: 0.18 mm left where the model fits to 1e-9 m).
+        Started from the last accepted point, each pose stays on the branch
+        the fit has followed from the nominal: a trial point moves the
+        starts only once the fit accepts it, and a trial pose g cannot solve
+        from its start there makes the trial unreachable (the fit shortens
+        its step) instead of being solved from home.
+
+        Raises EstimationError naming the first pose the model cannot reach at ``vector``.
+        """
+        configurations = self.evaluate(params, vector, jacobian=False).configurations
+        if configurations is not None and len(configurations) == len(self.data):
+            self._branch = configurations
 
     def _wheres(self) -> list[str]:
         """Where each pose is, for errors ("FILE: pose ID"), built once."""
@@ -340,11 +375,12 @@ class Problem:
         """The same problem with other measurement SDs, g's starts shared (the nominal is not solved again)."""
         other = Problem(self.nominal, self.params, self.data, noise)
         other.stream_bytes, other.stream_poses = self.stream_bytes, self.stream_poses
-        other._guesses = self.starts()
+        other._guesses, other._branch = self.starts(), self._branch
         return other
 
     def subproblem(self, poses: np.ndarray | list[int]) -> Problem:
-        """The same problem on the poses ``poses`` (row indices), each solve started where this problem's starts.
+        """The same problem on the poses ``poses`` (row indices), each solve started where this problem's starts
+        (on the branch it follows).
 
         Cross-validation refits and predicts on subsets of the poses: from the
         nominal's configurations of the problem on all poses, g starts on the same
@@ -355,6 +391,7 @@ class Problem:
         sub.stream_bytes, sub.stream_poses = self.stream_bytes, self.stream_poses
         starts = self.starts()
         sub._guesses = [starts[k] for k in poses]
+        sub._branch = None if self._branch is None else [self._branch[k] for k in poses]
         return sub
 
     def reject(self, poses: np.ndarray) -> None:

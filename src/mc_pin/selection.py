@@ -8,9 +8,9 @@ its markers are held out together):
 
 - levels, nested: ``base+tool`` (what registration sets); ``+offsets``
   (encoder offsets); ``+geometry`` (every identifiable parameter requested);
-  ``+re-identified`` (what the identification at the ``+geometry`` estimate
-  adds, pivots above REIDENTIFY_TOLERANCE and SDs from the data within the
-  manufacturing tolerance);
+  ``+re-identified`` (what identifications at the ``+geometry`` estimate,
+  then at each refit's, add: pivots above REIDENTIFY_TOLERANCE and SDs from
+  the data within the manufacturing tolerance);
 - each level is fitted on all poses and scored by leave-one-pose-out, by the
   hat matrix (:func:`leave_one_out`: the refit without each pose in one SVD).
   k-fold (training poses refitted, warm-started; pose k in fold k mod folds)
@@ -58,8 +58,17 @@ if TYPE_CHECKING:
 #: fits noise stays near 3 %; 2.5 % or 5 % predict no better (the selection
 #: study of the module docstring).
 SIGNIFICANCE = 0.01
-#: Re-identification at the estimate adds a parameter only with a pivot above this fraction of the largest.
-REIDENTIFY_TOLERANCE = 1e-3
+#: Re-identification at the estimate adds a parameter only with a pivot above
+#: this fraction of the largest (identification's RANK_TOLERANCE: whether a
+#: weak direction is told from the noise is noise_limited's test, which judges
+#: it with the data's own SDs) and an effect at its tolerance above
+#: REIDENTIFY_EFFECT of the strongest column's (a placement's rotation about
+#: its own joint axis acts only through the other errors, products of two
+#: small errors: 2.7e-5 of the strongest on a planar delta at the truth, and
+#: fitted it wanders to tenths of a radian); at most REIDENTIFY_ROUNDS rounds.
+REIDENTIFY_TOLERANCE = 1e-5
+REIDENTIFY_EFFECT = 1e-3
+REIDENTIFY_ROUNDS = 4
 #: Evaluations and tolerance (xtol, ftol, gtol) of each fold's warm-started
 #: fit: its held-out errors need a few digits, not round-off.
 FOLD_EVALUATIONS = 20
@@ -322,14 +331,14 @@ def select_level(
         levels.append(Level(name, validation, level_fit))
         fits.append((level_params, level_fit))
         vector = full_vector(params, level_fit, problem.extra)
-    more = reidentified(problem, params, fits[-1][1], loss, max_evaluations) if levels else None
-    if more is not None:
+    wider = reidentified(problem, params, fits[-1][1], loss, max_evaluations) if levels else None
+    if wider is not None:
         report("level +re-identified")
-        evaluations += more.evaluations
-        validation = _score(problem, params, more, folds, loss)
+        evaluations += wider.evaluations
+        validation = _score(problem, params, wider.fit, folds, loss)
         evaluations += validation.evaluations
-        levels.append(Level("+re-identified", validation, more))
-        fits.append((params, more))
+        levels.append(Level("+re-identified", validation, wider.fit))
+        fits.append((params, wider.fit))
     chosen = _choose(levels, [f.converged or level.name != "+re-identified" for level, (_, f) in zip(levels, fits)])
     result = fits[chosen][1]
     failed = [(level.name, f) for level, (_, f) in zip(levels, fits) if not f.converged and level.name != "+re-identified"]
@@ -337,6 +346,15 @@ def select_level(
         name, other = failed[0]
         result = replace(result, converged=False, message=f"level {name}: {other.message}", last_step=other.last_step)
     return Selection(result, levels, levels[chosen].name, evaluations)
+
+
+@dataclass(frozen=True)
+class Reidentified:
+    """What :func:`reidentified` adds: the fit of its last round and the evaluations of every round."""
+
+    fit: Fit
+    evaluations: int
+    rounds: int
 
 
 def _squared(level: Level) -> np.ndarray:
@@ -390,23 +408,58 @@ def _restrict(params: ParameterSet, level_params: ParameterSet, vector: np.ndarr
 
 
 def reidentified(problem: Problem, params: ParameterSet, geometry, loss: str, max_evaluations: int):
-    """The fit with what an identification at the geometry estimate adds, or None when it adds nothing.
+    """The fit with what identifications at the estimate add, round after round, or None when they add nothing.
 
     Identifiability depends on the model it is judged at: at the nominal a
     parameter can have no effect (a tool point on the last joint axis) that
-    the estimate gives it.  What is added is judged with the noise: a
-    parameter whose SD from these data exceeds its manufacturing tolerance
-    is not added (:func:`~mc_pin.identification.noise_limited`).
+    the estimate gives it, and at a symmetric nominal whole directions act
+    only at second order (a planar delta: rank 25 at the nominal, 30 at the
+    truth), their pivots growing as the estimate leaves the nominal.  So each
+    round identifies at the last round's estimate, keeping what it fitted,
+    and fits from there (on the branch the fit followed), up to
+    REIDENTIFY_ROUNDS rounds or until nothing is added.  What is added is
+    judged with the noise: a parameter whose SD from these data
+    (:func:`_variance_with`) exceeds its manufacturing tolerance is not added
+    (:func:`~mc_pin.identification.noise_limited`); a column whose effect is
+    below REIDENTIFY_EFFECT of the strongest is second order there.
     """
-    from .estimation import fit, full_vector, identify_set
+    from .estimation import NOISE_FLOOR, fit, full_vector, identify_set
 
-    vector = full_vector(params, geometry, problem.extra)
-    keep = [int(k) for k in geometry.identification.kept if k < len(params)]
-    variance = geometry.evaluation.variance_factor  # what is added must be told from its tolerance by these data
-    again = identify_set(problem, params, vector, tolerance=REIDENTIFY_TOLERANCE, keep=keep, variance=variance)
-    if len(again.kept) <= len(geometry.identification.kept):
-        return None
-    return fit(problem, params, again, vector, "lm", loss, max_evaluations)
+    result, evaluations, rounds = geometry, 0, 0
+    while rounds < REIDENTIFY_ROUNDS and result.evaluation.weighted_rss > NOISE_FLOOR**2 * result.evaluation.rows:
+        vector = full_vector(params, result, problem.extra)
+        keep = [int(k) for k in result.identification.kept if k < len(params)]
+        candidates = identify_set(problem, params, vector, tolerance=REIDENTIFY_TOLERANCE, keep=keep, effect_tolerance=REIDENTIFY_EFFECT)
+        if len(candidates.kept) <= len(result.identification.kept):
+            break
+        variance = _variance_with(problem, params, vector, candidates)  # what is added must be told from its tolerance by these data
+        again = identify_set(
+            problem, params, vector, tolerance=REIDENTIFY_TOLERANCE, keep=keep, variance=variance, effect_tolerance=REIDENTIFY_EFFECT
+        )
+        if len(again.kept) <= len(result.identification.kept):
+            break
+        result = fit(problem, params, again, vector, "lm", loss, max_evaluations)
+        evaluations, rounds = evaluations + result.evaluations, rounds + 1
+    return None if result is geometry else Reidentified(result, evaluations, rounds)
+
+
+def _variance_with(problem: Problem, params: ParameterSet, vector: np.ndarray, candidates: Identification) -> float:
+    """The variance factor s^2 a fit of every candidate column would leave, from one Gauss-Newton step at ``vector``.
+
+    Judged at the fit it extends, the misfit of the parameters it lacks would
+    count as noise and hide them (on noise-free data of a planar delta, SDs
+    of 2 to 20 times their tolerance from a variance factor that is all
+    misfit); as in Mallows' C_p, the noise is estimated from the larger model:
+    the residual left by the linearised fit of ``candidates.kept``, over its
+    degrees of freedom.
+    """
+    matrix, residual = problem.evaluate(params, vector, trial=True).compressed()
+    if not np.all(np.isfinite(residual)):
+        return float("inf")  # not reached on the branch the fit followed: nothing is told from it
+    columns = matrix[:, candidates.kept]
+    step = np.linalg.lstsq(columns, -residual, rcond=None)[0]
+    rows = int(np.sum(problem.row_weight > 0))
+    return float(np.sum((residual + columns @ step) ** 2)) / max(rows - len(candidates.kept), 1)
 
 
 __all__ = ["select_level", "cross_validate", "CrossValidation", "Level", "Selection", "Fold", "SIGNIFICANCE", "leave_one_out"]

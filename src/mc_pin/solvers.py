@@ -246,6 +246,7 @@ class Solver:
         guesses: list[np.ndarray | None] | None = None,
         wheres: list[str] | None = None,
         first_error: bool = False,
+        stay: bool = False,
     ) -> tuple[list[Solution | None], dict[int, KinematicsError]]:
         """The solves behind g at K poses (K, m), each from its own guess (None: from home), at once.
 
@@ -259,7 +260,8 @@ class Solver:
         and the error of each failed pose, by row.  With ``first_error``, the
         first failed pose (in row order) ends the work: the poses after it are
         left None, not solved again (a trial point of a fit that leaves many
-        poses unreachable costs one failure, not one per pose).
+        poses unreachable costs one failure, not one per pose).  With
+        ``stay``, a pose is solved from its guess only (see :meth:`_close`).
         """
         a_v = np.atleast_2d(np.asarray(a_v, dtype=float))
         guesses = [None] * len(a_v) if guesses is None else list(guesses)
@@ -271,7 +273,7 @@ class Solver:
         size = FIRST_ERROR_CHUNK if first_error else max(len(a_v), 1)
         for begin in range(0, len(a_v), size):
             rows = range(begin, min(begin + size, len(a_v)))
-            self._solve_rows(a_v, guesses, wheres, rows, solutions, errors, first_error)
+            self._solve_rows(a_v, guesses, wheres, rows, solutions, errors, first_error, stay)
             if errors and first_error:
                 break
         return solutions, errors
@@ -285,6 +287,7 @@ class Solver:
         solutions: list[Solution | None],
         errors: dict[int, KinematicsError],
         first_error: bool,
+        stay: bool = False,
     ) -> None:
         """:meth:`solutions_from_actuators` on ``rows``: one batched Newton, then each failed pose alone (in place)."""
         if a_v.shape[1] == self.mech.n_actuated:
@@ -301,7 +304,7 @@ class Solver:
         for k in rows:
             if solutions[k] is None:
                 try:
-                    solutions[k] = self._solve_from_actuators(a_v[k], guesses[k], wheres[k])
+                    solutions[k] = self._solve_from_actuators(a_v[k], guesses[k], wheres[k], stay=stay)
                 except KinematicsError as error:
                     errors[k] = error
                     if first_error:
@@ -355,7 +358,7 @@ class Solver:
             solutions[k] = result
 
     def _solve_from_actuators(
-        self, a_v: np.ndarray, guess: np.ndarray | None, where: str, previous: Solution | None = None
+        self, a_v: np.ndarray, guess: np.ndarray | None, where: str, previous: Solution | None = None, stay: bool = False
     ) -> Solution:
         a_v = _vector(a_v, self.mech.n_actuated, "actuator values")
         fraction = self.mech.arm_limit_margin  # estimation's intermediate models: readings were reached
@@ -366,7 +369,7 @@ class Solver:
             guess = np.asarray(guess, dtype=float)
             if guess.shape == (self.mech.n_arm,):
                 guess = self.mech.with_arm(self.mech.q_home, guess)
-        return self._close(self.actuated, self._act_v, self._nonact_v, a_v, guess, previous, where or "g", where)
+        return self._close(self.actuated, self._act_v, self._nonact_v, a_v, guess, previous, where or "g", where, stay)
 
     def _close(
         self,
@@ -378,6 +381,7 @@ class Solver:
         previous: Solution | None,
         label: str,
         where: str,
+        stay: bool = False,
     ) -> Solution:
         """Solve the closures with the joints ``fixed`` at ``values``, trying starts in turn.
 
@@ -387,6 +391,11 @@ class Solver:
         (no convergence, limits, singularity) passes to the next: warm starts far
         from the pose can fail where home does not, and a first-order move from a
         near-singular point can overshoot.  The last start's error is raised.
+        With ``stay`` and a guess, the guess is the only start (no home, no
+        continuation from it): a fit that follows each pose's assembly branch
+        along its path must not be put on another branch by a start from
+        home; where the guess fails (near a singular configuration), the
+        fit's step was too long, and the fit shortens it.
         """
         if not self.closures:  # a serial arm: nothing to solve, only the limits to check
             solution = Solution(self._with(self.mech.q_home if guess is None else guess, fixed, values), _NO_ROWS, self._no_rows_jacobian, 0)
@@ -395,9 +404,8 @@ class Solver:
         starts = []  # (base configuration, closure Jacobian there for a first-order move, or None)
         if guess is not None:
             starts.append((guess, previous.jacobian if previous is not None and self.closures else None))
-        if self.closures:
-            starts.append((self.mech.q_home, self._home_jacobian))
-        starts.append((self.mech.q_home, None))
+        if not (stay and starts):
+            starts += [(self.mech.q_home, self._home_jacobian), (self.mech.q_home, None)]
         last = len(starts) - 1
         for attempt, (base, jacobian) in enumerate(starts):
             if jacobian is None:
@@ -411,6 +419,8 @@ class Solver:
             except KinematicsError as error:
                 if attempt == last:
                     failure = error
+        if stay and guess is not None:
+            raise failure
         return self._continued(fixed, fixed_v, free_v, values, label, where, failure)
 
     def _continued(
