@@ -46,6 +46,11 @@ MEMO_JACOBIAN_BYTES = 32 * 2**20
 STREAM_BYTES = 64 * 2**20
 #: Poses per chunk of a streamed evaluation (a chunk's rows: 6 x 64 x unknowns doubles).
 STREAM_POSES = 64
+#: A fit evaluation's g from a pose's previous solution is kept when it moved no configuration
+#: coordinate more than this (rad or m); else the pose is solved from the nominal's configuration.
+#: Between evaluations the parameters move a little and so do the solutions; a solve that lands
+#: on another assembly branch (a leg flipped) jumps by far more.
+WARM_START_STEP = 0.1
 #: Poses per batched closure solve (the starts from home, each evaluation's g): its
 #: arrays and the solutions held grow with the poses.
 SOLVE_BLOCK = 4096
@@ -132,6 +137,8 @@ class Problem:
         self._guesses: list[np.ndarray | None] | None = None
         #: ... or, once a fit has accepted a point (:meth:`follow`), the configurations there.
         self._branch: list[np.ndarray] | None = None
+        #: Each pose's last continued configuration: the next evaluation's start there (see _solve).
+        self._previous: list[np.ndarray | None] | None = None
         self._where_list: list[str] | None = None
         self._memo: dict[tuple, Residuals] = {}
 
@@ -308,25 +315,65 @@ class Problem:
         return block
 
     def _solve(self, mech: Mechanism, poses: slice = slice(None), stay: bool = False) -> list:
-        """g at the poses ``poses`` (all), started on the branch the fit follows (closure Solutions, in pose order).
+        """g at the poses ``poses`` (all): closure Solutions in pose order, each on the branch the fit follows.
 
-        The starts are the configurations at the fit's last accepted point
-        (:meth:`follow`), or, before it accepted one, the nominal's, solved
-        once from home.  Never the last evaluation's: a trial point far off
-        can put a leg on its other assembly branch, and a fit warm-started
-        from there stays on it (lm then stops at a minimum tens of millimetres
-        off, on Gepetto's Cassie-like leg).  ``stay``: from these starts only
-        (:meth:`~mc_pin.solvers.Solver.solutions_from_actuators`).
+        A pose's branch is its configuration at the fit's last accepted point
+        (:meth:`follow`), or, before a fit accepted one, the nominal's there,
+        solved from home once.  Its solve starts from the pose's last
+        *continued* solution (:meth:`_warm`), else from its branch.  Starts
+        never come from another pose, nor from a solve that jumped: a trial
+        point far off can put a leg on its other assembly branch, and a fit
+        warm-started from there stays on it (lm then stops at a minimum tens
+        of millimetres off, on Gepetto's Cassie-like leg).  ``stay``: from the
+        branch only, no start from home (:meth:`follow`).
 
         Raises EstimationError naming the first pose the model cannot reach.
         """
         wheres = self._wheres()[poses]
         readings = self.data.readings[poses] + mech.offsets
-        starts: list[np.ndarray | None] = self.starts() if self._branch is None else list(self._branch)
-        solutions, errors = mech.solver.solutions_from_actuators(readings, starts[poses], wheres, first_error=True, stay=stay)
-        if errors:
-            k = min(errors)
-            raise EstimationError(wheres[k], f"the model cannot reach this pose: {errors[k].what}", "check the data or the model") from errors[k]
+        rows = np.arange(len(self.data))[poses]
+        branch: list[np.ndarray | None] = self.starts() if self._branch is None else list(self._branch)
+        solutions = self._warm(mech, readings, rows, wheres, branch)
+        cold = [i for i, solution in enumerate(solutions) if solution is None]
+        if cold:
+            found, errors = mech.solver.solutions_from_actuators(
+                readings[cold], [branch[rows[i]] for i in cold], [wheres[i] for i in cold], first_error=True, stay=stay
+            )
+            if errors:
+                k = min(errors)
+                why = f"the model cannot reach this pose: {errors[k].what}"
+                raise EstimationError(wheres[cold[k]], why, "check the data or the model") from errors[k]
+            for i, solution in zip(cold, found):
+                solutions[i] = solution
+        return solutions
+
+    def _warm(self, mech: Mechanism, readings: np.ndarray, rows: np.ndarray, wheres: list[str], branch: list) -> list:
+        """Per pose of ``rows``, g from its last continued solution, or None where that does not continue ``branch``.
+
+        The answer becomes the pose's next start only when it moved no
+        configuration coordinate more than :data:`WARM_START_STEP` from this
+        one.  Between evaluations the parameters move a little and Newton
+        needs fewer iterations than from the branch's configuration.  An
+        answer that jumps (or a start that does not converge within a few
+        iterations) is not continued: the pose is solved from its branch, as
+        without warm starts, and its start is kept.
+        """
+        if self._previous is None:
+            self._previous = list(branch)
+        solutions: list = [None] * len(rows)
+        warm = [i for i, k in enumerate(rows) if self._previous[k] is not None]
+        if not warm:
+            return solutions
+        starts = [self._previous[rows[i]] for i in warm]
+        found, _ = mech.solver.solutions_from_actuators(readings[warm], starts, [wheres[i] for i in warm], retry=False)
+        for i, start, solution in zip(warm, starts, found):
+            if solution is None:
+                continue
+            if np.abs(solution.q - start).max() <= WARM_START_STEP:
+                solutions[i] = solution
+                self._previous[rows[i]] = solution.q
+            elif start is branch[rows[i]]:
+                solutions[i] = solution  # what the solve from the branch's configuration gives: not continued
         return solutions
 
     def follow(self, params: ParameterSet, vector: np.ndarray) -> None:
@@ -349,7 +396,7 @@ class Problem:
         """
         configurations = self.evaluate(params, vector, jacobian=False).configurations
         if configurations is not None and len(configurations) == len(self.data):
-            self._branch = configurations
+            self._branch, self._previous = configurations, list(configurations)
 
     def _wheres(self) -> list[str]:
         """Where each pose is, for errors ("FILE: pose ID"), built once."""
