@@ -25,10 +25,10 @@ import numpy as np
 import pinocchio as pin
 
 from .derivatives import pose_error
-from .exceptions import KinematicsError
 from .measurements import Measurements
 from .mechanism import Mechanism
 from .parameters import ParameterSet
+from .problem import SOLVE_BLOCK
 from .validation import MeasuredValidation
 
 if TYPE_CHECKING:
@@ -89,18 +89,18 @@ def predict(mech: Mechanism, data: Measurements, placement: Placement | None = N
     positions = np.full((len(data), 3), np.nan)
     residuals = np.full((len(data), rows), np.nan)
     configurations: list[np.ndarray | None] = []
-    q = None
-    for k, (reading, measured) in enumerate(zip(data.readings, data.tool_poses())):
-        try:
-            q = mech.configuration_from_actuators(reading + mech.offsets, q, where=f"pose {data.pose_ids[k]}")
-        except KinematicsError:
-            configurations.append(None)
-            q = None
-            continue
-        configurations.append(q)
-        tool = mech.tool_pose_at(q) if placement is None else placement.tool_pose(mech.tool_pose_at(q))
-        positions[k] = tool.translation
-        residuals[k] = pose_error(tool, measured)[:rows]
+    measured = data.tool_poses()
+    for begin in range(0, len(data), SOLVE_BLOCK):  # g solved from home for a block of poses at once, as the fit starts it
+        block = slice(begin, begin + SOLVE_BLOCK)
+        wheres = [f"pose {pose}" for pose in data.pose_ids[block]]
+        solutions, _ = mech.solver.solutions_from_actuators(data.readings[block] + mech.offsets, None, wheres)
+        for k, solution in enumerate(solutions, begin):
+            configurations.append(None if solution is None else solution.q)
+            if solution is None:
+                continue
+            tool = mech.tool_pose_at(solution.q) if placement is None else placement.tool_pose(mech.tool_pose_at(solution.q))
+            positions[k] = tool.translation
+            residuals[k] = pose_error(tool, measured[k])[:rows]
     return Predictions(positions, residuals, configurations)
 
 
