@@ -256,6 +256,7 @@ class Solver:
         wheres: list[str] | None = None,
         first_error: bool = False,
         retry: bool = True,
+        stay: bool = False,
     ) -> tuple[list[Solution | None], dict[int, KinematicsError]]:
         """The solves behind g at K poses (K, m), each from its own guess (None: from home), at once.
 
@@ -273,7 +274,8 @@ class Solver:
         ``retry``, only the batched Newton from each pose's first start runs:
         a pose it does not solve within :data:`NO_RETRY_ITERATIONS` (or whose
         solution fails the checks) is left None without an error (the caller
-        has a better start to try).
+        has a better start to try).  With ``stay``, a pose is solved from its
+        guess only (see :meth:`_close`).
         """
         a_v = np.atleast_2d(np.asarray(a_v, dtype=float))
         guesses = [None] * len(a_v) if guesses is None else list(guesses)
@@ -285,7 +287,7 @@ class Solver:
         size = FIRST_ERROR_CHUNK if first_error else max(len(a_v), 1)
         for begin in range(0, len(a_v), size):
             rows = range(begin, min(begin + size, len(a_v)))
-            self._solve_rows(a_v, guesses, wheres, rows, solutions, errors, first_error, retry)
+            self._solve_rows(a_v, guesses, wheres, rows, solutions, errors, first_error, retry, stay)
             if errors and first_error:
                 break
         return solutions, errors
@@ -300,6 +302,7 @@ class Solver:
         errors: dict[int, KinematicsError],
         first_error: bool,
         retry: bool = True,
+        stay: bool = False,
     ) -> None:
         """:meth:`solutions_from_actuators` on ``rows``: one batched Newton, then each failed pose alone (in place)."""
         if a_v.shape[1] == self.mech.n_actuated:
@@ -319,7 +322,7 @@ class Solver:
         for k in rows:
             if solutions[k] is None:
                 try:
-                    solutions[k] = self._solve_from_actuators(a_v[k], guesses[k], wheres[k])
+                    solutions[k] = self._solve_from_actuators(a_v[k], guesses[k], wheres[k], stay=stay)
                 except KinematicsError as error:
                     errors[k] = error
                     if first_error:
@@ -370,7 +373,7 @@ class Solver:
             solutions[k] = result
 
     def _solve_from_actuators(
-        self, a_v: np.ndarray, guess: np.ndarray | None, where: str, previous: Solution | None = None
+        self, a_v: np.ndarray, guess: np.ndarray | None, where: str, previous: Solution | None = None, stay: bool = False
     ) -> Solution:
         a_v = _vector(a_v, self.mech.n_actuated, "actuator values")
         fraction = self.mech.arm_limit_margin  # estimation's intermediate models: readings were reached
@@ -381,7 +384,7 @@ class Solver:
             guess = np.asarray(guess, dtype=float)
             if guess.shape == (self.mech.n_arm,):
                 guess = self.mech.with_arm(self.mech.q_home, guess)
-        return self._close(self.actuated, self._act_v, self._nonact_v, a_v, guess, previous, where or "g", where)
+        return self._close(self.actuated, self._act_v, self._nonact_v, a_v, guess, previous, where or "g", where, stay)
 
     def _close(
         self,
@@ -393,6 +396,7 @@ class Solver:
         previous: Solution | None,
         label: str,
         where: str,
+        stay: bool = False,
     ) -> Solution:
         """Solve the closures with the joints ``fixed`` at ``values``, trying starts in turn.
 
@@ -402,6 +406,11 @@ class Solver:
         (no convergence, limits, singularity) passes to the next: warm starts far
         from the pose can fail where home does not, and a first-order move from a
         near-singular point can overshoot.  The last start's error is raised.
+        With ``stay`` and a guess, the guess is the only start (no home, no
+        continuation from it): a fit that follows each pose's assembly branch
+        along its path must not be put on another branch by a start from
+        home; where the guess fails (near a singular configuration), the
+        fit's step was too long, and the fit shortens it.
         """
         if not self.closures:  # a serial arm: nothing to solve, only the limits to check
             solution = Solution(self._with(self.mech.q_home if guess is None else guess, fixed, values), _NO_ROWS, self._no_rows_jacobian, 0)
@@ -410,9 +419,8 @@ class Solver:
         starts = []  # (base configuration, closure Jacobian there for a first-order move, or None)
         if guess is not None:
             starts.append((guess, previous.jacobian if previous is not None and self.closures else None))
-        if self.closures:
-            starts.append((self.mech.q_home, self._home_jacobian))
-        starts.append((self.mech.q_home, None))
+        if not (stay and starts):
+            starts += [(self.mech.q_home, self._home_jacobian), (self.mech.q_home, None)]
         last = len(starts) - 1
         for attempt, (base, jacobian) in enumerate(starts):
             if jacobian is None:
@@ -426,6 +434,8 @@ class Solver:
             except KinematicsError as error:
                 if attempt == last:
                     failure = error
+        if stay and guess is not None:
+            raise failure
         return self._continued(fixed, fixed_v, free_v, values, label, where, failure)
 
     def _continued(
