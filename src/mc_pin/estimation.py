@@ -807,8 +807,9 @@ def structural_identification(
 ) -> Identification | None:
     """What the model identifies from ``poses`` random workspace poses: the reference for data.
 
-    None when the mechanism has joints without limits and no ``ranges``
-    (nothing to draw poses from).
+    A direction only one or two of the draws carry (:func:`_carried_alone`)
+    is left out.  None when the mechanism has joints without limits and no
+    ``ranges`` (nothing to draw poses from).
     """
     from .exceptions import ParameterError
     from .simulation import reachable_poses, workspace
@@ -820,7 +821,32 @@ def structural_identification(
     _, readings = reachable_poses(mech, space, np.random.default_rng(seed), poses)
     rows = 3 if position_only else 6
     blocks = observation_jacobian(mech, params, readings).reshape(poses, 6, len(params))[:, :rows]
-    return identify(blocks.reshape(-1, len(params)), params.names, poses, pairs=0, reasons=False, tolerances=params.tolerances)
+    reference = identify(blocks.reshape(-1, len(params)), params.names, poses, pairs=0, reasons=False, tolerances=params.tolerances)
+    alone = _carried_alone(blocks, reference.kept)
+    if 0 < alone.size <= poses // 20:
+        blocks = np.delete(blocks, alone, axis=0)
+        reference = identify(blocks.reshape(-1, len(params)), params.names, len(blocks), pairs=0, reasons=False, tolerances=params.tolerances)
+    return reference
+
+
+def _carried_alone(blocks: np.ndarray, kept: np.ndarray) -> np.ndarray:
+    """The poses of ``blocks`` (K x rows x P) that alone carry a direction of the ``kept`` columns.
+
+    A pose whose hat-matrix block Q_i Q_i^T (Q: orthonormal basis of the kept
+    columns, unit-norm scaled) has an eigenvalue of 1 is the only pose that
+    sees some direction: without it the rank drops.  One such draw of sixty is
+    a special configuration (the planar delta at one pose: three directions no
+    other pose and no simulated data set of 105 poses shows, and the
+    data-coverage check refused simulated data for it), not what the workspace
+    identifies, and :func:`structural_identification` leaves it out.
+    """
+    columns = blocks.reshape(-1, blocks.shape[2])[:, np.asarray(kept, dtype=int)]
+    if columns.shape[1] == 0:
+        return np.zeros(0, dtype=int)
+    norms = np.linalg.norm(columns, axis=0)
+    q = np.linalg.qr(columns / np.where(norms > 0, norms, 1.0))[0].reshape(blocks.shape[0], blocks.shape[1], -1)
+    leverage = np.linalg.norm(q, ord=2, axis=(1, 2)) ** 2
+    return np.flatnonzero(leverage > 1.0 - 1e-6)
 
 
 @dataclass(frozen=True)
