@@ -23,7 +23,7 @@ from scipy.spatial.transform import Rotation
 
 from .exceptions import McPinError
 from .problem import Problem
-from .registration import register, tool_poses
+from .registration import align, register, tool_poses
 
 #: A relative-distance mismatch beyond this fraction of the distances names the robot file.
 DISTANCE_MISMATCH = 0.02
@@ -109,8 +109,10 @@ def _orientations(problem: Problem, model: list[pin.SE3]) -> list[str]:
 
     def mismatch(quaternions: np.ndarray) -> float:
         rotations = Rotation.from_quat(quaternions[:, [1, 2, 3, 0]]).as_matrix()  # scipy: scalar last
-        _, rssd = Rotation.align_vectors(_relative_rotations(rotations), model_vectors)
-        return float(rssd / np.sqrt(len(model_vectors)))
+        # Only the residual is used: it is the minimum even where the rotation is not
+        # unique (a planar mechanism's relative rotations all about one axis).
+        _, rssd, _ = align(_relative_rotations(rotations), model_vectors)
+        return rssd / float(np.sqrt(len(model_vectors)))
 
     own = mismatch(quaternions_read)
     if own < 0.02:

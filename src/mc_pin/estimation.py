@@ -64,8 +64,16 @@ STEP_CHI2 = 1e-6
 #: least_squares' status when the step test above stopped it (its callback's StopIteration).
 STOPPED = -2
 #: After a robust fit, poses with a residual beyond this many SDs are left out
-#: and the fit is repeated without them (reported in ``Estimate.outliers``).
+#: and the fit is repeated without them (reported in ``Estimate.outliers``),
+#: unless they are half the poses or more: then the bulk is above the noise
+#: (the fit test says so), not a few outliers.
 OUTLIER_BOUND = 5.0
+#: Without a stated noise the robust losses' SD (their scale, the outlier bound)
+#: is the residuals' own where it exceeds the default: MAD_SD times the median
+#: absolute weighted residual (the SD of Gaussian noise), at the start for the
+#: fit, at the robust fit for the outliers.  The default SDs (0.1 mm) under
+#: real residuals of millimetres would make every pose an outlier.
+MAD_SD = 1.4826
 #: lm starts from the registration only when it cuts the nominal's RMS position
 #: error below this fraction (a measurement frame away from the model's world).
 REGISTRATION_GAIN = 0.1
@@ -589,7 +597,7 @@ def estimate(
         EstimationError: a pose the model cannot reach, or an unknown option.
     """
     _check_options(method, loss, select, folds)
-    start = _start(nominal, params, data, method, sd_pos, sd_rot)
+    start = _start(nominal, params, data, method, sd_pos, sd_rot, loss)
     automatic = identification is None
     reduction = _reduction(start, nominal, params, data, identification, structural)
     if automatic and method == "lm" and select == "crossval":
@@ -601,11 +609,15 @@ def estimate(
     return _finish(start, chosen, refit, method, loss)
 
 
-def _start(nominal: Mechanism, params: ParameterSet, data: Measurements, method: str, sd_pos: float | None, sd_rot: float | None) -> Start:
+def _start(
+    nominal: Mechanism, params: ParameterSet, data: Measurements, method: str, sd_pos: float | None, sd_rot: float | None, loss: str = "linear"
+) -> Start:
     """Stage 1: the noise, the registration (closed-form base and tool) and the start unknowns.
 
     With orientations measured and no SD stated, the noise comes from the
-    variance components at the registration (:func:`~mc_pin.variance.estimate_noise`).
+    variance components at the registration (:func:`~mc_pin.variance.estimate_noise`);
+    with a robust loss and no SD stated, both SDs are scaled to the start's
+    residuals (:func:`robust_unit`).
     With one marker, lm starts at the nominal unless the registration cuts
     its RMS position error below REGISTRATION_GAIN times the nominal's.
     """
@@ -619,6 +631,11 @@ def _start(nominal: Mechanism, params: ParameterSet, data: Measurements, method:
         vector[len(params) :] = registration.marker_offsets.reshape(-1)
         if estimable(problem, sd_pos, sd_rot):
             noise = estimate_noise(problem, params, vector)
+            problem = problem.with_noise(noise)
+    if loss != "linear" and method == "lm" and not noise.stated:
+        unit = robust_unit(problem, problem.evaluate(params, vector, jacobian=False).weighted)
+        if unit > 1.0:
+            noise = Noise(noise.sd_pos * unit, noise.sd_rot * unit, stated=False, estimated=True)
             problem = problem.with_noise(noise)
     before_raw = Evaluation.of(problem, problem.evaluate(params, zero, jacobian=False))
     before = Evaluation.of(problem, problem.evaluate(params, vector, jacobian=False))
@@ -713,12 +730,21 @@ def _outlier_refit(problem: Problem, params: ParameterSet, result: Fit, max_eval
     """Stage 4 (robust losses): the loss bounds an outlier's pull but does not remove it: leave out the poses
     still beyond OUTLIER_BOUND SDs (``problem`` then rejects them) and refit with the linear loss."""
     residual = problem.evaluate(result.params, result.vector, jacobian=False).weighted
-    beyond = np.flatnonzero(np.abs(residual.reshape(len(problem.data), problem.rows)).max(axis=1) > OUTLIER_BOUND)
-    if not beyond.size:
+    bound = OUTLIER_BOUND * (1.0 if problem.noise.stated else robust_unit(problem, residual))
+    beyond = np.flatnonzero(np.abs(residual.reshape(len(problem.data), problem.rows)).max(axis=1) > bound)
+    if not beyond.size or 2 * beyond.size >= int(np.sum(problem.used_poses())):
         return OutlierRefit(fit=result)
     problem.reject(beyond)
     refit = fit(problem, params, result.identification, full_vector(params, result, problem.extra), "lm", "linear", max_evaluations)
     return OutlierRefit(fit=refit, outliers=[problem.data.pose_ids[k] for k in beyond], evaluations=refit.evaluations)
+
+
+def robust_unit(problem: Problem, weighted: np.ndarray) -> float:
+    """The residuals' robust SD in units of the problem's SDs, at least 1: MAD_SD x median |weighted row| over the rows in use."""
+    used = problem.row_weight > 0
+    if not used.any():
+        return 1.0
+    return max(1.0, MAD_SD * float(np.median(np.abs(weighted[used]))))
 
 
 def _finish(start: Start, chosen: Chosen, refit: OutlierRefit, method: str, loss: str) -> Estimate:

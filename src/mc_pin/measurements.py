@@ -568,7 +568,7 @@ def check_enough(measurements: Measurements, n_parameters: int) -> None:
             measurements.source,
             f"fewer rows than the {n_parameters} identifiable parameters need: {len(measurements)} rows x "
             f"{per_row} = {equations} equations",
-            f"measure at least {needed} poses (several times more for a good estimate)",
+            f"measure at least {needed} poses; several times more for a good estimate",
         )
 
 

@@ -15,23 +15,32 @@ in its unknowns (a few rounds, the lm fit refines):
 
 With measured orientations R_k^M the tool frame's rotation error follows as
 the chordal mean (``Rotation.mean``) of R_k^T R_X^T R_k^M.
+
+The data must determine these unknowns: :func:`check_registrable` refuses,
+before any fit, too few poses (one marker: the frame's 6 unknowns and the
+tool point's 3 need 3 poses; several markers: 2 tool orientations) and
+measured points on one line (the rotation about it is free).
 """
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
 import pinocchio as pin
 from scipy.spatial.transform import Rotation
 
-from .exceptions import EstimationError, KinematicsError
+from .exceptions import EstimationError, KinematicsError, MeasurementError
 from .measurements import Measurements
 from .mechanism import Mechanism
 from .parameters import ParameterSet
 
 #: Alternating rounds of the registration.
 ROUNDS = 20
+#: Measured points whose second principal extent is below this fraction of the
+#: first lie on one line: the frame's rotation about it is not determined.
+COLLINEAR = 1e-6
 
 
 @dataclass(frozen=True)
@@ -78,8 +87,10 @@ def register(mech: Mechanism, data: Measurements) -> Registration:
     """Closed-form best-fit measurement frame and marker offsets of ``mech`` on ``data``.
 
     Raises:
+        MeasurementError: too few poses, or measured points on one line (:func:`check_registrable`).
         EstimationError: a pose the model cannot reach.
     """
+    check_registrable(data)
     poses = tool_poses(mech, data)
     rotations = np.array([p.rotation for p in poses])
     origins = np.array([p.translation for p in poses])
@@ -106,12 +117,73 @@ def register(mech: Mechanism, data: Measurements) -> Registration:
     )
 
 
+def minimum_poses(data: Measurements) -> int:
+    """Poses the registration needs: 3 with one marker (the frame's 6 unknowns and the tool point's 3,
+    3 equations a pose, and 3 tool points not on one line), 2 with several (their offsets need 2 tool orientations)."""
+    return 3 if data.marker_count == 1 else 2
+
+
+def check_registrable(data: Measurements) -> None:
+    """Refuse data that cannot determine the measurement frame and the tool, before any fit.
+
+    Raises:
+        MeasurementError: fewer poses than :func:`minimum_poses`, or every
+            measured point on one line (the frame's rotation about it is free).
+    """
+    needed = minimum_poses(data)
+    markers = f"{data.marker_count} marker{'s' if data.marker_count > 1 else ''}"
+    if len(data) < needed:
+        why = (
+            "one marker gives 3 equations a pose, and the measurement frame (6 unknowns) and the tool point (3) need 9, "
+            "from 3 tool points not on one line"
+            if data.marker_count == 1
+            else "the markers' offsets on the tool need at least 2 tool orientations"
+        )
+        raise MeasurementError(
+            data.source,
+            f"{len(data)} pose{'s' if len(data) > 1 else ''} of {markers}: too few for any calibration: {why}",
+            f"measure at least {needed} poses; several times more for a good estimate",
+        )
+    points = data.marker_positions.reshape(-1, 3)
+    extent = np.linalg.svd(points - points.mean(axis=0), compute_uv=False)
+    if not extent[1] > COLLINEAR * extent[0]:
+        raise MeasurementError(
+            data.source,
+            f"the measured points of its {len(data)} poses lie on one line: the measurement frame's rotation about it is not determined",
+            "measure poses spread over the workspace",
+        )
+
+
+def align(measured: np.ndarray, model: np.ndarray) -> tuple[Rotation, float, bool]:
+    """``Rotation.align_vectors(measured, model)`` (N x 3 each): the rotation, its RSSD, and whether the rotation is unique.
+
+    SciPy warns when the vectors do not determine the rotation (all on one
+    line); that is returned as ``unique=False`` instead (the RSSD stays the
+    minimum residual either way).
+    """
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        rotation, rssd = Rotation.align_vectors(measured, model)
+    unique = not any("not uniquely or poorly defined" in str(w.message) for w in caught)
+    return rotation, float(rssd), unique
+
+
 def kabsch(model: np.ndarray, measured: np.ndarray) -> pin.SE3:
-    """The rigid X minimising sum |X model_i - measured_i|^2 (N x 3 each; no scaling)."""
+    """The rigid X minimising sum |X model_i - measured_i|^2 (N x 3 each; no scaling).
+
+    Raises:
+        EstimationError: the points do not determine the rotation (fewer than 3, or on one line).
+    """
     model_centre, measured_centre = model.mean(axis=0), measured.mean(axis=0)
-    rotation, _ = Rotation.align_vectors(measured - measured_centre, model - model_centre)
+    if len(model) < 3:
+        raise EstimationError("registration", f"{len(model)} points cannot determine a rigid frame", "measure at least 3 points not on one line")
+    rotation, _, unique = align(measured - measured_centre, model - model_centre)
+    if not unique:
+        raise EstimationError(
+            "registration", "the points lie on one line: the frame's rotation about it is not determined", "measure poses spread over the workspace"
+        )
     matrix = rotation.as_matrix()
     return pin.SE3(matrix, measured_centre - matrix @ model_centre)
 
 
-__all__ = ["Registration", "register", "kabsch", "tool_poses"]
+__all__ = ["Registration", "register", "kabsch", "align", "check_registrable", "minimum_poses", "tool_poses"]

@@ -195,11 +195,32 @@ def _print_estimate(result) -> None:
                 mark += f" ({v.unreached} held-out poses not predicted, left out of its figures)"
             levels.add_row(level.name, str(len(v.parameters)), f"{1e3 * v.rms:.4f}", f"{1e3 * v.max:.4f}", f"{1e3 * v.train_rms:.4f}", mark)
         console.print(levels)
+    if result.outliers:
+        console.print(f"{len(result.outliers)} outlier poses left out after the robust fit: " + ", ".join(result.outliers), soft_wrap=True)
     test = result.test
     noise = test.verdict() if test.noise_stated else f"variance factor {test.variance_factor:.3g}; {test.verdict()}"
     console.print(
-        f"RMS position error: nominal {1e3 * result.before_raw.rms_position:.4f} mm, after best-fit base and tool "
-        f"{1e3 * result.rms_position_before:.4f} mm, calibrated {1e3 * result.rms_position_after:.6f} mm; {noise}; "
-        f"condition number {ident.condition_number:.3g}; {result.iterations} evaluations, "
+        f"{_error_figures(result)}; {noise}; condition number {ident.condition_number:.3g}; {result.iterations} evaluations, "
         + ("converged" if result.converged else "NOT converged")
     )
+
+
+def _error_figures(result) -> str:
+    """RMS errors of the nominal, of the nominal after the closed-form base and tool, and of the calibration.
+
+    With orientations measured the closed form fits the positions only, while
+    the calibration fits positions and orientations weighted by their SDs: its
+    position figure can be higher at a lower rotation figure, so both are shown.
+    """
+
+    def figure(evaluation, digits: int = 4) -> str:
+        text = f"{1e3 * evaluation.rms_position:.{digits}f} mm"
+        return text if evaluation.rms_rotation is None else f"{text} / {1e3 * evaluation.rms_rotation:.3f} mrad"
+
+    rotations = result.after.rms_rotation is not None
+    label = "RMS position / rotation error" if rotations else "RMS position error"
+    text = f"{label}: nominal {figure(result.before_raw)}"
+    if result.registration is not None:
+        text += f", after best-fit base and tool {figure(result.before)}" + (" (closed form on the positions only)" if rotations else "")
+    text += f", calibrated {figure(result.after, 6)}"
+    return text + (" (positions and orientations weighted by their SDs)" if rotations else "")
