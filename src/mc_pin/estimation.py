@@ -735,7 +735,10 @@ def _outlier_refit(problem: Problem, params: ParameterSet, result: Fit, max_eval
     if not beyond.size or 2 * beyond.size >= int(np.sum(problem.used_poses())):
         return OutlierRefit(fit=result)
     problem.reject(beyond)
-    refit = fit(problem, params, result.identification, full_vector(params, result, problem.extra), "lm", "linear", max_evaluations)
+    # The identification's indices are into its own parameters (a selection level's), not into all of ``params``.
+    index = {name: k for k, name in enumerate(params.names)}
+    level = params.subset([index[name] for name in result.identification.names])
+    refit = fit(problem, level, result.identification, full_vector(level, result, problem.extra), "lm", "linear", max_evaluations)
     return OutlierRefit(fit=refit, outliers=[problem.data.pose_ids[k] for k in beyond], evaluations=refit.evaluations)
 
 

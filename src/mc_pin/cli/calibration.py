@@ -223,4 +223,6 @@ def _error_figures(result) -> str:
     if result.registration is not None:
         text += f", after best-fit base and tool {figure(result.before)}" + (" (closed form on the positions only)" if rotations else "")
     text += f", calibrated {figure(result.after, 6)}"
+    if result.outliers:
+        text += f" (on the {len(result.after.pose_ids)} poses in use, the outliers left out)"
     return text + (" (positions and orientations weighted by their SDs)" if rotations else "")
