@@ -412,6 +412,16 @@ def test_atomic_write_goes_through_a_synced_temporary_in_the_same_folder(tmp_pat
     assert fresh.stat().st_mode & 0o777 == 0o666 & ~umask  # as open() would make it, not mkstemp's 0600
 
 
+def test_json_beyond_the_indented_size_is_written_compact_and_reads_back_the_same(tmp_path, monkeypatch) -> None:
+    """A document above outputs.INDENTED_JSON characters is written compact (one line), one below indented; both load equal."""
+    monkeypatch.setattr(outputs, "INDENTED_JSON", 200)
+    small, large = {"a": [1.5, 2.5]}, {"poses": [{"pose": f"p{k}", "error_m": k * 1e-4} for k in range(20)]}
+    outputs.write_json(tmp_path / "small.json", small)
+    outputs.write_json(tmp_path / "large.json", large)
+    assert (tmp_path / "small.json").read_text() == json.dumps(small, indent=2) + "\n"
+    assert (tmp_path / "large.json").read_text().count("\n") == 1
+    assert json.loads((tmp_path / "large.json").read_text()) == large
+
 @pytest.mark.parametrize("fault", ["replace", "fsync"])
 def test_a_failed_or_interrupted_write_leaves_the_old_file(tmp_path, monkeypatch, fault) -> None:
     target = tmp_path / "table.md"

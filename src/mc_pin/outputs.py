@@ -489,9 +489,19 @@ def write_text(path: str | Path, text: str, inputs: Iterable[str | Path] = ()) -
     return write_bytes(path, text.encode("utf-8"), inputs)
 
 
+#: JSON up to this size (characters, compact) is written indented; larger documents (the per-pose
+#: figures of many thousand poses) compact.  Python's indenting encoder is pure Python and holds
+#: every token as a string before joining them: a 100,000-pose REPORT.json (176 MB indented)
+#: took 690 MB beyond the document itself and 8 s, the compact (C) encoder 23 MB and 4 s.
+INDENTED_JSON = 2**22
+
+
 def write_json(path: str | Path, data: object, inputs: Iterable[str | Path] = ()) -> Path:
-    """Write JSON (indented, NaN refused; see :func:`write_bytes`)."""
-    return write_text(path, json.dumps(data, indent=2, allow_nan=False) + "\n", inputs)
+    """Write JSON (NaN refused; indented up to INDENTED_JSON characters, else compact; see :func:`write_bytes`)."""
+    text = json.dumps(data, allow_nan=False, separators=(",", ":"))
+    if len(text) <= INDENTED_JSON:
+        text = json.dumps(data, indent=2, allow_nan=False)
+    return write_text(path, text + "\n", inputs)
 
 
 def plot_format(path: str | Path) -> str:

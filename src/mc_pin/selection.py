@@ -79,7 +79,7 @@ CHORD_TOLERANCE = 1e-3
 CHORD_STEPS = 4
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class Fold:
     """Held-out figures of one fold: the poses left out and their position errors (m)."""
 
@@ -109,12 +109,15 @@ class CrossValidation:
         folds: Per fold, its held-out poses and errors.
         train_rms: RMS position error of the fit on all poses (m).
         evaluations: Residual evaluations the folds took.
+        by_pose: Leave-one-out (a fold a pose): :meth:`summary` lists the poses' held-out
+            errors as arrays, not a record a fold (100,000 poses: 100,000 records a level).
     """
 
     parameters: list[str]
     folds: list[Fold]
     train_rms: float
     evaluations: int = 0
+    by_pose: bool = False
 
     @property
     def position_errors(self) -> np.ndarray:
@@ -153,7 +156,9 @@ class CrossValidation:
         return float(np.sqrt(np.mean(rotations**2))) if rotations.size else None
 
     def summary(self) -> dict:
-        return {
+        """The figures; per fold its poses and errors, or (``by_pose``) ``held_out``: every pose's
+        held-out position error (m; null where unreached) in pose order."""
+        out = {
             "parameters": self.parameters,
             "count": len(self.parameters),
             "held_out_rms_position_m": self.rms,
@@ -162,8 +167,12 @@ class CrossValidation:
             "train_rms_position_m": self.train_rms,
             "held_out_unreached": self.unreached,
             "held_out_unreached_poses": self.unreached_poses,
-            "folds": [fold.summary() for fold in self.folds],
         }
+        if not self.by_pose:
+            return {**out, "folds": [fold.summary() for fold in self.folds]}
+        errors = np.concatenate([fold.position_errors for fold in self.folds]) if self.folds else np.zeros(0)
+        poses = [pose for fold in self.folds for pose in fold.pose_ids]
+        return {**out, "held_out": {"poses": poses, "position_m": [float(e) if np.isfinite(e) else None for e in errors]}}
 
 
 @dataclass(frozen=True)
@@ -255,7 +264,7 @@ def leave_one_out(problem: Problem, result, params: ParameterSet | None = None, 
             continue
         rotation = None if rotation_errors is None else rotation_errors[i : i + 1]
         out.append(Fold(len(out), [problem.data.pose_ids[k]], position_errors[i : i + 1], rotation))
-    return CrossValidation(result.params.names, out, result.evaluation.rms_position, evaluations)
+    return CrossValidation(result.params.names, out, result.evaluation.rms_position, evaluations, by_pose=True)
 
 
 def _left_out(problem: Problem, params: ParameterSet, result, at_fit, pose: int, index: int, loss: str) -> tuple[Fold, int]:
