@@ -60,6 +60,7 @@ from .solvers import (  # noqa: F401  (re-exported: the mechanism's public const
     OnError,
     Solver,
     joint_values,
+    periodic,
     with_joint_values,
 )
 
@@ -88,6 +89,10 @@ INTERNAL_MOTION = 1e-5
 #: is a measurement (a real torso read 0.18 mm above its upper limit), not a
 #: user error.  See :attr:`Joint.reading_tolerance` and :meth:`Mechanism.check_readings`.
 READING_TOLERANCE = 0.01
+
+#: The actuator move (rad or m) whose loop opening names how far the loops
+#: constrain actuators they should leave free (Mechanism._check_actuators_free).
+ACTUATOR_PROBE = 0.1
 READING_FLOOR = 1e-3
 
 
@@ -445,10 +450,7 @@ class Mechanism:
             # actuator (a sphere-prism-sphere leg spinning about its own axis) is
             # internal.  The solvers' minimum-norm steps never move along it, so
             # such a joint keeps its value of the assembled home configuration.
-            data = self.model.createData()
-            pin.computeJointJacobians(self.model, data, self.q_home)
-            pin.updateFramePlacements(self.model, data)
-            tool = pin.getFrameJacobian(self.model, data, self.tool_frame, pin.LOCAL_WORLD_ALIGNED)[:, self._nonact_v]
+            tool = self._home_tool_jacobian()[:, self._nonact_v]
             scale = max(float(np.abs(tool).max()), 1.0)
             if np.any(moved) and np.abs(tool @ null.T).max() <= INTERNAL_MOTION * scale:
                 names = [self.arm[i].name for i, v in enumerate(self._arm_v) if v in self._nonact_v]
@@ -484,13 +486,35 @@ class Mechanism:
         lost = rank_all - _rank(jacobian[:, self._nonact_v])
         if lost <= 0:
             return
+        # First order: the part of an actuator move the other joints cannot take up opens the loops.
+        others = jacobian[:, self._nonact_v]
+        opening = jacobian[:, self._act_v] - others @ np.linalg.lstsq(others, jacobian[:, self._act_v], rcond=None)[0]
+        _, s, vt = np.linalg.svd(opening)
+        rows = np.abs(opening @ vt[0]) * ACTUATOR_PROBE
+        sizes = np.cumsum([0] + [c.size for c in self.system.closures])
+        worst = int(np.argmax([rows[a:b].max() for a, b in zip(sizes[:-1], sizes[1:])]))
+        move = ", ".join(f"{j.name} {x:+.2f}" for j, x in zip(self.actuated, vt[0]) if abs(x) > 0.01)
         raise OveractuatedError(
             f"{self.source}: actuated joints {', '.join(j.name for j in self.actuated)}",
-            f"the loops let only {self.n_actuated - lost} of these {self.n_actuated} actuators move independently "
-            "(the other joints cannot close the loops for every change of the commands)",
+            f"the loops let only {self.n_actuated - lost} of these {self.n_actuated} actuators move independently: "
+            f"moving them {ACTUATOR_PROBE:g} (rad or m) along ({move}) opens closure '{self.system.closures[worst].name}' "
+            f"by {s[0] * ACTUATOR_PROBE:.3g} (m or rad, to first order)",
             "actuate only joints the loops leave free, or check the joint types (a joint meant to be spherical or universal "
-            "written as revolute)",
+            "written as revolute) and the axes (parallel ones written to a few digits)",
         )
+
+    def _home_tool_jacobian(self) -> np.ndarray:
+        """The tool Jacobian at home, [linear; angular] in world axes (6 x nv), for the analysis.
+
+        Computed on the closure system's Pinocchio data when the system runs
+        this very model (no mimic joint unfolded): a mechanism derived once per
+        fit evaluation makes no data of its own for it.
+        """
+        system = self.system
+        data = system.data if system.kinematics_model is self.model else self.scratch().data
+        pin.computeJointJacobians(self.model, data, self.q_home)
+        pin.updateFramePlacement(self.model, data, self.tool_frame)
+        return pin.getFrameJacobian(self.model, data, self.tool_frame, pin.LOCAL_WORLD_ALIGNED)
 
     def _internal_motions(self, jacobian: np.ndarray) -> int:
         """How many independent motions of the closed mechanism at home move neither the tool nor an actuator.
@@ -511,7 +535,7 @@ class Mechanism:
         null = vt[int(np.sum(s > tol)) :]
         if not null.shape[0]:
             return 0
-        tool = self.tool_jacobian_at(self.q_home)[:, self._matter_v]
+        tool = self._home_tool_jacobian()[:, self._matter_v]
         actuators = np.zeros((self.n_actuated, self._matter_v.size))
         actuators[np.arange(self.n_actuated), np.searchsorted(self._matter_v, self._act_v)] = 1.0
         moved = np.linalg.svd(np.vstack([tool, actuators]) @ null.T, compute_uv=False)
@@ -590,6 +614,29 @@ class Mechanism:
         if self._act_q is not None:
             return np.asarray(q, dtype=float)[self._act_q]
         return joint_values(self.model, self.actuated, q)
+
+    def encoder_readings(self, a_v: np.ndarray) -> np.ndarray:
+        """The encoder readings (m,) an encoder reports at true actuator values a_v (m,): a_v - offsets (m or rad).
+
+        A revolute actuator's angle and the angle a whole turn away are the
+        same placement (Pinocchio's revolute joints are 2 pi periodic): its
+        whole turns are taken off, so that the true value lies within the
+        joint's limits where a turn of it fits there, and the reading lies in
+        (-pi, pi] for an actuator without limits.  Values a turn cannot bring
+        inside the limits are left as they are.
+        """
+        values = np.asarray(a_v, dtype=float).reshape(self.n_actuated)
+        readings = values - self.offsets
+        for k in np.flatnonzero(periodic(self.model, self.actuated)):
+            joint = self.actuated[k]
+            if not joint.has_range:
+                readings[k] = math.pi - (math.pi - readings[k]) % (2.0 * math.pi)
+                continue
+            lower, upper = joint.lower - LIMIT_SLACK, joint.upper + LIMIT_SLACK
+            shifted = values[k] - 2.0 * math.pi * round((values[k] - 0.5 * (joint.lower + joint.upper)) / (2.0 * math.pi))
+            if not lower <= values[k] <= upper and lower <= shifted <= upper:
+                readings[k] = shifted - self.offsets[k]
+        return readings
 
     def with_arm(self, q: np.ndarray, j_v: np.ndarray) -> np.ndarray:
         return with_joint_values(q, self.arm, j_v)
