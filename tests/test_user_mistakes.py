@@ -9,6 +9,7 @@ so a stray SciPy warning (a second and third line on stderr) fails the test.
 from __future__ import annotations
 
 import json
+import shutil
 import warnings
 
 import numpy as np
@@ -22,7 +23,7 @@ from mc_pin.pipeline import parameters
 from mc_pin.registration import register
 from mc_pin.robots import load_robot
 
-from conftest import FIVEBAR, UR10E, UR10E_DATA
+from conftest import FIVEBAR, REPO, UR10E, UR10E_DATA
 
 
 def run(args: list, capsys) -> tuple[int, str, str]:
@@ -137,3 +138,66 @@ def test_two_poses_of_the_planar_mechanism_give_one_line(tmp_path, capsys):
     code, _, err = run(["simulate", FIVEBAR, "--tool", "effector", "--out", data, "--truth", truth, "--poses", "2"], capsys)
     assert code == 0, err
     refused(["calibrate", FIVEBAR, data, "--tool", "effector", "--out", tmp_path / "cal.urdf"], capsys, "2 poses", "at least 3 poses")
+
+
+def _fivebar_folder(tmp_path, yaml_text: str | None):
+    folder = tmp_path / "robot"
+    folder.mkdir()
+    shutil.copy(FIVEBAR / "robot.urdf", folder / "robot.urdf")
+    if yaml_text is not None:
+        (folder / "robot.yaml").write_text(yaml_text, encoding="utf-8")
+    return folder
+
+
+@pytest.mark.parametrize(
+    ("yaml_text", "key", "meant"),
+    [
+        ("closed_loops: [['closedloop1_A', 'closedloop1_B']]\ntype: ['6d']\nname_mot: ['mot1', 'mot2']\n", "closed_loops", "closed_loop"),
+        ("closed_loop: [['closedloop1_A', 'closedloop1_B']]\ntyp: ['6d']\nname_mot: ['mot1', 'mot2']\n", "typ", "type"),
+    ],
+)
+def test_a_misspelt_robot_yaml_key_is_named_with_the_keys_read(tmp_path, capsys, yaml_text, key, meant):
+    folder = _fivebar_folder(tmp_path, yaml_text)
+    refused(["info", folder, "--tool", "effector"], capsys, f"unknown key '{key}'", f"did you mean '{meant}'", "name_mot")
+
+
+def test_the_older_robot_yaml_keys_still_load(tmp_path, capsys):
+    folder = _fivebar_folder(tmp_path, "name_mot: mot\nrotule_name: to_rotule\nLidmot: [0, 3]\nclosed_loop: [['closedloop1_A', 'closedloop1_B']]\n")
+    code, _, err = run(["info", folder, "--tool", "effector"], capsys)
+    assert code == 0, err
+
+
+def test_a_folder_without_yaml_says_what_to_add(tmp_path, capsys):
+    folder = _fivebar_folder(tmp_path, None)
+    err = refused(["info", folder, "--tool", "effector"], capsys, "no robot.yaml", "add robot.yaml")
+    assert "name the one to use" not in err
+
+
+def test_a_misspelt_loop_closure_element_is_refused_not_a_tree(tmp_path, capsys, multicraft_urdf):
+    text = multicraft_urdf.replace("<loop_closure ", "<loop_closure_ ").replace("</loop_closure>", "</loop_closure_>")
+    assert text != multicraft_urdf
+    path = tmp_path / "robot.urdf"
+    path.write_text(text, encoding="utf-8")
+    refused(["info", path], capsys, "<loop_closure_>", "<loop_closure>")
+
+
+def test_a_json_file_given_as_the_csv_is_named_not_a_csv(tmp_path, capsys):
+    data = tmp_path / "data.json"
+    data.write_text('{"poses": []}\n', encoding="utf-8")
+    refused(["calibrate", "ur5", data, "--out", tmp_path / "c.urdf"], capsys, str(data), "not a CSV file")
+
+
+def test_an_empty_tool_name_is_refused(capsys):
+    refused(["info", "ur5", "--tool", ""], capsys, "--tool", "empty tool frame name")
+
+
+def test_sensitivity_without_a_f_parameters_says_so(capsys):
+    code, stdout, err = run(["sensitivity", "ur5", "--poses", "3"], capsys)
+    assert code == 0, err
+    assert "no critical a_f" in stdout and "critical a_f: \n" not in stdout + "\n"
+
+
+def test_jacobians_of_a_constrained_mechanism_say_why_the_paper_does_not_apply(capsys):
+    code, stdout, err = run(["jacobians", REPO / "tests" / "models" / "robot_delta", "--tool", "eff", "--poses", "1"], capsys)
+    assert code == 0, err
+    assert "nan" not in stdout and "paper: n/a" in stdout

@@ -33,6 +33,7 @@ ignores unknown elements and builds a wrong model for a link with two parents.
 
 from __future__ import annotations
 
+import difflib
 import math
 import re
 from dataclasses import dataclass, field
@@ -61,6 +62,11 @@ _NUMBER = re.compile(r"[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?|[+-]?(?:nan|inf
 
 JOINT_TYPES = ("revolute", "continuous", "prismatic", "fixed", "floating", "planar")
 CLOSURE_TYPES = ("3d", "6d")
+#: robot.yaml keys read: Gepetto's loader's, and its earlier releases' (``Lidmot`` / ``Lidvmot`` are accepted, not read).
+SIDECAR_KEYS = ("closed_loop", "type", "name_mot", "joint_name", "joint_type", "rotule_name", "Lidmot", "Lidvmot")
+#: Top-level URDF elements of the URDF format, and mc-pin's own (a name close to one of these is refused as a misspelling).
+URDF_ELEMENTS = ("link", "joint", "material", "gazebo")
+MC_PIN_ELEMENTS = ("loop_closure", "transmission", "joint_type")
 
 
 @dataclass(frozen=True)
@@ -139,9 +145,8 @@ def _folder_file(folder: Path, name: str, suffixes: tuple[str, ...]) -> Path:
     if len(found) == 1:
         return found[0]
     what = f"{len(found)} {suffixes[0][1:].upper()} files ({', '.join(p.name for p in found)})" if found else f"no {name}"
-    raise MissingFileError(
-        str(folder / name), f"a robot folder needs a URDF and a YAML file: {what}", f"name the one to use {name}"
-    )
+    hint = f"rename the one to use {name}" if found else f"add {name}, or give a robot file itself: a URDF with <loop_closure> and <transmission>"
+    raise MissingFileError(str(folder / name), f"a robot folder needs a URDF and a YAML file: {what}", hint)
 
 
 def expand_xacro(path: Path, args: dict[str, str]) -> str:
@@ -159,6 +164,7 @@ def expand_xacro(path: Path, args: dict[str, str]) -> str:
 def parse(text: str, source: str, sidecar: dict | None = None) -> Description:
     """Validate URDF text (and an optional Gepetto sidecar) and build the model."""
     root = _parse_xml(text, source)
+    _check_top_level(root, source)
     links = _links(root, source)
     joints = _joints(root, source, links)
     _check_tree(links, joints, source)
@@ -321,7 +327,29 @@ def _read_sidecar(path: Path) -> dict:
         raise MalformedXMLError(str(path), f"not valid YAML: {error}".splitlines()[0]) from error
     if not isinstance(data, dict):
         raise MalformedXMLError(str(path), "expected a mapping with closed_loop, type and name_mot")
+    for key in data:
+        if key not in SIDECAR_KEYS:
+            close = difflib.get_close_matches(str(key), SIDECAR_KEYS, n=1)
+            guess = f"did you mean '{close[0]}'? " if close else ""
+            raise MalformedXMLError(f"{path}: {key}", f"unknown key '{key}'", f"{guess}the keys read are {', '.join(SIDECAR_KEYS)}")
     return data | {"__path__": str(path)}
+
+
+def _check_top_level(root: etree._Element, source: str) -> None:
+    """Refuse a top-level element whose name is close to one of mc-pin's own (a misspelt ``<loop_closure>``
+    would silently leave the robot a tree); other tools' elements (``<gazebo>``, ``<ros2_control>``...) pass."""
+    for element in root:
+        tag = element.tag if isinstance(element.tag, str) else ""
+        if tag in URDF_ELEMENTS or tag in MC_PIN_ELEMENTS:
+            continue
+        close = difflib.get_close_matches(tag, MC_PIN_ELEMENTS, n=1, cutoff=0.75)
+        if close or any(word in tag.lower() for word in ("loop", "closure")):
+            meant = close[0] if close else "loop_closure"
+            raise MalformedXMLError(
+                f"{source}: <{tag}>",
+                f"unknown element <{tag}>, close to mc-pin's <{meant}>",
+                f"write <{meant}>; mc-pin's elements: {', '.join(MC_PIN_ELEMENTS)}",
+            )
 
 
 def _parse_xml(text: str, source: str) -> etree._Element:

@@ -362,7 +362,10 @@ def read_table(path: Path) -> tuple[int, list[str], list[tuple[int, list[str]]]]
 
     source = str(path)
     data = read_bytes(path, MeasurementError)
-    records = csv_records(decode_text(data, source), source)
+    text = decode_text(data, source)
+    if text.lstrip().startswith(("{", "[")):
+        raise MeasurementError(source, f"not a CSV file: it starts with '{text.lstrip()[0]}' (JSON?)", "expected a header line and one row per pose")
+    records = csv_records(text, source)
     if not records:
         raise MeasurementError(source, "empty file", "expected a header line and one row per pose")
     header_row, header = records[0]

@@ -218,8 +218,11 @@ def _check_numbers(function: Callable, options: dict) -> None:
 
 def load_model(model: str, tool: str | None):
     """The mechanism of a robot name or path, with ``--tool``'s tool frame (:func:`mc_pin.robots.load_robot`)."""
+    from ..exceptions import ParameterError
     from ..robots import load_robot
 
+    if tool is not None and not tool.strip():
+        raise ParameterError("--tool", "empty tool frame name", "name a frame or link, or leave --tool out for the robot's default tool")
     return load_robot(model, tool)
 
 

@@ -52,7 +52,11 @@ def sensitivity_command(
     for k, row in enumerate(ranking.rows()[:top], start=1):
         table.add_row(str(k), row["parameter"], row["group"], f"{1e3 * row['rms_position_m']:.4f}")
     console.print(table)
-    console.print("10 critical a_f: " + ", ".join(ranking.top(10, "a_f")))
+    critical = ranking.top(10, "a_f")
+    if critical:
+        console.print(f"{len(critical)} critical a_f: " + ", ".join(critical))
+    else:
+        console.print("no critical a_f: this model has no a_f parameters (the loops' fixed placements)")
     if plot is not None:
         sensitivity_plot(ranking.names, ranking.values, plot)
     save_json(json, {"model": mech.source, "poses": poses, "ranking": ranking.rows(), "critical_a_f": ranking.top(10, "a_f")})

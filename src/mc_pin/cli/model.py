@@ -135,8 +135,14 @@ def jacobians(
     for method in METHODS:
         diff, seconds = comparison.max_rel_diff.get(method), comparison.seconds_per_pose[method]
         rel = "reference" if method == REFERENCE else ("n/a" if diff is None else f"{diff:.2e}")
-        table.add_row(method, rel, "n/a" if seconds is None else f"{1e3 * seconds:.3f}", f"{comparison.ratio(method):.1f}")
+        ratio = comparison.ratio(method)
+        table.add_row(method, rel, "n/a" if seconds is None else f"{1e3 * seconds:.3f}", "n/a" if np.isnan(ratio) else f"{ratio:.1f}")
     console.print(table)
+    if comparison.seconds_per_pose.get("paper", 0.0) is None:
+        console.print(
+            "paper: n/a: the paper's equations need arm joints that are independent coordinates, and this mechanism's loops constrain them",
+            soft_wrap=True,
+        )
     save_json(
         json,
         {
