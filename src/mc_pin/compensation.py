@@ -64,6 +64,7 @@ def commands_for_poses(
     labels: Sequence[str] | None = None,
     guess: np.ndarray | None = None,
     max_residual: float | None = None,
+    branch: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Encoder readings to command so that the calibrated robot reaches ``targets``.
 
@@ -84,6 +85,16 @@ def commands_for_poses(
             and the commands do not depend on the row order.
         max_residual: When given, a pose whose f^-1 residual exceeds it raises
             :class:`WorkspaceError` (the target is out of reach).
+        branch: (K, nq) configurations, one per pose, on whose assembly
+            branch each pose is solved (the nominal controller's
+            configurations for the same targets, see
+            :func:`mc_pin.validation.validate`): f^-1 starts from their arm
+            joints (unless ``guess`` is given) and keeps that start's answer
+            unless it passes an arm limit or another start reaches the target
+            where it does not; g^-1 closes the legs from them.  Without it, a
+            pose with its own guess closes its legs from home, which can be
+            another assembly branch (a 5-bar's other elbow: the tool a metre
+            away).
 
     Returns:
         ``(commands, residuals)``: (K, m) readings, columns in the order of
@@ -100,7 +111,10 @@ def commands_for_poses(
     targets = list(targets)
     labels = _labels(labels, len(targets))
     if not mech.independent:
-        return commands_by_actuators(mech, targets, position_only, labels, guess, max_residual)
+        return commands_by_actuators(mech, targets, position_only, labels, guess if branch is None else branch, max_residual)
+    branches = _configuration_guesses(mech, branch, len(targets))
+    if branches is not None and guess is None:
+        guess = np.array([mech.arm_values(q) for q in branches])
     first, guesses = _guesses(mech, guess, len(targets))
     home = mech.arm_values(mech.q_home)
     ranges = mech.arm_ranges()
@@ -111,11 +125,13 @@ def commands_for_poses(
     for k, (target, label) in enumerate(zip(targets, labels)):
         _check_target(target, label)
         starts = _starts(None if guesses is None else guesses[k], first, home, j_v, redundant)
-        j_v, residual = _inverse_tool_pose(mech, target, starts, position_only, ranges)
+        j_v, residual = _inverse_tool_pose(mech, target, starts, position_only, ranges, keep_first=branches is not None)
         _check_reached(label, residual, max_residual)
-        # Poses with their own guesses stand alone: the legs from home, not from
-        # the previous pose (a chain of warm starts drifts from branch to branch).
-        q = mech.configuration_from_joints(j_v, None if guesses is not None else q, where=label)
+        # Poses with their own guesses stand alone: the legs from their branch's
+        # configuration, else from home, never from the previous pose (a chain of
+        # warm starts drifts from branch to branch).
+        leg_start = branches[k] if branches is not None else None if guesses is not None else q
+        q = mech.configuration_from_joints(j_v, leg_start, where=label)
         commands[k] = mech.encoder_readings(mech.actuator_values(q))
         residuals[k] = residual
     return commands, residuals
@@ -157,18 +173,23 @@ def _check_reached(label: str, residual: float, max_residual: float | None) -> N
 
 
 def _inverse_tool_pose(
-    mech: Mechanism, target: pin.SE3, starts: list[np.ndarray], position_only: bool, ranges: np.ndarray
+    mech: Mechanism, target: pin.SE3, starts: list[np.ndarray], position_only: bool, ranges: np.ndarray, keep_first: bool = False
 ) -> tuple[np.ndarray, float]:
     """f^-1 from the first start that reaches the target within the arm limits, else the best try.
 
     "Best" prefers a solution within the arm limits, then a reached target,
-    then the smaller residual.
+    then the smaller residual.  With ``keep_first`` the first start is the
+    branch to stay on: a later start's answer replaces its answer only by
+    being within the limits where it is not, or reaching the target where it
+    does not, never by a smaller residual alone (below 6 degrees of freedom
+    no start reaches a full pose, and another elbow's least-squares answer can
+    be a hair closer).
     """
     best: tuple[tuple[bool, bool, float], np.ndarray, float] | None = None
     for start in starts:
         j_v, residual = mech.joints_from_tool_pose(target, start, position_only)
         inside = bool(np.all((j_v >= ranges[:, 0] - LIMIT_SLACK) & (j_v <= ranges[:, 1] + LIMIT_SLACK)))
-        key = (not inside, residual > REACHED, residual)
+        key = (not inside, residual > REACHED, 0.0 if keep_first else residual)
         if best is None or key < best[0]:
             best = (key, j_v, residual)
         if inside and residual <= REACHED:

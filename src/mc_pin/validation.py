@@ -258,13 +258,9 @@ def validate(nominal: Mechanism, calibrated: Mechanism, actual: Mechanism, progr
         targets.append(nominal.tool_pose_at(q_n))
         nominal_readings.append(nominal.actuator_values(q_n) - nominal.offsets)
         configurations.append(q_n)
-    # The calibrated arm joints (or configuration, when the loops constrain
-    # the arm) are near the nominal program's: start there.
-    if calibrated.independent:
-        guess = np.array([nominal.arm_values(q) for q in configurations])
-    else:
-        guess = np.array(configurations)
-    kept, commands, residuals, refused = _calibrated_commands(calibrated, targets, guess)
+    # The calibrated controller solves each target on the nominal command's
+    # assembly branch: from the nominal's configuration for the same target.
+    kept, commands, residuals, refused = _calibrated_commands(calibrated, targets, np.array(configurations))
     targets = [targets[k] for k in kept]
     nominal_readings = [nominal_readings[k] for k in kept]
     configurations = [configurations[k] for k in kept]
@@ -282,10 +278,13 @@ def validate(nominal: Mechanism, calibrated: Mechanism, actual: Mechanism, progr
 
 
 def _calibrated_commands(
-    calibrated: Mechanism, targets: list[pin.SE3], guess: np.ndarray
+    calibrated: Mechanism, targets: list[pin.SE3], branch: np.ndarray
 ) -> tuple[list[int], np.ndarray, np.ndarray, dict[int, str]]:
     """The calibrated controller's commands, pose by pose: the poses kept, their commands and f^-1 residuals, and
     test pose index -> why the calibrated model cannot command the others.
+
+    Each pose is solved on the assembly branch of its configuration in
+    ``branch`` (K x nq, the nominal's: see ``commands_for_poses``).
 
     A program pose of the nominal can sit where the calibrated model's loops no
     longer close (a transmission near its dead point: parameters the tool pose
@@ -295,7 +294,7 @@ def _calibrated_commands(
     kept, commands, residuals, refused = [], [], [], {}
     for k, target in enumerate(targets):
         try:
-            command, residual = commands_for_poses(calibrated, [target], guess=guess[k : k + 1], labels=[f"test pose {k}"])
+            command, residual = commands_for_poses(calibrated, [target], labels=[f"test pose {k}"], branch=branch[k : k + 1])
         except KinematicsError as error:
             refused[k] = error.what
             continue
@@ -311,9 +310,12 @@ def _from_best_reach(
     actual: Mechanism, targets: list[pin.SE3], configurations: list[np.ndarray], before: np.ndarray, after: np.ndarray
 ) -> dict[str, np.ndarray]:
     """The actual robot's best reach x^* of each target (its own least squares, see the module docstring) and
-    the distances of the program poses (``floor``) and of the reached points ``before`` / ``after`` (K x 3) to it (m)."""
-    guess = np.array([actual.arm_values(q) for q in configurations]) if actual.independent else np.array(configurations)
-    commands, _ = commands_for_poses(actual, targets, guess=guess)
+    the distances of the program poses (``floor``) and of the reached points ``before`` / ``after`` (K x 3) to it (m).
+
+    The nearest reach on the nominal command's assembly branch (solved from
+    the nominal's ``configurations``), as the calibrated controller's.
+    """
+    commands, _ = commands_for_poses(actual, targets, branch=np.array(configurations))
     best = np.array([reached_position(actual, c, q)[0] for c, q in zip(commands, configurations)])
     points = np.array([t.translation for t in targets])
     return {
