@@ -244,9 +244,15 @@ def identify(
     first = [k for k in (keep or []) if effective[k]]
     kept, relative = _choose(scaled, candidates, first, priority or [], tolerance)
     limited: dict[int, str] = {}
-    if prior_sd is not None:
-        kept, limited = noise_limited(matrix, kept, first, np.asarray(prior_sd, dtype=float), variance)
-        dropped.update({names[k]: reason for k, reason in limited.items()})
+    while prior_sd is not None:
+        # A column the noise rules out is left out of the pivoting, and the rest chosen again: where
+        # it was picked, another column of the same direction may be told from its tolerance.
+        kept, more = noise_limited(matrix, kept, first, np.asarray(prior_sd, dtype=float), variance)
+        limited.update(more)
+        if not more:
+            break
+        kept, relative = _choose(scaled, np.setdiff1d(candidates, list(limited)), first, priority or [], tolerance)
+    dropped.update({names[k]: reason for k, reason in limited.items()})
     kept_matrix = scaled[:, kept]
     others = np.sort(np.setdiff1d(candidates, [*kept, *limited]))
     if reasons:

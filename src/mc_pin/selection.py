@@ -69,6 +69,11 @@ SIGNIFICANCE = 0.01
 #: fitted it wanders to tenths of a radian); at most REIDENTIFY_ROUNDS rounds.
 REIDENTIFY_TOLERANCE = 1e-5
 REIDENTIFY_EFFECT = 1e-3
+#: ... while the fit it extends leaves more than NOISE_FLOOR SDs; a fit at the floor gets one
+#: round with pivots above REIDENTIFY_FIRST and its own variance factor (the rule of the
+#: selection study; at the floor the weak directions fit the model's second-order remainder:
+#: a Cassie-like leg's test poses 10 times worse for 35 nm instead of 22 nm on the training poses).
+REIDENTIFY_FIRST = 1e-3
 REIDENTIFY_ROUNDS = 4
 #: Evaluations and tolerance (xtol, ftol, gtol) of each fold's warm-started
 #: fit: its held-out errors need a few digits, not round-off.
@@ -558,17 +563,20 @@ def reidentified(problem: Problem, params: ParameterSet, geometry, loss: str, ma
     """
     from .estimation import NOISE_FLOOR, fit, full_vector, identify_set
 
-    result, evaluations, rounds = geometry, 0, 0
-    while rounds < REIDENTIFY_ROUNDS and result.evaluation.weighted_rss > NOISE_FLOOR**2 * result.evaluation.rows:
+    result, evaluations, rounds, misfit = geometry, 0, 0, True
+    while rounds < REIDENTIFY_ROUNDS and misfit:
         vector = full_vector(params, result, problem.extra)
         keep = [int(k) for k in result.identification.kept if k < len(params)]
-        candidates = identify_set(problem, params, vector, tolerance=REIDENTIFY_TOLERANCE, keep=keep, effect_tolerance=REIDENTIFY_EFFECT)
+        misfit = result.evaluation.weighted_rss > NOISE_FLOOR**2 * result.evaluation.rows
+        # At the noise floor one round of the first rule (pivots above REIDENTIFY_FIRST, the fit's own
+        # variance factor); above it, rounds with the weak directions and the larger model's variance.
+        tolerance = REIDENTIFY_TOLERANCE if misfit else REIDENTIFY_FIRST
+        candidates = identify_set(problem, params, vector, tolerance=tolerance, keep=keep, effect_tolerance=REIDENTIFY_EFFECT)
         if len(candidates.kept) <= len(result.identification.kept):
             break
-        variance = _variance_with(problem, params, vector, candidates)  # what is added must be told from its tolerance by these data
-        again = identify_set(
-            problem, params, vector, tolerance=REIDENTIFY_TOLERANCE, keep=keep, variance=variance, effect_tolerance=REIDENTIFY_EFFECT
-        )
+        # what is added must be told from its tolerance by these data
+        variance = _variance_with(problem, params, vector, candidates) if misfit else result.evaluation.variance_factor
+        again = identify_set(problem, params, vector, tolerance=tolerance, keep=keep, variance=variance, effect_tolerance=REIDENTIFY_EFFECT)
         if len(again.kept) <= len(result.identification.kept):
             break
         result = fit(problem, params, again, vector, "lm", loss, max_evaluations)
