@@ -12,6 +12,7 @@ import yourdfpy
 from lxml import etree
 
 import mc_pin
+from mc_pin.assembly import ASSEMBLY_STATE
 from mc_pin.exceptions import OutputError
 from mc_pin.export import BASE_LINK, check_tool_exportable, to_urdf, write_urdf
 from mc_pin.paper.multicraft import L_RANGE, THETA_MAX, load_multicraft
@@ -211,6 +212,12 @@ def test_other_elements_survive(tmp_path, ur5, ur5_cal, multicraft, multicraft_c
         parser = etree.XMLParser(remove_comments=False)
         original = etree.fromstring(nominal.description.urdf.encode(), parser)
         exported = etree.fromstring(to_urdf(cal).encode(), parser)
+        # A mechanism with loops gets its assembly configuration (mc_pin.assembly), one <joint> per joint.
+        states = exported.findall("group_state")
+        assert len(states) == (1 if cal.closures else 0)
+        for state in states:
+            assert state.get("name") == ASSEMBLY_STATE
+            exported.remove(state)
         # The base correction is written once, at the root: one new link and fixed joint when the
         # root link's children are not a single fixed joint (export.BASE_LINK).
         added = {"link": [BASE_LINK], "joint": [BASE_LINK + "_joint"]}

@@ -195,9 +195,15 @@ def commands_by_actuators(
     answer: the position first, the rotation weighing 1e-3 m/rad, as
     :meth:`Mechanism.joints_from_tool_pose`; its residual is returned.
 
-    ``guess``: (nq,) or (K, nq) configurations to start from (default: home,
-    then the previous solution).  Arguments and results otherwise as
-    :func:`commands_for_poses`.
+    ``guess``: (nq,) or (K, nq) configurations to start from, the branch each
+    pose is assembled on.  By default every pose starts from home (poses in a
+    file are no path: a chain of warm starts drifts from branch to branch, and
+    the free actuators of a redundant target would depend on the row order),
+    and the residual returned is the one the robot meets: every trial's
+    loops are closed as a robot at home moving straight to the commands closes
+    them (:func:`moved_from_home`), so that the commands reach the target on
+    home's assembly branch, the one the robot file's assembly names.
+    Arguments and results otherwise as :func:`commands_for_poses`.
     """
     targets = list(targets)
     labels = _labels(labels, len(targets))
@@ -206,23 +212,27 @@ def commands_by_actuators(
     weight = 1.0 if mech.n_actuated >= 6 else 1e-3
     commands = np.zeros((len(targets), mech.n_actuated))
     residuals = np.zeros(len(targets))
-    q = mech.q_home
     for k, (target, label) in enumerate(zip(targets, labels)):
         _check_target(target, label)
-        q, residual = _reach_by_actuators(mech, target, q if starts is None else starts[k], rows, weight, label)
+        q, residual = _reach_by_actuators(mech, target, None if starts is None else starts[k], rows, weight, label)
+        commands[k] = mech.actuator_values(q) - mech.offsets
         if max_residual is not None and not residual <= max_residual:
             raise WorkspaceError(label, f"the target is out of reach: residual {residual:.3g} (bound {max_residual:.3g})")
-        commands[k] = mech.actuator_values(q) - mech.offsets
         residuals[k] = residual
     return commands, residuals
 
 
 def _reach_by_actuators(
-    mech: Mechanism, target: pin.SE3, start: np.ndarray, rows: slice, weight: float, label: str, iterations: int = 100
+    mech: Mechanism, target: pin.SE3, start: np.ndarray | None, rows: slice, weight: float, label: str, iterations: int = 100
 ) -> tuple[np.ndarray, float]:
-    """Damped Gauss-Newton on the actuators towards ``target``; the assembled configuration and the residual norm."""
-    a = mech.actuator_values(start)
-    q = mech.configuration_from_actuators(a, start, where=label)
+    """Damped Gauss-Newton on the actuators towards ``target``; the assembled configuration and the residual norm.
+
+    Each trial's loops are closed from ``start`` (warm-started along the
+    steps), or, without a start, from home as g solves readings: the
+    residual is then the robot's, on home's branch.
+    """
+    a = mech.actuator_values(mech.q_home if start is None else start)
+    q = _closed(mech, a, start, label)
     error, jacobian = _actuator_pose_error(mech, q, target, rows, weight)
     norm, damping = float(np.linalg.norm(error)), 1e-9
     eye = np.eye(mech.n_actuated)
@@ -236,7 +246,7 @@ def _reach_by_actuators(
             if length > MAX_COMMAND_STEP:
                 step *= MAX_COMMAND_STEP / length
             try:
-                q_try = mech.configuration_from_actuators(a + step, q, where=label)
+                q_try = _closed(mech, a + step, None if start is None else q, label)
             except KinematicsError:
                 damping *= 10.0
                 continue
@@ -253,6 +263,33 @@ def _reach_by_actuators(
         if done:
             break
     return q, norm
+
+
+def _closed(mech: Mechanism, a: np.ndarray, guess: np.ndarray | None, label: str) -> np.ndarray:
+    """The configuration at actuator values ``a`` (true values): from ``guess``, else :func:`moved_from_home`."""
+    if guess is not None:
+        return mech.configuration_from_actuators(a, guess, where=label)
+    return moved_from_home(mech, a, label)
+
+
+def moved_from_home(mech: Mechanism, a: np.ndarray, where: str = "") -> np.ndarray:
+    """The configuration a robot at home reaches when its actuators move straight to ``a`` (true values, m or rad).
+
+    The loops are closed at actuator steps of at most :data:`MAX_COMMAND_STEP`
+    along the straight line from home's actuators, each solve warm-started from
+    the last: the assembly branch connected to home.  A direct solve from home
+    (or a warm start from another pose) can close a sub-loop of a leg on
+    another branch: a pair of joints flipped by pi, the tool 0.02-30 mm away.
+
+    Raises:
+        KinematicsError: the loops do not close somewhere on the way.
+    """
+    home = mech.actuator_values(mech.q_home)
+    steps = max(1, int(np.ceil(np.abs(a - home).max() / MAX_COMMAND_STEP)))
+    q = mech.q_home
+    for step in range(1, steps + 1):
+        q = mech.configuration_from_actuators(home + (a - home) * (step / steps), q, where=where)
+    return q
 
 
 def _actuator_pose_error(mech: Mechanism, q: np.ndarray, target: pin.SE3, rows: slice, weight: float):

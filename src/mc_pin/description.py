@@ -42,6 +42,7 @@ import numpy as np
 import pinocchio as pin
 from lxml import etree
 
+from .assembly import ASSEMBLY_STATE, read_assembly
 from .closure import Closure
 from .exceptions import (
     ClosureTypeError,
@@ -98,6 +99,9 @@ class Description:
     notes: tuple[str, ...] = ()
     fixed_transmissions: tuple[str, ...] = ()
     mimics: MimicSet = field(default_factory=MimicSet)
+    #: The configuration the loops are assembled from, the file's ``<group_state name="assembly">``
+    #: (:mod:`mc_pin.assembly`), or None.
+    assembly: np.ndarray | None = None
 
 
 def read(path: str | Path, xacro_args: dict[str, str] | None = None) -> Description:
@@ -186,8 +190,18 @@ def parse(text: str, source: str, sidecar: dict | None = None) -> Description:
     offsets = _offsets(root, source, movable)
     return Description(
         source, text, model, closures, actuated, offsets, named_closures=sidecar is not None, rebuilt=rebuilt, notes=notes,
-        fixed_transmissions=fixed, mimics=mimics,
+        fixed_transmissions=fixed, mimics=mimics, assembly=_assembly(model, text, source),
     )
+
+
+def _assembly(model: pin.Model, text: str, source: str) -> np.ndarray | None:
+    """The file's assembly configuration (:func:`mc_pin.assembly.read_assembly`), its errors naming the element."""
+    try:
+        return read_assembly(model, text)
+    except (RuntimeError, ValueError) as error:
+        raise RobotFileError(
+            f"{source}: <group_state name=\"{ASSEMBLY_STATE}\">", f"Pinocchio cannot read the assembly configuration: {error}"
+        ) from error
 
 
 def build_model(text: str, rebuilt: dict[str, str]) -> pin.Model:

@@ -16,7 +16,11 @@ and rewrites only what changed:
 - each ``<loop_closure>``'s ``<frame1>`` and ``<frame2>``: ``frame_to_joint =
   B_L * O``, ``O = B_L^-1 * frame_to_joint`` written as xyz/rpy;
 - each actuated joint's ``<calibration rising="OFFSET"/>`` (the convention of
-  ROS robot_calibration: true value = reading + offset), created or updated.
+  ROS robot_calibration: true value = reading + offset), created or updated;
+- a mechanism with loops: its assembled home configuration as the SRDF-style
+  ``<group_state name="assembly">`` (:mod:`mc_pin.assembly`), which
+  ``mc_pin.load`` assembles the loops from, so that the calibrated file closes
+  on the branch the fit used.
 
 Everything else (transmissions, limits, visuals, inertials, comments, unknown
 elements) is kept as it is.  Numbers are written with full precision
@@ -44,9 +48,11 @@ import pinocchio as pin
 from lxml import etree
 
 from . import __version__
+from .assembly import ASSEMBLY_STATE, assembly_values
 from .description import build_model, origin_placement, parse
 from .exceptions import McPinError, OutputError
 from .mechanism import Mechanism
+from .mimic import is_mimic
 from .outputs import check_not_input, write_text
 from .rebuild import universal_names
 
@@ -122,6 +128,7 @@ def to_urdf(mech: Mechanism) -> str:
         _declare_named_closures(mech, root)
     _declare_rebuilt_joints(kept, root)
     _write_offsets(mech, root, by_name)
+    _write_assembly(mech, root)
     _provenance(root, source)
     result = _serialise(root)
     _verify(mech, result, targets, mech.tool_name + TOOL_SUFFIX if new_tool is not None else None)
@@ -504,6 +511,27 @@ def _check_named_closures(mech: Mechanism, rebuilt: pin.Model) -> None:
                 )
 
 
+# -------------------------------------------------------------------- assembly
+
+
+def _write_assembly(mech: Mechanism, root: etree._Element) -> None:
+    """A mechanism with loops: its assembled home configuration as ``<group_state name="assembly">``
+    (:mod:`mc_pin.assembly`), so that the file loads on the branch the calibration used (replacing one the file has)."""
+    for element in root.findall("group_state"):
+        if element.get("name") == ASSEMBLY_STATE:
+            root.remove(element)
+    if not mech.closures:
+        return
+    state = _append_child(root, "group_state")
+    state.set("name", ASSEMBLY_STATE)
+    state.set("group", "all")
+    joints = [j for j in range(1, mech.model.njoints) if not is_mimic(mech.model, j)]
+    for name, value in assembly_values(mech.model, joints, mech.q_home).items():
+        node = _append_child(state, "joint")
+        node.set("name", name)
+        node.set("value", value)
+
+
 # --------------------------------------------------------------------- offsets
 
 
@@ -624,6 +652,10 @@ def _equal(a: pin.SE3, b: pin.SE3) -> bool:
     return bool(np.array_equal(a.homogeneous, b.homogeneous))
 
 
+def _gap(a: np.ndarray, b: np.ndarray) -> float:
+    return float(np.abs(np.asarray(a) - np.asarray(b)).max()) if np.shape(a) == np.shape(b) else np.inf
+
+
 def _distance(a: pin.SE3, b: pin.SE3) -> float:
     return float(np.abs(a.homogeneous - b.homogeneous).max())
 
@@ -651,6 +683,8 @@ def _verify(mech: Mechanism, text: str, targets: dict[str, pin.SE3], tool_link: 
     written = model.frames[model.getFrameId(tool_link, pin.BODY) if tool_link else model.getFrameId(own.name, own.type)].placement
     _check_placement(source, f"tool frame '{mech.tool_name}'", written, own.placement)
     _check_closures(mech, description)
+    if mech.closures and (description.assembly is None or _gap(description.assembly, mech.q_home) > VERIFY_TOLERANCE):
+        raise OutputError(f"{source}: <group_state name=\"{ASSEMBLY_STATE}\">", "the assembly configuration does not survive the export")
     for joint, offset in zip(mech.actuated, mech.offsets):
         if description.offsets.get(joint.name, 0.0) != float(offset):
             raise OutputError(f"{source}: joint '{joint.name}'", "the encoder offset does not survive the export")

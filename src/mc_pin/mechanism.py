@@ -242,6 +242,8 @@ class Mechanism:
     """
 
     def __init__(self, description: Description, tool: str = "tool", q_guess: np.ndarray | None = None) -> None:
+        """``q_guess``: the configuration the loops are assembled from (default the file's assembly
+        configuration, :mod:`mc_pin.assembly`, else the mid-range :meth:`home_guess`)."""
         self.description = description
         self.model = description.model
         self.source = description.source
@@ -279,7 +281,7 @@ class Mechanism:
         _check_one_dof(self.source, self.arm, self.actuated)
         self.offsets = np.array([description.offsets.get(j.name, 0.0) for j in self.actuated])
         self._index_joints()
-        self._assemble(q_guess)
+        self._assemble(q_guess if q_guess is not None else description.assembly)
 
     def _assemble(self, q_guess: np.ndarray | None) -> None:
         """What depends on the placements, not on the tree: home assembled (from ``q_guess``), mobility, independence."""
