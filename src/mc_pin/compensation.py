@@ -20,7 +20,9 @@ the world frame, m) with optional ``qw, qx, qy, qz`` (tool orientation, unit
 quaternion, scalar first), or one column per arm joint, named after the joint
 (rad or m).  Position-only targets are solved for the position alone (the
 orientation is left to the arm).  Command files (``write_commands``) have
-``pose``, one column per actuated joint (the reading to command) and
+``pose``, one column per actuated joint (the reading to command, as an
+encoder reports it: a revolute actuator without limits in (-pi, pi], see
+:meth:`Mechanism.encoder_readings`) and
 ``ik_residual`` (the norm of the f^-1 residual, see ``commands_for_poses``;
 0 for joint targets).  An arm of fewer than 6 joints cannot reach every full
 pose: it reaches the position (to a few nm) and the orientation as closely as
@@ -42,6 +44,7 @@ from .exceptions import KinematicsError, MeasurementError, NotIndependentError, 
 from .measurements import MAX_POSITION, POSE, POSITION, QUATERNION, column_index, parse_number, read_table, unit_quaternion
 from .mechanism import LIMIT_SLACK, Mechanism
 from .outputs import check_not_input, write_text
+from .solvers import periodic, shorter_way
 
 RESIDUAL = "ik_residual"
 
@@ -114,7 +117,7 @@ def commands_for_poses(
         # Poses with their own guesses stand alone: the legs from home, not from
         # the previous pose (a chain of warm starts drifts from branch to branch).
         q = mech.configuration_from_joints(j_v, None if guesses is not None else q, where=label)
-        commands[k] = mech.actuator_values(q) - mech.offsets
+        commands[k] = mech.encoder_readings(mech.actuator_values(q))
         residuals[k] = residual
     return commands, residuals
 
@@ -215,7 +218,7 @@ def commands_by_actuators(
     for k, (target, label) in enumerate(zip(targets, labels)):
         _check_target(target, label)
         q, residual = _reach_by_actuators(mech, target, None if starts is None else starts[k], rows, weight, label)
-        commands[k] = mech.actuator_values(q) - mech.offsets
+        commands[k] = mech.encoder_readings(mech.actuator_values(q))
         if max_residual is not None and not residual <= max_residual:
             raise WorkspaceError(label, f"the target is out of reach: residual {residual:.3g} (bound {max_residual:.3g})")
         residuals[k] = residual
@@ -277,7 +280,8 @@ def moved_from_home(mech: Mechanism, a: np.ndarray, where: str = "") -> np.ndarr
 
     The loops are closed at actuator steps of at most :data:`MAX_COMMAND_STEP`
     along the straight line from home's actuators, each solve warm-started from
-    the last: the assembly branch connected to home.  A direct solve from home
+    the last: the assembly branch connected to home.  A revolute actuator goes
+    the shorter way round (a reading a turn away gives the same pose).  A direct solve from home
     (or a warm start from another pose) can close a sub-loop of a leg on
     another branch: a pair of joints flipped by pi, the tool 0.02-30 mm away.
 
@@ -285,6 +289,7 @@ def moved_from_home(mech: Mechanism, a: np.ndarray, where: str = "") -> np.ndarr
         KinematicsError: the loops do not close somewhere on the way.
     """
     home = mech.actuator_values(mech.q_home)
+    a = home + shorter_way(np.asarray(a, dtype=float) - home, periodic(mech.model, mech.actuated))
     steps = max(1, int(np.ceil(np.abs(a - home).max() / MAX_COMMAND_STEP)))
     q = mech.q_home
     for step in range(1, steps + 1):
@@ -337,7 +342,7 @@ def commands_for_joints(mech: Mechanism, j_v: np.ndarray, labels: Sequence[str] 
         if not np.all(np.isfinite(row)):
             raise KinematicsError(label, "the target arm joints are not finite")
         q = mech.configuration_from_joints(row, q, where=label)
-        commands[k] = mech.actuator_values(q) - mech.offsets
+        commands[k] = mech.encoder_readings(mech.actuator_values(q))
     return commands
 
 

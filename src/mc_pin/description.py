@@ -598,9 +598,24 @@ def _sidecar_closures(
         if joint1 == joint2:
             raise MalformedXMLError(at, "both frames are on the same body: the closure closes no loop")
         closures.append(Closure(name, kind, joint1, frame1, joint2, frame2, str(pair[0]), str(pair[1])))
-    for motor in motors:
-        _check_actuated(str(motor), f"{where}: name_mot", joints, movable)
+    _check_motors(motors, bool(closures), where, joints, movable)
     return closures, [str(m) for m in motors]
+
+
+def _check_motors(motors: list, loops: bool, where: str, joints: dict[str, dict], movable: set[str]) -> None:
+    """robot.yaml's ``name_mot``: present when there are loops, each joint known, movable and listed once.
+
+    Raises:
+        MalformedXMLError, UnknownJointError: naming robot.yaml and the key.
+    """
+    if loops and not motors:
+        raise MalformedXMLError(
+            f"{where}: name_mot", "no actuated joints: the key is missing or empty", "list the motor joints, name_mot: [joint, ...]"
+        )
+    for index, motor in enumerate(motors):
+        _check_actuated(str(motor), f"{where}: name_mot", joints, movable)
+        if str(motor) in [str(m) for m in motors[:index]]:
+            raise MalformedXMLError(f"{where}: name_mot[{index}]", f"joint '{motor}' is listed twice")
 
 
 def _offsets(root: etree._Element, source: str, movable: set[str]) -> dict[str, float]:
