@@ -60,6 +60,7 @@ from .solvers import (  # noqa: F401  (re-exported: the mechanism's public const
     OnError,
     Solver,
     joint_values,
+    periodic,
     with_joint_values,
 )
 
@@ -246,6 +247,8 @@ class Mechanism:
     """
 
     def __init__(self, description: Description, tool: str = "tool", q_guess: np.ndarray | None = None) -> None:
+        """``q_guess``: the configuration the loops are assembled from (default the file's assembly
+        configuration, :mod:`mc_pin.assembly`, else the mid-range :meth:`home_guess`)."""
         self.description = description
         self.model = description.model
         self.source = description.source
@@ -283,7 +286,7 @@ class Mechanism:
         _check_one_dof(self.source, self.arm, self.actuated)
         self.offsets = np.array([description.offsets.get(j.name, 0.0) for j in self.actuated])
         self._index_joints()
-        self._assemble(q_guess)
+        self._assemble(q_guess if q_guess is not None else description.assembly)
 
     def _assemble(self, q_guess: np.ndarray | None) -> None:
         """What depends on the placements, not on the tree: home assembled (from ``q_guess``), mobility, independence."""
@@ -449,10 +452,7 @@ class Mechanism:
             # actuator (a sphere-prism-sphere leg spinning about its own axis) is
             # internal.  The solvers' minimum-norm steps never move along it, so
             # such a joint keeps its value of the assembled home configuration.
-            data = self.model.createData()
-            pin.computeJointJacobians(self.model, data, self.q_home)
-            pin.updateFramePlacements(self.model, data)
-            tool = pin.getFrameJacobian(self.model, data, self.tool_frame, pin.LOCAL_WORLD_ALIGNED)[:, self._nonact_v]
+            tool = self._home_tool_jacobian()[:, self._nonact_v]
             scale = max(float(np.abs(tool).max()), 1.0)
             if np.any(moved) and np.abs(tool @ null.T).max() <= INTERNAL_MOTION * scale:
                 names = [self.arm[i].name for i, v in enumerate(self._arm_v) if v in self._nonact_v]
@@ -505,6 +505,19 @@ class Mechanism:
             "written as revolute) and the axes (parallel ones written to a few digits)",
         )
 
+    def _home_tool_jacobian(self) -> np.ndarray:
+        """The tool Jacobian at home, [linear; angular] in world axes (6 x nv), for the analysis.
+
+        Computed on the closure system's Pinocchio data when the system runs
+        this very model (no mimic joint unfolded): a mechanism derived once per
+        fit evaluation makes no data of its own for it.
+        """
+        system = self.system
+        data = system.data if system.kinematics_model is self.model else self.scratch().data
+        pin.computeJointJacobians(self.model, data, self.q_home)
+        pin.updateFramePlacement(self.model, data, self.tool_frame)
+        return pin.getFrameJacobian(self.model, data, self.tool_frame, pin.LOCAL_WORLD_ALIGNED)
+
     def _internal_motions(self, jacobian: np.ndarray) -> int:
         """How many independent motions of the closed mechanism at home move neither the tool nor an actuator.
 
@@ -524,7 +537,7 @@ class Mechanism:
         null = vt[int(np.sum(s > tol)) :]
         if not null.shape[0]:
             return 0
-        tool = self.tool_jacobian_at(self.q_home)[:, self._matter_v]
+        tool = self._home_tool_jacobian()[:, self._matter_v]
         actuators = np.zeros((self.n_actuated, self._matter_v.size))
         actuators[np.arange(self.n_actuated), np.searchsorted(self._matter_v, self._act_v)] = 1.0
         moved = np.linalg.svd(np.vstack([tool, actuators]) @ null.T, compute_uv=False)
@@ -603,6 +616,29 @@ class Mechanism:
         if self._act_q is not None:
             return np.asarray(q, dtype=float)[self._act_q]
         return joint_values(self.model, self.actuated, q)
+
+    def encoder_readings(self, a_v: np.ndarray) -> np.ndarray:
+        """The encoder readings (m,) an encoder reports at true actuator values a_v (m,): a_v - offsets (m or rad).
+
+        A revolute actuator's angle and the angle a whole turn away are the
+        same placement (Pinocchio's revolute joints are 2 pi periodic): its
+        whole turns are taken off, so that the true value lies within the
+        joint's limits where a turn of it fits there, and the reading lies in
+        (-pi, pi] for an actuator without limits.  Values a turn cannot bring
+        inside the limits are left as they are.
+        """
+        values = np.asarray(a_v, dtype=float).reshape(self.n_actuated)
+        readings = values - self.offsets
+        for k in np.flatnonzero(periodic(self.model, self.actuated)):
+            joint = self.actuated[k]
+            if not joint.has_range:
+                readings[k] = math.pi - (math.pi - readings[k]) % (2.0 * math.pi)
+                continue
+            lower, upper = joint.lower - LIMIT_SLACK, joint.upper + LIMIT_SLACK
+            shifted = values[k] - 2.0 * math.pi * round((values[k] - 0.5 * (joint.lower + joint.upper)) / (2.0 * math.pi))
+            if not lower <= values[k] <= upper and lower <= shifted <= upper:
+                readings[k] = shifted - self.offsets[k]
+        return readings
 
     def with_arm(self, q: np.ndarray, j_v: np.ndarray) -> np.ndarray:
         return with_joint_values(q, self.arm, j_v)

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .derivatives import observation_jacobian
-from .exceptions import ParameterError
+from .exceptions import KinematicsError, ParameterError
 from .identification import identify, observability_indices
 from .parameters import ParameterSet
 from .simulation import Workspace
@@ -115,9 +115,13 @@ def plan(
         raise ParameterError(criterion, "unknown criterion", "O1, O3 or D")
     if poses > candidates:
         raise ParameterError("--poses", f"cannot choose {poses} of {candidates} candidates")
-    draws, readings = _candidates(params.mech, space, rng or np.random.default_rng(0), candidates, poses)
-    measure = Criterion(params, readings, position_only, jobs)
-    scaled = measure.blocks(readings)
+    draws, readings = _candidates(params.mech, space, rng or np.random.default_rng(0), candidates)
+    try:
+        measure = Criterion(params, readings, position_only, jobs)
+        scaled = measure.blocks(readings)
+    except KinematicsError as error:  # a candidate the fit's g cannot solve: the error names the robot file
+        where = error.where if params.mech.source in error.where else f"{params.mech.source}: candidate {error.where}"
+        raise KinematicsError(where, error.what, error.hint) from error
     infos = np.einsum("kri,krj->kij", scaled, scaled)
     chosen, information = _greedy(infos, scaled.shape[1], poses, criterion, progress)
     chosen = _exchanged(infos, chosen, information, criterion, exchange_passes)
@@ -125,22 +129,16 @@ def plan(
     return Plan(index, draws[index], readings[index], criterion, measure, measure.observability(readings[index]))
 
 
-def _candidates(mech, space: Workspace, rng: np.random.Generator, candidates: int, poses: int) -> tuple[np.ndarray, np.ndarray]:
-    """``candidates`` draws of ``space`` and their encoder readings, those the mechanism cannot reach left out."""
-    draws = space.sample(rng, candidates)
-    if space.space == "arm":
-        batch = mech.actuators_from_joints(draws, on_error="skip")
-        draws, readings = draws[batch.index], batch.values - mech.offsets
-    else:
-        readings = draws
-    if len(readings) < poses:
-        from .exceptions import KinematicsError
+def _candidates(mech, space: Workspace, rng: np.random.Generator, candidates: int) -> tuple[np.ndarray, np.ndarray]:
+    """``candidates`` reachable draws of ``space`` and their encoder readings, drawn as ``simulate`` draws its
+    poses (:func:`mc_pin.simulation.reachable_poses`: the same assembly branch, unreachable draws redrawn).
 
-        raise KinematicsError(
-            "--candidates", f"only {len(readings)} of {candidates} candidate poses could be reached, {poses} needed",
-            "more --candidates, or a --range the robot can reach",
-        )
-    return draws, readings
+    Raises:
+        KinematicsError: naming the robot file, when too few draws can be reached.
+    """
+    from .simulation import reachable_poses
+
+    return reachable_poses(mech, space, rng, candidates)
 
 
 def _greedy(infos: np.ndarray, rows: int, poses: int, criterion: str, progress=None) -> tuple[list[int], np.ndarray]:
