@@ -42,6 +42,7 @@ import numpy as np
 import pinocchio as pin
 from lxml import etree
 
+from .assembly import ASSEMBLY_STATE, read_assembly
 from .closure import Closure
 from .exceptions import (
     ClosureTypeError,
@@ -98,6 +99,9 @@ class Description:
     notes: tuple[str, ...] = ()
     fixed_transmissions: tuple[str, ...] = ()
     mimics: MimicSet = field(default_factory=MimicSet)
+    #: The configuration the loops are assembled from, the file's ``<group_state name="assembly">``
+    #: (:mod:`mc_pin.assembly`), or None.
+    assembly: np.ndarray | None = None
 
 
 def read(path: str | Path, xacro_args: dict[str, str] | None = None) -> Description:
@@ -186,8 +190,18 @@ def parse(text: str, source: str, sidecar: dict | None = None) -> Description:
     offsets = _offsets(root, source, movable)
     return Description(
         source, text, model, closures, actuated, offsets, named_closures=sidecar is not None, rebuilt=rebuilt, notes=notes,
-        fixed_transmissions=fixed, mimics=mimics,
+        fixed_transmissions=fixed, mimics=mimics, assembly=_assembly(model, text, source),
     )
+
+
+def _assembly(model: pin.Model, text: str, source: str) -> np.ndarray | None:
+    """The file's assembly configuration (:func:`mc_pin.assembly.read_assembly`), its errors naming the element."""
+    try:
+        return read_assembly(model, text)
+    except (RuntimeError, ValueError) as error:
+        raise RobotFileError(
+            f"{source}: <group_state name=\"{ASSEMBLY_STATE}\">", f"Pinocchio cannot read the assembly configuration: {error}"
+        ) from error
 
 
 def build_model(text: str, rebuilt: dict[str, str]) -> pin.Model:
@@ -584,9 +598,24 @@ def _sidecar_closures(
         if joint1 == joint2:
             raise MalformedXMLError(at, "both frames are on the same body: the closure closes no loop")
         closures.append(Closure(name, kind, joint1, frame1, joint2, frame2, str(pair[0]), str(pair[1])))
-    for motor in motors:
-        _check_actuated(str(motor), f"{where}: name_mot", joints, movable)
+    _check_motors(motors, bool(closures), where, joints, movable)
     return closures, [str(m) for m in motors]
+
+
+def _check_motors(motors: list, loops: bool, where: str, joints: dict[str, dict], movable: set[str]) -> None:
+    """robot.yaml's ``name_mot``: present when there are loops, each joint known, movable and listed once.
+
+    Raises:
+        MalformedXMLError, UnknownJointError: naming robot.yaml and the key.
+    """
+    if loops and not motors:
+        raise MalformedXMLError(
+            f"{where}: name_mot", "no actuated joints: the key is missing or empty", "list the motor joints, name_mot: [joint, ...]"
+        )
+    for index, motor in enumerate(motors):
+        _check_actuated(str(motor), f"{where}: name_mot", joints, movable)
+        if str(motor) in [str(m) for m in motors[:index]]:
+            raise MalformedXMLError(f"{where}: name_mot[{index}]", f"joint '{motor}' is listed twice")
 
 
 def _offsets(root: etree._Element, source: str, movable: set[str]) -> dict[str, float]:
