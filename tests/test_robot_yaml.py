@@ -385,3 +385,20 @@ def test_actuators_the_loops_constrain_are_refused(tmp_path) -> None:
     assert mech.mobility == 1 and [j.name for j in mech.actuated] == ["j1"]
     assert _fourbar_closure_residual({"j1": 0.2}) < 1e-8
     assert _fourbar_closure_residual({"j1": 0.2, "j3": -0.2}) > 1e-3
+
+
+# --- name_mot --------------------------------------------------------------
+
+
+def test_loops_without_name_mot_blame_the_yaml_key(tmp_path) -> None:
+    folder = _copy(tmp_path, "5bar_linkage", _yaml_without("5bar_linkage", "name_mot"))
+    with pytest.raises(MalformedXMLError, match=r"robot\.yaml: name_mot: no actuated joints"):
+        read(folder)
+
+
+def test_a_motor_listed_twice_in_name_mot_is_named(tmp_path) -> None:
+    motors = re.search(r"name_mot:\s*\[([^\]]*)\]", (MODELS / "5bar_linkage" / "robot.yaml").read_text()).group(1)
+    first = motors.split(",")[0].strip()
+    yaml_text = _yaml_without("5bar_linkage", "name_mot") + f"name_mot: [{first}, {first}]\n"
+    with pytest.raises(MalformedXMLError, match=r"robot\.yaml: name_mot\[1\]: joint '.*' is listed twice"):
+        read(_copy(tmp_path, "5bar_linkage", yaml_text))
