@@ -33,6 +33,7 @@ ignores unknown elements and builds a wrong model for a link with two parents.
 
 from __future__ import annotations
 
+import difflib
 import math
 import re
 from dataclasses import dataclass, field
@@ -42,6 +43,7 @@ import numpy as np
 import pinocchio as pin
 from lxml import etree
 
+from .assembly import ASSEMBLY_STATE, read_assembly
 from .closure import Closure
 from .exceptions import (
     ClosureTypeError,
@@ -61,6 +63,11 @@ _NUMBER = re.compile(r"[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?|[+-]?(?:nan|inf
 
 JOINT_TYPES = ("revolute", "continuous", "prismatic", "fixed", "floating", "planar")
 CLOSURE_TYPES = ("3d", "6d")
+#: robot.yaml keys read: Gepetto's loader's, and its earlier releases' (``Lidmot`` / ``Lidvmot`` are accepted, not read).
+SIDECAR_KEYS = ("closed_loop", "type", "name_mot", "joint_name", "joint_type", "rotule_name", "Lidmot", "Lidvmot")
+#: Top-level URDF elements of the URDF format, and mc-pin's own (a name close to one of these is refused as a misspelling).
+URDF_ELEMENTS = ("link", "joint", "material", "gazebo")
+MC_PIN_ELEMENTS = ("loop_closure", "transmission", "joint_type")
 
 
 @dataclass(frozen=True)
@@ -98,6 +105,9 @@ class Description:
     notes: tuple[str, ...] = ()
     fixed_transmissions: tuple[str, ...] = ()
     mimics: MimicSet = field(default_factory=MimicSet)
+    #: The configuration the loops are assembled from, the file's ``<group_state name="assembly">``
+    #: (:mod:`mc_pin.assembly`), or None.
+    assembly: np.ndarray | None = None
 
 
 def read(path: str | Path, xacro_args: dict[str, str] | None = None) -> Description:
@@ -139,9 +149,8 @@ def _folder_file(folder: Path, name: str, suffixes: tuple[str, ...]) -> Path:
     if len(found) == 1:
         return found[0]
     what = f"{len(found)} {suffixes[0][1:].upper()} files ({', '.join(p.name for p in found)})" if found else f"no {name}"
-    raise MissingFileError(
-        str(folder / name), f"a robot folder needs a URDF and a YAML file: {what}", f"name the one to use {name}"
-    )
+    hint = f"rename the one to use {name}" if found else f"add {name}, or give a robot file itself: a URDF with <loop_closure> and <transmission>"
+    raise MissingFileError(str(folder / name), f"a robot folder needs a URDF and a YAML file: {what}", hint)
 
 
 def expand_xacro(path: Path, args: dict[str, str]) -> str:
@@ -159,6 +168,7 @@ def expand_xacro(path: Path, args: dict[str, str]) -> str:
 def parse(text: str, source: str, sidecar: dict | None = None) -> Description:
     """Validate URDF text (and an optional Gepetto sidecar) and build the model."""
     root = _parse_xml(text, source)
+    _check_top_level(root, source)
     links = _links(root, source)
     joints = _joints(root, source, links)
     _check_tree(links, joints, source)
@@ -186,8 +196,18 @@ def parse(text: str, source: str, sidecar: dict | None = None) -> Description:
     offsets = _offsets(root, source, movable)
     return Description(
         source, text, model, closures, actuated, offsets, named_closures=sidecar is not None, rebuilt=rebuilt, notes=notes,
-        fixed_transmissions=fixed, mimics=mimics,
+        fixed_transmissions=fixed, mimics=mimics, assembly=_assembly(model, text, source),
     )
+
+
+def _assembly(model: pin.Model, text: str, source: str) -> np.ndarray | None:
+    """The file's assembly configuration (:func:`mc_pin.assembly.read_assembly`), its errors naming the element."""
+    try:
+        return read_assembly(model, text)
+    except (RuntimeError, ValueError) as error:
+        raise RobotFileError(
+            f"{source}: <group_state name=\"{ASSEMBLY_STATE}\">", f"Pinocchio cannot read the assembly configuration: {error}"
+        ) from error
 
 
 def build_model(text: str, rebuilt: dict[str, str]) -> pin.Model:
@@ -321,7 +341,29 @@ def _read_sidecar(path: Path) -> dict:
         raise MalformedXMLError(str(path), f"not valid YAML: {error}".splitlines()[0]) from error
     if not isinstance(data, dict):
         raise MalformedXMLError(str(path), "expected a mapping with closed_loop, type and name_mot")
+    for key in data:
+        if key not in SIDECAR_KEYS:
+            close = difflib.get_close_matches(str(key), SIDECAR_KEYS, n=1)
+            guess = f"did you mean '{close[0]}'? " if close else ""
+            raise MalformedXMLError(f"{path}: {key}", f"unknown key '{key}'", f"{guess}the keys read are {', '.join(SIDECAR_KEYS)}")
     return data | {"__path__": str(path)}
+
+
+def _check_top_level(root: etree._Element, source: str) -> None:
+    """Refuse a top-level element whose name is close to one of mc-pin's own (a misspelt ``<loop_closure>``
+    would silently leave the robot a tree); other tools' elements (``<gazebo>``, ``<ros2_control>``...) pass."""
+    for element in root:
+        tag = element.tag if isinstance(element.tag, str) else ""
+        if tag in URDF_ELEMENTS or tag in MC_PIN_ELEMENTS:
+            continue
+        close = difflib.get_close_matches(tag, MC_PIN_ELEMENTS, n=1, cutoff=0.75)
+        if close or any(word in tag.lower() for word in ("loop", "closure")):
+            meant = close[0] if close else "loop_closure"
+            raise MalformedXMLError(
+                f"{source}: <{tag}>",
+                f"unknown element <{tag}>, close to mc-pin's <{meant}>",
+                f"write <{meant}>; mc-pin's elements: {', '.join(MC_PIN_ELEMENTS)}",
+            )
 
 
 def _parse_xml(text: str, source: str) -> etree._Element:
@@ -584,9 +626,24 @@ def _sidecar_closures(
         if joint1 == joint2:
             raise MalformedXMLError(at, "both frames are on the same body: the closure closes no loop")
         closures.append(Closure(name, kind, joint1, frame1, joint2, frame2, str(pair[0]), str(pair[1])))
-    for motor in motors:
-        _check_actuated(str(motor), f"{where}: name_mot", joints, movable)
+    _check_motors(motors, bool(closures), where, joints, movable)
     return closures, [str(m) for m in motors]
+
+
+def _check_motors(motors: list, loops: bool, where: str, joints: dict[str, dict], movable: set[str]) -> None:
+    """robot.yaml's ``name_mot``: present when there are loops, each joint known, movable and listed once.
+
+    Raises:
+        MalformedXMLError, UnknownJointError: naming robot.yaml and the key.
+    """
+    if loops and not motors:
+        raise MalformedXMLError(
+            f"{where}: name_mot", "no actuated joints: the key is missing or empty", "list the motor joints, name_mot: [joint, ...]"
+        )
+    for index, motor in enumerate(motors):
+        _check_actuated(str(motor), f"{where}: name_mot", joints, movable)
+        if str(motor) in [str(m) for m in motors[:index]]:
+            raise MalformedXMLError(f"{where}: name_mot[{index}]", f"joint '{motor}' is listed twice")
 
 
 def _offsets(root: etree._Element, source: str, movable: set[str]) -> dict[str, float]:

@@ -69,6 +69,11 @@ SIGNIFICANCE = 0.01
 #: fitted it wanders to tenths of a radian); at most REIDENTIFY_ROUNDS rounds.
 REIDENTIFY_TOLERANCE = 1e-5
 REIDENTIFY_EFFECT = 1e-3
+#: ... while the fit it extends leaves more than NOISE_FLOOR SDs; a fit at the floor gets one
+#: round with pivots above REIDENTIFY_FIRST and its own variance factor (the rule of the
+#: selection study; at the floor the weak directions fit the model's second-order remainder:
+#: a Cassie-like leg's test poses 10 times worse for 35 nm instead of 22 nm on the training poses).
+REIDENTIFY_FIRST = 1e-3
 REIDENTIFY_ROUNDS = 4
 #: Evaluations and tolerance (xtol, ftol, gtol) of each fold's warm-started
 #: fit: its held-out errors need a few digits, not round-off.
@@ -88,7 +93,7 @@ CHORD_TOLERANCE = 1e-3
 CHORD_STEPS = 4
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class Fold:
     """Held-out figures of one fold: the poses left out and their position errors (m)."""
 
@@ -118,12 +123,15 @@ class CrossValidation:
         folds: Per fold, its held-out poses and errors.
         train_rms: RMS position error of the fit on all poses (m).
         evaluations: Residual evaluations the folds took.
+        by_pose: Leave-one-out (a fold a pose): :meth:`summary` lists the poses' held-out
+            errors as arrays, not a record a fold (100,000 poses: 100,000 records a level).
     """
 
     parameters: list[str]
     folds: list[Fold]
     train_rms: float
     evaluations: int = 0
+    by_pose: bool = False
 
     @property
     def position_errors(self) -> np.ndarray:
@@ -162,7 +170,9 @@ class CrossValidation:
         return float(np.sqrt(np.mean(rotations**2))) if rotations.size else None
 
     def summary(self) -> dict:
-        return {
+        """The figures; per fold its poses and errors, or (``by_pose``) ``held_out``: every pose's
+        held-out position error (m; null where unreached) in pose order."""
+        out = {
             "parameters": self.parameters,
             "count": len(self.parameters),
             "held_out_rms_position_m": self.rms,
@@ -171,8 +181,12 @@ class CrossValidation:
             "train_rms_position_m": self.train_rms,
             "held_out_unreached": self.unreached,
             "held_out_unreached_poses": self.unreached_poses,
-            "folds": [fold.summary() for fold in self.folds],
         }
+        if not self.by_pose:
+            return {**out, "folds": [fold.summary() for fold in self.folds]}
+        errors = np.concatenate([fold.position_errors for fold in self.folds]) if self.folds else np.zeros(0)
+        poses = [pose for fold in self.folds for pose in fold.pose_ids]
+        return {**out, "held_out": {"poses": poses, "position_m": [float(e) if np.isfinite(e) else None for e in errors]}}
 
 
 @dataclass(frozen=True)
@@ -264,7 +278,7 @@ def leave_one_out(problem: Problem, result, params: ParameterSet | None = None, 
             continue
         rotation = None if rotation_errors is None else rotation_errors[i : i + 1]
         out.append(Fold(len(out), [problem.data.pose_ids[k]], position_errors[i : i + 1], rotation))
-    return CrossValidation(result.params.names, out, result.evaluation.rms_position, evaluations)
+    return CrossValidation(result.params.names, out, result.evaluation.rms_position, evaluations, by_pose=True)
 
 
 def _left_out(problem: Problem, params: ParameterSet, result, at_fit, pose: int, index: int, loss: str) -> tuple[Fold, int]:
@@ -558,17 +572,20 @@ def reidentified(problem: Problem, params: ParameterSet, geometry, loss: str, ma
     """
     from .estimation import NOISE_FLOOR, fit, full_vector, identify_set
 
-    result, evaluations, rounds = geometry, 0, 0
-    while rounds < REIDENTIFY_ROUNDS and result.evaluation.weighted_rss > NOISE_FLOOR**2 * result.evaluation.rows:
+    result, evaluations, rounds, misfit = geometry, 0, 0, True
+    while rounds < REIDENTIFY_ROUNDS and misfit:
         vector = full_vector(params, result, problem.extra)
         keep = [int(k) for k in result.identification.kept if k < len(params)]
-        candidates = identify_set(problem, params, vector, tolerance=REIDENTIFY_TOLERANCE, keep=keep, effect_tolerance=REIDENTIFY_EFFECT)
+        misfit = result.evaluation.weighted_rss > NOISE_FLOOR**2 * result.evaluation.rows
+        # At the noise floor one round of the first rule (pivots above REIDENTIFY_FIRST, the fit's own
+        # variance factor); above it, rounds with the weak directions and the larger model's variance.
+        tolerance = REIDENTIFY_TOLERANCE if misfit else REIDENTIFY_FIRST
+        candidates = identify_set(problem, params, vector, tolerance=tolerance, keep=keep, effect_tolerance=REIDENTIFY_EFFECT)
         if len(candidates.kept) <= len(result.identification.kept):
             break
-        variance = _variance_with(problem, params, vector, candidates)  # what is added must be told from its tolerance by these data
-        again = identify_set(
-            problem, params, vector, tolerance=REIDENTIFY_TOLERANCE, keep=keep, variance=variance, effect_tolerance=REIDENTIFY_EFFECT
-        )
+        # what is added must be told from its tolerance by these data
+        variance = _variance_with(problem, params, vector, candidates) if misfit else result.evaluation.variance_factor
+        again = identify_set(problem, params, vector, tolerance=tolerance, keep=keep, variance=variance, effect_tolerance=REIDENTIFY_EFFECT)
         if len(again.kept) <= len(result.identification.kept):
             break
         result = fit(problem, params, again, vector, "lm", loss, max_evaluations)
