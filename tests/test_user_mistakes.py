@@ -167,6 +167,14 @@ def test_the_older_robot_yaml_keys_still_load(tmp_path, capsys):
     assert code == 0, err
 
 
+def test_a_robot_yaml_key_mc_pin_does_not_read_is_noted_not_refused(tmp_path, capsys):
+    # Gepetto's loader passes over keys it does not read; a file written for it loads here too.
+    yaml_text = "closed_loop: [['closedloop1_A', 'closedloop1_B']]\ntype: ['6d']\nname_mot: ['mot1', 'mot2']\nauthor: someone\n"
+    code, out, err = run(["info", _fivebar_folder(tmp_path, yaml_text), "--tool", "effector"], capsys)
+    assert code == 0, err
+    assert "key 'author' is not read" in out + err
+
+
 def test_a_folder_without_yaml_says_what_to_add(tmp_path, capsys):
     folder = _fivebar_folder(tmp_path, None)
     err = refused(["info", folder, "--tool", "effector"], capsys, "no robot.yaml", "add robot.yaml")

@@ -232,7 +232,8 @@ def _rebuild_kinds(
 ) -> tuple[dict[str, str], tuple[str, ...]]:
     """Joints to rebuild, name -> type in lower case, from the sidecar's joint_name / joint_type or ``<joint_type>``.
 
-    Also returns the notes on sidecar entries naming joints the URDF does not have.
+    Also returns the notes on sidecar keys not read and on sidecar entries
+    naming joints the URDF does not have.
     """
     rebuilt: dict[str, str] = {}
     ignored: list[str] = []
@@ -247,7 +248,8 @@ def _rebuild_kinds(
             ignored.append(f"{where}: no joint '{name}' in the URDF, its {kind.upper()} entry is ignored")
         elif _rebuilds(name, kind, where, joints, rebuilt):
             rebuilt[name] = kind
-    return rebuilt, tuple(ignored)
+    unread = sidecar.get("__unread__", []) if sidecar is not None else []
+    return rebuilt, tuple(unread + ignored)
 
 
 def _rebuild_entries(root: etree._Element, sidecar: dict | None, source: str) -> list[tuple[str, str, str]]:
@@ -341,12 +343,17 @@ def _read_sidecar(path: Path) -> dict:
         raise MalformedXMLError(str(path), f"not valid YAML: {error}".splitlines()[0]) from error
     if not isinstance(data, dict):
         raise MalformedXMLError(str(path), "expected a mapping with closed_loop, type and name_mot")
+    unread = []
     for key in data:
         if key not in SIDECAR_KEYS:
-            close = difflib.get_close_matches(str(key), SIDECAR_KEYS, n=1)
-            guess = f"did you mean '{close[0]}'? " if close else ""
-            raise MalformedXMLError(f"{path}: {key}", f"unknown key '{key}'", f"{guess}the keys read are {', '.join(SIDECAR_KEYS)}")
-    return data | {"__path__": str(path)}
+            # Gepetto's loader passes over keys it does not read: so does mc-pin (with a note),
+            # unless the key is a misspelling of one it reads (the entry would be lost).
+            close = difflib.get_close_matches(str(key), SIDECAR_KEYS, n=1, cutoff=0.8)
+            if close:
+                known = ", ".join(SIDECAR_KEYS)
+                raise MalformedXMLError(f"{path}: {key}", f"unknown key '{key}'", f"did you mean '{close[0]}'? the keys read are {known}")
+            unread.append(f"{path}: key '{key}' is not read (the keys read are {', '.join(SIDECAR_KEYS)})")
+    return data | {"__path__": str(path), "__unread__": unread}
 
 
 def _check_top_level(root: etree._Element, source: str) -> None:
