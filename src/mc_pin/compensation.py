@@ -44,6 +44,7 @@ from .exceptions import KinematicsError, MeasurementError, NotIndependentError, 
 from .measurements import MAX_POSITION, POSE, POSITION, QUATERNION, column_index, parse_number, read_table, unit_quaternion
 from .mechanism import LIMIT_SLACK, Mechanism
 from .outputs import check_not_input, write_text
+from .solvers import periodic, shorter_way
 
 RESIDUAL = "ik_residual"
 
@@ -64,6 +65,7 @@ def commands_for_poses(
     labels: Sequence[str] | None = None,
     guess: np.ndarray | None = None,
     max_residual: float | None = None,
+    branch: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Encoder readings to command so that the calibrated robot reaches ``targets``.
 
@@ -84,6 +86,16 @@ def commands_for_poses(
             and the commands do not depend on the row order.
         max_residual: When given, a pose whose f^-1 residual exceeds it raises
             :class:`WorkspaceError` (the target is out of reach).
+        branch: (K, nq) configurations, one per pose, on whose assembly
+            branch each pose is solved (the nominal controller's
+            configurations for the same targets, see
+            :func:`mc_pin.validation.validate`): f^-1 starts from their arm
+            joints (unless ``guess`` is given) and keeps that start's answer
+            unless it passes an arm limit or another start reaches the target
+            where it does not; g^-1 closes the legs from them.  Without it, a
+            pose with its own guess closes its legs from home, which can be
+            another assembly branch (a 5-bar's other elbow: the tool a metre
+            away).
 
     Returns:
         ``(commands, residuals)``: (K, m) readings, columns in the order of
@@ -100,7 +112,10 @@ def commands_for_poses(
     targets = list(targets)
     labels = _labels(labels, len(targets))
     if not mech.independent:
-        return commands_by_actuators(mech, targets, position_only, labels, guess, max_residual)
+        return commands_by_actuators(mech, targets, position_only, labels, guess if branch is None else branch, max_residual)
+    branches = _configuration_guesses(mech, branch, len(targets))
+    if branches is not None and guess is None:
+        guess = np.array([mech.arm_values(q) for q in branches])
     first, guesses = _guesses(mech, guess, len(targets))
     home = mech.arm_values(mech.q_home)
     ranges = mech.arm_ranges()
@@ -111,11 +126,13 @@ def commands_for_poses(
     for k, (target, label) in enumerate(zip(targets, labels)):
         _check_target(target, label)
         starts = _starts(None if guesses is None else guesses[k], first, home, j_v, redundant)
-        j_v, residual = _inverse_tool_pose(mech, target, starts, position_only, ranges)
+        j_v, residual = _inverse_tool_pose(mech, target, starts, position_only, ranges, keep_first=branches is not None)
         _check_reached(label, residual, max_residual)
-        # Poses with their own guesses stand alone: the legs from home, not from
-        # the previous pose (a chain of warm starts drifts from branch to branch).
-        q = mech.configuration_from_joints(j_v, None if guesses is not None else q, where=label)
+        # Poses with their own guesses stand alone: the legs from their branch's
+        # configuration, else from home, never from the previous pose (a chain of
+        # warm starts drifts from branch to branch).
+        leg_start = branches[k] if branches is not None else None if guesses is not None else q
+        q = mech.configuration_from_joints(j_v, leg_start, where=label)
         commands[k] = mech.encoder_readings(mech.actuator_values(q))
         residuals[k] = residual
     return commands, residuals
@@ -157,18 +174,23 @@ def _check_reached(label: str, residual: float, max_residual: float | None) -> N
 
 
 def _inverse_tool_pose(
-    mech: Mechanism, target: pin.SE3, starts: list[np.ndarray], position_only: bool, ranges: np.ndarray
+    mech: Mechanism, target: pin.SE3, starts: list[np.ndarray], position_only: bool, ranges: np.ndarray, keep_first: bool = False
 ) -> tuple[np.ndarray, float]:
     """f^-1 from the first start that reaches the target within the arm limits, else the best try.
 
     "Best" prefers a solution within the arm limits, then a reached target,
-    then the smaller residual.
+    then the smaller residual.  With ``keep_first`` the first start is the
+    branch to stay on: a later start's answer replaces its answer only by
+    being within the limits where it is not, or reaching the target where it
+    does not, never by a smaller residual alone (below 6 degrees of freedom
+    no start reaches a full pose, and another elbow's least-squares answer can
+    be a hair closer).
     """
     best: tuple[tuple[bool, bool, float], np.ndarray, float] | None = None
     for start in starts:
         j_v, residual = mech.joints_from_tool_pose(target, start, position_only)
         inside = bool(np.all((j_v >= ranges[:, 0] - LIMIT_SLACK) & (j_v <= ranges[:, 1] + LIMIT_SLACK)))
-        key = (not inside, residual > REACHED, residual)
+        key = (not inside, residual > REACHED, 0.0 if keep_first else residual)
         if best is None or key < best[0]:
             best = (key, j_v, residual)
         if inside and residual <= REACHED:
@@ -197,9 +219,15 @@ def commands_by_actuators(
     answer: the position first, the rotation weighing 1e-3 m/rad, as
     :meth:`Mechanism.joints_from_tool_pose`; its residual is returned.
 
-    ``guess``: (nq,) or (K, nq) configurations to start from (default: home,
-    then the previous solution).  Arguments and results otherwise as
-    :func:`commands_for_poses`.
+    ``guess``: (nq,) or (K, nq) configurations to start from, the branch each
+    pose is assembled on.  By default every pose starts from home (poses in a
+    file are no path: a chain of warm starts drifts from branch to branch, and
+    the free actuators of a redundant target would depend on the row order),
+    and the residual returned is the one the robot meets: every trial's
+    loops are closed as a robot at home moving straight to the commands closes
+    them (:func:`moved_from_home`), so that the commands reach the target on
+    home's assembly branch, the one the robot file's assembly names.
+    Arguments and results otherwise as :func:`commands_for_poses`.
     """
     targets = list(targets)
     labels = _labels(labels, len(targets))
@@ -208,23 +236,27 @@ def commands_by_actuators(
     weight = 1.0 if mech.n_actuated >= 6 else 1e-3
     commands = np.zeros((len(targets), mech.n_actuated))
     residuals = np.zeros(len(targets))
-    q = mech.q_home
     for k, (target, label) in enumerate(zip(targets, labels)):
         _check_target(target, label)
-        q, residual = _reach_by_actuators(mech, target, q if starts is None else starts[k], rows, weight, label)
+        q, residual = _reach_by_actuators(mech, target, None if starts is None else starts[k], rows, weight, label)
+        commands[k] = mech.encoder_readings(mech.actuator_values(q))
         if max_residual is not None and not residual <= max_residual:
             raise WorkspaceError(label, f"the target is out of reach: residual {residual:.3g} (bound {max_residual:.3g})")
-        commands[k] = mech.encoder_readings(mech.actuator_values(q))
         residuals[k] = residual
     return commands, residuals
 
 
 def _reach_by_actuators(
-    mech: Mechanism, target: pin.SE3, start: np.ndarray, rows: slice, weight: float, label: str, iterations: int = 100
+    mech: Mechanism, target: pin.SE3, start: np.ndarray | None, rows: slice, weight: float, label: str, iterations: int = 100
 ) -> tuple[np.ndarray, float]:
-    """Damped Gauss-Newton on the actuators towards ``target``; the assembled configuration and the residual norm."""
-    a = mech.actuator_values(start)
-    q = mech.configuration_from_actuators(a, start, where=label)
+    """Damped Gauss-Newton on the actuators towards ``target``; the assembled configuration and the residual norm.
+
+    Each trial's loops are closed from ``start`` (warm-started along the
+    steps), or, without a start, from home as g solves readings: the
+    residual is then the robot's, on home's branch.
+    """
+    a = mech.actuator_values(mech.q_home if start is None else start)
+    q = _closed(mech, a, start, label)
     error, jacobian = _actuator_pose_error(mech, q, target, rows, weight)
     norm, damping = float(np.linalg.norm(error)), 1e-9
     eye = np.eye(mech.n_actuated)
@@ -238,7 +270,7 @@ def _reach_by_actuators(
             if length > MAX_COMMAND_STEP:
                 step *= MAX_COMMAND_STEP / length
             try:
-                q_try = mech.configuration_from_actuators(a + step, q, where=label)
+                q_try = _closed(mech, a + step, None if start is None else q, label)
             except KinematicsError:
                 damping *= 10.0
                 continue
@@ -255,6 +287,35 @@ def _reach_by_actuators(
         if done:
             break
     return q, norm
+
+
+def _closed(mech: Mechanism, a: np.ndarray, guess: np.ndarray | None, label: str) -> np.ndarray:
+    """The configuration at actuator values ``a`` (true values): from ``guess``, else :func:`moved_from_home`."""
+    if guess is not None:
+        return mech.configuration_from_actuators(a, guess, where=label)
+    return moved_from_home(mech, a, label)
+
+
+def moved_from_home(mech: Mechanism, a: np.ndarray, where: str = "") -> np.ndarray:
+    """The configuration a robot at home reaches when its actuators move straight to ``a`` (true values, m or rad).
+
+    The loops are closed at actuator steps of at most :data:`MAX_COMMAND_STEP`
+    along the straight line from home's actuators, each solve warm-started from
+    the last: the assembly branch connected to home.  A revolute actuator goes
+    the shorter way round (a reading a turn away gives the same pose).  A direct solve from home
+    (or a warm start from another pose) can close a sub-loop of a leg on
+    another branch: a pair of joints flipped by pi, the tool 0.02-30 mm away.
+
+    Raises:
+        KinematicsError: the loops do not close somewhere on the way.
+    """
+    home = mech.actuator_values(mech.q_home)
+    a = home + shorter_way(np.asarray(a, dtype=float) - home, periodic(mech.model, mech.actuated))
+    steps = max(1, int(np.ceil(np.abs(a - home).max() / MAX_COMMAND_STEP)))
+    q = mech.q_home
+    for step in range(1, steps + 1):
+        q = mech.configuration_from_actuators(home + (a - home) * (step / steps), q, where=where)
+    return q
 
 
 def _actuator_pose_error(mech: Mechanism, q: np.ndarray, target: pin.SE3, rows: slice, weight: float):
