@@ -79,3 +79,21 @@ def test_unreadable_assembly_names_the_element(tmp_path) -> None:
     bad = text.replace("</robot>", f'<group_state name="{ASSEMBLY_STATE}" group="all"><joint name="motor_knee" value="1 2"/></group_state></robot>')
     with pytest.raises(RobotFileError, match=ASSEMBLY_STATE):
         parse(bad, "bad.urdf")
+
+
+def test_compensation_of_an_independent_leg_solves_each_pose_from_home(tmp_path) -> None:
+    """Disney's leg (6 arm joints, 6 actuators): g^-1 of each target from home, not from the previous target,
+    so that the robot, its readings solved from home, reaches every target (a chain drifted 0.2-0.3 m)."""
+    nominal = mc_pin.load(REPO / "tests" / "models" / "disney_robot", tool="right_foot")
+    assert nominal.independent
+    params, _ = closable(ParameterSet(nominal))
+    robot = params.apply(parameter_errors(params, np.random.default_rng(1)))
+    path = tmp_path / "calibrated.urdf"
+    path.write_text(to_urdf(robot))
+    loaded = mc_pin.load(path, tool="right_foot")
+    _, readings = reachable_poses(robot, workspace(robot, margin=0.05), np.random.default_rng(2), 10, TEST_CONDITION)
+    targets = robot.tool_pose_from_readings(readings)
+    commands, residuals = commands_for_poses(loaded, targets, position_only=True)
+    for target, reached, residual in zip(targets, robot.tool_pose_from_readings(commands), residuals):
+        assert residual <= REACHED
+        assert np.linalg.norm(reached.translation - target.translation) < 1e-8

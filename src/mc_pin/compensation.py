@@ -128,14 +128,27 @@ def commands_for_poses(
         starts = _starts(None if guesses is None else guesses[k], first, home, j_v, redundant)
         j_v, residual = _inverse_tool_pose(mech, target, starts, position_only, ranges, keep_first=branches is not None)
         _check_reached(label, residual, max_residual)
-        # Poses with their own guesses stand alone: the legs from their branch's
-        # configuration, else from home, never from the previous pose (a chain of
-        # warm starts drifts from branch to branch).
-        leg_start = branches[k] if branches is not None else None if guesses is not None else q
+        # The legs from the pose's branch configuration, else from home, never
+        # from the previous pose (a chain of warm starts drifts from branch to
+        # branch: the Disney leg's tool 0.2-0.3 m off); without a branch, the
+        # residual includes how far g from home puts the tool (the robot's miss).
+        leg_start = branches[k] if branches is not None else None
         q = mech.configuration_from_joints(j_v, leg_start, where=label)
         commands[k] = mech.encoder_readings(mech.actuator_values(q))
-        residuals[k] = residual
+        residuals[k] = residual if branches is not None else max(residual, _branch_miss(mech, commands[k], q, label))
     return commands, residuals
+
+
+def _branch_miss(mech: Mechanism, command: np.ndarray, q: np.ndarray, label: str) -> float:
+    """How far (m) the tool of g at ``command`` (readings), solved from home as measured readings are, is from its
+    place at ``q``: 0 on home's branch, inf when the loops do not close from home (the residual the robot meets)."""
+    if not mech.closures:
+        return 0.0
+    try:
+        (reached,) = mech.configurations_from_readings(command[None, :], [label])
+    except KinematicsError:
+        return np.inf
+    return float(np.linalg.norm(mech.tool_pose_at(reached).translation - mech.tool_pose_at(q).translation))
 
 
 def _starts(guess: np.ndarray | None, first: np.ndarray | None, home: np.ndarray, previous: np.ndarray | None, redundant: bool) -> list[np.ndarray]:
