@@ -78,3 +78,5 @@ def test_a_test_pose_the_calibrated_model_cannot_command_is_named_and_left_out()
     assert all("j3" in reason for reason in result.refused.values())
     assert result.after.size == len(program) - len(expected) and result.after.max() < 1e-9
     assert [r["pose"] for r in result.summary()["refused_by_calibrated"]] == expected
+    # the nominal is the actual robot here: no error before, none after, a reduction of 0 % (not 0/0)
+    assert result.before.max() < 1e-9 and all(np.isfinite(v) for v in result.summary().values() if isinstance(v, float))

@@ -175,6 +175,19 @@ def validate_measured(nominal: Mechanism, calibrated: Mechanism, held_out: Measu
     )
 
 
+def reduction_percent(before: np.ndarray, after: np.ndarray) -> float:
+    """The reduction of the mean error, 100 (1 - mean(after) / mean(before)) %.
+
+    With no error before (a nominal already exact at these poses) there is
+    nothing to reduce: 0 % when there is none after either, -100 % when there
+    is (never 0/0).
+    """
+    mean_before, mean_after = float(np.mean(before)), float(np.mean(after))
+    if mean_before > 0.0:
+        return 100.0 * (1.0 - mean_after / mean_before)
+    return 0.0 if mean_after == 0.0 else -100.0
+
+
 @dataclass
 class Validation:
     """Per-pose position errors (m) of the uncalibrated and the calibrated controller.
@@ -198,7 +211,7 @@ class Validation:
 
     @property
     def reduction_percent(self) -> float:
-        return float(100.0 * (1.0 - np.mean(self.after) / np.mean(self.before)))
+        return reduction_percent(self.before, self.after)
 
     @property
     def reach_reduction_percent(self) -> float | None:
@@ -226,7 +239,7 @@ class Validation:
             "max_out_of_reach_m": float(np.max(self.reach["floor"])),
             "mean_error_before_from_reach_m": float(np.mean(self.reach["before"])),
             "mean_error_after_from_reach_m": float(np.mean(self.reach["after"])),
-            "reduction_from_reach_percent": float(100.0 * (1.0 - np.mean(self.reach["after"]) / np.mean(self.reach["before"]))),
+            "reduction_from_reach_percent": reduction_percent(self.reach["before"], self.reach["after"]),
         }
 
 
