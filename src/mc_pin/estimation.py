@@ -861,8 +861,8 @@ def structural_identification(
 def _carried_alone(blocks: np.ndarray, kept: np.ndarray) -> np.ndarray:
     """The poses of ``blocks`` (K x rows x P) that alone carry a direction of the ``kept`` columns.
 
-    A pose whose hat-matrix block Q_i Q_i^T (Q: orthonormal basis of the kept
-    columns, unit-norm scaled) has an eigenvalue of 1 is the only pose that
+    A pose whose hat-matrix block (of the kept columns, unit-norm scaled:
+    :func:`~mc_pin.streaming.leverage_basis`) has an eigenvalue of 1 is the only pose that
     sees some direction: without it the rank drops.  One such draw of sixty is
     a special configuration (the planar delta at one pose: three directions no
     other pose and no simulated data set of 105 poses shows, and the
@@ -872,9 +872,12 @@ def _carried_alone(blocks: np.ndarray, kept: np.ndarray) -> np.ndarray:
     columns = blocks.reshape(-1, blocks.shape[2])[:, np.asarray(kept, dtype=int)]
     if columns.shape[1] == 0:
         return np.zeros(0, dtype=int)
+    from .streaming import leverage_basis
+
     norms = np.linalg.norm(columns, axis=0)
-    q = np.linalg.qr(columns / np.where(norms > 0, norms, 1.0))[0].reshape(blocks.shape[0], blocks.shape[1], -1)
-    leverage = np.linalg.norm(q, ord=2, axis=(1, 2)) ** 2
+    columns = columns / np.where(norms > 0, norms, 1.0)
+    rows = (columns @ leverage_basis(columns, 1e-12)[0]).reshape(blocks.shape[0], blocks.shape[1], -1)  # rows of U
+    leverage = np.linalg.norm(rows, ord=2, axis=(1, 2)) ** 2
     return np.flatnonzero(leverage > 1.0 - 1e-6)
 
 
