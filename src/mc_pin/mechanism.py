@@ -60,6 +60,7 @@ from .solvers import (  # noqa: F401  (re-exported: the mechanism's public const
     OnError,
     Solver,
     joint_values,
+    nearest_turn,
     periodic,
     with_joint_values,
 )
@@ -635,7 +636,7 @@ class Mechanism:
                 readings[k] = math.pi - (math.pi - readings[k]) % (2.0 * math.pi)
                 continue
             lower, upper = joint.lower - LIMIT_SLACK, joint.upper + LIMIT_SLACK
-            shifted = values[k] - 2.0 * math.pi * round((values[k] - 0.5 * (joint.lower + joint.upper)) / (2.0 * math.pi))
+            shifted = float(nearest_turn(values[k], joint.lower, joint.upper))
             if not lower <= values[k] <= upper and lower <= shifted <= upper:
                 readings[k] = shifted - self.offsets[k]
         return readings

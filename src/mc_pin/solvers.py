@@ -580,8 +580,7 @@ class Solver:
             # Newton may land on a revolute angle 2 pi away from its range: that
             # is the same placement, so shift it back (in place) where that fits.
             values = q[self._ranged_q]
-            turns = np.round((values - 0.5 * (self._ranged_lower + self._ranged_upper)) / (2 * np.pi))
-            shifted = values - 2 * np.pi * turns
+            shifted = nearest_turn(values, self._ranged_lower, self._ranged_upper)
             fits = self._ranged_revolute & (shifted >= self._ranged_lower) & (shifted <= self._ranged_upper)
             q[self._ranged_q[fits]] = shifted[fits]
             for joint in self.joints.values():
@@ -723,6 +722,11 @@ def shorter_way(delta: np.ndarray, revolute: np.ndarray) -> np.ndarray:
     delta = np.array(delta, dtype=float)
     delta[..., revolute] -= 2.0 * np.pi * np.round(delta[..., revolute] / (2.0 * np.pi))
     return delta
+
+
+def nearest_turn(values, lower, upper):
+    """Revolute values (rad) shifted by the whole turns that bring them nearest the middle of [lower, upper]."""
+    return values - 2.0 * np.pi * np.round((values - 0.5 * (lower + upper)) / (2.0 * np.pi))
 
 
 def _vector(values: np.ndarray, size: int, what: str) -> np.ndarray:
