@@ -33,7 +33,7 @@ Standard deviations come from s^2 (J^T W J)^-1, s^2 the variance factor.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import scipy.optimize
@@ -90,6 +90,15 @@ REIDENTIFY_GAIN = 0.8
 REIDENTIFY_EVALUATIONS = 15
 #: ... and is tried only when the fit's variance factor exceeds this.
 REIDENTIFY_VARIANCE = 2.0
+#: lm with the linear loss calibrates data sets of more poses than this in two
+#: stages (:func:`_two_stage`): every stage on SUBSAMPLE_POSES of them
+#: (:func:`spread_subsample`), then the chosen set fitted on every pose from
+#: that estimate.  Each of a calibration's 20-odd evaluations grows with the
+#: poses; its decisions (the noise ratio, the identifiable set, the level) do
+#: not need more than a few hundred, and the last fit makes the answer that
+#: of every pose.
+LARGE_POSES = 1000
+SUBSAMPLE_POSES = 500
 
 
 @dataclass(frozen=True)
@@ -216,6 +225,8 @@ class Estimate:
         method, loss: What was run.
         iterations: Residual evaluations over all stages.
         outliers: Pose ids left out after a robust fit.
+        subsample: Poses of the first stage of a large data set (:func:`_two_stage`:
+            the noise, the identification and the levels are its), 0 without one.
     """
 
     fit: Fit
@@ -232,6 +243,8 @@ class Estimate:
     loss: str = "linear"
     iterations: int = 0
     outliers: list[str] = field(default_factory=list)
+    subsample: int = 0
+
     @property
     def worst_poses(self) -> list[tuple[str, float]]:
         """The poses of largest position residual at the estimate: (pose id, m), largest first."""
@@ -354,6 +367,7 @@ class Estimate:
             "levels": [level.summary() for level in self.levels],
             "chosen_level": self.chosen_level,
             "outliers": self.outliers,
+            "subsample_poses": self.subsample or None,
             "per_pose": [
                 {"pose": p, "position_error_m": float(e)} for p, e in zip(self.after.pose_ids, self.after.position_errors)
             ],
@@ -578,6 +592,7 @@ def estimate(
     select: str = "crossval",
     folds: int | None = None,
     progress=None,
+    large: int | None = LARGE_POSES,
 ) -> Estimate:
     """Calibrate: register, identify, fit, select the level by cross-validation, test the fit.
 
@@ -602,6 +617,8 @@ def estimate(
         select: ``crossval`` (nested levels scored by ``folds``-fold held-out
             error) or ``all`` (every identifiable parameter of ``params``).
         progress: Called with a short text per stage (levels, folds).
+        large: lm with the linear loss on more poses than this runs in two
+            stages (:func:`_two_stage`); None: never.
 
     Raises:
         IdentifiabilityError: the data cannot identify even the reduced set.
@@ -609,6 +626,8 @@ def estimate(
         EstimationError: a pose the model cannot reach, or an unknown option.
     """
     _check_options(method, loss, select, folds)
+    if large is not None and len(data) > large and method == "lm" and loss == "linear":
+        return _two_stage(nominal, params, data, sd_pos, sd_rot, max_evaluations, identification, structural, select, folds, progress)
     start = _start(nominal, params, data, method, sd_pos, sd_rot, loss)
     automatic = identification is None
     reduction = _reduction(start, nominal, params, data, identification, structural)
@@ -622,18 +641,27 @@ def estimate(
 
 
 def _start(
-    nominal: Mechanism, params: ParameterSet, data: Measurements, method: str, sd_pos: float | None, sd_rot: float | None, loss: str = "linear"
+    nominal: Mechanism,
+    params: ParameterSet,
+    data: Measurements,
+    method: str,
+    sd_pos: float | None,
+    sd_rot: float | None,
+    loss: str = "linear",
+    noise: Noise | None = None,
 ) -> Start:
     """Stage 1: the noise, the registration (closed-form base and tool) and the start unknowns.
 
     With orientations measured and no SD stated, the noise comes from the
     variance components at the registration (:func:`~mc_pin.variance.estimate_noise`);
     with a robust loss and no SD stated, both SDs are scaled to the start's
-    residuals (:func:`robust_unit`).
+    residuals (:func:`robust_unit`).  ``noise``: these SDs, as they are (a
+    large data set's first stage found them).
     With one marker, lm starts at the nominal unless the registration cuts
     its RMS position error below REGISTRATION_GAIN times the nominal's.
     """
-    noise = _noise(data, sd_pos, sd_rot)
+    given = noise is not None
+    noise = noise if noise is not None else _noise(data, sd_pos, sd_rot)
     problem = Problem(nominal, params, data, noise)
     zero = np.zeros(len(params) + problem.extra)
     registration = register(nominal, data) if _registrable(params, method) else None
@@ -641,10 +669,10 @@ def _start(
     if registration is not None:
         vector[: len(params)] = registration.start(params)
         vector[len(params) :] = registration.marker_offsets.reshape(-1)
-        if estimable(problem, sd_pos, sd_rot):
+        if not given and estimable(problem, sd_pos, sd_rot):
             noise = estimate_noise(problem, params, vector)
             problem = problem.with_noise(noise)
-    if loss != "linear" and method == "lm" and not noise.stated:
+    if not given and loss != "linear" and method == "lm" and not noise.stated:
         unit = robust_unit(problem, problem.evaluate(params, vector, jacobian=False).weighted)
         if unit > 1.0:
             noise = Noise(noise.sd_pos * unit, noise.sd_rot * unit, stated=False, estimated=True)
@@ -657,6 +685,70 @@ def _start(
         # frame on poses of little rotation, and start lm far off).
         vector = zero.copy()
     return Start(problem=problem, noise=noise, registration=registration, vector=vector, before_raw=before_raw, before=before)
+
+
+def _two_stage(
+    nominal: Mechanism,
+    params: ParameterSet,
+    data: Measurements,
+    sd_pos: float | None,
+    sd_rot: float | None,
+    max_evaluations: int,
+    identification: Identification | None,
+    structural: Identification | str | None,
+    select: str,
+    folds: int | None,
+    progress,
+) -> Estimate:
+    """A large data set (lm, linear loss): every stage on a subsample, then the chosen set fitted on every pose.
+
+    1. :func:`estimate` on SUBSAMPLE_POSES poses (:func:`spread_subsample`):
+       the noise, the identifiable set, the level, their estimate;
+    2. on every pose, with that noise (the same weights), the registration
+       and the ``before`` figures, then :func:`fit` of the chosen set from
+       the subsample's estimate: lm with its own test (stopped once the
+       Gauss-Newton step left lowers chi-square by less than STEP_CHI2,
+       within 1e-3 SD of the optimum of every pose).  The subsample's
+       estimate is some sqrt(K / SUBSAMPLE_POSES) SDs of the full data away,
+       where the model is linear to far below its SD: one or two
+       Gauss-Newton steps;
+    3. the covariance and the fit test of every pose (:func:`_finish`); the
+       levels and their held-out figures are the subsample's
+       (:attr:`Estimate.subsample`).
+    """
+    report = progress or (lambda text: None)
+    poses = spread_subsample(len(data), SUBSAMPLE_POSES)
+    if isinstance(structural, str):
+        structural = structural_identification(nominal, params, data.position_only)
+    first = estimate(
+        nominal, params, data.subset(poses), "lm", "linear", sd_pos, sd_rot, max_evaluations, identification, structural, select, folds,
+        progress=lambda text: report(f"{len(poses)} of {len(data)} poses: {text}"), large=None,
+    )  # fmt: skip
+    report(f"all {len(data)} poses")
+    start = _start(nominal, params, data, "lm", sd_pos, sd_rot, noise=first.noise)
+    _evaluation_progress(start.problem, progress)
+    index = {name: k for k, name in enumerate(params.names)}
+    level = params.subset([index[name] for name in first.identification.names])  # the chosen level's parameters
+    result = fit(start.problem, level, first.identification, full_vector(level, first.fit, start.problem.extra), "lm", "linear", max_evaluations)
+    if not first.converged:  # a comparison with an unfinished fit is not a selection, on every pose either
+        result = replace(result, converged=False, message=f"on {len(poses)} of the poses: {first.message}")
+    chosen = Chosen(fit=result, evaluations=first.iterations + result.evaluations, levels=first.levels, chosen_level=first.chosen_level)
+    return replace(_finish(start, chosen, OutlierRefit(result), "lm", "linear"), subsample=len(poses))
+
+
+def spread_subsample(count: int, size: int, seed: int = 0) -> np.ndarray:
+    """``size`` of ``count`` pose indices, increasing: one drawn at random from each of ``size`` consecutive equal blocks of the file.
+
+    Spread over the whole recording whatever its order (a trajectory, or
+    poses grouped by region), and no aliasing with a periodic plan (as every
+    (count / size)-th pose could have); seeded, so a command repeated on the
+    same file gives the same result.  All ``count`` poses when ``size`` >= ``count``.
+    """
+    if size >= count:
+        return np.arange(count)
+    edges = (np.arange(size + 1) * count) // size
+    draws = np.random.default_rng(seed).random(size)
+    return edges[:-1] + (draws * (edges[1:] - edges[:-1])).astype(int)
 
 
 def _reduction(
