@@ -190,3 +190,33 @@ def test_serial_arm_batch_matches_single_pose_solves() -> None:
         assert k not in errors
         np.testing.assert_array_equal(solutions[k].q, single.q)
     assert list(errors) == [7]
+
+
+def test_condition_bound_decides_as_the_singular_values() -> None:
+    """The batched check's Frobenius bound passes only what the 2-norm condition number passes, and decides the rest by it."""
+    from mc_pin.solvers import SINGULARITY_BOUND, _conditioned
+
+    rng = np.random.default_rng(3)
+    u, _ = np.linalg.qr(rng.normal(size=(60, 5, 5)))
+    v, _ = np.linalg.qr(rng.normal(size=(60, 5, 5)))
+    # Condition numbers from 1 to 1e6, some just either side of the bound, one exactly singular.
+    conds = np.concatenate([np.logspace(0, 6, 54), SINGULARITY_BOUND * np.array([0.999, 0.9999, 1.0001, 1.001, 0.5])])
+    singular = np.exp(-np.log(conds)[:, None] * np.linspace(0.0, 1.0, 5))
+    matrices = np.concatenate([u[:59] * singular[:, None, :] @ v[:59], np.zeros((1, 5, 5))])
+    expected = np.linalg.cond(matrices[:59]) < SINGULARITY_BOUND
+    got = _conditioned(matrices)
+    np.testing.assert_array_equal(got[:59], expected)
+    assert not got[59]
+    rectangular = rng.normal(size=(4, 5, 3))
+    np.testing.assert_array_equal(_conditioned(rectangular), np.linalg.cond(rectangular) < SINGULARITY_BOUND)
+
+
+def test_stacked_position_view_reads_every_closure() -> None:
+    """MultiCraft's residual read through one view of the constraint datas equals the per-closure concatenation."""
+    mech = load_multicraft()
+    system = mech.system
+    assert system._stacked_positions is not None
+    q = mech.q_home + np.random.default_rng(4).uniform(-0.1, 0.1, mech.model.nq)
+    residual = system.residual(q)
+    np.testing.assert_array_equal(residual, np.concatenate(system._positions))
+    assert residual is not system.residual(q)  # a copy, not the view

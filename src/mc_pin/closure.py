@@ -152,6 +152,8 @@ class ClosureSystem:
             if kind == "6d"
         ]
         self._typed = typed  # the views above point into these datas
+        #: All position errors as one (closures, 3) view when the datas lie evenly in memory (else None).
+        self._stacked_positions = _evenly_spaced(self._positions)
 
     @property
     def kinematics_model(self) -> pin.Model:
@@ -195,10 +197,12 @@ class ClosureSystem:
         model, data = self._kinematics_model, self.data
         for calc, gdata in self._calcs:
             calc(model, data, gdata)
-        if not self._six:  # only 3d closures (MultiCraft): one concatenation of the views
-            return np.concatenate(self._positions)
+        stacked = self._stacked_positions
+        positions = np.concatenate(self._positions) if stacked is None else stacked.reshape(-1)  # reshape: a copy
+        if not self._six:  # only 3d closures (MultiCraft)
+            return positions
         out = np.empty(self.size)
-        out[self._position_rows] = np.concatenate(self._positions)
+        out[self._position_rows] = positions
         for start, _, rotation in self._six:
             out[start + 3 : start + 6] = pin.log3(rotation)
         return out
@@ -217,6 +221,29 @@ class ClosureSystem:
         """Residual at q, with the joint Jacobians computed too so ``_jacobian`` may follow."""
         pin.computeJointJacobians(self._kinematics_model, self.data, self._configuration(q))
         return self._residual()
+
+
+def _evenly_spaced(vectors: list[np.ndarray]) -> np.ndarray | None:
+    """One read-only (n, 3) view of n 3-vectors that lie at equal distances in memory, or None.
+
+    The constraint datas are the elements of one ``std::vector``, so each one's
+    position error sits at the same offset in consecutive elements (of equal
+    size when all closures are of one kind).  Reading them through one view
+    costs one copy per residual instead of a concatenation of n views (a
+    quarter of the time).  The view is checked element by element against
+    the vectors it stands for; anything else (one closure, unequal distances,
+    other strides) gives None and the concatenation.
+    """
+    if len(vectors) < 2 or any(v.shape != (3,) or v.strides != (v.itemsize,) or v.dtype != np.float64 for v in vectors):
+        return None
+    addresses = [v.__array_interface__["data"][0] for v in vectors]
+    distance = addresses[1] - addresses[0]
+    if distance <= 0 or any(b - a != distance for a, b in zip(addresses[:-1], addresses[1:])):
+        return None
+    view = np.lib.stride_tricks.as_strided(vectors[0], shape=(len(vectors), 3), strides=(distance, vectors[0].itemsize), writeable=False)
+    if [row.__array_interface__["data"][0] for row in view] != addresses:
+        return None
+    return view
 
 
 @dataclass(frozen=True)

@@ -644,10 +644,7 @@ class Solver:
             inverse = np.zeros((len(tangent), self.mech.n_actuated, self.mech.n_arm))
             inverse[:, self._act_rows_arm, self._act_in_arm[self._act_rows_arm]] = 1.0
             inverse[:, self._act_rows_nonarm] = tangent[:, self._act_in_nonarm[self._act_rows_nonarm]]
-        singular_values = np.linalg.svd(inverse, compute_uv=False)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            cond = np.where(singular_values[:, -1] > 0, singular_values[:, 0] / singular_values[:, -1], np.inf)
-        ok[np.flatnonzero(ok)] = regular & (cond < SINGULARITY_BOUND)
+        ok[np.flatnonzero(ok)] = regular & _conditioned(inverse)
         return ok
 
     def _within_limits(self, q: np.ndarray) -> bool:
@@ -708,6 +705,35 @@ def _tangent(jacobian: np.ndarray, free_v: np.ndarray, fixed_v: np.ndarray) -> n
         if info == 0 and abs(solution).max() < 1e6:  # False for NaN too
             return -solution
     return -np.linalg.lstsq(free, fixed, rcond=RCOND)[0]
+
+
+def _conditioned(matrices: np.ndarray) -> np.ndarray:
+    """Per stacked matrix (K, m, n), whether its 2-norm condition number s_max / s_min is below SINGULARITY_BOUND.
+
+    Square matrices are first judged by the bound cond_2(M) <= |M|_F |M^-1|_F
+    (one batched inverse, a third of the time of the singular values): a
+    matrix whose bound is below SINGULARITY_BOUND passes; the others (and
+    every matrix of a rectangular or singular stack) get their singular
+    values, the exact test of :meth:`Solver._check_solution`.
+    """
+    count, rows, cols = matrices.shape
+    undecided = np.arange(count)
+    out = np.zeros(count, dtype=bool)
+    if rows == cols and count:
+        try:
+            inverses = np.linalg.inv(matrices)
+        except np.linalg.LinAlgError:
+            pass
+        else:
+            bound = np.einsum("kij,kij->k", matrices, matrices) * np.einsum("kij,kij->k", inverses, inverses)
+            out = bound < SINGULARITY_BOUND**2  # False for NaN
+            undecided = np.flatnonzero(~out)
+    if undecided.size:
+        singular_values = np.linalg.svd(matrices[undecided], compute_uv=False)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            cond = np.where(singular_values[:, -1] > 0, singular_values[:, 0] / singular_values[:, -1], np.inf)
+        out[undecided] = cond < SINGULARITY_BOUND
+    return out
 
 
 def periodic(model: pin.Model, joints: list[Joint]) -> np.ndarray:
