@@ -73,3 +73,33 @@ def test_each_thread_has_its_own_scratch_data() -> None:
     assert len({id(s) for s, _, _ in seen}) == THREADS
     assert len({id(d) for _, _, d in seen}) == THREADS
     assert all(system is scratch.system for scratch, system, _ in seen)
+
+
+def test_derived_mechanisms_share_the_trees_data_per_thread_and_answer_as_rebuilt_ones() -> None:
+    """Mechanisms derived from one nominal (a fit's evaluations, central differences) compute in
+    the nominal's Pinocchio datas, one set per thread; used in turn, pose by pose, they answer
+    as mechanisms rebuilt from their descriptions, each with datas of its own."""
+    nominal = load_multicraft()
+    params, _ = closable(ParameterSet(nominal))
+    rng = np.random.default_rng(5)
+    derived = [params.apply(1e-3 * rng.standard_normal(len(params))) for _ in range(3)]
+    rebuilt = [mc_pin.Mechanism(m.description, m.tool_name, q_guess=m.q_home) for m in derived]
+    readings = nominal.actuators_from_joints(paper_poses(6, seed=6)).values
+
+    def answers(mechs):
+        out = []
+        for reading in readings:  # the mechanisms in turn at every pose
+            for mech in mechs:
+                q = mech.configuration_from_actuators(reading + mech.offsets)
+                jacobian = observation_jacobian(mech, params, reading, "pinocchio")
+                out.append(np.concatenate([q, mech.tool_pose_at(q).homogeneous.ravel(), jacobian.ravel()]))
+        return np.array(out)
+
+    assert np.allclose(answers(derived), answers(rebuilt), rtol=1e-9, atol=1e-12)
+    for mech in derived:
+        assert mech.scratch().data is nominal.scratch().data
+        assert mech.system.data is nominal.system.data
+        assert mech.linearization_data is nominal.linearization_data
+    assert all(mech.scratch().data is not nominal.scratch().data for mech in rebuilt)
+    per_thread = _concurrently(lambda k: derived[k % 3].scratch().data, range(THREADS))
+    assert len({id(data) for data in per_thread}) == THREADS

@@ -31,6 +31,7 @@ convergence only when every residual component is below ``tol`` (1e-12 m /
 from __future__ import annotations
 
 import sys
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -90,7 +91,9 @@ class ClosureSystem:
     Holds its own ``pin.Data``: not thread-safe, create one per thread.
     """
 
-    def __init__(self, model: pin.Model, closures: list[Closure]) -> None:
+    def __init__(self, model: pin.Model, closures: list[Closure], make_data: Callable[[pin.Model], pin.Data] | None = None) -> None:
+        """``make_data(kinematics_model)``: the Pinocchio data to compute in (default a new one;
+        mechanisms pass their tree's shared workspace, :class:`mc_pin.mechanism.Workspaces`)."""
         from .mimic import is_mimic, unfold
 
         self.model = model
@@ -100,7 +103,7 @@ class ClosureSystem:
         self._unfolded = unfold(model) if closures and any(is_mimic(model, j) for j in range(1, model.njoints)) else None
         self._kinematics_model = model if self._unfolded is None else self._unfolded.model
         model = self._kinematics_model
-        self.data = model.createData()
+        self.data = model.createData() if make_data is None else make_data(model)
         self.closures = list(closures)
         self._constraints = []
         for closure in self.closures:

@@ -287,6 +287,7 @@ class Mechanism:
         _check_one_dof(self.source, self.arm, self.actuated)
         self.offsets = np.array([description.offsets.get(j.name, 0.0) for j in self.actuated])
         self._index_joints()
+        self._workspaces = Workspaces()
         self._assemble(q_guess if q_guess is not None else description.assembly)
 
     def _assemble(self, q_guess: np.ndarray | None) -> None:
@@ -892,6 +893,7 @@ class Mechanism:
 _TREE_ATTRIBUTES = (
     "source", "tool_name", "tool_frame", "ignored", "ignored_closures", "joints", "arm", "mimics", "chain", "actuated",
     "passive", "_arm_v", "_act_v", "_matter_v", "_nonact_v", "_nonarm_v", "_act_in_nonarm", "_act_in_arm", "_arm_q", "_act_q",
+    "_workspaces",
 )  # fmt: skip
 
 # --------------------------------------------------------------------- helpers
@@ -904,24 +906,51 @@ def _rank(matrix: np.ndarray) -> int:
     return int(np.sum(s > max(matrix.shape) * np.finfo(float).eps * s[0] * 1e3)) if s[0] > 0 else 0
 
 
+class Workspaces:
+    """Pinocchio datas of one tree, per thread and per use, shared by a mechanism and every mechanism derived from it.
+
+    A ``pin.Data`` is a workspace: its size depends on the tree alone (joints,
+    frames, nv), what an algorithm writes into it on the configuration and
+    the model's placements, and every caller here reads what it needs before
+    its call returns.  So the mechanisms that :meth:`Mechanism.derived` makes
+    (once per fit evaluation, twice per parameter for central differences)
+    need no datas of their own: making one costs about 5 ms and 5 MB on a
+    two-legged robot, 57 ms and 35 MB on a 100-joint mobile manipulator
+    (Pinocchio 4), most of a derived mechanism's cost.
+    """
+
+    def __init__(self) -> None:
+        self._local = threading.local()
+
+    def data(self, use: str, model: pin.Model) -> pin.Data:
+        """This thread's data for ``use`` (made from ``model`` on first use; ``model`` has this tree)."""
+        datas = self._local.__dict__.setdefault("datas", {})
+        data = datas.get(use)
+        if data is None:
+            data = datas[use] = model.createData()
+        return data
+
+
 class Scratch:
     """What the calls of one thread write into: Pinocchio data for f and the
-    linearizations, the closure system, and the solver (built on first use)."""
+    linearizations (the tree's, :class:`Workspaces`), the closure system,
+    and the solver (built on first use)."""
 
     def __init__(self, mech: Mechanism) -> None:
         self.mech = mech
-        self.system = ClosureSystem(mech.model, mech.closures)
+        workspaces = mech._workspaces
+        self.system = ClosureSystem(mech.model, mech.closures, make_data=lambda model: workspaces.data("closures", model))
         self._solver: Solver | None = None
 
     @cached_property
     def data(self) -> pin.Data:
         """Pinocchio data for f (the tool pose and Jacobian at a configuration)."""
-        return self.mech.model.createData()
+        return self.mech._workspaces.data("f", self.mech.model)
 
     @cached_property
     def linearization(self) -> pin.Data:
         """Pinocchio data for mc_pin.derivatives.Linearization."""
-        return self.mech.model.createData()
+        return self.mech._workspaces.data("linearization", self.mech.model)
 
     @property
     def solver(self) -> Solver:
