@@ -10,7 +10,9 @@ Prints the time per pose of
   the case warm starts are for);
 - g over K poses at once (``Solver.solutions_from_actuators``: batched Newton
   and checks), from home (cold) and warm-started from the solutions of a model
-  1e-6 away (what each evaluation of a calibration does);
+  1e-6 away: their configurations alone ("q only"), and with the closure
+  inverses of their batched solves (what each evaluation of a calibration
+  starts from: chord steps, :func:`mc_pin.closure.solve_many`);
 - the observation Jacobian (``pinocchio`` method, every parameter) per pose:
   the single-pose ``Linearization`` and the stacked ``stacked_jacobians``;
 - one ``pin.forwardKinematics`` + ``pin.computeJointJacobians`` call on the
@@ -144,20 +146,22 @@ def floor_us(mech, repeat: int, number: int = 2000) -> dict[str, float]:
     return results
 
 
-def batched_g_us(mech, actuators: np.ndarray, guesses, repeat: int) -> tuple[float, int]:
+def batched_g_us(mech, actuators: np.ndarray, guesses, repeat: int, inverses=None) -> tuple[float, int]:
     """g over all poses at once (Solver.solutions_from_actuators): time / poses (us), the best of ``repeat``, failures."""
     times, failed = [], 0
     for _ in range(repeat):
         start = CLOCK()
-        _, errors = mech.solver.solutions_from_actuators(actuators + mech.offsets, guesses)
+        _, errors = mech.solver.solutions_from_actuators(actuators + mech.offsets, guesses, inverses=inverses)
         times.append((CLOCK() - start) / len(actuators))
         failed = max(failed, len(errors))
     return 1e6 * min(times), failed
 
 
 def jacobian_solutions(mech, configurations: list) -> list:
-    """The closure solutions at these configurations (what the Jacobian reuses: their closure Jacobians)."""
-    return [mech.solver.solution_from_actuators(mech.actuator_values(q), q) for q in configurations]
+    """The batched closure solutions at these configurations (what a fit's Jacobian reuses: their closure Jacobians and inverses)."""
+    actuators = np.array([mech.actuator_values(q) for q in configurations])
+    solutions, _ = mech.solver.solutions_from_actuators(actuators, configurations, keep_inverses=True)
+    return solutions
 
 
 def jacobian_us(mech, params, configurations: list, repeat: int) -> dict[str, float]:
@@ -250,8 +254,12 @@ def measure(args: argparse.Namespace) -> dict:
     params = ParameterSet(mech)
     nearby = params.apply(np.full(len(params), 1e-6))  # the previous evaluation of a calibration
     warm = [nearby.configuration_from_actuators(row + nearby.offsets) for row in actuators]
+    # What a calibration's evaluation starts from: the last evaluation's batched solutions, with their closure inverses.
+    previous, _ = nearby.solver.solutions_from_actuators(actuators + nearby.offsets, warm, keep_inverses=True)
+    inverses = [None if solution is None else solution.inverse for solution in previous]
     figures["g_batched_cold_us"] = batched_g_us(mech, actuators, None, args.repeat)
-    figures["g_batched_warm_us"] = batched_g_us(mech, actuators, warm, args.repeat)
+    figures["g_batched_warm_q_us"] = batched_g_us(mech, actuators, warm, args.repeat)
+    figures["g_batched_warm_us"] = batched_g_us(mech, actuators, warm, args.repeat, inverses)
     figures["jacobian_us"] = jacobian_us(mech, params, warm[: min(len(warm), 200)], args.repeat)
     figures["parameters"] = len(params)
     if args.profile > 0:
@@ -287,6 +295,7 @@ def print_report(figures: dict, args: argparse.Namespace) -> None:
         print(report_line(label, value, target, floor))
     print(f"batched over poses ({figures['parameters']} parameters for the Jacobian), per pose:")
     print(report_line("g, all poses at once, cold starts", figures["g_batched_cold_us"], TARGET_G_FLOORS, floor, "floors"))
+    print(report_line("g, all poses at once, warm, q only", figures["g_batched_warm_q_us"], TARGET_G_FLOORS, floor, "floors"))
     print(report_line("g, all poses at once, warm starts", figures["g_batched_warm_us"], TARGET_G_FLOORS, floor, "floors"))
     for name, value in figures["jacobian_us"].items():
         print(report_line("observation Jacobian, " + name, value, TARGET_JACOBIAN_FLOORS, floor, "floors"))
@@ -304,7 +313,8 @@ def write_json(figures: dict, path: str) -> None:
     out = dict(figures)
     for key in ("g_inv_single_us", "g_single_us"):
         out[key], out[key.replace("_us", "_mean_us")] = figures[key]
-    for key in ("g_inv_batch_random_us", "g_batch_random_us", "g_inv_batch_path_us", "g_batch_path_us", "g_batched_cold_us", "g_batched_warm_us"):
+    batches = ("g_inv_batch_random_us", "g_batch_random_us", "g_inv_batch_path_us", "g_batch_path_us", "g_batched_cold_us")
+    for key in batches + ("g_batched_warm_q_us", "g_batched_warm_us"):
         out[key], out[key.replace("_us", "_failed")] = figures[key]
     with open(path, "w", encoding="utf-8") as stream:
         json.dump(out, stream, indent=2)

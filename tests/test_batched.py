@@ -220,3 +220,111 @@ def test_stacked_position_view_reads_every_closure() -> None:
     residual = system.residual(q)
     np.testing.assert_array_equal(residual, np.concatenate(system._positions))
     assert residual is not system.residual(q)  # a copy, not the view
+
+
+def test_chord_steps_from_carried_inverses_reach_the_single_pose_solutions(robots):
+    """Warm starts with the closure inverses of a nearby model's batched solves (a fit's next evaluation): the single-pose
+    solver's configurations within what the closure tolerance allows, its checks, and the inverse at the answer exact."""
+    from mc_pin.closure import RESIDUAL_TOLERANCE
+
+    nominal, params, readings = robots["multicraft"]
+    rng = np.random.default_rng(11)
+    before = params.apply(rng.normal(0.0, 1e-4, len(params)))
+    after = params.apply(rng.normal(0.0, 1e-4, len(params)))
+    previous, errors = before.solver.solutions_from_actuators(readings + before.offsets, keep_inverses=True)
+    assert errors == {} and all(s.inverse is not None for s in previous)
+    targets = readings + after.offsets
+    many, errors = after.solver.solutions_from_actuators(targets, [s.q for s in previous], inverses=[s.inverse for s in previous])
+    assert errors == {}
+    free = after.nonactuated_v
+    for k, solution in enumerate(many):
+        single = after.solver.solution_from_actuators(targets[k], previous[k].q)
+        exact = np.linalg.inv(single.jacobian[:, free])
+        # Both residuals below the tolerance: the configurations differ by at most |A^-1| times their difference.
+        bound = 2.0 * np.linalg.norm(exact, 2) * np.sqrt(len(single.residual)) * RESIDUAL_TOLERANCE
+        assert np.abs(solution.q - single.q).max() <= bound
+        assert np.abs(solution.residual).max() < RESIDUAL_TOLERANCE
+        np.testing.assert_allclose(solution.jacobian, after.system.residual_and_jacobian(solution.q)[1], rtol=0, atol=1e-12)
+        assert np.abs(solution.inverse - np.linalg.inv(solution.jacobian[:, free])).max() <= 1e-12 * np.abs(exact).max()
+
+
+def test_bad_inverses_fall_back_to_newton(robots):
+    """Inverses that approximate nothing (zeros, noise, the wrong shape) cost iterations, never answers."""
+    nominal, params, readings = robots["multicraft"]
+    targets = readings[:8] + nominal.offsets
+    plain, _ = nominal.solver.solutions_from_actuators(targets)
+    size, free = nominal.system.size, nominal.nonactuated_v.size
+    rng = np.random.default_rng(2)
+    for inverses in ([np.zeros((free, size))] * 8, list(rng.normal(size=(8, free, size))), [np.eye(3)] * 8):
+        many, errors = nominal.solver.solutions_from_actuators(targets, inverses=inverses)
+        assert errors == {}
+        for solution, reference in zip(many, plain):
+            np.testing.assert_allclose(solution.q, reference.q, rtol=0, atol=1e-10)
+            np.testing.assert_allclose(solution.inverse, np.linalg.inv(solution.jacobian[:, nominal.nonactuated_v]), rtol=0, atol=1e-9)
+
+
+def test_refined_inverses_converge_from_nearby_and_give_up_from_afar() -> None:
+    """Newton-Schulz from a perturbed inverse: LAPACK's inverse to round-off; from a far guess: marked for another route."""
+    from mc_pin.closure import refine_inverses
+
+    rng = np.random.default_rng(8)
+    matrices = rng.normal(size=(20, 15, 15)) + 6.0 * np.eye(15)
+    exact = np.linalg.inv(matrices)
+    near = exact @ (np.eye(15) + 1e-3 * rng.normal(size=(20, 15, 15)))
+    refined, ok = refine_inverses(matrices, near)
+    assert ok.all()
+    assert np.abs(refined - exact).max() <= 1e-13 * np.abs(exact).max()
+    far = rng.normal(size=(20, 15, 15))
+    _, ok = refine_inverses(matrices, far)
+    assert not ok.any()
+
+
+def test_checks_from_inverses_pass_only_what_the_direct_check_passes(robots):
+    """The batched check through the solves' inverses (dg/da) clears a pose only where the direct route
+    (dg^-1/dj_v by LU) passes it too, including a pose moved next to a singular configuration."""
+    mech, _, readings = robots["multicraft"]
+    solutions, _ = mech.solver.solutions_from_actuators(readings + mech.offsets, keep_inverses=True)
+    poses = np.arange(len(solutions))
+    cleared = mech.solver._cleared_by_inverses(solutions, poses)
+    direct = mech.solver._conditioned_directly(solutions)
+    assert cleared.any() and not (cleared & ~direct).any()
+    assert (cleared == direct).all()  # MultiCraft is well conditioned in its workspace: the bound clears all
+    # A Jacobian whose arm block is nearly singular (two equal columns up to 1e-9): neither route passes it.
+    from dataclasses import replace
+
+    bent = solutions[0].jacobian.copy()
+    bent[:, mech.arm_v[1]] = bent[:, mech.arm_v[0]] * (1.0 + 1e-9)
+    free = mech.nonactuated_v
+    singular = replace(solutions[0], jacobian=bent, inverse=np.linalg.pinv(bent[:, free]))
+    assert not mech.solver._cleared_by_inverses([singular], np.arange(1))[0]
+
+
+def test_stacked_jacobians_from_carried_inverses_equal_the_single_pose_linearization(robots):
+    """The observation Jacobian with A^-1 from the closure solves (refined inverses) equals Linearization.pinocchio()."""
+    nominal, params, readings = robots["multicraft"]
+    delta = np.random.default_rng(6).normal(0.0, 1e-4, len(params))
+    mech = params.apply(delta)
+    near, _ = nominal.solver.solutions_from_actuators(readings + nominal.offsets, keep_inverses=True)
+    solutions, _ = mech.solver.solutions_from_actuators(readings + mech.offsets, [s.q for s in near], inverses=[s.inverse for s in near])
+    assert batched.solution_inverses(mech, solutions) is not None
+    stacked = stacked_jacobians(mech, params, delta, solutions)
+    for solution, block in zip(solutions, stacked):
+        single = Linearization(mech, params, delta, solution.q).pinocchio()
+        assert np.abs(block - single).max() <= 1e-12 * np.abs(single).max()
+
+
+@pytest.mark.parametrize("robot", ["multicraft", "fivebar", "digit", "ur5"])
+def test_joint_placements_read_through_one_view_equal_pinocchios(robots, robot):
+    """pose_kinematics reads every joint's oMi through one view of Pinocchio's vector: the placements of a separate pass."""
+    import pinocchio as pin
+
+    mech, _, readings = robots[robot]
+    assert batched.placements_view(mech.linearization_data.oMi.tolist()) is not None
+    configurations = [mech.configuration_from_actuators(r + mech.offsets) for r in readings[:5]]
+    kin = batched.pose_kinematics(mech, configurations)
+    data = mech.model.createData()
+    for k, q in enumerate(configurations):
+        pin.forwardKinematics(mech.model, data, q)
+        for joint in range(mech.model.njoints):
+            np.testing.assert_array_equal(kin.joint_rotation[k, joint], data.oMi[joint].rotation)
+            np.testing.assert_array_equal(kin.joint_translation[k, joint], data.oMi[joint].translation)

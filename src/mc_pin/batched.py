@@ -24,7 +24,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import pinocchio as pin
@@ -57,6 +57,8 @@ class PoseKinematics:
         tool_rotation: (K, 3, 3) rotation of ``tool_to_world``.
         tool_translation: (K, 3) tool point in the world (m).
         tool_jacobian: (K, 6, nv) tool Jacobian, tool point, world axes, [linear; angular].
+        closure_inverse: (K, free, rows) inverses of the closure Jacobians' non-actuated columns
+            (:attr:`mc_pin.closure.Solution.inverse`), when every pose's solve gave one; else None.
     """
 
     q: np.ndarray
@@ -66,15 +68,21 @@ class PoseKinematics:
     tool_rotation: np.ndarray
     tool_translation: np.ndarray
     tool_jacobian: np.ndarray
+    closure_inverse: np.ndarray | None = None
 
 
 def pose_kinematics(
-    mech: Mechanism, configurations: Sequence[np.ndarray] | np.ndarray, closure_jacobians: list[np.ndarray] | None = None
+    mech: Mechanism,
+    configurations: Sequence[np.ndarray] | np.ndarray,
+    closure_jacobians: list[np.ndarray] | None = None,
+    closure_inverses: list[np.ndarray | None] | None = None,
 ) -> PoseKinematics:
     """Pinocchio's placements and Jacobians at K configurations (one pass per pose, this thread's scratch data).
 
     ``closure_jacobians``: the closure Jacobians at these configurations when
     known (from the solves that assembled them); computed otherwise.
+    ``closure_inverses``: the inverses of their non-actuated columns
+    (:attr:`mc_pin.closure.Solution.inverse`), used when every pose has one.
     """
     model, tool_frame = mech.model, mech.tool_frame
     data = mech.linearization_data  # this thread's scratch data (threads share nothing)
@@ -82,29 +90,72 @@ def pose_kinematics(
     count, njoints = len(configurations), model.njoints
     tool = np.empty((count, 4, 4))
     tool_jacobian = np.empty((count, 6, model.nv))
-    # References into data.oMi (updated by each computeJointJacobians): one
-    # list for all poses, their matrices gathered in one concatenate.
-    placements, joint_frames = data.oMi.tolist(), []
+    # References into data.oMi (updated by each computeJointJacobians): read
+    # through one view of the vector's memory when it allows, else one
+    # matrix per joint, gathered in one concatenate.
+    placements = data.oMi.tolist()
+    view, joint_frames = placements_view(placements), []
+    frames = np.empty((count, njoints, 12))
     compute, update, frame_jacobian, world = pin.computeJointJacobians, pin.updateFramePlacement, pin.getFrameJacobian, pin.LOCAL_WORLD_ALIGNED
     for k, q in enumerate(configurations):
         compute(model, data, q)
         tool[k] = update(model, data, tool_frame).homogeneous
         tool_jacobian[k] = frame_jacobian(model, data, tool_frame, world)
-        joint_frames += [placement.homogeneous for placement in placements]
-    homogeneous = np.concatenate(joint_frames).reshape(count, njoints, 4, 4) if count else np.empty((0, njoints, 4, 4))
+        if view is not None:
+            frames[k] = view
+        else:
+            joint_frames += [placement.homogeneous for placement in placements]
+    if view is not None:  # [R column by column; p] per joint
+        joint_rotation, joint_translation = frames[:, :, :9].reshape(count, njoints, 3, 3).transpose(0, 1, 3, 2), frames[:, :, 9:]
+    else:
+        homogeneous = np.concatenate(joint_frames).reshape(count, njoints, 4, 4) if count else np.empty((0, njoints, 4, 4))
+        joint_rotation, joint_translation = homogeneous[:, :, :3, :3], homogeneous[:, :, :3, 3]
     if closure_jacobians is None:
         closure = np.array([mech.system.residual_and_jacobian(q)[1] for q in configurations]).reshape(count, mech.system.size, model.nv)
     else:
         closure = np.asarray(closure_jacobians, dtype=float).reshape(count, mech.system.size, model.nv)
+    inverses = None
+    free = mech.nonactuated_v.size
+    if closure_inverses is not None and count and all(inverse is not None for inverse in closure_inverses):
+        inverses = np.array(closure_inverses, dtype=float).reshape(count, free, mech.system.size)
     return PoseKinematics(
         configurations,
         closure,
-        homogeneous[:, :, :3, :3],
-        homogeneous[:, :, :3, 3],
+        joint_rotation,
+        joint_translation,
         tool[:, :3, :3],
         tool[:, :3, 3],
         tool_jacobian,
+        inverses,
     )
+
+
+def placements_view(placements: list[pin.SE3]) -> np.ndarray | None:
+    """One read-only (n, 12) view [R column by column; p] of n placements that lie evenly in memory, or None.
+
+    ``data.oMi.tolist()`` gives references into one ``std::vector`` of SE3
+    (updated in place by each kinematics pass), each a column-major 3 x 3
+    rotation followed by its translation.  One copy of this view reads every
+    joint's placement at once (a twentieth of the time of one ``homogeneous``
+    per joint).  Checked against each placement's own rotation and
+    translation; any other layout gives None.
+    """
+    if len(placements) < 2:
+        return None
+    rotations = [placement.rotation for placement in placements]
+    translations = [placement.translation for placement in placements]
+    item = rotations[0].itemsize
+    if any(r.strides != (item, 3 * item) or r.dtype != np.float64 or t.strides != (item,) for r, t in zip(rotations, translations)):
+        return None
+    starts = [r.__array_interface__["data"][0] for r in rotations]
+    distance = starts[1] - starts[0]
+    if distance <= 0 or any(b - a != distance for a, b in zip(starts[:-1], starts[1:])):
+        return None
+    view = np.lib.stride_tricks.as_strided(rotations[0], shape=(len(placements), 12), strides=(distance, item), writeable=False)
+    ends = [t.__array_interface__["data"][0] for t in translations]
+    if [row[0:1].__array_interface__["data"][0] for row in view] != starts or [row[9:10].__array_interface__["data"][0] for row in view] != ends:
+        return None
+    return view
 
 
 def world_twists(mech: Mechanism, params: ParameterSet, delta: np.ndarray, kin: PoseKinematics) -> np.ndarray:
@@ -246,7 +297,7 @@ def observation_jacobians(mech: Mechanism, params: ParameterSet, delta: np.ndarr
     direct = np.arange(count)
     out = np.empty((count, 6, len(params)))
     if rows == free.size and count:
-        gains, regular = _tool_gains(matrices, kin.tool_jacobian[:, :, free])
+        gains, regular = _tool_gains(matrices, kin.tool_jacobian[:, :, free], kin.closure_inverse)
         if regular.all():
             return _folded_jacobians(mech, params, delta, kin, gains)
         if regular.any():
@@ -260,19 +311,21 @@ def observation_jacobians(mech: Mechanism, params: ParameterSet, delta: np.ndarr
     return out
 
 
-def _tool_gains(matrices: np.ndarray, tool_free: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _tool_gains(matrices: np.ndarray, tool_free: np.ndarray, inverses: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """G = J_tool,free A^-1 (K, 6, rows) for square closure blocks A (K, rows, rows), and which poses may use it.
 
     A pose may when |A^-1|_F |A|_F <= LU_BOUND: a bound on A's condition
     number, so that no round-off of a (numerically) singular block is
     amplified; the others (and all poses when one block is exactly
-    singular) are marked False.
+    singular) are marked False.  ``inverses``: A^-1 when known (the closure
+    solves', refined to round-off); else by one batched LAPACK inverse.
     """
     count = len(matrices)
-    try:
-        inverses = np.linalg.inv(matrices)
-    except np.linalg.LinAlgError:
-        return np.zeros((count, 6, matrices.shape[1])), np.zeros(count, dtype=bool)
+    if inverses is None:
+        try:
+            inverses = np.linalg.inv(matrices)
+        except np.linalg.LinAlgError:
+            return np.zeros((count, 6, matrices.shape[1])), np.zeros(count, dtype=bool)
     norm_inverse = np.einsum("kij,kij->k", inverses, inverses)
     norm_matrix = np.einsum("kij,kij->k", matrices, matrices)
     return tool_free @ inverses, norm_inverse * norm_matrix <= LU_BOUND**2
@@ -446,7 +499,20 @@ def _skews(points: np.ndarray) -> np.ndarray:
 
 def _poses(kin: PoseKinematics, index: np.ndarray) -> PoseKinematics:
     """The kinematics of some of the poses (a boolean mask or row numbers)."""
-    return PoseKinematics(*(np.asarray(getattr(kin, name))[index] for name in PoseKinematics.__dataclass_fields__))
+    parts: dict[str, Any] = {}
+    for name in PoseKinematics.__dataclass_fields__:
+        value = getattr(kin, name)
+        parts[name] = None if value is None else np.asarray(value)[index]
+    return PoseKinematics(**parts)
+
+
+def solution_inverses(mech: Mechanism, solutions: Sequence) -> list[np.ndarray | None] | None:
+    """The closure inverses of g's solutions (:attr:`mc_pin.closure.Solution.inverse`) for :func:`pose_kinematics`,
+    or None unless every one has an inverse over ``mech``'s non-actuated coordinates."""
+    free = mech.nonactuated_v
+    if not all(s.inverse is not None and s.free is not None and (s.free is free or np.array_equal(s.free, free)) for s in solutions):
+        return None
+    return [s.inverse for s in solutions]
 
 
 def tool_pose_errors(kin: PoseKinematics, rotations: np.ndarray, translations: np.ndarray) -> np.ndarray:

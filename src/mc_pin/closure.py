@@ -44,6 +44,14 @@ RESIDUAL_TOLERANCE = 1e-12
 #: A Newton step is followed by a chord step (the same Jacobian) when that step is predicted to
 #: converge with this safety factor: |r|^2 / |r_before| below CHORD_SAFETY * tol (:func:`_wants_jacobian`).
 CHORD_SAFETY = 0.1
+#: A batched solve started with approximate inverses of the closure Jacobian (:func:`solve_many`) keeps
+#: stepping with them while each step shrinks |r| at least this many times (a chord iteration's rate).
+CHORD_RATE = 0.01
+#: Newton-Schulz refinements of an approximate inverse X of A (:func:`refine_inverses`): at most this many,
+#: each X <- X + X (I - A X), which squares I - A X; the step taken from |I - A X|_F <= INVERSE_TOLERANCE
+#: is the last (it leaves 1e-14 and round-off).
+INVERSE_STEPS = 6
+INVERSE_TOLERANCE = 1e-7
 #: Minimum-norm least squares with a closure Jacobian (Gauss-Newton steps,
 #: dq/dp, dq/da): singular values below RCOND times the largest are dropped
 #: (relative, no unit; ``numpy.linalg.lstsq``'s ``rcond``).
@@ -248,12 +256,24 @@ def _evenly_spaced(vectors: list[np.ndarray]) -> np.ndarray | None:
 
 @dataclass(frozen=True)
 class Solution:
-    """A converged closure solve."""
+    """A converged closure solve.
+
+    Attributes:
+        q: The configuration (nq).
+        residual: The closure residual there (m, rad).
+        jacobian: The closure Jacobian there (rows x nv).
+        iterations: Newton iterations taken.
+        inverse: (free x rows) inverse of the Jacobian's ``free`` columns at q when that block is square
+            and regular and the solve was batched (:func:`solve_many`), else None.
+        free: The velocity indices the solve moved (those columns), with ``inverse``.
+    """
 
     q: np.ndarray
     residual: np.ndarray
     jacobian: np.ndarray
     iterations: int
+    inverse: np.ndarray | None = None
+    free: np.ndarray | None = None
 
 
 def solve(
@@ -349,6 +369,8 @@ def solve_many(
     tol: float = RESIDUAL_TOLERANCE,
     max_iterations: int = 50,
     wheres: list[str] | None = None,
+    inverses: list[np.ndarray | None] | None = None,
+    keep_inverses: bool = False,
 ) -> list[Solution | ConvergenceError]:
     """:func:`solve` at K starts at once: the same iterations, tolerances and failures, pose by pose.
 
@@ -360,40 +382,62 @@ def solve_many(
     (:func:`_least_squares_steps`).  A pose leaves the active set as soon as it
     converges or fails.
 
+    ``inverses``: per start, an approximate inverse X of the square closure
+    block A = dc/dq_free near it, or None (a fit's evaluation passes the
+    inverses of its last solutions: the model moved a little since).  Such a
+    pose takes chord steps -X r, with no Jacobian and no factorisation, while
+    each step shrinks |r| by CHORD_RATE or more; otherwise (and once closed)
+    the Jacobian is computed where it stands and X refined to A^-1 there
+    (:func:`refine_inverses`); a chord step that does not lower |r| is
+    followed by :func:`solve`'s Newton step and line search from that point.
+    Without an inverse a pose iterates exactly as :func:`solve`.  With
+    ``inverses`` or ``keep_inverses``, square blocks end with their inverse
+    at the answer (:attr:`Solution.inverse`: refined from X, else LAPACK's):
+    the next evaluation's X, and the batched checks' and observation
+    Jacobians' A^-1.
+
     Returns, per start, its Solution or the ConvergenceError :func:`solve` would raise.
     """
     model = system.model
     count, size, tol2 = len(starts), system.size, tol * tol
     qs = np.array(starts, dtype=float).reshape(count, model.nq)
     residuals, jacobians = np.empty((count, size)), np.empty((count, size, model.nv))
+    approximations = _approximations(inverses, count, free.size, size)
+    state = _State(qs, residuals, jacobians, np.ones(count, dtype=bool), [None] * count, wheres, tol, *approximations)
     for k in range(count):
-        residuals[k], jacobians[k] = system.residual_and_jacobian(qs[k])
-    results: list[Solution | ConvergenceError | None] = [None] * count
+        if state.chord[k]:  # the Jacobian only where the start is closed already (else where the chord steps stop)
+            residuals[k] = residual = system.residual(qs[k])
+            if _closed(residual @ residual, residual, size, tol, tol2):
+                jacobians[k] = system.residual_and_jacobian(qs[k])[1]
+        else:
+            residuals[k], jacobians[k] = system.residual_and_jacobian(qs[k])
+    state.fresh[:] = ~state.chord  # jacobians[k] is at qs[k] (else at its predecessor: a chord step next)
+    closed_at = np.full(count, -1)
     active = np.arange(count)
-    fresh = np.ones(count, dtype=bool)  # jacobians[k] is at qs[k] (else at its predecessor: a chord step next)
     for iteration in range(max_iterations + 1):
         current = residuals[active]
         norms = np.einsum("ki,ki->k", current, current)
         # max |r| < tol, as solve() tests it, the 2-norm deciding where it can.
         closed = (norms < tol2) | ((norms <= size * tol2) & (np.abs(current).max(axis=1, initial=0.0) < tol))
-        for k in active[closed]:
-            results[k] = Solution(qs[k], residuals[k], jacobians[k], iteration)
+        closed_at[active[closed]] = iteration
         active, norms = active[~closed], norms[~closed]
         if iteration == max_iterations or free.size == 0:
             for k in active:
-                results[k] = _failure(qs[k], residuals[k], iteration, wheres[k] if wheres else "")
+                state.results[k] = _failure(qs[k], residuals[k], iteration, wheres[k] if wheres else "")
             break
         if not active.size:
             break
-        directions = _least_squares_steps(jacobians[active][:, :, free], residuals[active])
-        state = _State(qs, residuals, jacobians, fresh, results, wheres, tol)
-        active = _line_searches(system, free, state, active, directions, norms, iteration)
-    return results  # type: ignore[return-value]
+        active = _line_searches(system, free, state, active, _directions(state, free, active), norms, iteration)
+    return _solutions(state, free, closed_at, keep_inverses or inverses is not None)
 
 
 @dataclass
 class _State:
-    """The stacked state of :func:`solve_many` that its line searches update in place."""
+    """The stacked state of :func:`solve_many` that its line searches update in place.
+
+    ``chord[k]``: pose k steps with its approximate inverse ``inverses[k]``;
+    ``approximate[k]``: ``inverses[k]`` holds one (refined at the answer).
+    """
 
     qs: np.ndarray
     residuals: np.ndarray
@@ -402,29 +446,71 @@ class _State:
     results: list
     wheres: list[str] | None
     tol: float
+    inverses: np.ndarray
+    chord: np.ndarray
+    approximate: np.ndarray
+
+
+def _approximations(inverses: list[np.ndarray | None] | None, count: int, cols: int, rows: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(K, cols, rows) stacked approximate inverses (zeros where none), and twice the mask of the poses that have one."""
+    given = np.zeros(count, dtype=bool)
+    if inverses is None or rows != cols or not rows:
+        return np.zeros((count, cols, rows)), given, given.copy()
+    if all(inverse is not None for inverse in inverses):  # the usual case: one copy
+        stacked = np.array(inverses, dtype=float)
+        if stacked.shape == (count, cols, rows):
+            given[:] = True
+            return stacked, given, given.copy()
+    stacked = np.zeros((count, cols, rows))
+    for k, inverse in enumerate(inverses):
+        if inverse is not None and np.shape(inverse) == (cols, rows):
+            stacked[k], given[k] = inverse, True
+    return stacked, given, given.copy()
+
+
+def _directions(state: _State, free: np.ndarray, active: np.ndarray) -> np.ndarray:
+    """The steps of the active poses: -X r (chord poses), Gauss-Newton's from their Jacobians (the others)."""
+    chord = state.chord[active]
+    if not chord.any():
+        return _least_squares_steps(state.jacobians[active][:, :, free], state.residuals[active])
+    out = np.empty((len(active), free.size))
+    poses = active[chord]
+    out[chord] = -np.einsum("kij,kj->ki", state.inverses[poses], state.residuals[poses])
+    if not chord.all():
+        poses = active[~chord]
+        out[~chord] = _least_squares_steps(state.jacobians[poses][:, :, free], state.residuals[poses])
+    return out
 
 
 def _line_searches(
     system: ClosureSystem, free: np.ndarray, state: _State, active: np.ndarray, directions: np.ndarray, norms: np.ndarray, iteration: int
 ) -> np.ndarray:
-    """One step of :func:`solve` at each active pose (in place): the full step, else backtracking; the poses still going."""
+    """One step of :func:`solve` at each active pose (in place): the full step, else backtracking; the poses still going.
+
+    A chord pose whose step shrank |r| less than CHORD_RATE times gets its
+    Jacobian and, after the loop, its inverse refined there (:func:`_refresh`).
+    """
     model, size, tol = system.model, system.size, state.tol
-    tol2 = tol * tol
+    tol2, rate2 = tol * tol, CHORD_RATE * CHORD_RATE
+    safe2 = CHORD_SAFETY * CHORD_SAFETY * tol2
     integrate, trial, jacobian = pin.integrate, system._trial_residual, system._jacobian
-    qs, residuals, jacobians, fresh = state.qs, state.residuals, state.jacobians, state.fresh
+    qs, residuals, jacobians = state.qs, state.residuals, state.jacobians
+    poses = active.tolist()
+    # Python bools, floats and ints: the loop below is per pose.
+    fresh, chord, previous = state.fresh[active].tolist(), state.chord[active].tolist(), norms.tolist()
     steps = np.zeros((len(active), model.nv))
     steps[:, free] = directions
     going = np.ones(len(active), dtype=bool)
-    previous = norms.tolist()  # Python floats and ints: the loop below is per pose
-    for i, k in enumerate(active.tolist()):
+    refresh = []
+    for i, k in enumerate(poses):
         q_try = integrate(model, qs[k], steps[i])
         residual_try = trial(q_try)
         norm, alpha = residual_try @ residual_try, 1.0
         if not norm < (1.0 - 1e-4) * previous[i]:
             direction, alpha = directions[i], 0.5
-            if not fresh[k]:  # the chord step failed: Newton's, from the Jacobian at q
+            if not fresh[i]:  # the chord step failed: Newton's, from the Jacobian at q
                 residuals[k], jacobians[k] = system.residual_and_jacobian(qs[k])
-                direction, fresh[k], alpha = _least_squares_step(jacobians[k].T[free].T, residuals[k]), True, 1.0
+                direction, fresh[i], alpha, chord[i] = _least_squares_step(jacobians[k].T[free].T, residuals[k]), True, 1.0, False
             q_try, residual_try, alpha = _backtrack(system, qs[k], direction, free, previous[i], alpha)
             if q_try is None:
                 state.results[k] = _failure(qs[k], residuals[k], iteration, state.wheres[k] if state.wheres else "")
@@ -432,10 +518,105 @@ def _line_searches(
                 continue
             norm = residual_try @ residual_try
         qs[k], residuals[k] = q_try, residual_try
-        fresh[k] = _wants_jacobian(norm, residual_try, previous[i], alpha, size, tol, tol2)
-        if fresh[k]:
+        if chord[i]:  # its Jacobian once closed, or where the chord steps slow down (unless the next one closes)
+            closed = norm < tol2 or _closed(norm, residual_try, size, tol, tol2)
+            fresh[i] = closed or not (norm <= rate2 * previous[i] or norm * norm < safe2 * previous[i])
+            if fresh[i] and not closed:
+                refresh.append(k)
+        else:
+            fresh[i] = _wants_jacobian(norm, residual_try, previous[i], alpha, size, tol, tol2)
+        if fresh[i]:
             jacobians[k] = jacobian()
+    state.fresh[active], state.chord[active] = fresh, chord
+    if refresh:
+        _refresh(state, free, np.array(refresh))
     return active[going]
+
+
+def _refresh(state: _State, free: np.ndarray, poses: np.ndarray) -> None:
+    """Chord poses whose steps slowed down: their inverses refined to their fresh Jacobians (Newton steps next);
+    a pose whose inverse does not refine steps as :func:`solve` from there on."""
+    refined, ok = refine_inverses(state.jacobians[poses][:, :, free], state.inverses[poses])
+    state.inverses[poses[ok]] = refined[ok]
+    state.chord[poses[~ok]] = False
+
+
+def _solutions(state: _State, free: np.ndarray, closed_at: np.ndarray, keep: bool) -> list:
+    """The results of :func:`solve_many`: each converged pose's Solution, with its inverse for square blocks when ``keep``."""
+    done = np.flatnonzero(closed_at >= 0)
+    inverses: list = [None] * len(closed_at)
+    if keep and done.size and state.jacobians.shape[1] == free.size:
+        every = done.size == len(closed_at)
+        blocks = (state.jacobians if every else state.jacobians[done])[:, :, free]
+        approximate = state.approximate if every else state.approximate[done]
+        if approximate.all():
+            exact, ok = refine_inverses(blocks, state.inverses if every else state.inverses[done])
+        else:
+            exact, ok = np.empty_like(blocks), np.zeros(done.size, dtype=bool)
+            if approximate.any():
+                exact[approximate], ok[approximate] = refine_inverses(blocks[approximate], state.inverses[done[approximate]])
+        if not ok.all():
+            rest = np.flatnonzero(~ok)
+            exact[rest], ok[rest] = _lapack_inverses(blocks[rest])
+        for i, k in enumerate(done.tolist()):
+            if ok[i]:
+                inverses[k] = exact[i]
+    qs, residuals, jacobians, results = state.qs, state.residuals, state.jacobians, state.results
+    for k in done.tolist():
+        results[k] = Solution(qs[k], residuals[k], jacobians[k], int(closed_at[k]), inverses[k], free)
+    return results
+
+
+def refine_inverses(matrices: np.ndarray, approximations: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Newton-Schulz refinement X <- X + X (I - A X) of approximate inverses X of square matrices A (K, n, n).
+
+    Converges quadratically where |I - A X| < 1 (an inverse at a nearby
+    configuration or model: 1e-4 -> 1e-8 -> round-off), each step two
+    batched products (a tenth of a batched LAPACK inverse of a 15 x 15).
+    Returns the refined X and, per matrix, whether |I - A X|_F fell to
+    INVERSE_TOLERANCE within INVERSE_STEPS (the step from there leaves
+    |I - A X| at its square, 1e-14, and round-off) and X passes the
+    conditioning bound |X|_F |A|_F <= 1e8 of the LU steps; where not, the
+    caller inverts otherwise.  All matrices step together (no gathers)
+    until each has converged or diverged.
+    """
+    x = np.array(approximations, dtype=float)
+    identity = np.eye(matrices.shape[1])
+    error, product = np.empty_like(x), np.empty_like(x)
+    ok = np.zeros(len(matrices), dtype=bool)
+    going = np.ones(len(matrices), dtype=bool)
+    with np.errstate(all="ignore"):  # a diverging X may overflow: it is given up
+        for _ in range(INVERSE_STEPS):
+            np.matmul(matrices, x, out=error)
+            np.subtract(identity, error, out=error)
+            norm = np.sqrt(np.einsum("kij,kij->k", error, error))
+            x += np.matmul(x, error, out=product)
+            ok |= going & (norm <= INVERSE_TOLERANCE)
+            going &= ~ok & (norm < 0.5)  # diverging or NaN: given up
+            if not going.any():
+                break
+        bound = np.einsum("kij,kij->k", x, x) * np.einsum("kij,kij->k", matrices, matrices)
+    return x, ok & (bound <= 1e16)
+
+
+def _lapack_inverses(matrices: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """LAPACK inverses of square matrices (K, n, n), and which pass |A^-1|_F |A|_F <= 1e8 (an exactly singular one: False)."""
+    out = np.zeros_like(matrices)
+    if not len(matrices):
+        return out, np.zeros(0, dtype=bool)
+    try:
+        out[:] = np.linalg.inv(matrices)
+    except np.linalg.LinAlgError:
+        ok = np.zeros(len(matrices), dtype=bool)
+        for k, matrix in enumerate(matrices):
+            try:
+                out[k], ok[k] = np.linalg.inv(matrix), True
+            except np.linalg.LinAlgError:
+                continue
+    else:
+        ok = np.ones(len(matrices), dtype=bool)
+    bound = np.einsum("kij,kij->k", out, out) * np.einsum("kij,kij->k", matrices, matrices)
+    return out, ok & (bound <= 1e16)
 
 
 def _backtrack(system: ClosureSystem, q: np.ndarray, direction: np.ndarray, free: np.ndarray, norm: float, alpha: float = 0.5) -> tuple:

@@ -110,7 +110,7 @@ def _solutions(mech: Mechanism, readings: np.ndarray, guess: np.ndarray | None) 
     """
     wheres = [f"pose {k}" for k in range(len(readings))]
     guesses = [guess] + [None] * (len(readings) - 1)
-    solutions, errors = mech.solver.solutions_from_actuators(readings + mech.offsets, guesses, wheres, first_error=True)
+    solutions, errors = mech.solver.solutions_from_actuators(readings + mech.offsets, guesses, wheres, first_error=True, keep_inverses=True)
     if errors:
         raise errors[min(errors)]
     return solutions
@@ -123,7 +123,7 @@ def stacked_jacobians(mech: Mechanism, params: ParameterSet, delta: np.ndarray, 
     out = np.empty((len(solutions), 6, len(params)))
     for start in range(0, len(solutions), batched.CHUNK):
         chunk = solutions[start : start + batched.CHUNK]
-        kin = batched.pose_kinematics(mech, [s.q for s in chunk], [s.jacobian for s in chunk])
+        kin = batched.pose_kinematics(mech, [s.q for s in chunk], [s.jacobian for s in chunk], batched.solution_inverses(mech, chunk))
         out[start : start + len(chunk)] = batched.observation_jacobians(mech, params, delta, kin)
     return out
 

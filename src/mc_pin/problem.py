@@ -54,6 +54,10 @@ WARM_START_STEP = 0.1
 #: Poses per batched closure solve (the starts from home, each evaluation's g): its
 #: arrays and the solutions held grow with the poses.
 SOLVE_BLOCK = 4096
+#: Each pose's closure inverse from its last solve (:attr:`mc_pin.closure.Solution.inverse`) is kept for
+#: the next evaluation's chord steps while all of them take at most this many bytes (MultiCraft:
+#: 1.8 kB a pose, about 37,000 poses); beyond, each evaluation's g starts from configurations alone.
+CARRY_INVERSE_BYTES = 64 * 2**20
 
 
 @dataclass(frozen=True)
@@ -139,6 +143,8 @@ class Problem:
         self._branch: list[np.ndarray] | None = None
         #: Each pose's last continued configuration: the next evaluation's start there (see _solve).
         self._previous: list[np.ndarray | None] | None = None
+        #: Each pose's closure inverse from its last solve (None: not kept, see CARRY_INVERSE_BYTES).
+        self._inverses: list[np.ndarray | None] | None = None
         self._where_list: list[str] | None = None
         self._memo: dict[tuple, Residuals] = {}
 
@@ -269,7 +275,7 @@ class Problem:
                 begin, held = start, self._solve(mech, slice(start, min(start + block_size, count)), stay)
                 configurations += [s.q for s in held]
             solved = held[chunk.start - begin : chunk.stop - begin]
-            kin = batched.pose_kinematics(mech, [s.q for s in solved], [s.jacobian for s in solved])
+            kin = batched.pose_kinematics(mech, [s.q for s in solved], [s.jacobian for s in solved], batched.solution_inverses(mech, solved))
             errors = batched.tool_pose_errors(kin, self._measured_rotation[chunk], self._measured_translation[chunk])
             arms = np.einsum("kij,mj->kmi", kin.tool_rotation, offsets)  # R_k o_m
             positions[chunk, 0] = errors[:, :3]
@@ -337,7 +343,7 @@ class Problem:
         cold = [i for i, solution in enumerate(solutions) if solution is None]
         if cold:
             found, errors = mech.solver.solutions_from_actuators(
-                readings[cold], [branch[rows[i]] for i in cold], [wheres[i] for i in cold], first_error=True, stay=stay
+                readings[cold], [branch[rows[i]] for i in cold], [wheres[i] for i in cold], first_error=True, stay=stay, keep_inverses=True
             )
             if errors:
                 k = min(errors)
@@ -345,6 +351,8 @@ class Problem:
                 raise EstimationError(wheres[cold[k]], why, "check the data or the model") from errors[k]
             for i, solution in zip(cold, found):
                 solutions[i] = solution
+                if solution is not None and self._inverses is not None and self._previous is not None and self._previous[rows[i]] is branch[rows[i]]:
+                    self._inverses[rows[i]] = _own(solution.inverse)  # solved from the pose's next start: its inverse there
         return solutions
 
     def _warm(self, mech: Mechanism, readings: np.ndarray, rows: np.ndarray, wheres: list[str], branch: list) -> list:
@@ -360,18 +368,26 @@ class Problem:
         """
         if self._previous is None:
             self._previous = list(branch)
+            size = mech.system.size
+            if len(self.data) * size * size * 8 <= CARRY_INVERSE_BYTES:
+                self._inverses = [None] * len(self.data)
         solutions: list = [None] * len(rows)
         warm = [i for i, k in enumerate(rows) if self._previous[k] is not None]
         if not warm:
             return solutions
         starts = [self._previous[rows[i]] for i in warm]
-        found, _ = mech.solver.solutions_from_actuators(readings[warm], starts, [wheres[i] for i in warm], retry=False)
+        inverses = None if self._inverses is None else [self._inverses[rows[i]] for i in warm]
+        found, _ = mech.solver.solutions_from_actuators(
+            readings[warm], starts, [wheres[i] for i in warm], retry=False, inverses=inverses, keep_inverses=True
+        )
         for i, start, solution in zip(warm, starts, found):
             if solution is None:
                 continue
             if np.abs(solution.q - start).max() <= WARM_START_STEP:
                 solutions[i] = solution
                 self._previous[rows[i]] = solution.q
+                if self._inverses is not None:
+                    self._inverses[rows[i]] = _own(solution.inverse)
             elif start is branch[rows[i]]:
                 solutions[i] = solution  # what the solve from the branch's configuration gives: not continued
         return solutions
@@ -459,3 +475,8 @@ class Problem:
 
 
 __all__ = ["Problem", "Noise", "Residuals", "DEFAULT_SD_POS", "DEFAULT_SD_ROT"]
+
+
+def _own(inverse: np.ndarray | None) -> np.ndarray | None:
+    """A copy of a solution's closure inverse (a view into its whole batch's array, which it would keep alive)."""
+    return None if inverse is None else inverse.copy()

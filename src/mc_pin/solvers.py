@@ -112,6 +112,9 @@ class Solver:
         self._ranged_upper = np.array([j.upper + LIMIT_SLACK for j in ranged])
         self._ranged_revolute = np.array([model.joints[j.id].shortname() in REVOLUTE_JOINTS for j in ranged], dtype=bool)
         self._nonarm_arm_v = np.concatenate([self._nonarm_v, self._arm_v])
+        # Position of each arm joint among the non-actuated coordinates (-1: an actuated arm joint).
+        position = {int(v): i for i, v in enumerate(self._nonact_v)}
+        self._arm_in_nonact = np.array([position.get(int(v), -1) for v in self._arm_v], dtype=int)
         # Revolute arm joints and actuators: their values are compared modulo 2 pi (the same placement).
         self._arm_periodic = periodic(model, self.arm)
         self._act_periodic = periodic(model, self.actuated)
@@ -257,6 +260,8 @@ class Solver:
         first_error: bool = False,
         retry: bool = True,
         stay: bool = False,
+        inverses: list[np.ndarray | None] | None = None,
+        keep_inverses: bool = False,
     ) -> tuple[list[Solution | None], dict[int, KinematicsError]]:
         """The solves behind g at K poses (K, m), each from its own guess (None: from home), at once.
 
@@ -275,7 +280,14 @@ class Solver:
         a pose it does not solve within :data:`NO_RETRY_ITERATIONS` (or whose
         solution fails the checks) is left None without an error (the caller
         has a better start to try).  With ``stay``, a pose is solved from its
-        guess only (see :meth:`_close`).
+        guess only (see :meth:`_close`).  ``inverses``: per pose, an
+        approximate inverse of the closure block over the non-actuated
+        coordinates near its guess (the :attr:`Solution.inverse` of its last
+        solve), or None: its batched Newton takes chord steps with it
+        (:func:`mc_pin.closure.solve_many`).  With ``inverses`` or
+        ``keep_inverses``, the batched solutions carry the inverse at their
+        answer (for the next call, and for the checks and the stacked
+        observation Jacobians).
         """
         a_v = np.atleast_2d(np.asarray(a_v, dtype=float))
         guesses = [None] * len(a_v) if guesses is None else list(guesses)
@@ -287,7 +299,8 @@ class Solver:
         size = FIRST_ERROR_CHUNK if first_error else max(len(a_v), 1)
         for begin in range(0, len(a_v), size):
             rows = range(begin, min(begin + size, len(a_v)))
-            self._solve_rows(a_v, guesses, wheres, rows, solutions, errors, first_error, retry, stay)
+            keep = inverses if inverses is not None else [None] * len(a_v) if keep_inverses else None
+            self._solve_rows(a_v, guesses, wheres, rows, solutions, errors, first_error, retry, stay, keep)
             if errors and first_error:
                 break
         return solutions, errors
@@ -303,6 +316,7 @@ class Solver:
         first_error: bool,
         retry: bool = True,
         stay: bool = False,
+        inverses: list | None = None,
     ) -> None:
         """:meth:`solutions_from_actuators` on ``rows``: one batched Newton, then each failed pose alone (in place)."""
         if a_v.shape[1] == self.mech.n_actuated:
@@ -312,8 +326,10 @@ class Solver:
             batched = []
         starts = self._first_starts(a_v[batched], [guesses[k] for k in batched])
         if self.closures:
-            iterations = {} if retry else {"max_iterations": NO_RETRY_ITERATIONS}
-            results: list = solve_many(self.system, starts, self._nonact_v, wheres=[wheres[k] or "g" for k in batched], **iterations)
+            iterations = 50 if retry else NO_RETRY_ITERATIONS
+            approximations = None if inverses is None else [inverses[k] for k in batched]
+            where = [wheres[k] or "g" for k in batched]
+            results: list = solve_many(self.system, starts, self._nonact_v, max_iterations=iterations, wheres=where, inverses=approximations)
         else:  # a serial arm: nothing to iterate, the limits checked for all poses at once below
             results = [Solution(q, _NO_ROWS, self._no_rows_jacobian, 0) for q in starts]
         self._keep_checked(batched, results, wheres, solutions)
@@ -613,7 +629,8 @@ class Solver:
         """Per solution, whether it passes :meth:`_check_solution` as it stands, judged over all at once.
 
         True: every ranged joint within its limits and dg^-1/dj_v conditioned
-        below :data:`SINGULARITY_BOUND` (batched LU and singular values).
+        below :data:`SINGULARITY_BOUND` (from the closure inverses the batched
+        solves end with, else a batched LU; then a bound or the singular values).
         False: not decided here (outside a limit, a singular or blown-up
         block): :meth:`_check_solution` is to judge that one alone.
         """
@@ -624,7 +641,44 @@ class Solver:
         ok = np.asarray(((values >= self._ranged_lower) & (values <= self._ranged_upper)).all(axis=1))
         if not (self.mech.independent and self.closures) or not ok.any():
             return ok
-        both = np.array([solutions[k].jacobian for k in np.flatnonzero(ok)])[:, :, self._nonarm_arm_v]
+        cleared = self._cleared_by_inverses(solutions, np.flatnonzero(ok))
+        undecided = np.flatnonzero(ok)[~cleared]
+        if undecided.size:
+            ok[undecided] = self._conditioned_directly([solutions[k] for k in undecided])
+        return ok
+
+    def _cleared_by_inverses(self, solutions: list[Solution], poses: np.ndarray) -> np.ndarray:
+        """Per pose of ``poses``, whether its closure inverse proves cond(dg^-1/dj_v) < SINGULARITY_BOUND.
+
+        With as many actuators as arm joints, dg/da (the arm rows of
+        dq_free/da = -A_free^-1 dc/da, unit rows for actuated arm joints) is
+        the inverse of dg^-1/dj_v, so both have one condition number; a pose
+        whose :attr:`Solution.inverse` A_free^-1 gives
+        |dg/da|_F |(dg/da)^-1|_F < SINGULARITY_BOUND passes (the bound is
+        above the 2-norm condition number), and then dc/dq_N of the direct
+        route is regular too.  The others (no inverse, other sizes, a larger
+        bound) are False: judged directly.
+        """
+        out = np.zeros(len(poses), dtype=bool)
+        # Inverses of this solver's g block (solve_many keeps the very index array it was given).
+        have = [i for i, k in enumerate(poses) if solutions[k].inverse is not None and solutions[k].free is self._nonact_v]
+        if self.mech.n_actuated != self.mech.n_arm or not have:
+            return out
+        inverses = np.array([solutions[poses[i]].inverse for i in have])
+        actuated = np.array([solutions[poses[i]].jacobian for i in have])[:, :, self._act_v]
+        moves = -(inverses @ actuated)  # dq_free/da
+        arm_free = self._arm_in_nonact
+        dg = np.zeros((len(have), self.mech.n_arm, self.mech.n_actuated))
+        free_rows = np.flatnonzero(arm_free >= 0)
+        dg[:, free_rows] = moves[:, arm_free[free_rows]]
+        dg[:, self._act_in_arm[self._act_rows_arm], self._act_rows_arm] = 1.0  # actuated arm joints: unit rows
+        out[have] = _conditioned(dg, exact=False)
+        return out
+
+    def _conditioned_directly(self, solutions: list[Solution]) -> np.ndarray:
+        """Per solution, cond(dg^-1/dj_v) < SINGULARITY_BOUND from its closure Jacobian (batched LU; False: not decided)."""
+        ok = np.ones(len(solutions), dtype=bool)
+        both = np.array([solution.jacobian for solution in solutions])[:, :, self._nonarm_arm_v]
         nonarm, arm = both[:, :, : len(self._nonarm_v)], both[:, :, len(self._nonarm_v) :]
         if nonarm.shape[1] != nonarm.shape[2]:
             ok[:] = False  # rectangular blocks: least squares, pose by pose
@@ -644,8 +698,7 @@ class Solver:
             inverse = np.zeros((len(tangent), self.mech.n_actuated, self.mech.n_arm))
             inverse[:, self._act_rows_arm, self._act_in_arm[self._act_rows_arm]] = 1.0
             inverse[:, self._act_rows_nonarm] = tangent[:, self._act_in_nonarm[self._act_rows_nonarm]]
-        ok[np.flatnonzero(ok)] = regular & _conditioned(inverse)
-        return ok
+        return regular & _conditioned(inverse)
 
     def _within_limits(self, q: np.ndarray) -> bool:
         """Every ranged joint within its limits (with LIMIT_SLACK); False for NaN."""
@@ -707,14 +760,15 @@ def _tangent(jacobian: np.ndarray, free_v: np.ndarray, fixed_v: np.ndarray) -> n
     return -np.linalg.lstsq(free, fixed, rcond=RCOND)[0]
 
 
-def _conditioned(matrices: np.ndarray) -> np.ndarray:
+def _conditioned(matrices: np.ndarray, exact: bool = True) -> np.ndarray:
     """Per stacked matrix (K, m, n), whether its 2-norm condition number s_max / s_min is below SINGULARITY_BOUND.
 
     Square matrices are first judged by the bound cond_2(M) <= |M|_F |M^-1|_F
     (one batched inverse, a third of the time of the singular values): a
     matrix whose bound is below SINGULARITY_BOUND passes; the others (and
     every matrix of a rectangular or singular stack) get their singular
-    values, the exact test of :meth:`Solver._check_solution`.
+    values, the exact test of :meth:`Solver._check_solution` (without
+    ``exact``: False, the bound alone).
     """
     count, rows, cols = matrices.shape
     undecided = np.arange(count)
@@ -728,7 +782,7 @@ def _conditioned(matrices: np.ndarray) -> np.ndarray:
             bound = np.einsum("kij,kij->k", matrices, matrices) * np.einsum("kij,kij->k", inverses, inverses)
             out = bound < SINGULARITY_BOUND**2  # False for NaN
             undecided = np.flatnonzero(~out)
-    if undecided.size:
+    if undecided.size and exact:
         singular_values = np.linalg.svd(matrices[undecided], compute_uv=False)
         with np.errstate(divide="ignore", invalid="ignore"):
             cond = np.where(singular_values[:, -1] > 0, singular_values[:, 0] / singular_values[:, -1], np.inf)
