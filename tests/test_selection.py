@@ -1,8 +1,9 @@
 """The level selection's cheap parts agree with what they stand in for.
 
 - the signed-rank test without scipy.stats gives scipy.stats.wilcoxon's p-values;
-- leave-one-out of a high-leverage pose by chord steps (one residual evaluation
-  each, the fit's Jacobian frozen) agrees with a full refit without the pose;
+- leave-one-out by the hat matrix (no evaluation) and, at a pose of leverage
+  above its bound, by chord steps (one residual evaluation each, the fit's
+  Jacobian frozen) agree with a full refit without the pose;
 - lm's step test stops within its stated distance of the optimum;
 - a problem re-weighted with other SDs re-uses its evaluations, rescaled, and
   they equal fresh ones.
@@ -17,7 +18,17 @@ import scipy.stats
 from mc_pin import estimation
 from mc_pin.estimation import _start, estimate, fit, full_vector
 from mc_pin.problem import Noise, Problem
-from mc_pin.selection import CHORD_TOLERANCE, LEVERAGE_REFIT, LEVERAGE_TOLERANCE, _held_out, chord_left_out, signed_rank_greater
+from mc_pin.selection import (
+    CHORD_TOLERANCE,
+    HAT_AGREEMENT,
+    HAT_RELATIVE,
+    LEVERAGE_REFIT,
+    LEVERAGE_TOLERANCE,
+    _held_out,
+    chord_left_out,
+    leave_one_out,
+    signed_rank_greater,
+)
 
 from conftest import noisy_multicraft
 
@@ -51,27 +62,56 @@ def noisy_fit():
     return params, problem, geometry
 
 
-def test_chord_left_out_agrees_with_full_refits(noisy_fit, monkeypatch) -> None:
-    """At every pose of leverage above LEVERAGE_REFIT the chord settles and its held-out position
-    error is within CHORD_AGREEMENT SDs of the refit without the pose run to least_squares' own
-    tolerance; it costs a few residual evaluations where the refit took many with a Jacobian."""
+def _refit_held_out(problem, params, geometry, pose: int):
+    """The held-out errors of ``pose`` after refitting ``geometry``'s set without it, to least_squares' own 1e-14."""
+    others = problem.subproblem(np.setdiff1d(np.arange(len(problem.data)), [pose]))
+    refit = fit(others, params, geometry.identification, full_vector(params, geometry, problem.extra), "lm", "linear", 200, 1e-14)
+    return _held_out(problem, refit, np.array([pose]), 0), refit.evaluations
+
+
+def test_hat_matrix_and_chord_agree_with_full_refits(noisy_fit, monkeypatch) -> None:
+    """At every pose of leverage above 0.5 (at most LEVERAGE_REFIT here) the hat matrix's held-out
+    position error (no evaluation) is within HAT_AGREEMENT SDs and HAT_RELATIVE of the refit without
+    the pose, and so are chord steps (which settle); the chord costs a few residual evaluations where
+    the refit took many with a Jacobian."""
     params, problem, geometry = noisy_fit
     leverages = np.linalg.eigvalsh(problem.pose_leverages(geometry.params, geometry.vector, LEVERAGE_TOLERANCE))[:, -1]
-    high = np.flatnonzero(leverages > LEVERAGE_REFIT)
-    assert high.size >= 5  # 57 parameters from 35 poses: many poses carry a parameter nearly alone
+    high = np.flatnonzero(leverages > 0.5)
+    assert high.size >= 5 and leverages.max() <= LEVERAGE_REFIT  # 57 parameters from 35 poses
+    by_hat = np.concatenate([fold.position_errors for fold in leave_one_out(problem, geometry).folds])
     monkeypatch.setattr(estimation, "STEP_CHI2", 0.0)  # the reference: least_squares' own tests at 1e-14
     chord_evaluations = refit_evaluations = 0
     for pose in high:
+        reference, used = _refit_held_out(problem, params, geometry, int(pose))
+        expected = reference.position_errors[0]
+        assert abs(by_hat[pose] - expected) < HAT_AGREEMENT * SD_POS + HAT_RELATIVE * expected, pose
         chord = chord_left_out(problem, geometry, int(pose))
         assert chord is not None and chord.settled and chord.change < CHORD_TOLERANCE
-        others = problem.subproblem(np.setdiff1d(np.arange(len(problem.data)), [pose]))
-        refit = fit(others, params, geometry.identification, full_vector(params, geometry, problem.extra), "lm", "linear", 200, 1e-14)
-        reference = _held_out(problem, refit, np.array([pose]), 0)
-        assert abs(chord.fold.position_errors[0] - reference.position_errors[0]) < CHORD_AGREEMENT * SD_POS, pose
+        assert abs(chord.fold.position_errors[0] - expected) < CHORD_AGREEMENT * SD_POS, pose
         assert abs(chord.fold.rotation_errors[0] - reference.rotation_errors[0]) < CHORD_AGREEMENT * SD_ROT, pose
         chord_evaluations += chord.evaluations
-        refit_evaluations += refit.evaluations
+        refit_evaluations += used
     assert chord_evaluations < refit_evaluations
+
+
+def test_poses_above_the_leverage_bound_are_left_out_by_chord_steps(monkeypatch) -> None:
+    """Noise-free, 22 poses for 57 parameters: poses of leverage above LEVERAGE_REFIT, where (I - H_kk)^-1
+    amplifies the distance lm stopped at beyond HAT_AGREEMENT, are left out by evaluating the model (chord
+    steps); every pose's held-out error is then within HAT_AGREEMENT SDs of the refit without it."""
+    nominal, params, data = noisy_multicraft(22, 5, 0.0, 0.0)
+    problem = _start(nominal, params, data, "lm", SD_POS, SD_ROT).problem
+    result = estimate(nominal, params, data, "lm", sd_pos=SD_POS, sd_rot=SD_ROT, structural=None)
+    geometry = next(level.fit for level in result.levels if level.name == "+geometry")
+    leverages = np.linalg.eigvalsh(problem.pose_leverages(geometry.params, geometry.vector, LEVERAGE_TOLERANCE))[:, -1]
+    above = np.flatnonzero(leverages > LEVERAGE_REFIT)
+    assert above.size >= 1
+    scored = leave_one_out(problem, geometry, params)
+    assert scored.evaluations > 0  # the poses above the bound evaluated the model
+    errors = np.concatenate([fold.position_errors for fold in scored.folds])
+    monkeypatch.setattr(estimation, "STEP_CHI2", 0.0)
+    for pose in [*above, int(np.argmax(np.where(leverages > LEVERAGE_REFIT, 0.0, leverages)))]:  # and the highest below it
+        reference, _ = _refit_held_out(problem, params, geometry, int(pose))
+        assert abs(errors[pose] - reference.position_errors[0]) < HAT_AGREEMENT * SD_POS, (pose, leverages[pose])
 
 
 def test_lm_stops_within_its_step_test_of_the_optimum(noisy_fit, monkeypatch) -> None:

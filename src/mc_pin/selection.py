@@ -13,7 +13,7 @@ its markers are held out together):
   the data within the manufacturing tolerance);
 - each level is fitted on all poses and scored by leave-one-pose-out, by the
   hat matrix (:func:`leave_one_out`: the refit without each pose in one SVD;
-  a pose of high leverage by a few chord steps, :func:`chord_left_out`).
+  a pose of leverage above LEVERAGE_REFIT by a few chord steps, :func:`chord_left_out`).
   k-fold (training poses refitted, warm-started; pose k in fold k mod folds)
   when ``folds`` is given: with a few dozen poses k-fold fits on (k-1)/k of
   them, which penalises a larger level more than leave-one-out's n - 1 and
@@ -83,9 +83,20 @@ FOLD_TOLERANCE = 1e-8
 #: largest span no column; a pose block whose I - H_kk is conditioned beyond
 #: its inverse has no redundancy.
 LEVERAGE_TOLERANCE = 1e-10
-#: ... and a pose of leverage above this (its held-out residual amplified more
-#: than twice) is left out by evaluating the model without it instead.
-LEVERAGE_REFIT = 0.5
+#: What the hat matrix's held-out errors may differ from refits without the pose by:
+#: HAT_AGREEMENT measurement SDs plus HAT_RELATIVE of the error (the levels are compared
+#: by the ranks of held-out errors of 1-10 SDs: a 1 % change swaps near ties only).
+HAT_AGREEMENT = 1e-2
+HAT_RELATIVE = 1e-2
+#: The hat matrix's step is exact at the optimum of the linearised fit; lm stops
+#: within sqrt(STEP_CHI2) = 1e-3 SD of it (|J d| for the step d left, of which the
+#: pose's share J_k d), which (I - H_kk)^-1 amplifies by up to 1 / (1 - leverage).
+#: A pose of leverage above this, where that can exceed HAT_AGREEMENT
+#: (1 - 1e-3 / 1e-2), is left out by evaluating the model without it instead.
+#: Below it the step's second-order remainder (what a refit adds) was 0.6 % of the
+#: held-out error at most (6e-2 SD where a level misfits by 10 SDs) on MultiCraft
+#: (22-35 poses, 57 parameters, noise 0-3 times its SD), and chord steps came no closer.
+LEVERAGE_REFIT = 0.9
 #: ... by chord steps (:func:`chord_left_out`), until the next would move its weighted
 #: residual by less than this (measurement SDs: 0.1 um at 0.1 mm); a full refit after
 #: CHORD_STEPS evaluations that have not settled.
@@ -244,13 +255,13 @@ def leave_one_out(problem: Problem, result, params: ParameterSet | None = None, 
     moves the estimate by one Gauss-Newton step, and the refit's residual at
     pose k is (I - H_kk)^-1 r_k, H_kk the pose's block of the hat matrix
     J (J^T J)^-1 J^T (the block-deletion form of Allen's PRESS; exact for the
-    linearised problem at the fit, within micrometres of refits on real data,
-    and free: one SVD).  Where the pose's leverage (largest eigenvalue of
-    H_kk) exceeds LEVERAGE_REFIT the step is long and (I - H_kk)^-1 amplifies
-    what the fit left (round-off on noise-free data): with ``params`` (the
-    set ``result`` was identified from) such a pose is left out by chord
-    steps from the hat matrix's (:func:`chord_left_out`, a few residual
-    evaluations), or refitted without it where they do not settle.  A pose whose block has no redundancy (I - H_kk singular:
+    linearised problem at its optimum, within HAT_AGREEMENT SDs and
+    HAT_RELATIVE of refits, and free: one SVD).  Where the pose's leverage (largest eigenvalue of H_kk)
+    exceeds LEVERAGE_REFIT, (I - H_kk)^-1 amplifies the distance lm stopped
+    at from the optimum beyond that: with ``params`` (the set ``result`` was
+    identified from) such a pose is left out by chord steps from the hat
+    matrix's (:func:`chord_left_out`, a few residual evaluations), or
+    refitted without it where they do not settle.  A pose whose block has no redundancy (I - H_kk singular:
     without it a parameter is not identified) gets an infinite error: the
     level cannot be scored there.  Rejected poses are left out.
     """
