@@ -11,7 +11,11 @@
    MultiCraft, :func:`mc_pin.paper.multicraft.paper_workspace`).
 3. The controller commands the nominal actuators a_v^N = g^-1_N(j_v) (encoder
    readings); the actual robot reaches f_A(g_A(a_v^N + offsets_A)).  Poses the
-   actual robot cannot reach are redrawn.
+   actual robot cannot reach are redrawn, and so are poses near a singularity
+   of the closures (:func:`closure_motion`): there tolerance-sized errors
+   fold the loops far beyond first order, onto another branch or across the
+   singularity, where no fit from the nominal follows (the planar delta's
+   orientation parallelogram, flat within the default window).
 4. Measurement noise by eq. 35's 3 + 3 independent Gaussians, applied where
    the fit's residual is taken (:mod:`mc_pin.problem`: at the tool point, in
    world axes): p_M = p_A + eps_p, R_M = exp3(eps_r) R_A.  Not at the world
@@ -30,7 +34,8 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
-from .closure import solve
+from .closure import RCOND, solve
+from .derivatives import Linearization
 from .exceptions import ConvergenceError, KinematicsError, ParameterError, WorkspaceError
 from .measurements import Measurements
 from .mechanism import DEFAULT_WINDOW, LOOP_WINDOW, Mechanism
@@ -39,6 +44,17 @@ from .solvers import with_joint_values
 
 #: Two closure solutions whose tool poses are this close (homogeneous matrix entries, m or 1) are one.
 SAME_CONFIGURATION = 1e-6
+#: Poses are drawn only where independent manufacturing-tolerance-sized errors
+#: move the closures' non-actuated joints by at most this much at first order
+#: (RMS, rad or m: :func:`closure_motion`).  A first-order motion of a radian
+#: is no small correction: the loops' linearisation no longer predicts where
+#: they close, and near a singularity of the closures (a parallelogram
+#: flattening) the perturbed robot folds onto another branch.  The planar
+#: delta's drawn poses have 0.1-1 rad away from its parallelogram's flat
+#: configuration and 5-25 rad near it, where the calibrated and the actual
+#: robots then differ by millimetres though they agree to 0.3 um elsewhere;
+#: the Cassie-, Disney- and WL16-like legs stay below 0.35 rad.
+SINGULAR_MOTION = 1.0
 
 
 @dataclass(frozen=True)
@@ -224,6 +240,7 @@ def simulate(
     configurations: list[np.ndarray] = []
     redrawn, attempts = 0, 0
     q_nominal, q_actual = None, None
+    params = ParameterSet(nominal)
     while len(readings) < count:
         attempts += 1
         if draws is not None and attempts > len(draws):
@@ -243,6 +260,7 @@ def simulate(
                 # Each pose on the nominal robot's branch from home, as a fit starts it: warm
                 # starts from the previous random pose can flip a four-bar to its other branch.
                 q_nominal = nominal.configuration_from_actuators(reading + nominal.offsets, where="simulated pose")
+            _check_away_from_singularity(params, q_nominal)
             q_actual = _actual_configuration(actual, reading, q_nominal)
         except KinematicsError:
             redrawn += 1
@@ -258,6 +276,46 @@ def simulate(
             progress(len(readings))
     arm_draws = np.array(commanded) if space.space == "arm" else None
     return SimulatedData(arm_draws, np.array(readings), actual_poses, measured, np.array(configurations), redrawn)
+
+
+def closure_motion(params: ParameterSet, q: np.ndarray) -> float:
+    """RMS first-order motion of the non-actuated coordinates (rad or m) that errors of ``params`` cause at ``q``.
+
+    The implicit function theorem on the closures c(q, p) = 0 with the
+    actuators held (the ``pinocchio`` observation method's dq/dp): dq_free =
+    -(dc/dq_free)^+ (dc/dp) dp.  With independent errors dp of SD the
+    manufacturing tolerances (:attr:`ParameterSet.tolerances`, 0.1 mm and
+    0.1 deg), E|dq_free|^2 = ||(dc/dq_free)^+ (dc/dp) diag(SD)||_F^2.  The
+    pseudo-inverse leaves out what the loops cannot absorb at all (an
+    out-of-plane error of a planar loop closed in 6d: outside the range of
+    dc/dq_free, :func:`~mc_pin.derivatives.closable`).  Near a singularity of
+    the closures (dc/dq_free losing rank: a parallelogram flattening) it
+    grows as 1 / the smallest singular value.  0 for a tree.
+
+    With dc/dq_free = U S V^T, |(dc/dq_free)^+ E|_F = |S^-1 U^T E|_F over the
+    singular values above RCOND times the largest (``lstsq``'s truncation).
+    """
+    mech = params.mech
+    if not mech.closures:
+        return 0.0
+    linearization = Linearization(mech, params, np.zeros(len(params)), q)
+    u, singular, _ = np.linalg.svd(linearization.closure_jacobian[:, mech.nonactuated_v], full_matrices=False)
+    kept = singular > RCOND * singular[0] if singular.size and singular[0] > 0 else np.zeros(singular.size, dtype=bool)
+    motion = (u[:, kept].T @ (linearization.closure_effect * params.tolerances)) / singular[kept, None]
+    return float(np.linalg.norm(motion))
+
+
+def _check_away_from_singularity(params: ParameterSet, q: np.ndarray) -> None:
+    """Refuse a pose where tolerance-sized errors move the closures by more than SINGULAR_MOTION at first order.
+
+    Raises:
+        WorkspaceError: :func:`closure_motion` above SINGULAR_MOTION (the pose is redrawn).
+    """
+    motion = closure_motion(params, q)
+    if not motion <= SINGULAR_MOTION:
+        raise WorkspaceError(
+            "simulated pose", f"near a singularity of the closures: tolerance-sized errors move its joints by {motion:.3g} (rad or m) at first order"
+        )
 
 
 def commanded_reading(nominal: Mechanism, q: np.ndarray) -> np.ndarray:
@@ -406,13 +464,17 @@ def reachable_poses(
     """``count`` draws of ``space`` the mechanism can assemble, and their encoder readings.
 
     Draws it cannot reach (outside the workspace, singular) are redrawn, and
-    so are those whose arm tool Jacobian has a condition number above
-    ``max_condition`` when given.
+    so are, when ``max_condition`` is given (test poses), those whose arm
+    tool Jacobian has a condition number above it and those near a
+    singularity of the closures (:data:`SINGULAR_MOTION`, as the calibration
+    poses of :func:`simulate`): a test pose there measures which side of the
+    singularity two robots a micrometre apart fold to, not the calibration.
     """
     draws: list[np.ndarray] = []
     readings: list[np.ndarray] = []
-    unreached, ill_conditioned, beyond = 0, 0, 0
+    unreached, refused = 0, dict.fromkeys(("beyond", "ill_conditioned", "near_singular"), 0)
     low, high = _actuator_bounds(mech, space.margin)
+    params = ParameterSet(mech) if max_condition is not None and mech.closures else None
     for _ in range(50):
         batch_draws = space.sample(rng, 2 * (count - len(draws)) + 1)
         if space.space == "arm":
@@ -421,23 +483,47 @@ def reachable_poses(
             batch = mech.joints_from_actuators(batch_draws + mech.offsets, on_error="skip")
         unreached += len(batch.errors)
         for k, row in zip(batch.index, batch.configurations):
-            if space.space == "arm" and not np.all((mech.actuator_values(row) >= low) & (mech.actuator_values(row) <= high)):
-                beyond += 1  # an arm pose whose actuators pass their limits (less the margin) cannot be commanded
-                continue
-            if max_condition is not None and not _well_conditioned(mech, row, max_condition):
-                ill_conditioned += 1
-                continue
-            if len(draws) < count:
+            why = _refusal(mech, row, (low, high) if space.space == "arm" else None, max_condition, params)
+            if why is not None:
+                refused[why] += 1
+            elif len(draws) < count:
                 draws.append(batch_draws[k])
                 readings.append(mech.actuator_values(row) - mech.offsets)
         if len(draws) == count:
             return np.array(draws), np.array(readings)
     filters = f"{unreached} outside the workspace (the closures, limits or singularity checks refused them)"
-    if beyond:
-        filters += f", {beyond} with an actuator outside its limits"
+    if refused["beyond"]:
+        filters += f", {refused['beyond']} with an actuator outside its limits"
     if max_condition is not None:
-        filters += f", {ill_conditioned} refused by the conditioning filter (tool Jacobian condition number above {max_condition:g})"
+        filters += f", {refused['ill_conditioned']} refused by the conditioning filter (tool Jacobian condition number above {max_condition:g})"
+    if refused["near_singular"]:
+        filters += (
+            f", {refused['near_singular']} near a singularity of the closures "
+            f"(tolerance-sized errors move them by over {SINGULAR_MOTION:g} rad or m)"
+        )
     raise KinematicsError(mech.source, f"only {len(draws)} of {count} random poses could be reached: {filters}", "check --range")
+
+
+def _refusal(
+    mech: Mechanism, q: np.ndarray, bounds: tuple[np.ndarray, np.ndarray] | None, max_condition: float | None, params: ParameterSet | None
+) -> str | None:
+    """Which filter of :func:`reachable_poses` refuses configuration ``q``, or None.
+
+    ``beyond``: an actuator outside ``bounds`` (arm draws: the pose cannot be
+    commanded); ``ill_conditioned``: the tool Jacobian's condition number
+    above ``max_condition``; ``near_singular``: near a singularity of the
+    closures (with ``params``, :data:`SINGULAR_MOTION`).
+    """
+    if bounds is not None and not np.all((mech.actuator_values(q) >= bounds[0]) & (mech.actuator_values(q) <= bounds[1])):
+        return "beyond"
+    if max_condition is not None and not _well_conditioned(mech, q, max_condition):
+        return "ill_conditioned"
+    if params is not None:
+        try:
+            _check_away_from_singularity(params, q)
+        except WorkspaceError:
+            return "near_singular"
+    return None
 
 
 def _actuator_bounds(mech: Mechanism, margin: float) -> tuple[np.ndarray, np.ndarray]:
