@@ -94,3 +94,18 @@ def test_delta_seed_that_stalled_calibrates(tmp_path) -> None:
     figures = json.loads(validation.read_text())
     # A 2-DOF tool cannot reach every 6D program pose: judged from the actual robot's best reach.
     assert figures["reduction_from_reach_percent"] > 99.9, figures
+
+
+def test_a_poor_fit_names_the_poses_near_a_singularity(tmp_path, monkeypatch, capsys) -> None:
+    """Data measured next to the flat parallelogram (the check of simulate switched off): the refusal says so."""
+    import mc_pin.simulation
+
+    monkeypatch.setattr(mc_pin.simulation, "_check_away_from_singularity", lambda params, q: None)
+    data, truth = tmp_path / "s.csv", tmp_path / "t.json"
+    simulate = ["simulate", DELTA, "--tool", "eff", "--out", data, "--truth", truth, "--poses", "35", "--seed", "3"]
+    assert run_cli([*simulate, "--exact", "base", "--exact", "tool"]) == 0
+    capsys.readouterr()
+    assert run_cli(["calibrate", DELTA, data, "--tool", "eff", "--out", tmp_path / "c.urdf"]) == 2
+    error = capsys.readouterr().err
+    assert "poor fit" in error and "poses near a singularity of the loops" in error, error
+    assert "p007 (" in error  # the pose next to the flat parallelogram

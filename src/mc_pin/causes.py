@@ -11,6 +11,9 @@
   measured ones (Kabsch).
 - Frame: when the base is not estimated, a closed-form best-fit frame that
   lowers the residual a lot names the frame.
+- Singularity: training poses near a singularity of the loops, where
+  tolerance-sized errors fold them by radians
+  (:func:`mc_pin.simulation.closure_motion`).
 - Outliers: the worst poses against the median error.
 - Noise: the stated noise against the fit's residual.
 """
@@ -47,8 +50,34 @@ def likely_causes(problem: Problem, result, unreached: list[str], poor: bool = T
         model = None
     if model is not None:
         causes += _distances(problem, model, _tool_point(problem)) + _orientations(problem, model) + _frame(problem, result)
-    causes += _worst_poses(result) + _noise(problem, result)
+    causes += _near_singularity(problem) + _worst_poses(result) + _noise(problem, result)
     return causes
+
+
+def _near_singularity(problem: Problem) -> list[str]:
+    """The training poses where the nominal's closures are near a singularity (above :data:`~mc_pin.simulation.SINGULAR_MOTION`)."""
+    from .parameters import ParameterSet
+    from .simulation import SINGULAR_MOTION, closure_motion
+
+    nominal = problem.nominal
+    if not nominal.closures:
+        return []
+    params = ParameterSet(nominal)
+    near = []
+    for pose, reading in zip(problem.data.pose_ids, problem.data.readings):
+        try:
+            motion = closure_motion(params, nominal.configuration_from_actuators(reading + nominal.offsets))
+        except McPinError:
+            continue  # a pose the nominal cannot reach: said by the other causes
+        if motion > SINGULAR_MOTION:
+            near.append((motion, pose))
+    if not near:
+        return []
+    shown = ", ".join(f"{pose} ({motion:.3g} rad)" for motion, pose in sorted(near, reverse=True)[:3])
+    return [
+        f"{len(near)} poses near a singularity of the loops, where manufacturing-tolerance errors move their joints by over "
+        f"{SINGULAR_MOTION:g} rad at first order and the fit can stop in a local minimum: {shown}; leave them out or measure away from it"
+    ]
 
 
 def _pairs(count: int) -> tuple[np.ndarray, np.ndarray]:
