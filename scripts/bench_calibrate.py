@@ -65,10 +65,15 @@ CHILD_ENV = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECOD
 IMPORT_FLOOR = "import numpy, pinocchio, scipy.optimize"
 
 
-def floor_us(repeat: int = 5, number: int = 2000) -> float:
-    """One forwardKinematics + computeJointJacobians on MultiCraft (us, CPU time), the best of ``repeat`` passes."""
-    mech = load_robot("multicraft")
-    model, data, q = mech.model, mech.model.createData(), mech.q_home
+def floor_us(repeat: int = 5, number: int = 2000, model: pin.Model | None = None) -> float:
+    """One forwardKinematics + computeJointJacobians on MultiCraft at home, or on ``model`` at its neutral
+    configuration (us, CPU time), the best of ``repeat`` passes."""
+    if model is None:
+        mech = load_robot("multicraft")
+        model, q = mech.model, mech.q_home
+    else:
+        q = pin.neutral(model)
+    data = model.createData()
     best = []
     for _ in range(repeat):
         start = time.process_time()

@@ -25,9 +25,11 @@ from mc_pin.description import Description
 from mc_pin.exceptions import ConvergenceError, KinematicsError, ParameterError
 from mc_pin.mechanism import Mechanism
 from mc_pin.parameters import ParameterSet
+from mc_pin.pipeline import parameters
 from mc_pin.robots import load_robot
+from mc_pin.simulation import reachable_poses, workspace
 
-from conftest import paper_poses
+from conftest import REPO, paper_poses
 
 #: Two Jacobians agree when their largest relative difference is below this (no unit).
 AGREEMENT = 1e-9
@@ -323,6 +325,24 @@ def test_spherical_free_flyer_continuous():
     # 3 + 3 + 6 closure rows, all independent; 14 non-actuated coordinates, the two leg spins held.
     symbolic = autodiff.symbolic_mechanism(params)
     assert [(len(rows), len(cols)) for rows, cols in symbolic._selections] == [(12, 12)]
+
+
+def test_one_root_finder_serves_every_pose_of_a_two_legged_robot():
+    """The pivoted QR picks other rows and columns of the closure Jacobian at each pose of the
+    WL16-like legs (6d loops); one root-finder, built at the first pose, serves them all (its block
+    is as well conditioned) and the Jacobians still agree with the ``pinocchio`` method's."""
+    mech = load_robot(REPO / "tests" / "models" / "wl16_like", "foot")
+    params = parameters(mech, None)
+    _, readings = reachable_poses(mech, workspace(mech), np.random.default_rng(0), 4)
+    symbolic = autodiff.symbolic_mechanism(params)
+    configurations = [mech.configuration_from_actuators(r + mech.offsets) for r in readings]
+    z0 = np.column_stack([symbolic.assemble(symbolic.charts_of(q), r, np.zeros(len(params))) for r, q in zip(readings, configurations)])
+    own = {symbolic.selection(j) for j in symbolic.closure_jacobians(z0, np.column_stack(configurations), np.zeros(len(params)))}
+    assert len(own) > 1  # without reuse: one CasADi root-finder per pose
+    for reading in readings:  # one pose per call, as `mc-pin jacobians` times them
+        a, b = both(mech, params, reading[None])
+        assert relative(a, b) < AGREEMENT
+    assert len(symbolic._selections) == 1
 
 
 def test_unsupported_joint_type():

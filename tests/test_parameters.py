@@ -295,8 +295,9 @@ def test_apply_equals_a_rebuild_from_the_new_description(robot):
     rebuilt = Mechanism(derived.description, nominal.tool_name, q_guess=nominal.q_home)
     rebuilt.world_to_root = derived.world_to_root
     assert sorted(vars(derived)) == sorted(vars(rebuilt))
+    assert derived._workspaces is nominal._workspaces  # the tree's Pinocchio datas, shared (test_threads)
     for name, value in vars(rebuilt).items():
-        if name == "_local":
+        if name in ("_local", "_workspaces"):
             continue
         mine = getattr(derived, name)
         if isinstance(value, np.ndarray):

@@ -62,7 +62,11 @@ The CasADi functions are built once per ParameterSet (cached on it, weakly:
 the linearisation mechanism ``params.apply(delta)`` changes at every
 iteration of an estimation, the symbolic model does not) and once more per
 distinct row/column selection; poses sharing a selection are evaluated in one
-mapped call.
+mapped call.  A pose takes a selection already built when it serves there
+(same rank, a block about as well conditioned as the pose's own): the
+pivoted QR picks other but equivalent rows and columns from pose to pose
+(on two legs closed by 6d loops, a new one at every pose), and each new root-finder costs 0.1-0.3 s
+of CasADi graph work against well under a millisecond per evaluation.
 """
 
 from __future__ import annotations
@@ -84,6 +88,11 @@ from .parameters import AXES_DH, ParameterSet
 #: The pivoted QR that picks the square subsystem keeps pivots above
 #: closure.RCOND times the largest (the ``pinocchio`` method's least squares');
 #: the root-finder's Newton stops at closure.RESIDUAL_TOLERANCE.
+
+#: A root-finder built for one pose's row/column selection serves another pose when its square
+#: block of that pose's closure Jacobian is conditioned at most this many times worse than the
+#: block of the pose's own selection (:meth:`SymbolicMechanism.reused_selection`).
+REUSE_CONDITION = 10.0
 
 #: Largest closure residual accepted after the root-finder (its Newton may stop
 #: on a step-size test just above RESIDUAL_TOLERANCE; m and rad).
@@ -457,6 +466,26 @@ class SymbolicMechanism:
         cols = _independent_columns(jac[rows])
         return tuple(int(i) for i in rows), tuple(int(self.nonact_v[i]) for i in cols)
 
+    def reused_selection(self, jacobian: np.ndarray, known: list[tuple]) -> tuple[tuple[int, ...], tuple[int, ...]]:
+        """The first of the ``known`` selections that serves at this pose, else this pose's own (:meth:`selection`).
+
+        A selection serves when it has this pose's rank and its square block
+        of the closure Jacobian is at most :data:`REUSE_CONDITION` times worse
+        conditioned than the block of this pose's own selection: its rows then
+        span the same constraints and its held coordinates are as idle (the
+        tool derivative is the same), and the poses share one root-finder and
+        one Jacobian function (building one costs 0.1-0.3 s of CasADi graph
+        work, evaluating it well under a millisecond).
+        """
+        rows, cols = own = self.selection(jacobian)
+        if not rows:
+            return own
+        limit = REUSE_CONDITION * np.linalg.cond(jacobian[np.ix_(rows, cols)])
+        for key in known:
+            if len(key[0]) == len(rows) and len(key[1]) == len(cols) and np.linalg.cond(jacobian[np.ix_(*key)]) <= limit:
+                return key
+        return own
+
     def closure_jacobians(self, z0: np.ndarray, q: np.ndarray, delta: np.ndarray) -> list[np.ndarray]:
         """dc/dz at K poses (columns of z0 and q), in one mapped call."""
         count = z0.shape[1]
@@ -475,7 +504,7 @@ class SymbolicMechanism:
         groups: dict[tuple, list[int]] = {}
         if self.n_residual and self.nonact_v.size:
             for k, jacobian in enumerate(self.closure_jacobians(z0, q, delta)):
-                groups.setdefault(self.selection(jacobian), []).append(k)
+                groups.setdefault(self.reused_selection(jacobian, list(self._selections) + list(groups)), []).append(k)
         else:
             groups[((), ())] = list(range(count))
         blocks: list[np.ndarray | None] = [None] * count

@@ -6,7 +6,8 @@ by each of :data:`~mc_pin.derivatives.METHODS` (the paper's eqs. 8-10 and
 differences) one pose at a time, and reports for each its largest relative
 difference from Pinocchio's over the poses (max |A - B| / max |B| per pose)
 and its median time per pose (s; the median leaves out one-time set-up such
-as the CasADi build).  A method that does not apply (the paper's, on arm
+as the CasADi build; finite differences: one call over the poses, divided by
+their number).  A method that does not apply (the paper's, on arm
 joints that are not independent coordinates) reports None.
 """
 
@@ -25,6 +26,8 @@ from .parameters import ParameterSet
 
 #: The method the others are compared with (it works on every mechanism).
 REFERENCE = "pinocchio"
+#: Methods timed in one call over all poses (:func:`_timed`).
+ONE_CALL = ("finite_diff",)
 
 
 @dataclass(frozen=True)
@@ -77,7 +80,19 @@ def compare_methods(
 def _timed(
     mech: Mechanism, params: ParameterSet, readings: np.ndarray, method: str, progress: Callable[[str, int], None] | None, done: int
 ) -> tuple[np.ndarray | None, float | None]:
-    """The stacked (6K x n) Jacobian by ``method`` and its median time per pose (s); (None, None) where it does not apply."""
+    """The stacked (6K x n) Jacobian by ``method`` and its median time per pose (s); (None, None) where it does not apply.
+
+    Finite differences run once over the K poses, their time divided by K:
+    the 2P perturbed mechanisms (``ParameterSet.apply``, each assembled and
+    analysed) serve every pose, as they do in use, and per pose they would
+    dominate the differences' own cost K times over.
+    """
+    if method in ONE_CALL:
+        start = time.perf_counter()
+        stacked = observation_jacobian(mech, params, readings, method)
+        if progress is not None:
+            progress(method, done + len(readings))
+        return stacked, (time.perf_counter() - start) / len(readings)
     blocks, times = [], []
     try:
         for k, reading in enumerate(readings):  # one call per pose: the median leaves out one-time set-up
