@@ -227,7 +227,7 @@ class ClosureSystem:
 
     def _trial_residual(self, q: np.ndarray) -> np.ndarray:
         """Residual at q, with the joint Jacobians computed too so ``_jacobian`` may follow."""
-        pin.computeJointJacobians(self._kinematics_model, self.data, self._configuration(q))
+        pin.computeJointJacobians(self._kinematics_model, self.data, q if self._unfolded is None else self._unfolded.configuration(q))
         return self._residual()
 
 
@@ -496,14 +496,15 @@ def _line_searches(
     integrate, trial, jacobian = pin.integrate, system._trial_residual, system._jacobian
     qs, residuals, jacobians = state.qs, state.residuals, state.jacobians
     poses = active.tolist()
-    # Python bools, floats and ints: the loop below is per pose.
+    # Python bools, floats, ints and views (made in one pass each): the loop below is per pose.
     fresh, chord, previous = state.fresh[active].tolist(), state.chord[active].tolist(), norms.tolist()
     steps = np.zeros((len(active), model.nv))
     steps[:, free] = directions
+    configurations, step_rows = list(qs), list(steps)  # views: configurations[k] follows qs[k]
     going = np.ones(len(active), dtype=bool)
     refresh = []
     for i, k in enumerate(poses):
-        q_try = integrate(model, qs[k], steps[i])
+        q_try = integrate(model, configurations[k], step_rows[i])
         residual_try = trial(q_try)
         norm, alpha = residual_try @ residual_try, 1.0
         if not norm < (1.0 - 1e-4) * previous[i]:
@@ -558,12 +559,13 @@ def _solutions(state: _State, free: np.ndarray, closed_at: np.ndarray, keep: boo
         if not ok.all():
             rest = np.flatnonzero(~ok)
             exact[rest], ok[rest] = _lapack_inverses(blocks[rest])
-        for i, k in enumerate(done.tolist()):
-            if ok[i]:
-                inverses[k] = exact[i]
-    qs, residuals, jacobians, results = state.qs, state.residuals, state.jacobians, state.results
+        for k, inverse, kept in zip(done.tolist(), list(exact), ok.tolist()):
+            if kept:
+                inverses[k] = inverse
+    # Views into the stacked arrays, made in one pass each (Python lists: the loop is per pose).
+    qs, residuals, jacobians, results, iterations = list(state.qs), list(state.residuals), list(state.jacobians), state.results, closed_at.tolist()
     for k in done.tolist():
-        results[k] = Solution(qs[k], residuals[k], jacobians[k], int(closed_at[k]), inverses[k], free)
+        results[k] = Solution(qs[k], residuals[k], jacobians[k], iterations[k], inverses[k], free)
     return results
 
 

@@ -661,11 +661,13 @@ class Solver:
         """
         out = np.zeros(len(poses), dtype=bool)
         # Inverses of this solver's g block (solve_many keeps the very index array it was given).
-        have = [i for i, k in enumerate(poses) if solutions[k].inverse is not None and solutions[k].free is self._nonact_v]
+        free = self._nonact_v
+        have = [i for i, k in enumerate(poses.tolist()) if solutions[k].free is free and solutions[k].inverse is not None]
         if self.mech.n_actuated != self.mech.n_arm or not have:
             return out
-        inverses = np.array([solutions[poses[i]].inverse for i in have])
-        actuated = np.array([solutions[poses[i]].jacobian for i in have])[:, :, self._act_v]
+        chosen = [solutions[k] for k in poses[have].tolist()]
+        inverses = np.array([solution.inverse for solution in chosen])
+        actuated = np.array([solution.jacobian for solution in chosen])[:, :, self._act_v]
         moves = -(inverses @ actuated)  # dq_free/da
         arm_free = self._arm_in_nonact
         dg = np.zeros((len(have), self.mech.n_arm, self.mech.n_actuated))
