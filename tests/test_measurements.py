@@ -241,6 +241,26 @@ def test_quaternion_norm_off(tmp_path: Path) -> None:
     rejected(path, "row 3", "column 'qw'", "norm 1.00001")
 
 
+@pytest.mark.parametrize("cut", ["0.", "0.70", "0"])
+def test_truncated_last_row(tmp_path: Path, cut: str) -> None:
+    """A file cut inside its last value (no line end, fewer digits than every other row) is refused at that row."""
+    half = "0.7071067811865476"
+    rows = [f"p{i},0.9{i}1,1.0{i}2,0.5{i}3,0.1{i}4,0.2{i}5,1.3{i}6,{half},0,0,{half}" for i in range(3)]
+    path = tmp_path / "cut.csv"
+    path.write_text("\n".join([HEADER, *rows, f"p3,0.931,1.032,0.533,0.134,0.235,1.336,{half},0,0,{cut}"]), encoding="utf-8")
+    with pytest.raises(MeasurementError, match=r"cut.csv:row 5, column 'qz'.*looks truncated"):
+        read(path, ACTUATED)
+    path.write_text(path.read_text(encoding="utf-8")[: -len(cut)] + half, encoding="utf-8")
+    assert len(read(path, ACTUATED)) == 4  # the intact row, still without a final line end
+
+
+def test_short_numbers_without_a_final_line_end_are_read(tmp_path: Path) -> None:
+    """Rows written with short numbers throughout, and no final line end, are data, not a truncation."""
+    path = tmp_path / "short.csv"
+    path.write_text("\n".join([HEADER, ROW1, ROW1.replace("p1", "p2"), ROW1.replace("p1", "p3")]), encoding="utf-8")
+    assert len(read(path, ACTUATED)) == 3
+
+
 def test_duplicate_pose_id(tmp_path: Path) -> None:
     path = csv_file(tmp_path, HEADER, ROW1, ROW2, ROW1.replace("0.91", "0.92"))
     rejected(path, "row 4", "column 'pose'", "duplicate pose id 'p1'", "first in row 2")

@@ -230,6 +230,7 @@ def test_folder_with_two_urdfs_and_no_robot_urdf(tmp_path) -> None:
     ("extra", "error", "named"),
     [
         ("joint_name: ['free1']\njoint_type: ['BALL']\n", MalformedXMLError, "BALL"),
+        ("joint_name: ['free1']\njoint_type: ['BALL']\n", MalformedXMLError, "CARDAN"),  # the accepted names listed
         ("joint_name: ['free1', 'free2']\njoint_type: ['SPHERICAL']\n", MalformedXMLError, "joint_type"),
         ("joint_name: ['mot1']\njoint_type: ['FIXED']\n", UnknownJointError, "mot1"),
         ("joint_name: ['free1', 'free1']\njoint_type: ['SPHERICAL', 'FIXED']\n", MalformedXMLError, "twice"),

@@ -240,7 +240,8 @@ def _rebuild_kinds(
     for name, kind, where in _rebuild_entries(root, sidecar, source):
         kind = REBUILD_ALIASES.get(kind.strip().lower(), kind.strip().lower())
         if kind not in REBUILD_TYPES:
-            raise MalformedXMLError(where, f"joint type '{kind.upper()}' of '{name}' is not one of " + ", ".join(t.upper() for t in REBUILD_TYPES))
+            accepted = ", ".join(t.upper() for t in (*REBUILD_TYPES, *REBUILD_ALIASES))
+            raise MalformedXMLError(where, f"joint type '{kind.upper()}' of '{name}' is not one of {accepted}")
         if name not in joints:
             if where.endswith("<joint_type>"):
                 raise UnknownJointError(where, f"unknown joint '{name}'")

@@ -371,7 +371,37 @@ def read_table(path: Path) -> tuple[int, list[str], list[tuple[int, list[str]]]]
     header_row, header = records[0]
     if len(records) == 1:
         raise MeasurementError(f"{source}:row {header_row}", "no data rows: the file has a header only")
+    _check_not_truncated(text, header, records[1:], source)
     return header_row, header, records[1:]
+
+
+def _digits(cell: str) -> int:
+    return sum(character.isdigit() for character in cell)
+
+
+def _check_not_truncated(text: str, header: list[str], rows: list[tuple[int, list[str]]], source: str) -> None:
+    """Refuse a file that ends inside its last value: a copy or download cut short.
+
+    The sign is two facts together: the text has no line end after its last
+    row, and that row's last cell has fewer digits than the same column of
+    every other row (a cut row keeps its cell count, so no other check sees
+    it, and ``-0.89`` or ``-0.`` still parse as numbers).  A hand-written file
+    whose numbers are all short is not refused: its other rows are short too.
+    """
+    if text.endswith(("\n", "\r")) or len(rows) < 3:
+        return
+    row, cells = rows[-1]
+    column = len(cells) - 1
+    others = [_digits(other[column]) for _, other in rows[:-1] if len(other) > column]
+    if not others or _digits(cells[column]) >= min(others):
+        return
+    name = header[column].strip() if column < len(header) and header[column].strip() else f"column {column + 1}"
+    raise MeasurementError(
+        f"{source}:row {row}, column '{name}'",
+        f"the file ends inside this row, with no line end, and its last value '{cells[column].strip()}' has "
+        f"{_digits(cells[column])} digit(s) where every other row has at least {min(others)}: the file looks truncated",
+        "restore the complete file; if this row is intact, end the file with a line break",
+    )
 
 
 def decode_text(data: bytes, source: str) -> str:
