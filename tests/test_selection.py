@@ -130,6 +130,25 @@ def test_lm_stops_within_its_step_test_of_the_optimum(noisy_fit, monkeypatch) ->
     assert default.evaluations < tight.evaluations
 
 
+def test_a_fit_evaluates_each_point_once(noisy_fit, monkeypatch) -> None:
+    """From a fresh start (half the estimated errors) every point the fit reaches is evaluated once: its
+    start's branch, the one-shot step and least_squares' points are the problem's memo, not evaluated again."""
+    params, problem, geometry = noisy_fit
+    start = full_vector(params, geometry, problem.extra)
+    start[: len(params)] *= 0.5
+    points: list[bytes] = []
+    evaluate = Problem._evaluate
+
+    def spy(self, fitted, vector, *args, **kwargs):
+        points.append(np.asarray(vector).tobytes())
+        return evaluate(self, fitted, vector, *args, **kwargs)
+
+    monkeypatch.setattr(Problem, "_evaluate", spy)
+    result = fit(problem, params, geometry.identification, start, "lm", "linear", 200)
+    assert result.converged and len(points) >= 3
+    assert len(set(points)) == len(points), f"{len(points) - len(set(points))} points evaluated twice"
+
+
 def test_problem_with_other_noise_reuses_its_evaluations_rescaled(noisy_fit) -> None:
     """The evaluation carried over by with_noise equals a fresh one of a problem built with that noise."""
     _, problem, geometry = noisy_fit

@@ -394,7 +394,8 @@ class Problem:
 
         Raises EstimationError naming the first pose the model cannot reach at ``vector``.
         """
-        configurations = self.evaluate(params, vector, jacobian=False).configurations
+        # With the Jacobian: the fit evaluates its start next and the solver's accepted points have it (the memo).
+        configurations = self.evaluate(params, vector).configurations
         if configurations is not None and len(configurations) == len(self.data):
             self._branch, self._previous = configurations, list(configurations)
 
