@@ -30,8 +30,11 @@ HEAVY = [
 ]
 #: Seeds of the heavy set: the Cassie-like leg's seed 1 has a direction its training
 #: poses barely excite (pivot 1.4e-6) that the test poses do; the Disney leg's seed 1
-#: a training pose that Newton from home misses.
-SEEDS = [("cassie_like", "foot", 1), ("disney_robot", "right_foot", 1)]
+#: a training pose that Newton from home misses; the delta's seeds 1, 2, 4 and 5 poses near its
+#: flat parallelogram (seeds 3 and 4 stopped in a local minimum, seed 5 lost test poses
+#: to it; seed 3 runs in ``make test``, tests/test_singular_poses.py).
+SEEDS = [("cassie_like", "foot", False, 1), ("disney_robot", "right_foot", False, 1)]
+SEEDS += [("robot_delta", "eff", True, seed) for seed in (1, 2, 4, 5)]
 
 
 def _pipeline(tmp_path, model: str, tool: str, planar: bool, seed: int = 0) -> None:
@@ -65,6 +68,6 @@ def test_heavy_loop_robot_pipeline(tmp_path, model, tool, planar) -> None:
 
 
 @pytest.mark.loop_robots
-@pytest.mark.parametrize(("model", "tool", "seed"), SEEDS)
-def test_heavy_loop_robot_pipeline_other_seeds(tmp_path, model, tool, seed) -> None:
-    _pipeline(tmp_path, model, tool, False, seed)
+@pytest.mark.parametrize(("model", "tool", "planar", "seed"), SEEDS)
+def test_heavy_loop_robot_pipeline_other_seeds(tmp_path, model, tool, planar, seed) -> None:
+    _pipeline(tmp_path, model, tool, planar, seed)
