@@ -100,7 +100,7 @@ def test_a_poor_fit_names_the_poses_near_a_singularity(tmp_path, monkeypatch, ca
     """Data measured next to the flat parallelogram (the check of simulate switched off): the refusal says so."""
     import mc_pin.simulation
 
-    monkeypatch.setattr(mc_pin.simulation, "_check_away_from_singularity", lambda params, q: None)
+    monkeypatch.setattr(mc_pin.simulation, "near_singularity", lambda params, q: False)
     data, truth = tmp_path / "s.csv", tmp_path / "t.json"
     simulate = ["simulate", DELTA, "--tool", "eff", "--out", data, "--truth", truth, "--poses", "35", "--seed", "3"]
     assert run_cli([*simulate, "--exact", "base", "--exact", "tool"]) == 0
@@ -109,3 +109,13 @@ def test_a_poor_fit_names_the_poses_near_a_singularity(tmp_path, monkeypatch, ca
     error = capsys.readouterr().err
     assert "poor fit" in error and "poses near a singularity of the loops" in error, error
     assert "p007 (" in error  # the pose next to the flat parallelogram
+
+
+def test_simulate_says_when_its_poses_are_all_near_a_singularity(tmp_path, capsys) -> None:
+    # mot1_rod2 near +0.25 rad: the orientation parallelogram's rods parallel to its base
+    window = ["--range", "mot1_rod2=0.24:0.26", "--range", "mot1_rod1=-0.05:0.05"]
+    command = ["simulate", DELTA, "--tool", "eff", "--out", tmp_path / "s.csv", "--truth", tmp_path / "t.json", "--poses", "5", *window]
+    assert run_cli([*command, "--exact", "base", "--exact", "tool"]) == 2
+    error = capsys.readouterr().err
+    assert "only 0 of 5 poses could be reached" in error and "near a singularity of the closures" in error, error
+    assert not (tmp_path / "s.csv").exists()

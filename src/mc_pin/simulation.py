@@ -238,7 +238,7 @@ def simulate(
     actual_poses: list[pin.SE3] = []
     measured: list[pin.SE3] = []
     configurations: list[np.ndarray] = []
-    redrawn, attempts = 0, 0
+    redrawn, attempts, near_singular = 0, 0, 0
     q_nominal, q_actual = None, None
     params = ParameterSet(nominal)
     while len(readings) < count:
@@ -246,7 +246,8 @@ def simulate(
         if draws is not None and attempts > len(draws):
             break
         if attempts > 50 * count + 100:
-            raise KinematicsError(nominal.source, f"only {len(readings)} of {count} poses could be reached", "check --range")
+            why = f" ({near_singular} redrawn near a singularity of the closures)" if near_singular else ""
+            raise KinematicsError(nominal.source, f"only {len(readings)} of {count} poses could be reached{why}", "check --range")
         draw = space.sample(rng, 1)[0] if draws is None else draws[attempts - 1]
         try:
             if space.space == "arm":
@@ -260,7 +261,9 @@ def simulate(
                 # Each pose on the nominal robot's branch from home, as a fit starts it: warm
                 # starts from the previous random pose can flip a four-bar to its other branch.
                 q_nominal = nominal.configuration_from_actuators(reading + nominal.offsets, where="simulated pose")
-            _check_away_from_singularity(params, q_nominal)
+            if near_singularity(params, q_nominal):
+                near_singular, redrawn = near_singular + 1, redrawn + 1
+                continue
             q_actual = _actual_configuration(actual, reading, q_nominal)
         except KinematicsError:
             redrawn += 1
@@ -305,17 +308,10 @@ def closure_motion(params: ParameterSet, q: np.ndarray) -> float:
     return float(np.linalg.norm(motion))
 
 
-def _check_away_from_singularity(params: ParameterSet, q: np.ndarray) -> None:
-    """Refuse a pose where tolerance-sized errors move the closures by more than SINGULAR_MOTION at first order.
-
-    Raises:
-        WorkspaceError: :func:`closure_motion` above SINGULAR_MOTION (the pose is redrawn).
-    """
-    motion = closure_motion(params, q)
-    if not motion <= SINGULAR_MOTION:
-        raise WorkspaceError(
-            "simulated pose", f"near a singularity of the closures: tolerance-sized errors move its joints by {motion:.3g} (rad or m) at first order"
-        )
+def near_singularity(params: ParameterSet, q: np.ndarray) -> bool:
+    """Whether tolerance-sized errors of ``params`` move the closures at ``q`` by more than SINGULAR_MOTION at first order
+    (:func:`closure_motion`): a pose neither simulated nor tested."""
+    return not closure_motion(params, q) <= SINGULAR_MOTION
 
 
 def commanded_reading(nominal: Mechanism, q: np.ndarray) -> np.ndarray:
@@ -518,11 +514,8 @@ def _refusal(
         return "beyond"
     if max_condition is not None and not _well_conditioned(mech, q, max_condition):
         return "ill_conditioned"
-    if params is not None:
-        try:
-            _check_away_from_singularity(params, q)
-        except WorkspaceError:
-            return "near_singular"
+    if params is not None and near_singularity(params, q):
+        return "near_singular"
     return None
 
 
