@@ -30,7 +30,7 @@ from .estimation import Estimate, estimate
 from .measurements import Measurements
 from .mechanism import Mechanism
 from .parameters import MANUFACTURING_SD, ParameterSet
-from .simulation import TEST_CONDITION, SimulatedData, Workspace, parameter_errors, reachable_poses, simulate, truth_document, workspace
+from .simulation import TEST_CONDITION, PoseDraws, SimulatedData, Workspace, draw_poses, parameter_errors, simulate, truth_document, workspace
 from .validation import Validation, validate
 
 #: Fraction of each joint-limit range (no unit) left out at both ends where calibration
@@ -105,15 +105,36 @@ def simulate_measurements(
 
 
 def draw_test_program(
-    nominal: Mechanism, rng: np.random.Generator, count: int = TEST_POSES, ranges: dict[str, tuple[float, float]] | None = None
+    nominal: Mechanism,
+    rng: np.random.Generator,
+    count: int = TEST_POSES,
+    ranges: dict[str, tuple[float, float]] | None = None,
+    actual: Mechanism | None = None,
 ) -> np.ndarray:
-    """Section 5.2's fresh test poses: inside the limits (LIMIT_MARGIN) and the tool Jacobian conditioned below TEST_CONDITION.
+    """Section 5.2's fresh test poses (:func:`program_draws`'s draws).
 
     Arm joints (K x n) when they are independent coordinates, else actuator
     readings (K x m): what :func:`~mc_pin.validation.validate` takes.
     """
-    program, _ = reachable_poses(nominal, workspace(nominal, ranges, margin=LIMIT_MARGIN), rng, count, TEST_CONDITION)
-    return program
+    return program_draws(nominal, rng, count, ranges, actual).draws
+
+
+def program_draws(
+    nominal: Mechanism,
+    rng: np.random.Generator,
+    count: int = TEST_POSES,
+    ranges: dict[str, tuple[float, float]] | None = None,
+    actual: Mechanism | None = None,
+) -> PoseDraws:
+    """Section 5.2's fresh test poses and what their draw left out (:func:`~mc_pin.simulation.draw_poses`).
+
+    Inside the limits (LIMIT_MARGIN), the tool Jacobian conditioned below
+    TEST_CONDITION, away from singularities of the closures, and, with the
+    ``actual`` robot, only poses it assembles at the nominal's command on the
+    nominal's branch: the rule the calibration poses were simulated by, so
+    that the program stays where the calibration data could be taken.
+    """
+    return draw_poses(nominal, workspace(nominal, ranges, margin=LIMIT_MARGIN), rng, count, TEST_CONDITION, actual)
 
 
 @dataclass(frozen=True)
@@ -195,7 +216,7 @@ def round_trip(
     seconds = {"simulate": lap()}
     result = estimate(nominal, params, data, method, **options)
     seconds["calibrate"] = lap()
-    program = draw_test_program(nominal, rng, ranges=ranges) if program is None else program
+    program = draw_test_program(nominal, rng, ranges=ranges, actual=truth.actual) if program is None else program
     validation = validate(nominal, result.mechanism, truth.actual, program)
     seconds["validate"] = lap()
     return RoundResult(truth, simulated, data, result, program, validation, seconds)
@@ -209,6 +230,7 @@ __all__ = [
     "round_trip",
     "simulate_measurements",
     "draw_test_program",
+    "program_draws",
     "LIMIT_MARGIN",
     "TEST_POSES",
 ]

@@ -454,10 +454,57 @@ def read_truth(path, tool: str | None = None, q_guess: np.ndarray | None = None)
 TEST_CONDITION = 100.0
 
 
+@dataclass(frozen=True)
+class PoseDraws:
+    """Poses drawn by :func:`draw_poses`: the kept draws, their readings, and how many draws each filter refused.
+
+    Attributes:
+        draws: (K, n) kept draws, in the workspace's coordinates (arm joints or actuators).
+        readings: (K, m) their nominal encoder readings.
+        drawn: How many draws were looked at: the kept ones and the refused ones.
+        refused: Filter -> how many draws it refused: ``unreached`` (the nominal cannot
+            assemble them), ``beyond`` (an actuator outside its limits),
+            ``ill_conditioned``, ``near_singular``, ``beyond_actual`` (the actual
+            robot cannot assemble the nominal's command on its branch).
+    """
+
+    draws: np.ndarray
+    readings: np.ndarray
+    drawn: int
+    refused: dict[str, int]
+
+    def left_out(self) -> list[str]:
+        """One phrase per filter that refused draws: ``3 beyond the actual robot's reach (...)``."""
+        return [f"{count} {REFUSAL_REASONS[why]}" for why, count in self.refused.items() if count]
+
+
+#: What each filter of :func:`draw_poses` means, for messages.
+REFUSAL_REASONS = {
+    "unreached": "outside the nominal's workspace (its loops do not close, or a joint limit or singularity check refused them)",
+    "beyond": "with an actuator outside its limits",
+    "ill_conditioned": "refused by the conditioning filter (tool Jacobian condition number above the bound)",
+    "near_singular": f"near a singularity of the closures (tolerance-sized errors move them by over {SINGULAR_MOTION:g} rad or m)",
+    "beyond_actual": "out of the actual robot's reach (it cannot assemble the nominal's command on the nominal's branch)",
+}
+
+
 def reachable_poses(
     mech: Mechanism, space: Workspace, rng: np.random.Generator, count: int, max_condition: float | None = None
 ) -> tuple[np.ndarray, np.ndarray]:
-    """``count`` draws of ``space`` the mechanism can assemble, and their encoder readings.
+    """``count`` draws of ``space`` the mechanism can assemble, and their encoder readings (:func:`draw_poses`)."""
+    drawn = draw_poses(mech, space, rng, count, max_condition)
+    return drawn.draws, drawn.readings
+
+
+def draw_poses(
+    mech: Mechanism,
+    space: Workspace,
+    rng: np.random.Generator,
+    count: int,
+    max_condition: float | None = None,
+    actual: Mechanism | None = None,
+) -> PoseDraws:
+    """``count`` draws of ``space`` the mechanism can assemble, their encoder readings, and what was refused.
 
     Draws it cannot reach (outside the workspace, singular) are redrawn, and
     so are, when ``max_condition`` is given (test poses), those whose arm
@@ -465,50 +512,62 @@ def reachable_poses(
     singularity of the closures (:data:`SINGULAR_MOTION`, as the calibration
     poses of :func:`simulate`): a test pose there measures which side of the
     singularity two robots a micrometre apart fold to, not the calibration.
+    With ``actual`` (the section 5.2 test), a draw is kept only where the
+    actual robot assembles at the nominal's readings on the nominal's branch,
+    the rule :func:`simulate` draws calibration poses by: past a singularity
+    of the nominal's closures the perturbed robots' loops may not close at
+    all (the planar delta's parallelogram: no actual or calibrated robot
+    assembles beyond its flat configuration), and the uncalibrated command
+    there reaches nothing.
+
+    Raises:
+        KinematicsError: fewer than ``count`` draws kept after 50 batches, naming the filters.
     """
     draws: list[np.ndarray] = []
     readings: list[np.ndarray] = []
-    unreached, refused = 0, dict.fromkeys(("beyond", "ill_conditioned", "near_singular"), 0)
+    refused = dict.fromkeys(("unreached", "beyond", "ill_conditioned", "near_singular", "beyond_actual"), 0)
     low, high = _actuator_bounds(mech, space.margin)
     params = ParameterSet(mech) if max_condition is not None and mech.closures else None
+    drawn = 0
     for _ in range(50):
         batch_draws = space.sample(rng, 2 * (count - len(draws)) + 1)
         if space.space == "arm":
             batch = mech.actuators_from_joints(batch_draws, on_error="skip")
         else:
             batch = mech.joints_from_actuators(batch_draws + mech.offsets, on_error="skip")
-        unreached += len(batch.errors)
-        for k, row in zip(batch.index, batch.configurations):
-            why = _refusal(mech, row, (low, high) if space.space == "arm" else None, max_condition, params)
+        assembled = dict(zip(batch.index, batch.configurations))
+        for k in range(len(batch_draws)):  # in draw order, up to the last one kept
+            if len(draws) == count:
+                break
+            drawn += 1
+            why = "unreached" if k not in assembled else _refusal(mech, assembled[k], (low, high) if space.space == "arm" else None, max_condition, params, actual)
             if why is not None:
                 refused[why] += 1
-            elif len(draws) < count:
+            else:
                 draws.append(batch_draws[k])
-                readings.append(mech.actuator_values(row) - mech.offsets)
+                readings.append(mech.actuator_values(assembled[k]) - mech.offsets)
         if len(draws) == count:
-            return np.array(draws), np.array(readings)
-    filters = f"{unreached} outside the workspace (the closures, limits or singularity checks refused them)"
-    if refused["beyond"]:
-        filters += f", {refused['beyond']} with an actuator outside its limits"
-    if max_condition is not None:
-        filters += f", {refused['ill_conditioned']} refused by the conditioning filter (tool Jacobian condition number above {max_condition:g})"
-    if refused["near_singular"]:
-        filters += (
-            f", {refused['near_singular']} near a singularity of the closures "
-            f"(tolerance-sized errors move them by over {SINGULAR_MOTION:g} rad or m)"
-        )
+            return PoseDraws(np.array(draws), np.array(readings), drawn, refused)
+    filters = "; ".join(PoseDraws(np.array(draws), np.array(readings), drawn, refused).left_out())
     raise KinematicsError(mech.source, f"only {len(draws)} of {count} random poses could be reached: {filters}", "check --range")
 
 
 def _refusal(
-    mech: Mechanism, q: np.ndarray, bounds: tuple[np.ndarray, np.ndarray] | None, max_condition: float | None, params: ParameterSet | None
+    mech: Mechanism,
+    q: np.ndarray,
+    bounds: tuple[np.ndarray, np.ndarray] | None,
+    max_condition: float | None,
+    params: ParameterSet | None,
+    actual: Mechanism | None = None,
 ) -> str | None:
     """Which filter of :func:`reachable_poses` refuses configuration ``q``, or None.
 
     ``beyond``: an actuator outside ``bounds`` (arm draws: the pose cannot be
     commanded); ``ill_conditioned``: the tool Jacobian's condition number
     above ``max_condition``; ``near_singular``: near a singularity of the
-    closures (with ``params``, :data:`SINGULAR_MOTION`).
+    closures (with ``params``, :data:`SINGULAR_MOTION`); ``beyond_actual``:
+    the ``actual`` robot (when given) cannot assemble the nominal's readings
+    on its branch (:func:`_actual_configuration`).
     """
     if bounds is not None and not np.all((mech.actuator_values(q) >= bounds[0]) & (mech.actuator_values(q) <= bounds[1])):
         return "beyond"
@@ -516,6 +575,11 @@ def _refusal(
         return "ill_conditioned"
     if params is not None and near_singularity(params, q):
         return "near_singular"
+    if actual is not None:
+        try:
+            _actual_configuration(actual, mech.actuator_values(q) - mech.offsets, q)
+        except KinematicsError:
+            return "beyond_actual"
     return None
 
 

@@ -54,7 +54,7 @@ def validate(
         return
     if html is not None:
         raise ParameterError("validate --html", "the page is drawn from measured held-out poses", "use it with --data")
-    from ..pipeline import draw_test_program
+    from ..pipeline import program_draws
     from ..robots import load_calibrated
     from ..simulation import read_truth
     from ..validation import validate as run
@@ -64,15 +64,17 @@ def validate(
     # The calibrated and the actual robot assembled on the nominal's branch.
     cal = load_calibrated(calibrated, mech)
     actual, _ = read_truth(truth, mech.tool_name, q_guess=mech.q_home)
-    program = draw_test_program(mech, np.random.default_rng(seed), poses, parse_ranges(ranges))
-    summary = run(mech, cal, actual, program).summary()
-    table = Table(title=f"section 5.2 test on {poses} fresh poses")
+    drawn = program_draws(mech, np.random.default_rng(seed), poses, parse_ranges(ranges), actual)
+    summary = run(mech, cal, actual, drawn.draws).summary() | {"program": _program_summary(poses, drawn.drawn, drawn.left_out())}
+    table = Table(title=f"section 5.2 test on {summary['poses']} fresh poses")
     for column in ("", "mean (mm)", "max (mm)"):
         table.add_column(column)
     table.add_row("uncalibrated", f"{1e3 * summary['mean_error_before_m']:.4f}", f"{1e3 * summary['max_error_before_m']:.4f}")
     table.add_row("calibrated", f"{1e3 * summary['mean_error_after_m']:.6f}", f"{1e3 * summary['max_error_after_m']:.6f}")
     console.print(table)
     console.print(f"reduction {summary['reduction_percent']:.3f} %")
+    if summary["program"]["left_out"]:
+        console.print(f"{summary['program']['drawn']} poses drawn for {poses}, left out: " + "; ".join(summary["program"]["left_out"]))
     for refused in summary["refused_by_calibrated"]:
         console.print(f"test pose {refused['pose']} left out: the calibrated model cannot command it ({refused['reason']})")
     if "reduction_from_reach_percent" in summary:  # fewer than 6 DOF: the targets can be out of the actual robot's reach
@@ -84,6 +86,11 @@ def validate(
             f"reduction {summary['reduction_from_reach_percent']:.3f} %"
         )
     save_json(json, summary)
+
+
+def _program_summary(requested: int, drawn: int, left_out: list[str]) -> dict:
+    """The test program's draw for the JSON: poses asked for, draws made, and what each filter left out."""
+    return {"requested": requested, "drawn": drawn, "left_out": left_out}
 
 
 def _validate_data(
