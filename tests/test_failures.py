@@ -363,8 +363,9 @@ def test_data_that_cannot_identify_the_reduced_set_is_an_error(nominal, data35, 
 def test_lm_non_convergence_exits_2_unless_forced(data35, tmp_path) -> None:
     out = tmp_path / "c.urdf"
     line = one_error_line(mc_pin_run("calibrate", "multicraft", data35, "--out", out, "--max-evaluations", 2))
-    evaluations = int(re.search(r"did not converge after (\d+) evaluations", line).group(1))
-    assert evaluations >= 2  # the count done (a refit after re-identification may add some)
+    found = re.search(r"did not converge within --max-evaluations (\d+) \(evaluations of one fit; (\d+) over every level", line)
+    assert found is not None, line
+    assert int(found.group(1)) == 2 and int(found.group(2)) >= 2  # the budget of one fit, the total done over every level
     step = float(re.search(r"last step ([-+0-9.e]+)", line).group(1))
     assert step > 0.0
     assert "--force" in line

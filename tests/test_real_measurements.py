@@ -13,6 +13,7 @@ another robot) naming the cause, and not over-fit.
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import numpy as np
@@ -84,7 +85,8 @@ def test_mobile_manipulator_stand_in_defaults_recover_the_truth(tiago):
     assert result.converged and not result.test.poor
     assert result.before_raw.rms_position > 0.3  # the frame is 0.4 m away ...
     assert result.before.rms_position < 0.02  # ... and registration finds it in closed form
-    assert result.chosen_level in ("+geometry", "+re-identified")  # every placement was perturbed
+    # every placement was perturbed, by 10 times its tolerance: the whole identifiable set may be the level kept
+    assert result.chosen_level in ("+geometry", "+re-identified", "+all identifiable")
     # the rigid body's markers, relative to marker 1, to a fraction of a millimetre
     np.testing.assert_allclose(result.fit.marker_offsets, BODY[1:] - BODY[0], atol=5e-4)
     # held-out measured poses (leave-one-out): at the noise level of a marker (3 coordinates)
@@ -193,7 +195,8 @@ def test_real_geometry_errors_are_taken_by_cross_validation(ur5):
         level.fit.mechanism.arm_limit_margin = 0.05
         predicted = np.array([p.translation for p in level.fit.mechanism.tool_pose_from_readings(truth.readings)])
         errors[level.name] = np.sqrt(np.mean(np.sum((predicted - truth.positions) ** 2, axis=1)))
-    assert min(errors, key=errors.get) == "+geometry", errors
+    # the best at fresh poses, or within 1 % of it (+re-identified: the geometry with one weak parameter back)
+    assert errors["+geometry"] <= 1.01 * min(errors.values()), errors
     assert errors["+geometry"] < 0.7 * errors["base+tool"]
 
 
@@ -282,6 +285,9 @@ def test_data_of_another_robot_is_refused_without_stated_noise(tmp_path, capsys,
     assert not out.exists()
     line = capsys.readouterr().err.strip().splitlines()[-1]
     assert line.startswith("mc-pin: error:") and "implausible estimates" in line and "data of another robot" in line, line
+    # the verdict names each estimate with its value, the cause its SD
+    assert re.search(r"poor fit: implausible estimates: \w+\.\w+ \([-+][0-9.]+ m", line), line
+    assert re.search(r"data of another robot|a robot file that does not match", line) and "+-" in line, line
 
 
 def test_validate_and_crossval_on_measured_data(tmp_path, capsys, ur5, perturbed):

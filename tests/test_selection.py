@@ -43,10 +43,11 @@ def test_signed_rank_p_values_are_scipys(seed: int) -> None:
 
 @pytest.fixture(scope="module")
 def noisy_fit():
-    """MultiCraft, 35 full poses at 0.1 mm and 0.01 deg, the default calibration's +geometry fit and its problem."""
+    """MultiCraft, 35 full poses at 0.1 mm and 0.01 deg, the fit of every identifiable parameter and its problem
+    (``select="all"``: the 57 of the rank test, none left out for its SD under the noise as the levels do)."""
     nominal, params, data = noisy_multicraft(35, 7, SD_POS, SD_ROT)
-    result = estimate(nominal, params, data, "lm", sd_pos=SD_POS, sd_rot=SD_ROT, structural=None)
-    geometry = next(level.fit for level in result.levels if level.name == "+geometry")
+    geometry = estimate(nominal, params, data, "lm", sd_pos=SD_POS, sd_rot=SD_ROT, structural=None, select="all").fit
+    assert len(geometry.params) == 57
     problem = _start(nominal, params, data, "lm", SD_POS, SD_ROT).problem
     return params, problem, geometry
 

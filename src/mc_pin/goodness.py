@@ -33,6 +33,38 @@ POOR_FIT_FACTOR = 3.0
 POOR_FIT_PROBABILITY = 1e-3
 
 
+
+
+@dataclass(frozen=True)
+class RowsTest:
+    """The variance-factor test of one kind of row (the positions, or the orientations) alone.
+
+    The stated SDs are two claims, one per kind: a fit whose orientation rows
+    are 3 times their SD while its positions sit at theirs passes a pooled test
+    (the 5-bar measured in 6D: pooled variance factor 6.3, bound 9; its
+    orientation rows alone 10.6).  Each kind gets its share of the degrees of
+    freedom, rows_kind / rows x dof, and the same bound as the whole.
+
+    Attributes:
+        kind: ``position`` or ``orientation``.
+        variance_factor: Its RSS over its share of the degrees of freedom (stated variance units).
+        dof: That share.
+        bound: Its bound (:func:`variance_bound`).
+    """
+
+    kind: str
+    variance_factor: float
+    dof: float
+    bound: float
+
+    @property
+    def above(self) -> bool:
+        return self.variance_factor > self.bound
+
+    def criterion(self) -> str:
+        return f"{self.kind} rows alone: variance factor {self.variance_factor:.3g}, bound {self.bound:.3g}"
+
+
 #: Without a stated noise, a fit is poor when its RMS position error (m) or RMS
 #: rotation error (rad) exceeds these.  No relative test exists then (the
 #: variance factor would be in units of an assumed SD), so the bounds are
@@ -49,6 +81,9 @@ UNSTATED_BOUND_ROT = 0.05
 #: estimate exceeds this is implausible (manufacturing errors are 100 times
 #: smaller): the fit is poor.
 PLAUSIBLE_ERROR = {"m": 0.05, "rad": 0.2}
+#: ... and, within this many of its SDs of nominal, not identified by the data (a weak direction
+#: the fit wandered along), rather than a robot file that does not match (tens or hundreds of SDs).
+IMPLAUSIBLE_Z = 5.0
 
 
 @dataclass(frozen=True)
@@ -66,6 +101,8 @@ class FitTest:
         rms_position, rms_rotation: The fit's RMS position (m) and rotation
             (rad, or None) errors, what the absolute bounds are compared with.
         implausible: Robot estimates beyond PLAUSIBLE_ERROR, with values.
+        kinds: With the noise stated and orientations measured, the position and
+            orientation rows tested alone (:class:`RowsTest`).
     """
 
     variance_factor: float
@@ -78,6 +115,7 @@ class FitTest:
     rms_position: float = 0.0
     rms_rotation: float | None = None
     implausible: list[str] = field(default_factory=list)
+    kinds: list[RowsTest] = field(default_factory=list)
 
     def criterion(self) -> str:
         """The test applied and where the fit stands, in words (with the bound used)."""
@@ -95,15 +133,19 @@ class FitTest:
         if not self.poor:
             return f"fit test passed: {self.criterion()}"
         reasons = []
-        above = self.variance_factor > self.bound if self.noise_stated and self.bound is not None else (
+        pooled = self.variance_factor > self.bound if self.noise_stated and self.bound is not None else (
             self.rms_position > UNSTATED_BOUND_POS or (self.rms_rotation is not None and self.rms_rotation > UNSTATED_BOUND_ROT)
         )
-        if above:
+        kinds = [kind for kind in self.kinds if kind.above]
+        above = pooled or bool(kinds)
+        if pooled:
             reasons.append(f"above the bound: {self.criterion()}")
+        elif kinds:
+            reasons.append("above the bound: " + "; ".join(kind.criterion() for kind in kinds) + f" (pooled: {self.criterion()})")
         if self.unreached:
             reasons.append(f"{len(self.unreached)} training poses not reproduced within the joint limits")
         if self.implausible:
-            reasons.append("implausible estimates")
+            reasons.append("implausible estimates: " + ", ".join(self.implausible))
         if not above:  # poor for another reason: say where the residual stands
             reasons.append(f"within the bound: {self.criterion()}")
         return "poor fit: " + "; ".join(reasons)
@@ -120,6 +162,8 @@ class FitTest:
             "criterion": self.criterion(),
             "bound_position_m": None if self.noise_stated else UNSTATED_BOUND_POS,
             "bound_rotation_rad": None if self.noise_stated else UNSTATED_BOUND_ROT,
+            "kinds": [{"kind": k.kind, "variance_factor": k.variance_factor, "dof": k.dof, "bound": k.bound} for k in self.kinds],
+            "implausible": self.implausible,
         }
 
 
@@ -138,9 +182,11 @@ def fit_test(problem: Problem, result: Fit) -> FitTest:
     used = problem.used_poses()
     starts = [start for start, kept in zip(problem.starts(), used) if kept]
     unreached = unreached_poses(result.mechanism, problem.data.subset(used), starts)
+    kinds: list[RowsTest] = []
     if problem.noise.stated:
-        bound = max(POOR_FIT_FACTOR**2, float(_chi2_upper_quantile(POOR_FIT_PROBABILITY, dof)) / dof)
-        poor = evaluation.variance_factor > bound
+        bound = variance_bound(dof)
+        kinds = rows_tests(problem, result)
+        poor = evaluation.variance_factor > bound or any(kind.above for kind in kinds)
     else:
         bound = None
         rotation = evaluation.rms_rotation
@@ -150,12 +196,7 @@ def fit_test(problem: Problem, result: Fit) -> FitTest:
     implausible = implausible_estimates(result)
     noise_poor = bool(poor)
     poor = poor or bool(implausible)
-    causes = []
-    if implausible:
-        causes.append(
-            "estimates far beyond manufacturing errors: " + ", ".join(implausible[:4])
-            + ": a robot file that does not match the robot, or data of another robot"
-        )
+    causes = implausible_causes(problem, result) if implausible else []
     if poor or unreached:
         from .causes import likely_causes
 
@@ -171,22 +212,76 @@ def fit_test(problem: Problem, result: Fit) -> FitTest:
         rms_position=evaluation.rms_position,
         rms_rotation=evaluation.rms_rotation,
         implausible=implausible,
+        kinds=kinds,
     )
 
 
-def _chi2_upper_quantile(probability: float, dof: int) -> float:
+def variance_bound(dof: float) -> float:
+    """The variance factor beyond which a fit with ``dof`` degrees of freedom is poor:
+    max(POOR_FIT_FACTOR^2, the chi-square quantile of 1 - POOR_FIT_PROBABILITY over dof)."""
+    return max(POOR_FIT_FACTOR**2, _chi2_upper_quantile(POOR_FIT_PROBABILITY, dof) / dof)
+
+
+def rows_tests(problem: Problem, result: Fit) -> list[RowsTest]:
+    """The position and the orientation rows of the fit tested alone (:class:`RowsTest`); none without orientations."""
+    rotation = problem.rotation_rows()
+    used = problem.row_weight > 0
+    if not np.any(rotation & used):
+        return []
+    weighted = problem.evaluate(result.params, result.vector, jacobian=False).weighted
+    out = []
+    for kind, mask in (("position", used & ~rotation), ("orientation", used & rotation)):
+        share = result.evaluation.dof * np.count_nonzero(mask) / np.count_nonzero(used)
+        out.append(RowsTest(kind, float(weighted[mask] @ weighted[mask]) / share, share, variance_bound(share)))
+    return out
+
+
+def _chi2_upper_quantile(probability: float, dof: float) -> float:
     """x with P(chi2_dof > x) = probability: scipy.stats.chi2.ppf(1 - probability, dof), by
     scipy.special (importing scipy.stats costs 0.3-1 s of every calibration's start)."""
     return float(scipy.special.chdtri(dof, probability))
 
 
+def _implausible(result: Fit) -> list[int]:
+    """Indices (into the fit's parameters) of the robot parameters (not base, tool or markers) estimated beyond PLAUSIBLE_ERROR."""
+    return [
+        k for k, (p, value) in enumerate(zip(result.params.parameters, result.values))
+        if p.group not in ("base", "tool") and abs(value) > PLAUSIBLE_ERROR[p.unit]
+    ]
+
+
 def implausible_estimates(result: Fit) -> list[str]:
     """Robot parameters (not base, tool or markers) estimated beyond PLAUSIBLE_ERROR (m or rad), with their values."""
-    out = []
-    for p, value in zip(result.params.parameters, result.values):
-        if p.group not in ("base", "tool") and abs(value) > PLAUSIBLE_ERROR[p.unit]:
-            out.append(f"{p.name} ({value:+.3g} {p.unit})")
-    return out
+    return [f"{result.params.parameters[k].name} ({result.values[k]:+.3g} {result.params.parameters[k].unit})" for k in _implausible(result)]
+
+
+def implausible_causes(problem: Problem, result: Fit) -> list[str]:
+    """What the implausible estimates say, by their SDs at the fit (s^2 (J^T W J)^-1, as the report gives them).
+
+    An estimate within IMPLAUSIBLE_Z of its SDs of nominal is not told from
+    nominal by these data: the fit wandered along a weak direction (a noisy
+    fit's parameter, estimated where its nominal would do better), not a
+    wrong robot file.  One the data put many SDs away, decimetres or tenths
+    of a radian off, is the robot file or the data of another robot.
+    """
+    indices = _implausible(result)
+    matrix = problem.evaluate(result.params, result.vector).compressed()[0]
+    sd = np.sqrt(np.clip(result.evaluation.variance_factor * np.diag(np.linalg.pinv(matrix.T @ matrix)), 0.0, None))
+    named = [f"{result.params.parameters[k].name} ({result.values[k]:+.3g} +- {sd[k]:.2g} {result.params.parameters[k].unit})" for k in indices]
+    weak = [text for k, text in zip(indices, named) if abs(result.values[k]) <= IMPLAUSIBLE_Z * sd[k]]
+    firm = [text for k, text in zip(indices, named) if not abs(result.values[k]) <= IMPLAUSIBLE_Z * sd[k]]
+    causes = []
+    if weak:
+        causes.append(
+            f"estimates far beyond manufacturing errors that these data do not tell from nominal (within {IMPLAUSIBLE_Z:g} SD): "
+            + ", ".join(weak) + ": leave them at nominal (--params without them), or measure poses that move them"
+        )
+    if firm:
+        causes.append(
+            "estimates far beyond manufacturing errors: " + ", ".join(firm)
+            + ": a robot file that does not match the robot, or data of another robot"
+        )
+    return causes
 
 
 def unreached_poses(mech: Mechanism, data: Measurements, starts: list[np.ndarray | None] | None = None) -> list[str]:
@@ -217,6 +312,7 @@ def unreached_poses(mech: Mechanism, data: Measurements, starts: list[np.ndarray
 __all__ = [
     "fit_test",
     "FitTest",
+    "RowsTest",
     "implausible_estimates",
     "unreached_poses",
     "POOR_FIT_FACTOR",

@@ -10,7 +10,10 @@ its markers are held out together):
   (encoder offsets); ``+geometry`` (every identifiable parameter requested);
   ``+re-identified`` (what identifications at the ``+geometry`` estimate,
   then at each refit's, add: pivots above REIDENTIFY_TOLERANCE and SDs from
-  the data within the manufacturing tolerance);
+  the data within the manufacturing tolerance); with the noise stated, each
+  level without the parameters whose SD under it exceeds their manufacturing
+  tolerance (:func:`noise_judged`), and the whole identifiable set, where
+  that left some out, as a last level (WEAK_LEVEL);
 - each level is fitted on all poses and scored by leave-one-pose-out, by the
   hat matrix (:func:`leave_one_out`: the refit without each pose in one SVD;
   a pose of high leverage by a few chord steps, :func:`chord_left_out`).
@@ -20,7 +23,8 @@ its markers are held out together):
   biases the choice towards the smaller sets;
 - the levels are tried in order, each against the one kept so far, by a
   one-sided Wilcoxon signed-rank test of the paired held-out squared
-  position errors at SIGNIFICANCE (:func:`_choose`); a level not
+  position errors (with the noise stated: the poses' chi-square, orientation
+  rows too) at SIGNIFICANCE (:func:`_choose`); a level not
   significantly better is skipped, so ties and differences within the noise
   of the held-out poses go to the smaller set.  A nested level whose fit on all
   poses did not converge makes the estimate "not converged" (the comparison
@@ -46,7 +50,7 @@ import numpy as np
 import scipy.special
 
 from .exceptions import EstimationError
-from .identification import Identification
+from .identification import Identification, noise_limited, observability_indices
 from .parameters import ParameterSet
 from .problem import Problem
 
@@ -95,12 +99,15 @@ CHORD_STEPS = 4
 
 @dataclass(frozen=True, slots=True)
 class Fold:
-    """Held-out figures of one fold: the poses left out and their position errors (m)."""
+    """Held-out figures of one fold: the poses left out, their position errors (m), rotation errors (rad)
+    and ``chi2``: per pose, the sum of its squared weighted residual rows (position and orientation rows
+    each divided by its SD: what the fit minimises; inf where the model does not reach the pose)."""
 
     index: int
     pose_ids: list[str]
     position_errors: np.ndarray
     rotation_errors: np.ndarray | None
+    chi2: np.ndarray | None = None
 
     def summary(self) -> dict:
         """The fold's poses and held-out RMS / max position error (m) over the poses its model
@@ -191,11 +198,13 @@ class CrossValidation:
 
 @dataclass(frozen=True)
 class Level:
-    """One level of the selection: its name, its cross-validation, and its fit on all poses."""
+    """One level of the selection: its name, its cross-validation, its fit on all poses, and the
+    residual evaluations its fit and scoring took (those of a re-identification's rounds not included)."""
 
     name: str
     validation: CrossValidation
     fit: Fit | None = field(default=None, repr=False, compare=False)
+    evaluations: int = 0
 
     def summary(self) -> dict:
         return {"level": self.name, **self.validation.summary()}
@@ -265,7 +274,10 @@ def leave_one_out(problem: Problem, result, params: ParameterSet | None = None, 
     solvable = np.linalg.cond(spared) <= 1.0 / LEVERAGE_TOLERANCE if poses.size else np.zeros(0, dtype=bool)
     errors = np.full((poses.size, rows), np.inf)
     weighted = residuals.weighted.reshape(count, rows)[poses]
-    errors[solvable] = np.linalg.solve(spared[solvable], weighted[solvable][..., None])[..., 0] * problem.row_sd.reshape(count, rows)[poses][solvable]
+    held_weighted = np.linalg.solve(spared[solvable], weighted[solvable][..., None])[..., 0]
+    errors[solvable] = held_weighted * problem.row_sd.reshape(count, rows)[poses][solvable]
+    chi2 = np.full(poses.size, np.inf)
+    chi2[solvable] = np.sum(held_weighted**2, axis=1)
     position_errors = np.sqrt(np.mean(np.sum(errors[:, position].reshape(poses.size, -1, 3) ** 2, axis=2), axis=1))
     rotation_errors = None if problem.data.position_only else np.linalg.norm(errors[:, 3:6], axis=1)
     out: list[Fold] = []
@@ -277,7 +289,7 @@ def leave_one_out(problem: Problem, result, params: ParameterSet | None = None, 
             evaluations += used
             continue
         rotation = None if rotation_errors is None else rotation_errors[i : i + 1]
-        out.append(Fold(len(out), [problem.data.pose_ids[k]], position_errors[i : i + 1], rotation))
+        out.append(Fold(len(out), [problem.data.pose_ids[k]], position_errors[i : i + 1], rotation, chi2[i : i + 1]))
     return CrossValidation(result.params.names, out, result.evaluation.rms_position, evaluations, by_pose=True)
 
 
@@ -368,7 +380,8 @@ def _pose_fold(problem: Problem, residuals, pose: int, index: int) -> Fold:
     """The fold of one held-out pose from an evaluation of every pose."""
     position = np.sqrt(np.mean(np.sum(residuals.position_errors[pose] ** 2, axis=1)))
     rotation = None if residuals.rotation_errors is None else np.array([np.linalg.norm(residuals.rotation_errors[pose])])
-    return Fold(index, [problem.data.pose_ids[pose]], np.array([position]), rotation)
+    chi2 = float(np.sum(residuals.weighted.reshape(len(problem.data), problem.rows)[pose] ** 2))
+    return Fold(index, [problem.data.pose_ids[pose]], np.array([position]), rotation, np.array([chi2]))
 
 
 def _score(problem: Problem, params: ParameterSet, result, folds: int | None, loss: str) -> CrossValidation:
@@ -378,17 +391,19 @@ def _score(problem: Problem, params: ParameterSet, result, folds: int | None, lo
 
 def _held_out(problem: Problem, fold_fit, held: np.ndarray, index: int) -> Fold:
     """Errors at the held-out poses (NaN where the fold's model cannot reach one)."""
-    positions, rotations = [], []
+    positions, rotations, chi2 = [], [], []
     for found in _evaluated(problem, fold_fit, np.asarray(held, dtype=int)):
         if found is None:
             positions.append(np.nan)
             rotations.append(np.nan)
+            chi2.append(np.inf)
             continue
         residuals, row = found
         positions.append(float(np.sqrt(np.mean(np.sum(residuals.position_errors[row] ** 2, axis=1)))))
         rotations.append(np.nan if residuals.rotation_errors is None else float(np.linalg.norm(residuals.rotation_errors[row])))
+        chi2.append(float(np.sum(residuals.weighted.reshape(-1, problem.rows)[row] ** 2)))
     rotation = None if problem.data.position_only else np.array(rotations)
-    return Fold(index, [problem.data.pose_ids[k] for k in held], np.array(positions), rotation)
+    return Fold(index, [problem.data.pose_ids[k] for k in held], np.array(positions), rotation, np.array(chi2))
 
 
 def _evaluated(problem: Problem, fold_fit, poses: np.ndarray) -> list:
@@ -418,45 +433,113 @@ def select_level(
     folds: int | None,
     progress=None,
 ) -> Selection:
-    """Fit and cross-validate the nested levels; keep the best (ties to the smaller)."""
+    """Fit and cross-validate the nested levels; keep the best (ties to the smaller).
+
+    Each level's set is judged with the stated noise (:func:`noise_judged`); where that leaves
+    parameters of the identifiable set out, the whole set is tried after the others as
+    WEAK_LEVEL, and like ``+re-identified`` it is listed, chosen only when converged and
+    significantly better (the robot's errors may be larger than their tolerance), and its
+    unfinished fit does not make the estimate unconverged.
+    """
     from .estimation import fit, full_vector, identify_set
 
     report = progress or (lambda text: None)
     levels: list[Level] = []
-    fits = []
-    evaluations = 0
+    fits: list[Fit] = []  # the levels' fits, in their order
     previous: list[str] = []
-    vector = start
+    vector, unjudged = start, None
     for name, level_params, level_identification in _levels(problem, params, identification, start):
-        if level_identification is None:
-            level_identification = identify_set(problem, level_params, _restrict(params, level_params, vector, problem.extra))
         level_start = _restrict(params, level_params, vector, problem.extra)
+        if level_identification is None:
+            level_identification = identify_set(problem, level_params, level_start)
+        judged = noise_judged(problem, level_params, level_identification, level_start)
+        if name == "+geometry" and judged is not level_identification:
+            unjudged = level_identification
         report(f"level {name}")
-        level_fit = fit(problem, level_params, level_identification, level_start, "lm", loss, max_evaluations)
+        level_fit = fit(problem, level_params, judged, level_start, "lm", loss, max_evaluations)
         if level_fit.params.names == previous:
             continue
         previous = level_fit.params.names
-        evaluations += level_fit.evaluations
-        validation = _score(problem, level_params, level_fit, folds, loss)
-        evaluations += validation.evaluations
-        levels.append(Level(name, validation, level_fit))
-        fits.append((level_params, level_fit))
+        levels.append(_scored(problem, name, level_params, level_fit, folds, loss))
+        fits.append(level_fit)
         vector = full_vector(params, level_fit, problem.extra)
-    wider = reidentified(problem, params, fits[-1][1], loss, max_evaluations) if levels else None
+    geometry = fits[-1]
+    wider = reidentified(problem, params, geometry, loss, max_evaluations)
     if wider is not None:
         report("level +re-identified")
-        evaluations += wider.evaluations
         validation = _score(problem, params, wider.fit, folds, loss)
-        evaluations += validation.evaluations
-        levels.append(Level("+re-identified", validation, wider.fit))
-        fits.append((params, wider.fit))
-    chosen = _choose(levels, [f.converged or level.name != "+re-identified" for level, (_, f) in zip(levels, fits)])
-    result = fits[chosen][1]
-    failed = [(level.name, f) for level, (_, f) in zip(levels, fits) if not f.converged and level.name != "+re-identified"]
+        levels.append(Level("+re-identified", validation, wider.fit, validation.evaluations))
+        fits.append(wider.fit)
+    if unjudged is not None:
+        report(f"level {WEAK_LEVEL}")
+        weak = fit(problem, params, unjudged, full_vector(params, geometry, problem.extra), "lm", loss, max_evaluations)
+        levels.append(_scored(problem, WEAK_LEVEL, params, weak, folds, loss))
+        fits.append(weak)
+    evaluations = sum(level.evaluations for level in levels) + (wider.evaluations if wider is not None else 0)
+    eligible = [f.converged or level.name not in OPTIONAL_LEVELS for level, f in zip(levels, fits)]
+    chosen = _choose(levels, eligible, weighted=problem.noise.stated)
+    result = fits[chosen]
+    failed = [(level.name, f) for level, f in zip(levels, fits) if not f.converged and level.name not in OPTIONAL_LEVELS]
     if failed:  # a comparison with an unfinished fit is not a selection: say so
         name, other = failed[0]
         result = replace(result, converged=False, message=f"level {name}: {other.message}", last_step=other.last_step)
     return Selection(result, levels, levels[chosen].name, evaluations)
+
+
+#: The level of the whole identifiable set where the stated noise left parameters out of +geometry.
+WEAK_LEVEL = "+all identifiable"
+#: Levels listed and chosen only when converged: an unfinished one leaves the estimate converged.
+OPTIONAL_LEVELS = ("+re-identified", WEAK_LEVEL)
+
+
+def _scored(problem: Problem, name: str, params: ParameterSet, level_fit: Fit, folds: int | None, loss: str) -> Level:
+    """The level of ``level_fit`` (a fit over a subset of ``params``), scored held out."""
+    validation = _score(problem, params, level_fit, folds, loss)
+    return Level(name, validation, level_fit, level_fit.evaluations + validation.evaluations)
+
+
+def noise_judged(problem: Problem, params: ParameterSet, identification: Identification, start: np.ndarray) -> Identification:
+    """``identification`` without the parameters the stated noise leaves unidentified (a level's set under noise).
+
+    Rank and conditioning judge identifiability noise-free: a direction can
+    be independent and still carry an SD under the stated noise far above any
+    error the parameter can plausibly have (a Cassie-like leg at 0.1 mm /
+    0.17 mrad: SDs of 5 cm on a rod placement, 0.1 rad on the foot's tilt).
+    Estimating such a parameter adds variance and no information (the
+    bias/variance argument behind the paper's choice of identifiable
+    parameters, section 5.1): where its SD exceeds its manufacturing
+    tolerance, its nominal value (error 0, off by one tolerance) is the
+    better guess.  So with the noise stated, each robot parameter's SD from
+    these data at ``start`` (s^2 = 1: the stated SDs; base, tool and markers
+    projected out, never dropped: registration sets them, no tolerance
+    bounds them) is compared with its tolerance and the worst dropped until
+    every one is within it (:func:`~mc_pin.identification.noise_limited`).
+    Unstated noise: ``identification`` as it is (the SDs would be in units of
+    an assumed noise; the held-out error and the re-identification judge).
+    """
+    if not problem.noise.stated:
+        return identification
+    size = len(params)
+    kept = np.asarray(identification.kept, dtype=int)
+    free = [int(k) for k in kept if k >= size or params.groups[k] in ("base", "tool")]
+    if len(free) == kept.size:
+        return identification
+    matrix = problem.evaluate(params, start, trial=True).compressed()[0]
+    prior = np.concatenate([params.tolerances, np.full(problem.extra, np.inf)])
+    judged, limited = noise_limited(matrix, kept, free, prior)
+    if not limited:
+        return identification
+    names = identification.names
+    dropped = {**identification.dropped, **{names[k]: reason for k, reason in limited.items()}}
+    singular = np.linalg.svd(matrix[:, judged] * identification.scales[judged], compute_uv=False)
+    return replace(
+        identification,
+        kept=judged,
+        dropped=dropped,
+        singular_values=singular,
+        condition_number=float(singular[0] / singular[-1]),
+        observability=observability_indices(singular, len(problem.data)),
+    )
 
 
 @dataclass(frozen=True)
@@ -468,19 +551,34 @@ class Reidentified:
     rounds: int
 
 
-def _squared(level: Level) -> np.ndarray:
-    """Per held-out pose, squared position error (m^2; inf where the level's model did not reach it)."""
-    errors = np.concatenate([fold.position_errors for fold in level.validation.folds])
-    return np.where(np.isfinite(errors), errors, np.inf) ** 2
+def _squared(level: Level, weighted: bool) -> np.ndarray:
+    """Per held-out pose, squared position error (m^2), or with ``weighted`` its squared weighted error
+    (``Fold.chi2``: positions and orientations in their SDs, what the fit minimises); inf where the
+    level's model did not reach it.
+
+    Weighted where the noise is stated: the SDs are then the user's, and the held-out chi-square is the
+    likelihood the fit maximises; the positions alone ignore the orientation rows (a planar 5-bar
+    measured in 6D kept base and tool, 1 mrad left for a stated 0.17 mrad, over its geometry because
+    the positions could not tell them apart).  Unstated, the orientations' weight is an estimate from
+    the residuals (:mod:`mc_pin.variance`) that carries what the model lacks, and the positions (what
+    a calibration is used for) decide: on the real UR10e data, orientations weighted so pick +geometry
+    in 5 of 23 leave-one-out calibrations and the held-out error rises from 4.07 to 4.45 mm."""
+    folds = level.validation.folds
+    if not weighted or any(fold.chi2 is None for fold in folds):
+        errors = np.concatenate([fold.position_errors for fold in folds])
+        return np.where(np.isfinite(errors), errors, np.inf) ** 2
+    chi2 = np.concatenate([fold.chi2 for fold in folds])
+    return np.where(np.isfinite(chi2), chi2, np.inf)
 
 
-def _choose(levels: list[Level], eligible: list[bool], significance: float = SIGNIFICANCE) -> int:
+def _choose(levels: list[Level], eligible: list[bool], significance: float = SIGNIFICANCE, weighted: bool = False) -> int:
     """Index of the kept level: each next level must predict significantly better than the one kept so far.
 
     Wilcoxon's signed-rank test, one-sided, over the held-out poses, of the
     paired differences d_k = e_k^2(kept) - e_k^2(next) of squared position
-    errors: the next level is kept when the test rejects "no better" at
-    SIGNIFICANCE.  A rank test, not a t-test: held-out errors are
+    errors, or (``weighted``: the noise stated) squared weighted errors
+    (:func:`_squared`): the next level is kept when the test rejects "no
+    better" at SIGNIFICANCE.  A rank test, not a t-test: held-out errors are
     heavy-tailed (one far pose of a level that misses a parameter outweighs
     every other in a mean and its SD, and hides a gain at every pose).  A
     level that fails the test (or cannot be scored at every pose, or is not
@@ -490,7 +588,7 @@ def _choose(levels: list[Level], eligible: list[bool], significance: float = SIG
     """
     chosen = 0
     for k in range(1, len(levels)):
-        gain = _squared(levels[chosen]) - _squared(levels[k])
+        gain = _squared(levels[chosen], weighted) - _squared(levels[k], weighted)
         if not eligible[k] or not np.all(np.isfinite(gain)) or np.count_nonzero(gain) < 2:
             continue
         if signed_rank_greater(gain) < significance:

@@ -90,7 +90,10 @@ def calibrate(
     sd_rot: float | None = SdRotOpt,
     folds: int | None = SelectionFoldsOpt,
     force: bool = typer.Option(False, "--force", help="Write the calibrated file even after no convergence or a poor fit."),
-    max_evaluations: int = typer.Option(100, "--max-evaluations", min=1, max=MAX_COUNT, help="lm evaluations before giving up."),
+    max_evaluations: int = typer.Option(100, "--max-evaluations", min=1, max=MAX_COUNT, help=(
+            "lm residual evaluations each fit may take before giving up "
+            "(each level of the selection, each refit; the total over them all is reported)."
+        ),),
     ranges: list[str] | None = typer.Option(None, "--range", callback=joint_ranges, help="JOINT=LO:HI where limits are missing (structural check)."),
     html: Path | None = HtmlOpt,
 ) -> None:
@@ -119,7 +122,7 @@ def calibrate(
     save_json(report, document)
     save_html(html, document)
     if not force:
-        _refuse_unfit(result, data)
+        _refuse_unfit(result, data, max_evaluations)
     write_urdf(result.mechanism, out, inputs=[mech.source, data])
     tool = exported_tool_name(result.mechanism)
     if tool != mech.tool_name:
@@ -153,15 +156,18 @@ def _structural(mech, chosen, measurements, ranges: list[str] | None):
     return structural
 
 
-def _refuse_unfit(result, data: Path) -> None:
-    """EstimationError when lm did not converge or the fit is poor: no calibrated file without --force."""
+def _refuse_unfit(result, data: Path, max_evaluations: int) -> None:
+    """EstimationError when lm did not converge or the fit is poor: no calibrated file without --force.
+
+    ``max_evaluations`` bounds each fit; the total (``result.iterations``) is over every level and refit."""
     from ..exceptions import EstimationError
 
     hint = "no calibrated file written; use --force to write it anyway"
     if not result.converged:
         raise EstimationError(
             str(data),
-            f"lm did not converge after {result.iterations} evaluations (last step {result.last_step:.3g}): {result.message}; {result.diagnosis()}",
+            f"lm did not converge within --max-evaluations {max_evaluations} (evaluations of one fit; {result.iterations} over every "
+            f"level and refit) (last step {result.last_step:.3g}): {result.message}; {result.diagnosis()}",
             hint,
         )
     test = result.test
@@ -184,25 +190,33 @@ def _print_estimate(result) -> None:
         for name, reason in ident.dropped.items():
             dropped.add_row(name, reason)
         console.print(dropped)
-    if result.levels:
-        levels = Table(title="model selection: held-out error over poses (each level kept only if significantly better)")
-        for column in ("level", "parameters", "held-out RMS (mm)", "held-out max (mm)", "train RMS (mm)", ""):
-            levels.add_column(column)
-        for level in result.levels:
-            v = level.validation
-            mark = "chosen" if level.name == result.chosen_level else ""
-            if v.unreached:  # counted, never silently dropped: such a level is not chosen
-                mark += f" ({v.unreached} held-out poses not predicted, left out of its figures)"
-            levels.add_row(level.name, str(len(v.parameters)), f"{1e3 * v.rms:.4f}", f"{1e3 * v.max:.4f}", f"{1e3 * v.train_rms:.4f}", mark)
-        console.print(levels)
+    _print_levels(result)
     if result.outliers:
         console.print(f"{len(result.outliers)} outlier poses left out after the robust fit: " + ", ".join(result.outliers), soft_wrap=True)
     test = result.test
     noise = test.verdict() if test.noise_stated else f"variance factor {test.variance_factor:.3g}; {test.verdict()}"
     console.print(
-        f"{_error_figures(result)}; {noise}; condition number {ident.condition_number:.3g}; {result.iterations} evaluations, "
+        f"{_error_figures(result)}; {noise}; condition number {ident.condition_number:.3g}; {result.iterations} evaluations (all levels), "
         + ("converged" if result.converged else "NOT converged")
     )
+
+
+def _print_levels(result) -> None:
+    """The model selection's levels with their held-out errors (none when the set was forced)."""
+    if not result.levels:
+        return
+    levels = Table(title="model selection: held-out error over poses (each level kept only if significantly better)")
+    for column in ("level", "parameters", "held-out RMS (mm)", "held-out max (mm)", "train RMS (mm)", ""):
+        levels.add_column(column)
+    for level in result.levels:
+        v = level.validation
+        mark = "chosen" if level.name == result.chosen_level else ""
+        if level.fit is not None and not level.fit.converged:
+            mark += "not converged"
+        if v.unreached:  # counted, never silently dropped: such a level is not chosen
+            mark += f" ({v.unreached} held-out poses not predicted, left out of its figures)"
+        levels.add_row(level.name, str(len(v.parameters)), f"{1e3 * v.rms:.4f}", f"{1e3 * v.max:.4f}", f"{1e3 * v.train_rms:.4f}", mark)
+    console.print(levels)
 
 
 def _error_figures(result) -> str:
