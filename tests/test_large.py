@@ -18,6 +18,7 @@ from mc_pin.derivatives import closable
 from mc_pin.estimation import estimate, spread_subsample
 from mc_pin.paper.multicraft import load_multicraft, paper_workspace
 from mc_pin.parameters import ParameterSet
+from mc_pin.selection import OPTIONAL_LEVELS
 from mc_pin.simulation import parameter_errors, simulate
 from mc_pin.validation import validate
 
@@ -65,8 +66,11 @@ def test_two_stages_give_the_full_fit(fits):
 def test_the_subsample_chooses_the_full_fits_level(fits):
     full, _, alone = fits
     assert alone.converged and alone.subsample == SUBSAMPLE
-    assert alone.chosen_level == full.chosen_level and len(alone.params) == len(full.params)
-    assert [level.name for level in alone.levels] == [level.name for level in full.levels]
+    # the same level; its rank within one: with the noise stated a parameter whose SD sits at its tolerance
+    # may be judged either way from the subsample's SDs (scaled to every pose, not every pose's own)
+    assert alone.chosen_level == full.chosen_level and abs(len(alone.params) - len(full.params)) <= 1
+    nested = [[level.name for level in result.levels if level.name not in OPTIONAL_LEVELS] for result in (alone, full)]
+    assert nested[0] == nested[1]  # the levels tried where the chosen set's SDs allow (+re-identified, +all identifiable) may differ
     assert abs(alone.after.rms_position / full.after.rms_position - 1.0) < 1e-3  # the same model on every pose
 
 

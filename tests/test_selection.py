@@ -101,8 +101,7 @@ def test_poses_above_the_leverage_bound_are_left_out_by_chord_steps(monkeypatch)
     steps); every pose's held-out error is then within HAT_AGREEMENT SDs of the refit without it."""
     nominal, params, data = noisy_multicraft(22, 5, 0.0, 0.0)
     problem = _start(nominal, params, data, "lm", SD_POS, SD_ROT).problem
-    result = estimate(nominal, params, data, "lm", sd_pos=SD_POS, sd_rot=SD_ROT, structural=None)
-    geometry = next(level.fit for level in result.levels if level.name == "+geometry")
+    geometry = estimate(nominal, params, data, "lm", sd_pos=SD_POS, sd_rot=SD_ROT, structural=None, select="all").fit  # no SD judged
     leverages = np.linalg.eigvalsh(problem.pose_leverages(geometry.params, geometry.vector, LEVERAGE_TOLERANCE))[:, -1]
     above = np.flatnonzero(leverages > LEVERAGE_REFIT)
     assert above.size >= 1

@@ -593,6 +593,7 @@ def estimate(
     folds: int | None = None,
     progress=None,
     large: int | None = LARGE_POSES,
+    stands_for: int | None = None,
 ) -> Estimate:
     """Calibrate: register, identify, fit, select the level by cross-validation, test the fit.
 
@@ -619,6 +620,9 @@ def estimate(
         progress: Called with a short text per stage (levels, folds).
         large: lm with the linear loss on more poses than this runs in two
             stages (:func:`_two_stage`); None: never.
+        stands_for: The poses ``data`` stand for (a large data set's
+            subsample): the levels' SDs under the stated noise are judged as
+            that many poses give them (:func:`~mc_pin.selection.noise_judged`).
 
     Raises:
         IdentifiabilityError: the data cannot identify even the reduced set.
@@ -632,7 +636,8 @@ def estimate(
     automatic = identification is None
     reduction = _reduction(start, nominal, params, data, identification, structural)
     if automatic and method == "lm" and select == "crossval":
-        chosen = _select_level(start, params, reduction, loss, max_evaluations, folds, progress)
+        share = len(data) / stands_for if stands_for else 1.0
+        chosen = _select_level(start, params, reduction, loss, max_evaluations, folds, progress, share)
     else:
         chosen = _fit(start, params, reduction, method, loss, max_evaluations, widen=automatic and method == "lm")
     robust = loss != "linear" and method == "lm"
@@ -722,7 +727,7 @@ def _two_stage(
         structural = structural_identification(nominal, params, data.position_only)
     first = estimate(
         nominal, params, data.subset(poses), "lm", "linear", sd_pos, sd_rot, max_evaluations, identification, structural, select, folds,
-        progress=lambda text: report(f"{len(poses)} of {len(data)} poses: {text}"), large=None,
+        progress=lambda text: report(f"{len(poses)} of {len(data)} poses: {text}"), large=None, stands_for=len(data),
     )  # fmt: skip
     report(f"all {len(data)} poses")
     start = _start(nominal, params, data, "lm", sd_pos, sd_rot, noise=first.noise)
@@ -776,13 +781,15 @@ def _reduction(
 
 
 def _select_level(
-    start: Start, params: ParameterSet, reduction: Identification, loss: str, max_evaluations: int, folds: int | None, progress
+    start: Start, params: ParameterSet, reduction: Identification, loss: str, max_evaluations: int, folds: int | None, progress,
+    share: float = 1.0,
 ) -> Chosen:
-    """Stage 3 (automatic set, lm): the nested level of smallest held-out error (:func:`mc_pin.selection.select_level`)."""
+    """Stage 3 (automatic set, lm): the nested level of smallest held-out error (:func:`mc_pin.selection.select_level`;
+    ``share``: the fraction of the poses the data are, a large data set's subsample)."""
     from .selection import select_level
 
     progress = _evaluation_progress(start.problem, progress)
-    selection = select_level(start.problem, params, start.vector, reduction, loss, max_evaluations, folds, progress)
+    selection = select_level(start.problem, params, start.vector, reduction, loss, max_evaluations, folds, progress, share)
     return Chosen(fit=selection.fit, evaluations=selection.evaluations, levels=selection.levels, chosen_level=selection.chosen)
 
 

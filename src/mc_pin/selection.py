@@ -443,8 +443,12 @@ def select_level(
     max_evaluations: int,
     folds: int | None,
     progress=None,
+    share: float = 1.0,
 ) -> Selection:
     """Fit and cross-validate the nested levels; keep the best (ties to the smaller).
+
+    ``share``: the fraction of the poses the data are (a large data set's subsample, whose set is
+    fitted on every pose after): the SDs the stated noise gives are judged as on every pose.
 
     Each level's set is judged with the stated noise (:func:`noise_judged`); where that leaves
     parameters of the identifiable set out, the whole set is tried after the others as
@@ -463,7 +467,7 @@ def select_level(
         level_start = _restrict(params, level_params, vector, problem.extra)
         if level_identification is None:
             level_identification = identify_set(problem, level_params, level_start)
-        judged = noise_judged(problem, level_params, level_identification, level_start)
+        judged = noise_judged(problem, level_params, level_identification, level_start, share)
         if name == "+geometry" and judged is not level_identification:
             unjudged = level_identification
         report(f"level {name}")
@@ -509,7 +513,9 @@ def _scored(problem: Problem, name: str, params: ParameterSet, level_fit: Fit, f
     return Level(name, validation, level_fit, level_fit.evaluations + validation.evaluations)
 
 
-def noise_judged(problem: Problem, params: ParameterSet, identification: Identification, start: np.ndarray) -> Identification:
+def noise_judged(
+    problem: Problem, params: ParameterSet, identification: Identification, start: np.ndarray, share: float = 1.0
+) -> Identification:
     """``identification`` without the parameters the stated noise leaves unidentified (a level's set under noise).
 
     Rank and conditioning judge identifiability noise-free: a direction can
@@ -527,6 +533,8 @@ def noise_judged(problem: Problem, params: ParameterSet, identification: Identif
     every one is within it (:func:`~mc_pin.identification.noise_limited`).
     Unstated noise: ``identification`` as it is (the SDs would be in units of
     an assumed noise; the held-out error and the re-identification judge).
+    ``share``: the data are this fraction of the poses the set will be fitted
+    on (a subsample): the variances are scaled by it.
     """
     if not problem.noise.stated:
         return identification
@@ -537,7 +545,7 @@ def noise_judged(problem: Problem, params: ParameterSet, identification: Identif
         return identification
     matrix = problem.evaluate(params, start, trial=True).compressed()[0]
     prior = np.concatenate([params.tolerances, np.full(problem.extra, np.inf)])
-    judged, limited = noise_limited(matrix, kept, free, prior)
+    judged, limited = noise_limited(matrix, kept, free, prior, share)
     if not limited:
         return identification
     names = identification.names
