@@ -540,7 +540,8 @@ def draw_poses(
             if len(draws) == count:
                 break
             drawn += 1
-            why = "unreached" if k not in assembled else _refusal(mech, assembled[k], (low, high) if space.space == "arm" else None, max_condition, params, actual)
+            bounds = (low, high) if space.space == "arm" else None
+            why = "unreached" if k not in assembled else _refusal(mech, assembled[k], bounds, max_condition, params, actual)
             if why is not None:
                 refused[why] += 1
             else:
