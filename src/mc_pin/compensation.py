@@ -41,7 +41,7 @@ import numpy as np
 import pinocchio as pin
 
 from .exceptions import KinematicsError, MeasurementError, NotIndependentError, OutputError, WorkspaceError
-from .measurements import MAX_POSITION, POSE, POSITION, QUATERNION, column_index, parse_number, read_table, unit_quaternion
+from .measurements import MAX_POSITION, POSE, POSITION, QUATERNION, Measurements, column_index, parse_number, read_table, unit_quaternion
 from .mechanism import LIMIT_SLACK, Mechanism
 from .outputs import check_not_input, write_text
 from .solvers import periodic, shorter_way
@@ -577,10 +577,89 @@ def write_commands(
     return write_text(path, buffer.getvalue(), inputs)
 
 
+@dataclass(frozen=True)
+class Coverage:
+    """Per actuator, the range of readings a calibration is known to hold in (rad or m, as encoders read).
+
+    Attributes:
+        source: Where the range comes from, for messages.
+        lower, upper: (m,) bounds, in the order of ``Mechanism.actuated``.
+    """
+
+    source: str
+    lower: np.ndarray
+    upper: np.ndarray
+
+    def outside(self, commands: np.ndarray) -> np.ndarray:
+        """(K,) whether each of the (K, m) commands leaves the range."""
+        commands = np.atleast_2d(commands)
+        return np.any((commands < self.lower) | (commands > self.upper), axis=1)
+
+    def describe(self, names: Sequence[str]) -> dict:
+        return {"source": self.source} | {name: [float(lo), float(hi)] for name, lo, hi in zip(names, self.lower, self.upper)}
+
+
+#: Fraction of the data's range of each actuator a command may pass its ends by and still be covered.
+COVERAGE_MARGIN = 0.01
+
+
+def data_coverage(data: Measurements) -> Coverage:
+    """The readings the calibration data covered: per actuator, their smallest and largest value, widened at both
+    ends by :data:`COVERAGE_MARGIN` of the range (the target at the extreme pose is no extrapolation)."""
+    readings = np.atleast_2d(data.readings)
+    low, high = readings.min(axis=0), readings.max(axis=0)
+    margin = COVERAGE_MARGIN * (high - low)
+    return Coverage(f"the readings of {data.source}", low - margin, high + margin)
+
+
+def window_coverage(mech: Mechanism) -> Coverage:
+    """Without the data: per actuator, where poses are drawn (its limits, else the default window around home,
+    :meth:`Mechanism.sampling_range`), the range a calibration of this robot is usually taken in."""
+    bounds = np.array([mech.sampling_range(joint) for joint in mech.actuated]).reshape(-1, 2)
+    return Coverage("the actuators' limits, or the default window around home where they have none", bounds[:, 0], bounds[:, 1])
+
+
+def nearest_data_configurations(mech: Mechanism, data: Measurements, targets: Sequence[pin.SE3]) -> np.ndarray:
+    """(K, nq): for each target, the configuration of the calibration pose measured nearest it (tool position, m).
+
+    The configurations are solved from the poses' readings on home's
+    assembly branch, as the fit solved them; a pose the model cannot
+    assemble is skipped.  Starting each target there keeps its commands in
+    the data's working mode: a 2-DOF linkage reaches most tool points with
+    several actuator pairs, and a solve from home can end in another one
+    (the planar delta: 1.47 rad where the data read -0.50 rad).
+
+    Raises:
+        KinematicsError: no pose of ``data`` can be assembled.
+    """
+    wheres = [f"{data.source}: pose {pose}" for pose in data.pose_ids]
+    solutions, errors = mech.solver.solutions_from_actuators(np.atleast_2d(data.readings) + mech.offsets, None, wheres)
+    kept = [k for k, solution in enumerate(solutions) if solution is not None]
+    if not kept:
+        raise errors[min(errors)]
+    positions = np.array([mech.tool_pose_at(solutions[k].q).translation for k in kept])  # type: ignore[union-attr]
+    configurations = []
+    for target in targets:
+        nearest = kept[int(np.argmin(np.linalg.norm(positions - target.translation, axis=1)))]
+        configurations.append(solutions[nearest].q)  # type: ignore[union-attr]
+    return np.array(configurations).reshape(len(configurations), mech.model.nq)
+
+
 def compensate_file(
-    mech: Mechanism, targets_path: str | Path, out: str | Path, inputs: Iterable[str | Path] = ()
+    mech: Mechanism,
+    targets_path: str | Path,
+    out: str | Path,
+    inputs: Iterable[str | Path] = (),
+    data: Measurements | None = None,
 ) -> dict:
     """Read targets, compute the calibrated commands and write them; a summary for the command line.
+
+    With ``data`` (the calibration measurements), each pose target starts
+    from the calibration pose nearest it (:func:`nearest_data_configurations`)
+    and the commands are checked against the readings the data covered;
+    without, against :func:`window_coverage`.  The summary names the poses
+    whose commands leave that range (``outside_covered_range``): another
+    working mode, or an extrapolation of the calibration.
 
     Raises:
         MeasurementError, KinematicsError, OutputError.
@@ -594,10 +673,12 @@ def compensate_file(
         kind = "arm joints"
     else:
         assert targets.poses is not None  # a file has either joints or poses (read_targets)
-        commands, residuals = commands_for_poses(mech, targets.poses, targets.position_only, targets.labels)
+        branch = None if data is None else nearest_data_configurations(mech, data, targets.poses)
+        commands, residuals = commands_for_poses(mech, targets.poses, targets.position_only, targets.labels, branch=branch)
         kind = "tool positions" if targets.position_only else "tool poses"
     write_commands(out, targets.pose_ids, [j.name for j in mech.actuated], commands, residuals, refused)
     unreached = [pose for pose, residual in zip(targets.pose_ids, residuals) if residual > REACHED]
+    coverage = window_coverage(mech) if data is None else data_coverage(data)
     return {
         "robot": mech.source,
         "tool": mech.tool_name,
@@ -608,6 +689,8 @@ def compensate_file(
         "actuated_joints": [j.name for j in mech.actuated],
         "max_ik_residual": float(residuals.max()) if len(residuals) else 0.0,
         "unreached_poses": unreached,
+        "covered_range": coverage.describe([j.name for j in mech.actuated]),
+        "outside_covered_range": [pose for pose, outside in zip(targets.pose_ids, coverage.outside(commands)) if outside],
     }
 
 
@@ -617,5 +700,7 @@ __all__ = [
     "read_targets",
     "write_commands",
     "compensate_file",
+    "nearest_data_configurations",
+    "Coverage",
     "Targets",
 ]
