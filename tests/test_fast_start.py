@@ -79,3 +79,11 @@ def test_estimation_does_not_load_scipy_stats() -> None:
     probe = "import sys, mc_pin.estimation, mc_pin.selection; print('scipy.stats' in sys.modules, 'scipy.optimize' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, check=True).stdout.split()
     assert out == ["False", "True"]
+
+
+def test_jacobians_loads_autodiff_and_not_the_optimiser() -> None:
+    """Comparing the Jacobians (CasADi's among them) fits nothing: no scipy.optimize, plotting or workers."""
+    loaded = _loaded_after(["jacobians", "multicraft", "--poses", "2"])
+    assert loaded["casadi"]  # the probe really ran the autodiff method
+    unused = [m for m in ("scipy.optimize", "matplotlib", "joblib", "loky", "threadpoolctl") if loaded[m]]
+    assert not unused, unused

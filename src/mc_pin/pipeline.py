@@ -22,16 +22,18 @@ from __future__ import annotations
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from .estimation import Estimate, estimate
 from .measurements import Measurements
 from .mechanism import Mechanism
 from .parameters import MANUFACTURING_SD, ParameterSet
 from .simulation import TEST_CONDITION, SimulatedData, Workspace, parameter_errors, reachable_poses, simulate, truth_document, workspace
 from .validation import Validation, validate
+
+if TYPE_CHECKING:  # the optimiser (scipy.optimize, 0.5 s to import) only where a fit runs
+    from .estimation import Estimate
 
 #: Fraction of each joint-limit range (no unit) left out at both ends where calibration
 #: and test poses are drawn from the limits: the actual and the calibrated robots,
@@ -193,6 +195,8 @@ def round_trip(
     space = workspace(nominal, ranges, LIMIT_MARGIN) if space is None else space
     simulated, data = simulate_measurements(nominal, truth, space, poses, rng, noise_pos, noise_rot, position_only, draws)
     seconds = {"simulate": lap()}
+    from .estimation import estimate
+
     result = estimate(nominal, params, data, method, **options)
     seconds["calibrate"] = lap()
     program = draw_test_program(nominal, rng, ranges=ranges) if program is None else program
