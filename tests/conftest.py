@@ -179,3 +179,20 @@ def ur10e_pages(tmp_path_factory) -> dict:
         files[f"{name}.report"] = json.loads(files[f"{name}.json"].read_text(encoding="utf-8"))
         files[f"{name}.text"] = files[f"{name}.html"].read_text(encoding="utf-8")
     return files
+
+
+def along_straight_path(mech: Mechanism, a_v: np.ndarray, steps: int = 64) -> np.ndarray:
+    """The configuration a robot at home reaches when its actuators move straight to ``a_v`` (true values), computed
+    independently of mc_pin.branch: ``steps`` equal steps, each a plain Newton solve from the last answer (no
+    first-order move), revolute actuators the shorter way round."""
+    from mc_pin.closure import solve
+    from mc_pin.solvers import periodic, with_joint_values
+
+    home = mech.actuator_values(mech.q_home)
+    delta = np.asarray(a_v, dtype=float) - home
+    revolute = periodic(mech.model, mech.actuated)
+    delta[revolute] -= 2.0 * np.pi * np.round(delta[revolute] / (2.0 * np.pi))
+    q = mech.q_home
+    for step in range(1, steps + 1):
+        q = solve(mech.system, with_joint_values(q, mech.actuated, home + delta * step / steps), mech.nonactuated_v).q
+    return q

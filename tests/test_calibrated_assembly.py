@@ -17,7 +17,7 @@ import pytest
 
 import mc_pin
 from mc_pin.assembly import ASSEMBLY_STATE, read_assembly
-from mc_pin.compensation import REACHED, commands_for_poses, moved_from_home
+from mc_pin.compensation import REACHED, commands_for_poses
 from mc_pin.derivatives import closable
 from mc_pin.description import parse
 from mc_pin.exceptions import RobotFileError
@@ -26,7 +26,7 @@ from mc_pin.mechanism import Mechanism
 from mc_pin.parameters import ParameterSet
 from mc_pin.simulation import TEST_CONDITION, parameter_errors, reachable_poses, workspace
 
-from conftest import REPO
+from conftest import REPO, along_straight_path
 
 
 @pytest.fixture(scope="module")
@@ -65,10 +65,10 @@ def test_compensation_on_the_loaded_file_drives_the_robot_to_the_targets(exporte
     and every residual reported is the miss the robot's own model finds."""
     robot, loaded = exported["robot"], exported["loaded"]
     _, readings = reachable_poses(robot, workspace(robot, margin=0.05), np.random.default_rng(3), 5, TEST_CONDITION)
-    targets = [robot.tool_pose_at(moved_from_home(robot, r + robot.offsets)) for r in readings]
+    targets = [robot.tool_pose_at(along_straight_path(robot, r + robot.offsets)) for r in readings]
     commands, residuals = commands_for_poses(loaded, targets, position_only=True)
     for target, command, residual in zip(targets, commands, residuals):
-        reached = robot.tool_pose_at(moved_from_home(robot, command + robot.offsets)).translation
+        reached = robot.tool_pose_at(along_straight_path(robot, command + robot.offsets)).translation
         miss = float(np.linalg.norm(reached - target.translation))
         assert abs(miss - residual) < 1e-9  # the residual is the robot's miss, not a solver's internal figure
     assert np.mean(residuals <= REACHED) >= 0.8

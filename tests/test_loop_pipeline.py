@@ -44,13 +44,27 @@ def _pipeline(tmp_path, model: str, tool: str, planar: bool, seed: int = 0) -> N
     exact = ["--exact", "base", "--exact", "tool"] if planar else []
     data, truth, calibrated = tmp_path / "data.csv", tmp_path / "truth.json", tmp_path / "cal.urdf"
     assert run_cli(["simulate", folder, "--tool", tool, "--out", data, "--truth", truth, "--poses", "35", "--seed", str(seed), *exact]) == 0
-    assert run_cli(["calibrate", folder, data, "--tool", tool, "--out", calibrated]) == 0
+    assert run_cli(["calibrate", folder, data, "--tool", tool, "--out", calibrated, "--report", tmp_path / "report.json"]) == 0
     validation = tmp_path / "validation.json"
     assert run_cli(["validate", folder, calibrated, "--tool", tool, "--truth", truth, "--json", validation]) == 0
     figures = json.loads(validation.read_text())
     # Below 6 DOF a program pose can be out of the actual robot's reach (no controller does better):
     # the calibration is judged from the actual robot's best reach there.
     assert figures.get("reduction_from_reach_percent", figures["reduction_percent"]) > 99.9, figures
+    _recalibrate(tmp_path, calibrated, data, tool)
+
+
+def _recalibrate(tmp_path, calibrated, data, tool: str) -> None:
+    """Calibrating again from the exported file on the data it was fitted to: its poses are solved on the branches
+    the fit used (the one assembly-branch rule, mc_pin.branch), so it predicts them within the fit and finds no error."""
+    first = json.loads((tmp_path / "report.json").read_text())
+    again, report = tmp_path / "again.urdf", tmp_path / "again.json"
+    assert run_cli(["calibrate", calibrated, data, "--tool", tool, "--out", again, "--report", report]) == 0
+    figures = json.loads(report.read_text())
+    assert figures["converged"], figures["message"]
+    # The exported file predicts its data as the fit did (a pose on another branch is millimetres off).
+    assert figures["rms_position_nominal_m"] < 2.0 * first["rms_position_after_m"] + 1e-7, figures["before_raw"]
+    assert max(abs(e["value"]) for e in figures["estimates"].values()) < 1e-6, figures["estimates"]
 
 
 @pytest.mark.parametrize(("model", "tool", "planar"), FAST)

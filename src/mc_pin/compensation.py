@@ -44,7 +44,6 @@ from .exceptions import KinematicsError, MeasurementError, NotIndependentError, 
 from .measurements import MAX_POSITION, POSE, POSITION, QUATERNION, column_index, parse_number, read_table, unit_quaternion
 from .mechanism import LIMIT_SLACK, Mechanism
 from .outputs import check_not_input, write_text
-from .solvers import periodic, shorter_way
 
 RESIDUAL = "ik_residual"
 
@@ -237,9 +236,9 @@ def commands_by_actuators(
     file are no path: a chain of warm starts drifts from branch to branch, and
     the free actuators of a redundant target would depend on the row order),
     and the residual returned is the one the robot meets: every trial's
-    loops are closed as a robot at home moving straight to the commands closes
-    them (:func:`moved_from_home`), so that the commands reach the target on
-    home's assembly branch, the one the robot file's assembly names.
+    loops are closed as g closes a pose's readings (the assembly-branch rule of
+    :mod:`mc_pin.branch`: the robot at home moving its actuators straight to
+    the commands), so that the commands reach the target on that branch.
     Arguments and results otherwise as :func:`commands_for_poses`.
     """
     targets = list(targets)
@@ -265,8 +264,8 @@ def _reach_by_actuators(
     """Damped Gauss-Newton on the actuators towards ``target``; the assembled configuration and the residual norm.
 
     Each trial's loops are closed from ``start`` (warm-started along the
-    steps), or, without a start, from home as g solves readings: the
-    residual is then the robot's, on home's branch.
+    steps), or, without a start, by the assembly-branch rule, as g solves
+    readings: the residual is then the robot's.
     """
     a = mech.actuator_values(mech.q_home if start is None else start)
     q = _closed(mech, a, start, label)
@@ -303,32 +302,9 @@ def _reach_by_actuators(
 
 
 def _closed(mech: Mechanism, a: np.ndarray, guess: np.ndarray | None, label: str) -> np.ndarray:
-    """The configuration at actuator values ``a`` (true values): from ``guess``, else :func:`moved_from_home`."""
-    if guess is not None:
-        return mech.configuration_from_actuators(a, guess, where=label)
-    return moved_from_home(mech, a, label)
-
-
-def moved_from_home(mech: Mechanism, a: np.ndarray, where: str = "") -> np.ndarray:
-    """The configuration a robot at home reaches when its actuators move straight to ``a`` (true values, m or rad).
-
-    The loops are closed at actuator steps of at most :data:`MAX_COMMAND_STEP`
-    along the straight line from home's actuators, each solve warm-started from
-    the last: the assembly branch connected to home.  A revolute actuator goes
-    the shorter way round (a reading a turn away gives the same pose).  A direct solve from home
-    (or a warm start from another pose) can close a sub-loop of a leg on
-    another branch: a pair of joints flipped by pi, the tool 0.02-30 mm away.
-
-    Raises:
-        KinematicsError: the loops do not close somewhere on the way.
-    """
-    home = mech.actuator_values(mech.q_home)
-    a = home + shorter_way(np.asarray(a, dtype=float) - home, periodic(mech.model, mech.actuated))
-    steps = max(1, int(np.ceil(np.abs(a - home).max() / MAX_COMMAND_STEP)))
-    q = mech.q_home
-    for step in range(1, steps + 1):
-        q = mech.configuration_from_actuators(home + (a - home) * (step / steps), q, where=where)
-    return q
+    """The configuration at actuator values ``a`` (true values): from ``guess``, else on the assembly branch
+    of the rule (:mod:`mc_pin.branch`: continuation from home), where the robot is when it reads ``a``."""
+    return mech.configuration_from_actuators(a, guess, where=label)
 
 
 def _actuator_pose_error(mech: Mechanism, q: np.ndarray, target: pin.SE3, rows: slice, weight: float):

@@ -532,18 +532,33 @@ class Mechanism:
         spin moves the tool at second order (1e-6 of its scale) and stays
         internal: an absolute rank test counted each as a degree of freedom.
         """
+        return self._internal_directions(jacobian).shape[0]
+
+    def _internal_directions(self, jacobian: np.ndarray) -> np.ndarray:
+        """(k, len(matter_v)) orthonormal internal motions at home (see :meth:`_internal_motions`), from its closure Jacobian."""
         closure = jacobian[:, self._matter_v]
         _, s, vt = np.linalg.svd(closure)
         tol = max(closure.shape) * np.finfo(float).eps * (s[0] if s.size and s[0] > 0 else 1.0) * 1e3
         null = vt[int(np.sum(s > tol)) :]
         if not null.shape[0]:
-            return 0
+            return null
         tool = self._home_tool_jacobian()[:, self._matter_v]
         actuators = np.zeros((self.n_actuated, self._matter_v.size))
         actuators[np.arange(self.n_actuated), np.searchsorted(self._matter_v, self._act_v)] = 1.0
-        moved = np.linalg.svd(np.vstack([tool, actuators]) @ null.T, compute_uv=False)
+        _, moved, combinations = np.linalg.svd(np.vstack([tool, actuators]) @ null.T)
         scale = max(float(np.abs(tool).max()), 1.0)
-        return null.shape[0] - int(np.sum(moved > INTERNAL_MOTION * scale))
+        moving = int(np.sum(moved > INTERNAL_MOTION * scale))
+        return combinations[moving:] @ null
+
+    @cached_property
+    def internal_v(self) -> np.ndarray:
+        """Velocity indices of the coordinates an internal motion at home moves (a leg's spin, a 6d closure's
+        revolute pair): their values depend on the solver's path, not on the pose (see :mod:`mc_pin.branch`)."""
+        if not self.closures:
+            return np.zeros(0, dtype=int)
+        directions = self._internal_directions(self._home_closure_jacobian)
+        moved = np.abs(directions).max(axis=0, initial=0.0) > 1e-6 if directions.size else np.zeros(self._matter_v.size, dtype=bool)
+        return self._matter_v[moved]
 
     # -------------------------------------------------------------- accessors
 
@@ -717,7 +732,7 @@ class Mechanism:
         """``tool_to_world`` for encoder readings as a measurement file gives them (offsets applied: a = reading + offset).
 
         ``readings``: (m,) for one pose, (K, m) for K (then a list; each pose
-        solved on home's assembly branch, see :meth:`configurations_from_readings`).
+        solved on the assembly-branch rule's branch, see :meth:`configurations_from_readings`).
         """
         values = np.asarray(readings, dtype=float)
         wheres = [where or f"pose {k}" for k in range(len(np.atleast_2d(values)))]
@@ -725,13 +740,15 @@ class Mechanism:
         return poses[0] if values.ndim == 1 else poses
 
     def configurations_from_readings(self, readings: np.ndarray, wheres: list[str] | None = None) -> list[np.ndarray]:
-        """g's configurations at K poses of encoder readings (K, m; offsets applied), each solved from home.
+        """g's configurations at K poses of encoder readings (K, m; offsets applied), each on the assembly-branch rule's branch.
 
-        Every pose starts from home (moved to first order), never from the
-        previous pose: poses in random order are no path, and a warm start from
-        a pose a few tenths of a radian away can put a four-bar or a leg on its
-        other assembly branch (the tool 0.3 m off on Gepetto's Cassie-like leg).
-        The first starts go through one batched Newton.
+        Every pose is solved by the rule of :mod:`mc_pin.branch` (continuation
+        from home along the straight actuator path, the direct solve from home
+        its fast path), never from the previous pose: poses in random order
+        are no path, and a warm start from a pose a few tenths of a radian
+        away, or Newton from home alone, can put a four-bar or a leg on its
+        other assembly branch (the tool 0.3 m off on a Cassie-like leg).
+        All poses go through batched Newton solves.
 
         Raises:
             KinematicsError: the first pose, in row order, that cannot be assembled.

@@ -14,9 +14,9 @@ Every solve checks its own answer before returning: closure residual below
 1e-12, every joint within its limits (a revolute angle found one turn away is
 brought back), and the condition number of dg^-1/dj_v below
 :data:`SINGULARITY_BOUND`.  A solve starts from the guess when given (in a
-batch: the previous pose's solution, moved to first order), else from home
-moved to first order along the closed mechanism; a start that fails passes to
-the next one, down to plain home.
+batch: the previous pose's solution, moved to first order); without one, or
+where it fails, the pose takes the assembly-branch rule's solution
+(:mod:`mc_pin.branch`: continuation from home, the direct solve its fast path).
 
 A solver keeps caches (first-order tangents, scratch ``pin.Data``): one per
 mechanism, not shared between threads.
@@ -31,6 +31,7 @@ from typing import TYPE_CHECKING, Literal
 import numpy as np
 import pinocchio as pin
 
+from . import branch
 from .closure import RCOND, Solution, lapack, solve, solve_many
 from .exceptions import (
     ActuatorLimitError,
@@ -61,9 +62,6 @@ FIRST_ERROR_CHUNK = 64
 #: Newton iterations of a batch solved without retry (Solver.solutions_from_actuators): its starts
 #: are near their solutions (Newton converges quadratically there), a start that needs more is not.
 NO_RETRY_ITERATIONS = 8
-
-#: Steps of the continuation from home tried when a closure solve fails from its starts.
-CONTINUATION_STEPS = (4, 16)
 
 OnError = Literal["raise", "skip"]
 
@@ -310,23 +308,41 @@ class Solver:
             batched = [k for k, ok in zip(rows, inside) if ok]  # the others are solved alone below (a bad input: its error)
         else:
             batched = []
-        starts = self._first_starts(a_v[batched], [guesses[k] for k in batched])
         if self.closures:
+            # Poses with a guess from it; the others on the branch rule's solution (mc_pin.branch).
+            warm = [k for k in batched if guesses[k] is not None]
+            cold = [k for k in batched if guesses[k] is None]
             iterations = {} if retry else {"max_iterations": NO_RETRY_ITERATIONS}
-            results: list = solve_many(self.system, starts, self._nonact_v, wheres=[wheres[k] or "g" for k in batched], **iterations)
+            starts = self._first_starts(a_v[warm], [guesses[k] for k in warm])
+            results: list = solve_many(self.system, starts, self._nonact_v, wheres=[wheres[k] or "g" for k in warm], **iterations)
+            on_rule = branch.on_branch(self.mech, self._actuator_path, a_v[cold], [wheres[k] or "g" for k in cold])
+            results += on_rule
+            batched = warm + cold
+            ruled = dict(zip(cold, on_rule))  # a pose the rule does not solve is not solved again
         else:  # a serial arm: nothing to iterate, the limits checked for all poses at once below
+            starts = self._first_starts(a_v[batched], [guesses[k] for k in batched])
             results = [Solution(q, _NO_ROWS, self._no_rows_jacobian, 0) for q in starts]
+            ruled = {}
         self._keep_checked(batched, results, wheres, solutions)
         if not retry:
             return
         for k in rows:
             if solutions[k] is None:
                 try:
+                    if k in ruled:
+                        self._raise_unsolved(ruled[k], wheres[k])
                     solutions[k] = self._solve_from_actuators(a_v[k], guesses[k], wheres[k], stay=stay)
                 except KinematicsError as error:
                     errors[k] = error
                     if first_error:
                         return
+
+    def _raise_unsolved(self, result, where: str) -> None:
+        """Raise the error of a pose the branch rule left unsolved: its solve's, or its solution's failed check."""
+        if not isinstance(result, Solution):
+            raise result
+        self._check_solution(result, where)
+        raise KinematicsError(where, "the solution fails its checks")  # not reached: the check that failed raises again
 
     def _first_starts(self, a_v: np.ndarray, guesses: list) -> np.ndarray:
         """(K, nq) first starts of g at actuator values a_v (K, m): each guess, or home moved to first order (None).
@@ -398,71 +414,46 @@ class Solver:
         where: str,
         stay: bool = False,
     ) -> Solution:
-        """Solve the closures with the joints ``fixed`` at ``values``, trying starts in turn.
+        """Solve the closures with the joints ``fixed`` at ``values``: from the guess, else by the branch rule.
 
-        Starts: the guess (moved to first order along the closed mechanism when
-        ``previous``, the solution at the guess, gives its Jacobian); home moved
-        to first order from its own Jacobian; plain home.  A start that fails
-        (no convergence, limits, singularity) passes to the next: warm starts far
-        from the pose can fail where home does not, and a first-order move from a
-        near-singular point can overshoot.  The last start's error is raised.
-        With ``stay`` and a guess, the guess is the only start (no home, no
-        continuation from it): a fit that follows each pose's assembly branch
-        along its path must not be put on another branch by a start from
-        home; where the guess fails (near a singular configuration), the
-        fit's step was too long, and the fit shortens it.
+        The guess is moved to first order along the closed mechanism when
+        ``previous``, the solution at the guess, gives its Jacobian.  Without a
+        guess, or where it fails (no convergence, limits, singularity), the
+        pose takes the solution of the assembly-branch rule
+        (:mod:`mc_pin.branch`: continuation from home along the straight path
+        of ``fixed``), and its error is raised when that fails too.
+        With ``stay`` and a guess, the guess is the only start: a fit that
+        follows each pose's assembly branch along its path must not be put
+        on another branch by a start from home; where the guess fails (near
+        a singular configuration), the fit's step was too long, and the fit
+        shortens it.
         """
         if not self.closures:  # a serial arm: nothing to solve, only the limits to check
             solution = Solution(self._with(self.mech.q_home if guess is None else guess, fixed, values), _NO_ROWS, self._no_rows_jacobian, 0)
             self._check_solution(solution, where)
             return solution
-        starts = []  # (base configuration, closure Jacobian there for a first-order move, or None)
         if guess is not None:
-            starts.append((guess, previous.jacobian if previous is not None and self.closures else None))
-        if not (stay and starts):
-            starts += [(self.mech.q_home, self._home_jacobian), (self.mech.q_home, None)]
-        last = len(starts) - 1
-        for attempt, (base, jacobian) in enumerate(starts):
-            if jacobian is None:
-                q0 = self._with(base, fixed, values)
-            else:
-                q0 = self._predicted(base, jacobian, fixed, fixed_v, free_v, values)
+            jacobian = previous.jacobian if previous is not None else None
+            q0 = self._with(guess, fixed, values) if jacobian is None else self._predicted(guess, jacobian, fixed, fixed_v, free_v, values)
             try:
                 solution = solve(self.system, q0, free_v, where=label)
                 self._check_solution(solution, where)
                 return solution
-            except KinematicsError as error:
-                if attempt == last:
-                    failure = error
-        if stay and guess is not None:
-            raise failure
-        return self._continued(fixed, fixed_v, free_v, values, label, where, failure)
-
-    def _continued(
-        self, fixed: list[Joint], fixed_v: np.ndarray, free_v: np.ndarray, values: np.ndarray, label: str, where: str, failure
-    ) -> Solution:
-        """The solve of ``_close`` by continuation from home: ``fixed`` moved to ``values`` in equal steps.
-
-        Newton from home converges only within some distance of it (a leg's
-        motors a few tenths of a radian away may already be beyond it, and
-        round-off decides); each step here starts from the last one moved to
-        first order, so the solution stays on home's assembly branch.  Raises
-        ``failure`` (the direct solve's error) when no path converges.
-        """
-        start = joint_values(self.model, fixed, self.mech.q_home)
-        delta = shorter_way(values - start, self._periodic_of(fixed))
-        for steps in CONTINUATION_STEPS:
-            q, jacobian = self.mech.q_home, self._home_jacobian
-            try:
-                for step in range(1, steps + 1):
-                    target = values if step == steps else start + delta * (step / steps)
-                    solution = solve(self.system, self._predicted(q, jacobian, fixed, fixed_v, free_v, target), free_v, where=label)
-                    q, jacobian = solution.q, solution.jacobian
-                self._check_solution(solution, where)
-                return solution
             except KinematicsError:
-                continue
-        raise failure
+                if stay:
+                    raise
+        # Without a guess, or where it fails: the branch rule's solution (mc_pin.branch).
+        path = self._actuator_path if fixed is self.actuated else branch.Path(fixed, fixed_v, free_v)
+        (result,) = branch.on_branch(self.mech, path, values[None, :], [label])
+        if not isinstance(result, Solution):
+            raise result
+        self._check_solution(result, where)
+        return result
+
+    @cached_property
+    def _actuator_path(self) -> branch.Path:
+        """What the branch rule moves and solves for g: the actuators, the non-actuated coordinates."""
+        return branch.Path(self.actuated, self._act_v, self._nonact_v)
 
     def _predicted(
         self, base: np.ndarray, jacobian: np.ndarray, fixed: list[Joint], fixed_v: np.ndarray, free_v: np.ndarray, values: np.ndarray
