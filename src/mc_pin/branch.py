@@ -82,7 +82,7 @@ def on_branch(mech: Mechanism, path: Path, values: np.ndarray, wheres: list[str]
     pending = np.arange(len(values))
     steps = 1
     while pending.size and steps <= MAX_STEPS:
-        answers, fractions = _continued(mech, path, home, deltas[pending], steps, [wheres[k] for k in pending])
+        answers, fractions = _continued(mech, path, home, values[pending], deltas[pending], steps, [wheres[k] for k in pending])
         going = []
         for k, answer, fraction in zip(pending.tolist(), answers, fractions):
             if steps == 1 and isinstance(answer, ConvergenceError):
@@ -106,10 +106,11 @@ def on_branch(mech: Mechanism, path: Path, values: np.ndarray, wheres: list[str]
 
 
 def _continued(
-    mech: Mechanism, path: Path, home: np.ndarray, deltas: np.ndarray, steps: int, wheres: list[str]
+    mech: Mechanism, path: Path, home: np.ndarray, values: np.ndarray, deltas: np.ndarray, steps: int, wheres: list[str]
 ) -> tuple[list[Solution | ConvergenceError], np.ndarray]:
-    """Continuation in ``steps`` equal steps from home to home + ``deltas`` (K, m), every pose at once: per pose
-    its last solution (or the error of the step that failed), and the fraction of the path it closed (0 to 1)."""
+    """Continuation in ``steps`` equal steps from home to ``values`` = home + ``deltas`` (K, m; revolute ones up to
+    whole turns), every pose at once, the last step at ``values`` exactly: per pose its last solution (or the error
+    of the step that failed), and the fraction of the path it closed (0 to 1)."""
     model, system = mech.model, mech.system
     count = len(deltas)
     configurations = np.tile(mech.q_home, (count, 1))
@@ -122,7 +123,7 @@ def _continued(
         fraction = step / steps
         starts = np.empty((alive.size, model.nq))
         for i, k in enumerate(alive.tolist()):
-            target = home + deltas[k] * fraction
+            target = values[k] if step == steps else home + deltas[k] * fraction
             current = solvers.joint_values(model, path.fixed, configurations[k])
             move = np.zeros(model.nv)
             tangent = solvers._tangent(jacobians[k], path.free_v, path.fixed_v)
