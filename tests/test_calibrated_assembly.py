@@ -97,3 +97,18 @@ def test_compensation_of_an_independent_leg_solves_each_pose_from_home(tmp_path)
     for target, reached, residual in zip(targets, robot.tool_pose_from_readings(commands), residuals):
         assert residual <= REACHED
         assert np.linalg.norm(reached.translation - target.translation) < 1e-8
+
+
+def test_compensation_reaches_every_target_the_robot_reached(exported) -> None:
+    """Full tool poses the robot reached at commands across its window (the knee high, where the descent from home
+    stops in a local minimum 0.3 rad short): the multi-start reaches every one, and the robot moved straight from
+    home to the commands (an independent continuation) puts its tool on the target."""
+    robot, loaded = exported["robot"], exported["loaded"]
+    _, readings = reachable_poses(robot, workspace(robot, margin=0.05), np.random.default_rng(4), 12, TEST_CONDITION)
+    targets = [robot.tool_pose_at(along_straight_path(robot, r + robot.offsets)) for r in readings]
+    commands, residuals = commands_for_poses(loaded, targets)
+    assert np.all(residuals <= REACHED), residuals
+    for target, command in zip(targets, commands):
+        reached = robot.tool_pose_at(along_straight_path(robot, command + robot.offsets))
+        assert np.linalg.norm(reached.translation - target.translation) < 1e-8
+        assert np.linalg.norm(pin.log3(reached.rotation @ target.rotation.T)) < 1e-6

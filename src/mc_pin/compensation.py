@@ -53,6 +53,13 @@ REACHED = 1e-9
 #: Largest actuator step per iteration when a constrained mechanism is driven to a target (rad or m).
 MAX_COMMAND_STEP = 0.05
 
+#: Targets a constrained mechanism's descent from home leaves unreached are solved again from the solutions of
+#: this many reached targets, the nearest first (:func:`_restart_unreached`).
+RESTARTS = 2
+
+#: ... then from home with one actuator moved this fraction of the way to an end of its sampling range (no unit).
+START_REACH = 0.9
+
 
 # ------------------------------------------------------------------- commands
 
@@ -248,14 +255,90 @@ def commands_by_actuators(
     weight = 1.0 if mech.n_actuated >= 6 else 1e-3
     commands = np.zeros((len(targets), mech.n_actuated))
     residuals = np.zeros(len(targets))
+    configurations = []
     for k, (target, label) in enumerate(zip(targets, labels)):
         _check_target(target, label)
-        q, residual = _reach_by_actuators(mech, target, None if starts is None else starts[k], rows, weight, label)
+        start = None if starts is None else starts[k]
+        q, residuals[k] = _reach_by_actuators(mech, target, start, rows, weight, label)
+        if start is not None and residuals[k] > REACHED:  # the descent from home too, judged on the start's branch
+            q, residuals[k] = _better(mech, target, (q, float(residuals[k])), None, start, rows, weight, label)
+        configurations.append(q)
+    if starts is None:
+        _restart_unreached(mech, targets, configurations, residuals, rows, weight, labels)
+    for k, (q, residual, label) in enumerate(zip(configurations, residuals, labels)):
         commands[k] = mech.encoder_readings(mech.actuator_values(q))
         if max_residual is not None and not residual <= max_residual:
             raise WorkspaceError(label, f"the target is out of reach: residual {residual:.3g} (bound {max_residual:.3g})")
-        residuals[k] = residual
     return commands, residuals
+
+
+def _restart_unreached(
+    mech: Mechanism, targets: list[pin.SE3], configurations: list[np.ndarray], residuals: np.ndarray, rows: slice,
+    weight: float, labels: list[str],
+) -> None:
+    """Multi-start for the targets the descent from home left unreached (in place).
+
+    Levenberg-Marquardt over the actuators stops in local minima: a
+    Cassie-like leg reaches the foot position with its knee motor 0.3 rad
+    short of the commands that reach the target, the foot's orientation
+    1e-4 rad off.  The starts, in order: the solutions of the :data:`RESTARTS`
+    reached targets nearest to the target (tool positions, m), then home with
+    one actuator at a time moved to :data:`START_REACH` of the way to either
+    end of its sampling range (:meth:`Mechanism.sampling_range`), each start
+    assembled by the branch rule.  The first start whose answer reaches the
+    target ends the search.  A restart's trials are closed warm-started from
+    its start, and its answer is judged where the robot is at those commands,
+    the assembly-branch rule's configuration (:mod:`mc_pin.branch`): it
+    replaces the first answer when its residual there is smaller.  Targets
+    reached on the way serve as starts for the later ones.
+    """
+    positions = np.array([target.translation for target in targets]).reshape(-1, 3)
+    axis_starts = _axis_starts(mech)
+    for k in np.argsort(residuals):
+        if residuals[k] <= REACHED:
+            continue
+        reached = np.flatnonzero(residuals <= REACHED)
+        nearest = reached[np.argsort(np.linalg.norm(positions[reached] - positions[k], axis=1))][:RESTARTS]
+        for start in [configurations[j] for j in nearest] + axis_starts:
+            best = (configurations[k], float(residuals[k]))
+            configurations[k], residuals[k] = _better(mech, targets[k], best, start, None, rows, weight, labels[k])
+            if residuals[k] <= REACHED:
+                break
+
+
+def _better(
+    mech: Mechanism, target: pin.SE3, best: tuple[np.ndarray, float], start: np.ndarray | None, branch: np.ndarray | None,
+    rows: slice, weight: float, label: str,
+) -> tuple[np.ndarray, float]:
+    """``best`` (configuration, residual), or the descent from ``start`` (None: from home) when it reaches nearer.
+
+    The descent's commands are judged where the robot is at them: its loops
+    closed from ``branch`` (the configuration whose assembly branch the pose
+    is on), or, without one, by the assembly-branch rule (:mod:`mc_pin.branch`).
+    """
+    try:
+        q, _ = _reach_by_actuators(mech, target, start, rows, weight, label)
+        there = mech.configuration_from_actuators(mech.actuator_values(q), branch, where=label)
+    except KinematicsError:
+        return best
+    residual = float(np.linalg.norm(_actuator_pose_error(mech, there, target, rows, weight)[0]))
+    return (there, residual) if residual < best[1] else best
+
+
+def _axis_starts(mech: Mechanism) -> list[np.ndarray]:
+    """Home with one actuator moved START_REACH of the way to each end of its sampling range, assembled by the
+    branch rule (those that do not assemble left out)."""
+    home = mech.actuator_values(mech.q_home)
+    starts = []
+    for i, joint in enumerate(mech.actuated):
+        for end in mech.sampling_range(joint):
+            a = home.copy()
+            a[i] += START_REACH * (end - home[i])
+            try:
+                starts.append(mech.configuration_from_actuators(a, where="multi-start"))
+            except KinematicsError:
+                continue
+    return starts
 
 
 def _reach_by_actuators(

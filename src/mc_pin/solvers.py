@@ -507,6 +507,8 @@ class Solver:
         (from home when home is nearer the pose).
         """
         a_v = np.asarray(a_v, dtype=float)
+        if a_v.ndim == 2 and guess is None:
+            return self._rule_batch(a_v, on_error)
         if a_v.ndim == 2:
             return self._batch(self._solve_from_actuators, a_v, self.mech.arm_values, on_error, guess)
         return self.mech.arm_values(self.configuration_from_actuators(a_v, guess))
@@ -516,6 +518,16 @@ class Solver:
         if a_v is None:
             return self.mech.q_home.copy()
         return self.configuration_from_actuators(a_v)
+
+    def _rule_batch(self, a_v: np.ndarray, on_error: OnError) -> BatchResult:
+        """g at K poses without a guess, every one by the assembly-branch rule, batched (:meth:`solutions_from_actuators`)."""
+        solutions, errors = self.solutions_from_actuators(a_v, None, [f"pose {k}" for k in range(len(a_v))], first_error=on_error == "raise")
+        if errors and on_error == "raise":
+            raise errors[min(errors)]
+        index = np.array([k for k, s in enumerate(solutions) if s is not None], dtype=int)
+        configurations = np.array([solutions[k].q for k in index]).reshape(-1, self.model.nq)
+        values = np.array([self.mech.arm_values(q) for q in configurations]).reshape(-1, len(self.arm))
+        return BatchResult(values, index, configurations, dict(errors))
 
     def _batch(self, solver, inputs: np.ndarray, output, on_error: OnError, guess) -> BatchResult:
         values, index, configurations = [], [], []
@@ -527,10 +539,14 @@ class Solver:
         prior: Solution | None
         for k, row in enumerate(inputs):
             start, prior = q, previous
-            if previous_row is not None and 16.0 * squares(shorter_way(row - previous_row, periodic_inputs)) > squares(
-                shorter_way(row - home_values, periodic_inputs)
+            if guess is None or (
+                previous_row is not None
+                and 16.0 * squares(shorter_way(row - previous_row, periodic_inputs)) > squares(shorter_way(row - home_values, periodic_inputs))
             ):
-                start, prior = None, None  # poses in random order: home is the nearer start
+                # Without a first guess, every pose by the assembly-branch rule (mc_pin.branch), never from the
+                # previous one (poses in random order are no path: a chain of warm starts drifts from branch to
+                # branch); along a path from a guess, home is the start where it is the nearer one.
+                start, prior = None, None
             try:
                 solution = solver(row, start, f"pose {k}", prior)
             except KinematicsError as error:
