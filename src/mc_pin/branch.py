@@ -84,12 +84,15 @@ class Path:
     free_v: np.ndarray
 
 
-def on_branch(mech: Mechanism, path: Path, values: np.ndarray, wheres: list[str] | None = None) -> list[Solution | KinematicsError]:
+def on_branch(
+    mech: Mechanism, path: Path, values: np.ndarray, wheres: list[str] | None = None, keep_inverses: bool = False
+) -> list[Solution | KinematicsError]:
     """Per row of ``values`` (K, len(fixed)), the closure solution of the rule (unchecked: limits and
     conditioning are the caller's), or, where the path is cut, the ConvergenceError of the direct solve (of the
     shortest step that failed when the direct solve converged off its prediction).
 
-    ``values`` are true joint values (actuators: readings + offsets).
+    ``values`` are true joint values (actuators: readings + offsets).  With ``keep_inverses``, the solutions carry
+    the inverse of their closure block (:attr:`Solution.inverse`, see :func:`mc_pin.closure.solve_many`).
     """
     values = np.atleast_2d(np.asarray(values, dtype=float))
     wheres = [f"pose {k}" for k in range(len(values))] if wheres is None else list(wheres)
@@ -116,7 +119,7 @@ def on_branch(mech: Mechanism, path: Path, values: np.ndarray, wheres: list[str]
             move[path.free_v] = solvers._tangent(jacobians[k], path.free_v, path.fixed_v) @ solvers.shorter_way(target - current, revolute)
             starts[i] = solvers.with_joint_values(pin.integrate(model, configurations[k], move), path.fixed, target)
             moves[i] = np.abs(move[kept]).max(initial=0.0)
-        found = solve_many(mech.system, starts, path.free_v, wheres=[wheres[k] for k in active])
+        found = solve_many(mech.system, starts, path.free_v, wheres=[wheres[k] for k in active], keep_inverses=keep_inverses)
         going = []
         for i, (k, result) in enumerate(zip(active.tolist(), found)):
             shortest = step[k] * 0.5 < MIN_STEP
