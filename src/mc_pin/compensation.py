@@ -44,7 +44,6 @@ from .exceptions import KinematicsError, MeasurementError, NotIndependentError, 
 from .measurements import MAX_POSITION, POSE, POSITION, QUATERNION, Measurements, column_index, parse_number, read_table, unit_quaternion
 from .mechanism import LIMIT_SLACK, Mechanism
 from .outputs import check_not_input, write_text
-from .solvers import periodic, shorter_way
 
 RESIDUAL = "ik_residual"
 
@@ -53,6 +52,13 @@ REACHED = 1e-9
 
 #: Largest actuator step per iteration when a constrained mechanism is driven to a target (rad or m).
 MAX_COMMAND_STEP = 0.05
+
+#: Targets a constrained mechanism's descent from home leaves unreached are solved again from the solutions of
+#: this many reached targets, the nearest first (:func:`_restart_unreached`).
+RESTARTS = 2
+
+#: ... then from home with one actuator moved this fraction of the way to an end of its sampling range (no unit).
+START_REACH = 0.9
 
 
 # ------------------------------------------------------------------- commands
@@ -237,9 +243,9 @@ def commands_by_actuators(
     file are no path: a chain of warm starts drifts from branch to branch, and
     the free actuators of a redundant target would depend on the row order),
     and the residual returned is the one the robot meets: every trial's
-    loops are closed as a robot at home moving straight to the commands closes
-    them (:func:`moved_from_home`), so that the commands reach the target on
-    home's assembly branch, the one the robot file's assembly names.
+    loops are closed as g closes a pose's readings (the assembly-branch rule of
+    :mod:`mc_pin.branch`: the robot at home moving its actuators straight to
+    the commands), so that the commands reach the target on that branch.
     Arguments and results otherwise as :func:`commands_for_poses`.
     """
     targets = list(targets)
@@ -249,14 +255,90 @@ def commands_by_actuators(
     weight = 1.0 if mech.n_actuated >= 6 else 1e-3
     commands = np.zeros((len(targets), mech.n_actuated))
     residuals = np.zeros(len(targets))
+    configurations = []
     for k, (target, label) in enumerate(zip(targets, labels)):
         _check_target(target, label)
-        q, residual = _reach_by_actuators(mech, target, None if starts is None else starts[k], rows, weight, label)
+        start = None if starts is None else starts[k]
+        q, residuals[k] = _reach_by_actuators(mech, target, start, rows, weight, label)
+        if start is not None and residuals[k] > REACHED:  # the descent from home too, judged on the start's branch
+            q, residuals[k] = _better(mech, target, (q, float(residuals[k])), None, start, rows, weight, label)
+        configurations.append(q)
+    if starts is None:
+        _restart_unreached(mech, targets, configurations, residuals, rows, weight, labels)
+    for k, (q, residual, label) in enumerate(zip(configurations, residuals, labels)):
         commands[k] = mech.encoder_readings(mech.actuator_values(q))
         if max_residual is not None and not residual <= max_residual:
             raise WorkspaceError(label, f"the target is out of reach: residual {residual:.3g} (bound {max_residual:.3g})")
-        residuals[k] = residual
     return commands, residuals
+
+
+def _restart_unreached(
+    mech: Mechanism, targets: list[pin.SE3], configurations: list[np.ndarray], residuals: np.ndarray, rows: slice,
+    weight: float, labels: list[str],
+) -> None:
+    """Multi-start for the targets the descent from home left unreached (in place).
+
+    Levenberg-Marquardt over the actuators stops in local minima: a
+    Cassie-like leg reaches the foot position with its knee motor 0.3 rad
+    short of the commands that reach the target, the foot's orientation
+    1e-4 rad off.  The starts, in order: the solutions of the :data:`RESTARTS`
+    reached targets nearest to the target (tool positions, m), then home with
+    one actuator at a time moved to :data:`START_REACH` of the way to either
+    end of its sampling range (:meth:`Mechanism.sampling_range`), each start
+    assembled by the branch rule.  The first start whose answer reaches the
+    target ends the search.  A restart's trials are closed warm-started from
+    its start, and its answer is judged where the robot is at those commands,
+    the assembly-branch rule's configuration (:mod:`mc_pin.branch`): it
+    replaces the first answer when its residual there is smaller.  Targets
+    reached on the way serve as starts for the later ones.
+    """
+    positions = np.array([target.translation for target in targets]).reshape(-1, 3)
+    axis_starts = _axis_starts(mech)
+    for k in np.argsort(residuals):
+        if residuals[k] <= REACHED:
+            continue
+        reached = np.flatnonzero(residuals <= REACHED)
+        nearest = reached[np.argsort(np.linalg.norm(positions[reached] - positions[k], axis=1))][:RESTARTS]
+        for start in [configurations[j] for j in nearest] + axis_starts:
+            best = (configurations[k], float(residuals[k]))
+            configurations[k], residuals[k] = _better(mech, targets[k], best, start, None, rows, weight, labels[k])
+            if residuals[k] <= REACHED:
+                break
+
+
+def _better(
+    mech: Mechanism, target: pin.SE3, best: tuple[np.ndarray, float], start: np.ndarray | None, branch: np.ndarray | None,
+    rows: slice, weight: float, label: str,
+) -> tuple[np.ndarray, float]:
+    """``best`` (configuration, residual), or the descent from ``start`` (None: from home) when it reaches nearer.
+
+    The descent's commands are judged where the robot is at them: its loops
+    closed from ``branch`` (the configuration whose assembly branch the pose
+    is on), or, without one, by the assembly-branch rule (:mod:`mc_pin.branch`).
+    """
+    try:
+        q, _ = _reach_by_actuators(mech, target, start, rows, weight, label)
+        there = mech.configuration_from_actuators(mech.actuator_values(q), branch, where=label)
+    except KinematicsError:
+        return best
+    residual = float(np.linalg.norm(_actuator_pose_error(mech, there, target, rows, weight)[0]))
+    return (there, residual) if residual < best[1] else best
+
+
+def _axis_starts(mech: Mechanism) -> list[np.ndarray]:
+    """Home with one actuator moved START_REACH of the way to each end of its sampling range, assembled by the
+    branch rule (those that do not assemble left out)."""
+    home = mech.actuator_values(mech.q_home)
+    starts = []
+    for i, joint in enumerate(mech.actuated):
+        for end in mech.sampling_range(joint):
+            a = home.copy()
+            a[i] += START_REACH * (end - home[i])
+            try:
+                starts.append(mech.configuration_from_actuators(a, where="multi-start"))
+            except KinematicsError:
+                continue
+    return starts
 
 
 def _reach_by_actuators(
@@ -265,8 +347,8 @@ def _reach_by_actuators(
     """Damped Gauss-Newton on the actuators towards ``target``; the assembled configuration and the residual norm.
 
     Each trial's loops are closed from ``start`` (warm-started along the
-    steps), or, without a start, from home as g solves readings: the
-    residual is then the robot's, on home's branch.
+    steps), or, without a start, by the assembly-branch rule, as g solves
+    readings: the residual is then the robot's.
     """
     a = mech.actuator_values(mech.q_home if start is None else start)
     q = _closed(mech, a, start, label)
@@ -303,32 +385,9 @@ def _reach_by_actuators(
 
 
 def _closed(mech: Mechanism, a: np.ndarray, guess: np.ndarray | None, label: str) -> np.ndarray:
-    """The configuration at actuator values ``a`` (true values): from ``guess``, else :func:`moved_from_home`."""
-    if guess is not None:
-        return mech.configuration_from_actuators(a, guess, where=label)
-    return moved_from_home(mech, a, label)
-
-
-def moved_from_home(mech: Mechanism, a: np.ndarray, where: str = "") -> np.ndarray:
-    """The configuration a robot at home reaches when its actuators move straight to ``a`` (true values, m or rad).
-
-    The loops are closed at actuator steps of at most :data:`MAX_COMMAND_STEP`
-    along the straight line from home's actuators, each solve warm-started from
-    the last: the assembly branch connected to home.  A revolute actuator goes
-    the shorter way round (a reading a turn away gives the same pose).  A direct solve from home
-    (or a warm start from another pose) can close a sub-loop of a leg on
-    another branch: a pair of joints flipped by pi, the tool 0.02-30 mm away.
-
-    Raises:
-        KinematicsError: the loops do not close somewhere on the way.
-    """
-    home = mech.actuator_values(mech.q_home)
-    a = home + shorter_way(np.asarray(a, dtype=float) - home, periodic(mech.model, mech.actuated))
-    steps = max(1, int(np.ceil(np.abs(a - home).max() / MAX_COMMAND_STEP)))
-    q = mech.q_home
-    for step in range(1, steps + 1):
-        q = mech.configuration_from_actuators(home + (a - home) * (step / steps), q, where=where)
-    return q
+    """The configuration at actuator values ``a`` (true values): from ``guess``, else on the assembly branch
+    of the rule (:mod:`mc_pin.branch`: continuation from home), where the robot is when it reads ``a``."""
+    return mech.configuration_from_actuators(a, guess, where=label)
 
 
 def _actuator_pose_error(mech: Mechanism, q: np.ndarray, target: pin.SE3, rows: slice, weight: float):
