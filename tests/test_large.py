@@ -84,3 +84,20 @@ def test_the_subsample_takes_one_pose_of_each_block():
     assert np.all((picked >= edges[:-1]) & (picked < edges[1:]))
     np.testing.assert_array_equal(picked, spread_subsample(1003, 10))  # seeded: the same on the same file
     np.testing.assert_array_equal(spread_subsample(7, 10), np.arange(7))
+
+
+def test_the_fits_configurations_give_the_diagnostics_and_registration_from_home(scenario, fits):
+    """The report's predictions and the registration reuse the fit's configurations: the same figures as solving from home."""
+    from mc_pin.diagnostics import Placement, diagnostics
+    from mc_pin.registration import register
+
+    nominal, params, _, data, _ = scenario
+    full = fits[0]
+    placement = Placement.of(full.registration)
+    reused = diagnostics(nominal, full.mechanism, data, placement=placement, starts=(full.nominal_configurations, full.configurations))
+    from_home = diagnostics(nominal, full.mechanism, data, placement=placement)
+    for model in ("before", "after"):  # g stops within its closure tolerance: from other starts, answers 1e-11 apart
+        np.testing.assert_allclose(reused["poses"][model]["residual"], from_home["poses"][model]["residual"], rtol=0, atol=1e-9)
+    again = register(nominal, data)
+    assert again.rms_position == pytest.approx(full.registration.rms_position, rel=1e-12)
+    np.testing.assert_allclose(again.world_to_measurement.homogeneous, full.registration.world_to_measurement.homogeneous, rtol=0, atol=1e-12)

@@ -82,18 +82,20 @@ class Predictions:
         return {"predicted_m": _rows(self.positions), "residual": _rows(self.residuals)}
 
 
-def predict(mech: Mechanism, data: Measurements, placement: Placement | None = None) -> Predictions:
+def predict(mech: Mechanism, data: Measurements, placement: Placement | None = None, starts: Sequence | None = None) -> Predictions:
     """Tool poses of ``mech`` at the encoder readings of ``data`` and their residuals (module docstring);
-    with ``placement``, of the model moved into the measurement frame by it."""
+    with ``placement``, of the model moved into the measurement frame by it.  g is solved from ``starts``
+    (a configuration a pose, or None), else from home, as the fit starts it."""
     rows = tool_rows(data)
     positions = np.full((len(data), 3), np.nan)
     residuals = np.full((len(data), rows), np.nan)
     configurations: list[np.ndarray | None] = []
     measured = data.tool_poses()
-    for begin in range(0, len(data), SOLVE_BLOCK):  # g solved from home for a block of poses at once, as the fit starts it
+    for begin in range(0, len(data), SOLVE_BLOCK):  # g solved for a block of poses at once
         block = slice(begin, begin + SOLVE_BLOCK)
         wheres = [f"pose {pose}" for pose in data.pose_ids[block]]
-        solutions, _ = mech.solver.solutions_from_actuators(data.readings[block] + mech.offsets, None, wheres)
+        guesses = None if starts is None else list(starts[block])
+        solutions, _ = mech.solver.solutions_from_actuators(data.readings[block] + mech.offsets, guesses, wheres)
         for k, solution in enumerate(solutions, begin):
             configurations.append(None if solution is None else solution.q)
             if solution is None:
@@ -164,6 +166,7 @@ def diagnostics(
     sd_pos: float | None = None,
     sd_rot: float | None = None,
     placement: Placement | None = None,
+    starts: tuple[Sequence | None, Sequence | None] = (None, None),
 ) -> dict:
     """The ``diagnostics`` section of REPORT.json (module docstring).
 
@@ -176,8 +179,10 @@ def diagnostics(
         sd_pos, sd_rot: The stated measurement SDs used where the file has none (m, rad).
         placement: The nominal model's best-fit base and tool: "before" is then the
             nominal model so placed (else the nominal model as it is).
+        starts: Where g starts at each pose for the nominal and the calibrated
+            model (None: from home; see :func:`predict`).
     """
-    before, after = predict(nominal, data, placement), predict(calibrated, data)
+    before, after = predict(nominal, data, placement, starts[0]), predict(calibrated, data, starts=starts[1])
     pos_sd = data.sd_pos if data.sd_pos is not None else np.full(len(data), sd_pos if sd_pos is not None else np.nan)
     rot_sd = data.sd_rot if data.sd_rot is not None else np.full(len(data), sd_rot if sd_rot is not None else np.nan)
     document = {
@@ -212,11 +217,16 @@ def calibration_diagnostics(
     nominal: Mechanism, result: Estimate, data: Measurements, params: ParameterSet, sd_pos: float | None = None, sd_rot: float | None = None
 ) -> dict:
     """The ``diagnostics`` of a calibration's REPORT.json: :func:`diagnostics` on its data, "before" the nominal
-    model after the estimate's best-fit base and tool (when it has one), with the estimates' covariance."""
+    model after the estimate's best-fit base and tool (when it has one), with the estimates' covariance.
+
+    g starts where the fit had each pose: the nominal at its solutions from home
+    (the same answers, not solved again), the calibrated model at the estimate's
+    configurations (on the branch the fit followed; every check of g on).
+    """
     size = len(result.params)
     return diagnostics(
         nominal, result.mechanism, data, params, result.covariance[:size, :size], result.params.names, result.outliers,
-        sd_pos, sd_rot, Placement.of(result.registration),
+        sd_pos, sd_rot, Placement.of(result.registration), (result.nominal_configurations, result.configurations),
     )
 
 

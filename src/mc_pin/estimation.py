@@ -227,6 +227,10 @@ class Estimate:
         outliers: Pose ids left out after a robust fit.
         subsample: Poses of the first stage of a large data set (:func:`_two_stage`:
             the noise, the identification and the levels are its), 0 without one.
+        nominal_configurations: Per pose, the nominal's configuration solved from
+            home (:meth:`Problem.starts`; None where it failed).
+        configurations: Per pose, the calibrated model's configuration at the
+            estimate, on the branch the fit followed from the nominal's.
     """
 
     fit: Fit
@@ -244,6 +248,8 @@ class Estimate:
     iterations: int = 0
     outliers: list[str] = field(default_factory=list)
     subsample: int = 0
+    nominal_configurations: list | None = field(default=None, repr=False)
+    configurations: list | None = field(default=None, repr=False)
 
     @property
     def worst_poses(self) -> list[tuple[str, float]]:
@@ -664,7 +670,7 @@ def _start(
     noise = noise if noise is not None else _noise(data, sd_pos, sd_rot)
     problem = Problem(nominal, params, data, noise)
     zero = np.zeros(len(params) + problem.extra)
-    registration = register(nominal, data) if _registrable(params, method) else None
+    registration = _registration(problem) if _registrable(params, method) else None
     vector = zero.copy()
     if registration is not None:
         vector[: len(params)] = registration.start(params)
@@ -685,6 +691,13 @@ def _start(
         # frame on poses of little rotation, and start lm far off).
         vector = zero.copy()
     return Start(problem=problem, noise=noise, registration=registration, vector=vector, before_raw=before_raw, before=before)
+
+
+def _registration(problem: Problem) -> Registration:
+    """The closed-form base and tool of the problem's nominal, at its configurations from home (:meth:`Problem.starts`,
+    which every evaluation starts from: g solved from home once); where a pose fails there, :func:`register` names it."""
+    starts = problem.starts()
+    return register(problem.nominal, problem.data, None if any(q is None for q in starts) else starts)
 
 
 def _two_stage(
@@ -874,6 +887,8 @@ def _finish(start: Start, chosen: Chosen, refit: OutlierRefit, method: str, loss
         loss=loss,
         iterations=chosen.evaluations + refit.evaluations,
         outliers=refit.outliers,
+        nominal_configurations=problem.starts(),
+        configurations=final.configurations,
     )
 
 

@@ -73,25 +73,30 @@ class Registration:
         return values
 
 
-def tool_poses(mech: Mechanism, data: Measurements) -> list[pin.SE3]:
-    """``tool_to_world`` of the model at every pose's readings (offsets applied), each pose on home's branch."""
-    wheres = [f"{data.source}: pose {pose}" for pose in data.pose_ids]
-    try:
-        configurations = mech.configurations_from_readings(data.readings, wheres)
-    except KinematicsError as error:
-        raise EstimationError(error.where, f"the model cannot reach this pose: {error.what}", "check the data or the model") from error
+def tool_poses(mech: Mechanism, data: Measurements, configurations: list[np.ndarray] | None = None) -> list[pin.SE3]:
+    """``tool_to_world`` of the model at every pose's readings (offsets applied), each pose on home's branch
+    (``configurations``: those, already solved)."""
+    if configurations is None:
+        wheres = [f"{data.source}: pose {pose}" for pose in data.pose_ids]
+        try:
+            configurations = mech.configurations_from_readings(data.readings, wheres)
+        except KinematicsError as error:
+            raise EstimationError(error.where, f"the model cannot reach this pose: {error.what}", "check the data or the model") from error
     return [mech.tool_pose_at(q) for q in configurations]
 
 
-def register(mech: Mechanism, data: Measurements) -> Registration:
+def register(mech: Mechanism, data: Measurements, configurations: list[np.ndarray] | None = None) -> Registration:
     """Closed-form best-fit measurement frame and marker offsets of ``mech`` on ``data``.
+
+    ``configurations``: the model's configuration at each pose, solved from
+    home (:meth:`~mc_pin.mechanism.Mechanism.configurations_from_readings`), when already known.
 
     Raises:
         MeasurementError: too few poses, or measured points on one line (:func:`check_registrable`).
         EstimationError: a pose the model cannot reach.
     """
     check_registrable(data)
-    poses = tool_poses(mech, data)
+    poses = tool_poses(mech, data, configurations)
     rotations = np.array([p.rotation for p in poses])
     origins = np.array([p.translation for p in poses])
     measured = data.marker_positions  # (K, M, 3)
