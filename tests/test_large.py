@@ -101,3 +101,31 @@ def test_the_fits_configurations_give_the_diagnostics_and_registration_from_home
     again = register(nominal, data)
     assert again.rms_position == pytest.approx(full.registration.rms_position, rel=1e-12)
     np.testing.assert_allclose(again.world_to_measurement.homogeneous, full.registration.world_to_measurement.homogeneous, rtol=0, atol=1e-12)
+
+
+def test_poses_drawn_ahead_are_the_poses_drawn_one_at_a_time(monkeypatch):
+    """The simulator draws and checks blocks of poses at once: the same poses, noise, redraws and generator state as one a time.
+
+    A four-bar whose rocker limits refuse most crank angles: most blocks end at a refused pose, set the generator back and redraw.
+    """
+    from test_simulated_commands import _FOURBAR, _LIMITED
+
+    import mc_pin
+    from mc_pin import simulation
+    from mc_pin.description import parse
+    from mc_pin.pipeline import draw_truth, parameters
+
+    nominal = mc_pin.Mechanism(parse(_FOURBAR.format(limit=_LIMITED), "fourbar.urdf"), tool="tool")
+
+    def run(block: int):
+        monkeypatch.setattr(simulation, "SIMULATE_BLOCK", block)
+        rng = np.random.default_rng(1)
+        actual = draw_truth(parameters(nominal), rng, exact=("base", "tool")).actual
+        data = simulation.simulate(nominal, actual, simulation.workspace(nominal), 40, rng, 1e-4, 1e-3)
+        return data, rng.random()
+
+    (ahead, after_ahead), (single, after_single) = run(simulation.SIMULATE_BLOCK), run(1)
+    assert ahead.redrawn == single.redrawn > 40
+    np.testing.assert_array_equal(ahead.readings, single.readings)
+    np.testing.assert_array_equal([p.homogeneous for p in ahead.measured], [p.homogeneous for p in single.measured])
+    assert after_ahead == after_single

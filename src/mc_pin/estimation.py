@@ -477,11 +477,11 @@ def fit(
     # so the points the identification and the solver evaluate are found in Problem's memo.
     scales = np.exp2(np.round(np.log2(identification.scales[kept_all])))
     x_start = start[kept_all] / scales
-    try:
-        problem.follow(kept, x_start * scales)  # the fit's path starts on the branch at its start
-    except EstimationError:
-        pass  # said just below
+    if problem.following:  # the fit's path starts on the branch at its start
+        _follow(problem, kept, x_start * scales)
     first = problem.evaluate(kept, x_start * scales, trial=True)
+    if not problem.following:  # before any branch, a trial is solved as follow solves it: its configurations serve
+        _follow(problem, kept, x_start * scales)
     if not np.all(np.isfinite(first.weighted)):
         raise EstimationError(problem.data.source, "the model cannot reach the poses at the start of the fit", "check the data or the model")
     matrix, vector = first.compressed()  # J and r, or the streamed factor with their normal equations
@@ -514,6 +514,14 @@ def fit(
         message=solved.message,
         last_step=solved.last_step,
     )
+
+
+def _follow(problem: Problem, params: ParameterSet, vector: np.ndarray) -> None:
+    """:meth:`Problem.follow` at ``vector``; a pose it cannot reach is said by the fit's first evaluation."""
+    try:
+        problem.follow(params, vector)
+    except EstimationError:
+        pass
 
 
 def full_vector(params: ParameterSet, result: Fit, extra: int) -> np.ndarray:
@@ -739,7 +747,9 @@ def _two_stage(
     )  # fmt: skip
     report(f"all {len(data)} poses")
     start = _start(nominal, params, data, "lm", sd_pos, sd_rot, noise=first.noise)
-    _evaluation_progress(start.problem, progress)
+    stage = _evaluation_progress(start.problem, progress)
+    if stage is not None:
+        stage(f"all {len(data)} poses, from the estimate of {len(poses)}")
     index = {name: k for k, name in enumerate(params.names)}
     level = params.subset([index[name] for name in first.identification.names])  # the chosen level's parameters
     result = fit(start.problem, level, first.identification, full_vector(level, first.fit, start.problem.extra), "lm", "linear", max_evaluations)
@@ -880,7 +890,7 @@ def _finish(start: Start, chosen: Chosen, refit: OutlierRefit, method: str, loss
         after=result.evaluation,
         registration=start.registration,
         noise=start.noise,
-        test=fit_test(problem, result),
+        test=fit_test(problem, result, final.configurations),
         levels=chosen.levels,
         chosen_level=chosen.chosen_level,
         method=method,

@@ -123,8 +123,12 @@ class FitTest:
         }
 
 
-def fit_test(problem: Problem, result: Fit) -> FitTest:
+def fit_test(problem: Problem, result: Fit, configurations: list | None = None) -> FitTest:
     """Compare the fit's residual with the noise, and check every training pose is reproduced.
+
+    Each training pose is solved for the calibrated model (every check on) from
+    ``configurations`` (the estimate's, on the branch the fit followed: Newton
+    starts at its answer) when given, else from the nominal's configurations.
 
     Stated noise: poor when s^2 exceeds max(POOR_FIT_FACTOR^2, chi2 quantile /
     dof).  Unstated: poor when the RMS position or rotation error exceeds
@@ -136,7 +140,7 @@ def fit_test(problem: Problem, result: Fit) -> FitTest:
     evaluation = result.evaluation
     dof = evaluation.dof
     used = problem.used_poses()
-    starts = [start for start, kept in zip(problem.starts(), used) if kept]
+    starts = [start for start, kept in zip(problem.starts() if configurations is None else configurations, used) if kept]
     unreached = unreached_poses(result.mechanism, problem.data.subset(used), starts)
     if problem.noise.stated:
         bound = max(POOR_FIT_FACTOR**2, float(_chi2_upper_quantile(POOR_FIT_PROBABILITY, dof)) / dof)

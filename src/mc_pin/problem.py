@@ -162,6 +162,11 @@ class Problem:
         """Whether a Jacobian of ``width`` unknowns is streamed (too large to hold; only with the linear loss)."""
         return loss == "linear" and len(self.data) * self.rows * width * 8 > self.stream_bytes
 
+    @property
+    def following(self) -> bool:
+        """Whether a fit has accepted a point (:meth:`follow`): g then starts from the configurations there."""
+        return self._branch is not None
+
     def used_poses(self) -> np.ndarray:
         """Mask of the poses in use (not rejected)."""
         return self.row_weight.reshape(len(self.data), self.rows)[:, 0] > 0

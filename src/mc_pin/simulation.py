@@ -30,8 +30,8 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
-from .closure import solve
-from .exceptions import ConvergenceError, KinematicsError, ParameterError, WorkspaceError
+from .closure import Solution, solve_many
+from .exceptions import KinematicsError, ParameterError, WorkspaceError
 from .measurements import Measurements
 from .mechanism import DEFAULT_WINDOW, LOOP_WINDOW, Mechanism
 from .parameters import MANUFACTURING_SD, ParameterSet
@@ -199,6 +199,21 @@ class SimulatedData:
         )
 
 
+#: Poses :func:`simulate` draws ahead and checks at once (its batched closure solves), at most.
+SIMULATE_BLOCK = 1024
+
+
+@dataclass
+class _Attempt:
+    """One drawn pose of :func:`simulate`: its draw, the generator's state just after it, its noise, the nominal's answer."""
+
+    draw: np.ndarray
+    state: dict
+    noise: tuple[np.ndarray, np.ndarray]
+    reading: np.ndarray | None = None
+    q_nominal: np.ndarray | None = None
+
+
 def simulate(
     nominal: Mechanism,
     actual: Mechanism,
@@ -215,49 +230,149 @@ def simulate(
     ``draws`` (count x n, in ``space.space`` coordinates) replaces the random
     poses, e.g. a planned pose set; an unreachable one is then left out.
     ``progress``, when given, is called with the number of poses done.
+
+    Pose by pose, as drawn: the draw, then (kept poses) its noise, from
+    ``rng``; the nominal's configuration (arm draws: g^-1 from the previous
+    pose's); the checks of :func:`_checked` for a block of poses drawn ahead
+    at once (batched closure solves).  A block is drawn as if every pose were
+    kept; at the first one refused the generator is set back to just after
+    its draw and the block ends there, so the poses, their noise and the
+    redraws are those of one pose at a time.
     """
-    noise_pos, noise_rot = float(noise_pos) + 0.0, float(noise_rot) + 0.0  # -0.0 is 0.0: NumPy refuses a negative zero scale
-    commanded: list[np.ndarray] = []
-    readings: list[np.ndarray] = []
-    actual_poses: list[pin.SE3] = []
-    measured: list[pin.SE3] = []
-    configurations: list[np.ndarray] = []
-    redrawn, attempts = 0, 0
-    q_nominal, q_actual = None, None
-    while len(readings) < count:
-        attempts += 1
-        if draws is not None and attempts > len(draws):
+    noise = (float(noise_rot) + 0.0, float(noise_pos) + 0.0)  # -0.0 is 0.0: NumPy refuses a negative zero scale
+    kept: list[tuple[_Attempt, np.ndarray, pin.SE3]] = []
+    redrawn, attempts, size = 0, 0, min(16, SIMULATE_BLOCK)
+    q_nominal = None
+    while len(kept) < count:
+        if draws is not None and attempts >= len(draws):
             break
+        block, q_nominal, refused = _draw_block(nominal, space, rng, noise, draws, attempts, min(size, count - len(kept)), q_nominal)
+        passed = _checked(nominal, actual, block)
+        first = next((i for i, q in enumerate(passed) if q is None), None)
+        if first is not None:  # the first refused pose ends the block
+            refused, q_nominal, block = block[first], block[first].q_nominal, block[:first]
+        attempts += len(block) + (refused is not None)
+        for attempt, q_actual in zip(block, passed):
+            assert q_actual is not None  # the block ends before the first refused pose
+            kept.append((attempt, q_actual, actual.tool_pose_at(q_actual)))
+            if progress is not None:
+                progress(len(kept))
+        if refused is not None:
+            redrawn += 1
+            rng.bit_generator.state = refused.state  # as if its noise had never been drawn
         if attempts > 50 * count + 100:
-            raise KinematicsError(nominal.source, f"only {len(readings)} of {count} poses could be reached", "check --range")
-        draw = space.sample(rng, 1)[0] if draws is None else draws[attempts - 1]
+            raise KinematicsError(nominal.source, f"only {len(kept)} of {count} poses could be reached", "check --range")
+        size = max(1, size // 2) if refused is not None else min(2 * size, SIMULATE_BLOCK)
+    return _simulated(kept, space, redrawn)
+
+
+def _draw_block(nominal: Mechanism, space: Workspace, rng, noise, draws, attempts: int, size: int, q_nominal):
+    """Up to ``size`` poses drawn ahead with their noise and nominal configurations; the last configuration;
+    the first pose refused on the way (its nominal answer: an actuator beyond its limits, g^-1 failing), or None."""
+    block: list[_Attempt] = []
+    for _ in range(size):
+        if draws is not None and attempts + len(block) >= len(draws):
+            break
+        draw = space.sample(rng, 1)[0] if draws is None else draws[attempts + len(block)]
+        attempt = _Attempt(draw, rng.bit_generator.state, (rng.normal(0.0, noise[0], 3), rng.normal(0.0, noise[1], 3)))
         try:
             if space.space == "arm":
-                q_nominal = nominal.configuration_from_joints(draw, q_nominal, where="simulated pose")
-                reading = commanded_reading(nominal, q_nominal)
-                # g from home must find this configuration, as the fit will: an arm pose
-                # reached from the previous random pose may sit on another assembly branch.
-                _check_reached_from_home(nominal, reading, q_nominal, "the nominal")
+                attempt.q_nominal = nominal.configuration_from_joints(draw, q_nominal, where="simulated pose")
+                attempt.reading = commanded_reading(nominal, attempt.q_nominal)
             else:
-                reading = encoder_readings(nominal, draw + nominal.offsets)
+                attempt.reading = encoder_readings(nominal, draw + nominal.offsets)
                 # Each pose on the nominal robot's branch from home, as a fit starts it: warm
                 # starts from the previous random pose can flip a four-bar to its other branch.
-                q_nominal = nominal.configuration_from_actuators(reading + nominal.offsets, where="simulated pose")
-            q_actual = _actual_configuration(actual, reading, q_nominal)
+                attempt.q_nominal = nominal.configuration_from_actuators(attempt.reading + nominal.offsets, where="simulated pose")
         except KinematicsError:
-            redrawn += 1
-            continue
-        pose = actual.tool_pose_at(q_actual)
-        rotation_noise, position_noise = pin.exp3(rng.normal(0.0, noise_rot, 3)), rng.normal(0.0, noise_pos, 3)
-        commanded.append(draw)
-        readings.append(reading)
-        actual_poses.append(pose)
-        measured.append(pin.SE3(rotation_noise @ pose.rotation, pose.translation + position_noise))  # eq. 35, at the tool point
-        configurations.append(q_actual)
-        if progress is not None:
-            progress(len(readings))
-    arm_draws = np.array(commanded) if space.space == "arm" else None
-    return SimulatedData(arm_draws, np.array(readings), actual_poses, measured, np.array(configurations), redrawn)
+            return block, (attempt.q_nominal if attempt.q_nominal is not None else q_nominal), attempt
+        q_nominal = attempt.q_nominal
+        block.append(attempt)
+    return block, q_nominal, None
+
+
+def _checked(nominal: Mechanism, actual: Mechanism, block: list[_Attempt]) -> list[np.ndarray | None]:
+    """Per pose of ``block``, the actual robot's configuration at the nominal's readings, or None where the pose is redrawn.
+
+    A pose is kept when (each a batched solve over the block):
+
+    - arm draws: g of the nominal from home finds the drawn configuration (an
+      arm pose reached from the previous random pose may sit on another
+      assembly branch, and the fit starts from home);
+    - g of the actual robot from the nominal configuration converges, and
+      Newton on the actual closures from the nominal configuration follows
+      the nominal's branch there (:func:`_same_branch`);
+    - g of the actual robot from home puts the tool at the same place (near
+      the edge of the workspace a small parameter change moves the legs far,
+      and the fit cannot follow).
+    """
+    if not block:
+        return []
+    readings = np.array([a.reading for a in block])
+    q_nominal = [a.q_nominal for a in block]
+    ok = np.ones(len(block), dtype=bool)
+    if nominal.independent:  # arm draws
+        ok &= _same_places(nominal, _solved(nominal, readings, None), q_nominal)
+    q_actual = _solved(actual, readings, q_nominal)
+    ok &= np.array([q is not None for q in q_actual])
+    ok &= _same_branch(actual, readings, q_nominal, q_actual)
+    ok &= _same_places(actual, _solved(actual, readings, None), q_actual)
+    return [q if good else None for q, good in zip(q_actual, ok)]
+
+
+def _solved(mech: Mechanism, readings: np.ndarray, guesses) -> list[np.ndarray | None]:
+    """g of ``mech`` at ``readings`` (offsets added) from ``guesses`` (None: home), batched; None where it fails."""
+    solutions, _ = mech.solver.solutions_from_actuators(readings + mech.offsets, guesses, ["simulated pose"] * len(readings))
+    return [None if s is None else s.q for s in solutions]
+
+
+def _same_places(mech: Mechanism, found: list, reference: list) -> np.ndarray:
+    """Per pose, whether configurations ``found`` and ``reference`` put the tool within SAME_CONFIGURATION (m, rad)."""
+    same = np.zeros(len(found), dtype=bool)
+    for k, (q, q_ref) in enumerate(zip(found, reference)):
+        if q is not None and q_ref is not None:
+            moved = (mech.tool_pose_at(q).inverse() * mech.tool_pose_at(q_ref)).homogeneous - np.eye(4)
+            same[k] = np.abs(moved).max() < SAME_CONFIGURATION
+    return same
+
+
+def _same_branch(actual: Mechanism, readings: np.ndarray, q_nominal: list, q_actual: list) -> np.ndarray:
+    """Per pose, whether the actual robot is on the nominal's assembly branch there.
+
+    The parameter errors are small, so Newton on the actual closures started
+    from the nominal configuration (at the same readings) follows its branch
+    to the actual robot.  The actual solve may have fallen back to other
+    starts (home) because that branch's answer passes a joint limit: it then
+    lands on another assembly mode, a configuration no fitted model reaches
+    continuously from the nominal, and the pose is not one the actual robot
+    can reach without being taken apart.  False where that Newton does not
+    converge, or puts the tool SAME_CONFIGURATION or more (m, rad) away from
+    ``q_actual``'s.
+    """
+    rows = [k for k, q in enumerate(q_actual) if q is not None]
+    if not rows:
+        return np.zeros(len(q_actual), dtype=bool)
+    starts = [with_joint_values(q_nominal[k], actual.actuated, readings[k] + actual.offsets) for k in rows]
+    results = solve_many(actual.system, starts, actual.nonactuated_v)
+    followed: list[np.ndarray | None] = [None] * len(q_actual)
+    for k, result in zip(rows, results):
+        followed[k] = result.q if isinstance(result, Solution) else None
+    return _same_places(actual, followed, q_actual)
+
+
+def _simulated(kept: list, space: Workspace, redrawn: int) -> SimulatedData:
+    """The data set of the kept poses: eq. 35's noise at the tool point."""
+    measured = [
+        pin.SE3(pin.exp3(attempt.noise[0]) @ pose.rotation, pose.translation + attempt.noise[1]) for attempt, _, pose in kept
+    ]  # eq. 35, at the tool point
+    return SimulatedData(
+        np.array([a.draw for a, _, _ in kept]) if space.space == "arm" else None,
+        np.array([a.reading for a, _, _ in kept]),
+        [pose for _, _, pose in kept],
+        measured,
+        np.array([q for _, q, _ in kept]),
+        redrawn,
+    )
 
 
 def commanded_reading(nominal: Mechanism, q: np.ndarray) -> np.ndarray:
@@ -288,63 +403,6 @@ def encoder_readings(nominal: Mechanism, a_v: np.ndarray) -> np.ndarray:
         if joint.has_range and not joint.lower <= reading[k] + nominal.offsets[k] <= joint.upper:
             raise WorkspaceError("simulated pose", f"actuator '{joint.name}' outside its limits")
     return reading
-
-
-def _actual_configuration(actual: Mechanism, reading: np.ndarray, q_nominal: np.ndarray) -> np.ndarray:
-    """The actual robot's configuration at the nominal's ``reading``, solved from the nominal configuration.
-
-    The nominal configuration keeps the actual robot on the same assembly
-    branch (checked); only poses well inside home's basin are kept: the
-    actual robot solved from home puts the tool at the same place (near the
-    edge of the workspace a small parameter change moves the legs far, and
-    the fit cannot follow).
-
-    Raises:
-        KinematicsError: the pose is to be redrawn.
-    """
-    q_actual = actual.configuration_from_actuators(reading + actual.offsets, q_nominal, where="simulated pose")
-    _check_same_branch(actual, reading, q_nominal, q_actual)
-    _check_reached_from_home(actual, reading, q_actual, "the actual")
-    return q_actual
-
-
-def _check_reached_from_home(mech: Mechanism, reading: np.ndarray, q: np.ndarray, robot: str) -> None:
-    """Refuse a simulated pose where g solved from home puts the tool elsewhere than configuration ``q`` does.
-
-    Raises:
-        WorkspaceError: the tool poses differ by SAME_CONFIGURATION or more (m, rad).
-    """
-    from_home = mech.configuration_from_actuators(reading + mech.offsets, where="simulated pose")
-    moved = (mech.tool_pose_at(from_home).inverse() * mech.tool_pose_at(q)).homogeneous - np.eye(4)
-    if not np.abs(moved).max() < SAME_CONFIGURATION:
-        raise WorkspaceError("simulated pose", f"{robot} robot's tool pose depends on the start")
-
-
-def _check_same_branch(actual: Mechanism, reading: np.ndarray, q_nominal: np.ndarray, q_actual: np.ndarray) -> None:
-    """Refuse a simulated pose where the actual robot is not on the nominal's assembly branch.
-
-    The parameter errors are small, so Newton started from the nominal
-    configuration (``q_nominal``, at the same readings) follows its branch to
-    the actual robot.  The actual solve may have fallen back to other starts
-    (home) because that branch's answer passes a joint limit: it then lands on
-    another assembly mode, a configuration no fitted model reaches
-    continuously from the nominal, and the pose is not one the actual robot
-    can reach without being taken apart.
-
-    Raises:
-        WorkspaceError: Newton from ``q_nominal`` does not converge, or puts the
-            tool SAME_CONFIGURATION or more (m, rad) away from ``q_actual``'s.
-    """
-    start = with_joint_values(q_nominal, actual.actuated, reading + actual.offsets)
-    try:
-        followed = solve(actual.system, start, actual.nonactuated_v, where="simulated pose").q
-    except ConvergenceError as error:
-        raise WorkspaceError("simulated pose", "the actual robot cannot follow the nominal's assembly branch here") from error
-    moved = (actual.tool_pose_at(followed).inverse() * actual.tool_pose_at(q_actual)).homogeneous - np.eye(4)
-    if not np.abs(moved).max() < SAME_CONFIGURATION:
-        raise WorkspaceError(
-            "simulated pose", "the actual robot's solution is on another assembly branch than the nominal's (a joint limit cuts the branch)"
-        )
 
 
 def truth_document(nominal: Mechanism, params: ParameterSet, delta: np.ndarray, actual: Mechanism, **settings) -> dict:
