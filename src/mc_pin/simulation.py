@@ -228,6 +228,7 @@ class _Attempt:
     noise: tuple[np.ndarray, np.ndarray]
     reading: np.ndarray | None = None
     q_nominal: np.ndarray | None = None
+    near_singular: bool = False
 
 
 def simulate(
@@ -257,9 +258,9 @@ def simulate(
     """
     noise = (float(noise_rot) + 0.0, float(noise_pos) + 0.0)  # -0.0 is 0.0: NumPy refuses a negative zero scale
     kept: list[tuple[_Attempt, np.ndarray, pin.SE3]] = []
-    redrawn, attempts, size = 0, 0, min(16, SIMULATE_BLOCK)
+    redrawn, attempts, near_singular, size = 0, 0, 0, min(16, SIMULATE_BLOCK)
     q_nominal = None
-    params = ParameterSet(nominal)  # the closures' sensitivity to tolerance-sized errors (_check_away_from_singularity)
+    params = ParameterSet(nominal)  # the closures' sensitivity to tolerance-sized errors (near_singularity)
     while len(kept) < count:
         if draws is not None and attempts >= len(draws):
             break
@@ -275,10 +276,11 @@ def simulate(
             if progress is not None:
                 progress(len(kept))
         if refused is not None:
-            redrawn += 1
+            redrawn, near_singular = redrawn + 1, near_singular + refused.near_singular
             rng.bit_generator.state = refused.state  # as if its noise had never been drawn
         if attempts > 50 * count + 100:
-            raise KinematicsError(nominal.source, f"only {len(kept)} of {count} poses could be reached", "check --range")
+            why = f" ({near_singular} redrawn near a singularity of the closures)" if near_singular else ""
+            raise KinematicsError(nominal.source, f"only {len(kept)} of {count} poses could be reached{why}", "check --range")
         size = max(1, size // 2) if refused is not None else min(2 * size, SIMULATE_BLOCK)
     return _simulated(kept, space, redrawn)
 
@@ -302,10 +304,12 @@ def _draw_block(nominal: Mechanism, params: ParameterSet, space: Workspace, rng,
                 # Each pose on the nominal robot's branch from home, as a fit starts it: warm
                 # starts from the previous random pose can flip a four-bar to its other branch.
                 attempt.q_nominal = nominal.configuration_from_actuators(attempt.reading + nominal.offsets, where="simulated pose")
-            _check_away_from_singularity(params, attempt.q_nominal)
+            attempt.near_singular = near_singularity(params, attempt.q_nominal)
         except KinematicsError:
             return block, (attempt.q_nominal if attempt.q_nominal is not None else q_nominal), attempt
         q_nominal = attempt.q_nominal
+        if attempt.near_singular:
+            return block, q_nominal, attempt
         block.append(attempt)
     return block, q_nominal, None
 
@@ -421,17 +425,10 @@ def closure_motion(params: ParameterSet, q: np.ndarray) -> float:
     return float(np.linalg.norm(motion))
 
 
-def _check_away_from_singularity(params: ParameterSet, q: np.ndarray) -> None:
-    """Refuse a pose where tolerance-sized errors move the closures by more than SINGULAR_MOTION at first order.
-
-    Raises:
-        WorkspaceError: :func:`closure_motion` above SINGULAR_MOTION (the pose is redrawn).
-    """
-    motion = closure_motion(params, q)
-    if not motion <= SINGULAR_MOTION:
-        raise WorkspaceError(
-            "simulated pose", f"near a singularity of the closures: tolerance-sized errors move its joints by {motion:.3g} (rad or m) at first order"
-        )
+def near_singularity(params: ParameterSet, q: np.ndarray) -> bool:
+    """Whether tolerance-sized errors of ``params`` move the closures at ``q`` by more than SINGULAR_MOTION at first order
+    (:func:`closure_motion`): a pose neither simulated nor tested."""
+    return not closure_motion(params, q) <= SINGULAR_MOTION
 
 
 def commanded_reading(nominal: Mechanism, q: np.ndarray) -> np.ndarray:
@@ -577,11 +574,8 @@ def _refusal(
         return "beyond"
     if max_condition is not None and not _well_conditioned(mech, q, max_condition):
         return "ill_conditioned"
-    if params is not None:
-        try:
-            _check_away_from_singularity(params, q)
-        except WorkspaceError:
-            return "near_singular"
+    if params is not None and near_singularity(params, q):
+        return "near_singular"
     return None
 
 
