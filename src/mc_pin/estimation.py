@@ -710,7 +710,8 @@ def _registration(problem: Problem) -> Registration:
     """The closed-form base and tool of the problem's nominal, at its configurations from home (:meth:`Problem.starts`,
     which every evaluation starts from: g solved from home once); where a pose fails there, :func:`register` names it."""
     starts = problem.starts()
-    return register(problem.nominal, problem.data, None if any(q is None for q in starts) else starts)
+    solved = [q for q in starts if q is not None]
+    return register(problem.nominal, problem.data, solved if len(solved) == len(starts) else None)
 
 
 def _two_stage(
