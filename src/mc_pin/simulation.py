@@ -336,8 +336,21 @@ def _checked(nominal: Mechanism, actual: Mechanism, block: list[_Attempt]) -> li
     ok = np.ones(len(block), dtype=bool)
     if nominal.independent:  # arm draws
         ok &= _same_places(nominal, _solved(nominal, readings, None), q_nominal)
-    q_actual = _solved(actual, readings, q_nominal)
+    q_actual = actual_configurations(actual, readings, q_nominal)
     ok &= np.array([q is not None for q in q_actual])
+    return [q if good else None for q, good in zip(q_actual, ok)]
+
+
+def actual_configurations(actual: Mechanism, readings: np.ndarray, q_nominal: list) -> list[np.ndarray | None]:
+    """Per pose, the actual robot's configuration at the nominal's ``readings`` (K, m), or None where it cannot be there.
+
+    None unless g of the actual robot from the nominal configuration
+    converges, Newton on the actual closures from the nominal configuration
+    follows the nominal's branch there (:func:`_same_branch`), and g of the
+    actual robot from home puts the tool at the same place (batched solves).
+    """
+    q_actual = _solved(actual, readings, q_nominal)
+    ok = np.array([q is not None for q in q_actual])
     ok &= _same_branch(actual, readings, q_nominal, q_actual)
     ok &= _same_places(actual, _solved(actual, readings, None), q_actual)
     return [q if good else None for q, good in zip(q_actual, ok)]
@@ -628,7 +641,7 @@ def _refusal(
     above ``max_condition``; ``near_singular``: near a singularity of the
     closures (with ``params``, :data:`SINGULAR_MOTION`); ``beyond_actual``:
     the ``actual`` robot (when given) cannot assemble the nominal's readings
-    on its branch (:func:`_actual_configuration`).
+    on its branch (:func:`actual_configurations`).
     """
     if bounds is not None and not np.all((mech.actuator_values(q) >= bounds[0]) & (mech.actuator_values(q) <= bounds[1])):
         return "beyond"
@@ -636,11 +649,8 @@ def _refusal(
         return "ill_conditioned"
     if params is not None and near_singularity(params, q):
         return "near_singular"
-    if actual is not None:
-        try:
-            _actual_configuration(actual, mech.actuator_values(q) - mech.offsets, q)
-        except KinematicsError:
-            return "beyond_actual"
+    if actual is not None and actual_configurations(actual, (mech.actuator_values(q) - mech.offsets)[None, :], [q])[0] is None:
+        return "beyond_actual"
     return None
 
 
