@@ -85,3 +85,18 @@ def test_heavy_loop_robot_pipeline(tmp_path, model, tool, planar) -> None:
 @pytest.mark.parametrize(("model", "tool", "planar", "seed"), SEEDS)
 def test_heavy_loop_robot_pipeline_other_seeds(tmp_path, model, tool, planar, seed) -> None:
     _pipeline(tmp_path, model, tool, planar, seed)
+
+
+def test_noisy_cassie_calibration_improves_every_figure(tmp_path) -> None:
+    """0.1 mm / 0.01 deg noise on the Cassie-like leg: the calibrated controller's mean and max test errors are both
+    below the uncalibrated ones (data, fit and test poses on one assembly-branch rule; with simulate and the fit
+    solving from home directly, this seed's calibrated max was 11.7 mm against 9.7 mm uncalibrated)."""
+    folder, sd = MODELS / "cassie_like", ["--sd-pos", "1e-4", "--sd-rot", "1.7453e-4"]
+    data, truth, calibrated, validation = tmp_path / "n.csv", tmp_path / "t.json", tmp_path / "c.urdf", tmp_path / "v.json"
+    noise = ["--noise-pos", "1e-4", "--noise-rot", "1.7453e-4"]
+    assert run_cli(["simulate", folder, "--tool", "foot", "--out", data, "--truth", truth, "--poses", "35", "--seed", "0", *noise]) == 0
+    assert run_cli(["calibrate", folder, data, "--tool", "foot", "--out", calibrated, *sd]) == 0
+    assert run_cli(["validate", folder, calibrated, "--tool", "foot", "--truth", truth, "--json", validation]) == 0
+    figures = json.loads(validation.read_text())
+    assert figures["max_error_after_m"] < figures["max_error_before_m"], figures
+    assert figures["mean_error_after_m"] < 0.1 * figures["mean_error_before_m"], figures
