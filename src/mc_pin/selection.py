@@ -448,9 +448,9 @@ def select_level(
     """Fit and cross-validate the nested levels; keep the best (ties to the smaller).
 
     ``share``: the fraction of the poses the data are (a large data set's subsample, whose set is
-    fitted on every pose after): the SDs the stated noise gives are judged as on every pose.
+    fitted on every pose after): the SDs the noise gives are judged as on every pose.
 
-    Each level's set is judged with the stated noise (:func:`noise_judged`); where that leaves
+    Each level's set is judged with the noise (:func:`noise_judged`); where that leaves
     parameters of the identifiable set out, the whole set is tried after the others as
     WEAK_LEVEL, and like ``+re-identified`` it is listed, chosen only when converged and
     significantly better (the robot's errors may be larger than their tolerance), and its
@@ -463,11 +463,12 @@ def select_level(
     fits: list[Fit] = []  # the levels' fits, in their order
     previous: list[str] = []
     vector, unjudged = start, None
+    variance = noise_variance(problem, share)
     for name, level_params, level_identification in _levels(problem, params, identification, start):
         level_start = _restrict(params, level_params, vector, problem.extra)
         if level_identification is None:
             level_identification = identify_set(problem, level_params, level_start)
-        judged = noise_judged(problem, level_params, level_identification, level_start, share)
+        judged = level_identification if variance is None else noise_judged(problem, level_params, level_identification, level_start, variance)
         if name == "+geometry" and judged is not level_identification:
             unjudged = level_identification
         report(f"level {name}")
@@ -514,9 +515,9 @@ def _scored(problem: Problem, name: str, params: ParameterSet, level_fit: Fit, f
 
 
 def noise_judged(
-    problem: Problem, params: ParameterSet, identification: Identification, start: np.ndarray, share: float = 1.0
+    problem: Problem, params: ParameterSet, identification: Identification, start: np.ndarray, variance: float = 1.0
 ) -> Identification:
-    """``identification`` without the parameters the stated noise leaves unidentified (a level's set under noise).
+    """``identification`` without the parameters the noise leaves unidentified (a level's set under noise).
 
     Rank and conditioning judge identifiability noise-free: a direction can
     be independent and still carry an SD under the stated noise far above any
@@ -526,18 +527,13 @@ def noise_judged(
     bias/variance argument behind the paper's choice of identifiable
     parameters, section 5.1): where its SD exceeds its manufacturing
     tolerance, its nominal value (error 0, off by one tolerance) is the
-    better guess.  So with the noise stated, each robot parameter's SD from
-    these data at ``start`` (s^2 = 1: the stated SDs; base, tool and markers
-    projected out, never dropped: registration sets them, no tolerance
-    bounds them) is compared with its tolerance and the worst dropped until
-    every one is within it (:func:`~mc_pin.identification.noise_limited`).
-    Unstated noise: ``identification`` as it is (the SDs would be in units of
-    an assumed noise; the held-out error and the re-identification judge).
-    ``share``: the data are this fraction of the poses the set will be fitted
-    on (a subsample): the variances are scaled by it.
+    better guess.  So each robot parameter's SD from these data at ``start``
+    (``variance`` s^2 times (J^T W J)^-1: :func:`noise_variance`; base, tool
+    and markers projected out, never dropped: registration sets them, no
+    tolerance bounds them) is compared with its tolerance and the worst
+    dropped until every one is within it
+    (:func:`~mc_pin.identification.noise_limited`).
     """
-    if not problem.noise.stated:
-        return identification
     size = len(params)
     kept = np.asarray(identification.kept, dtype=int)
     free = [int(k) for k in kept if k >= size or params.groups[k] in ("base", "tool")]
@@ -545,7 +541,7 @@ def noise_judged(
         return identification
     matrix = problem.evaluate(params, start, trial=True).compressed()[0]
     prior = np.concatenate([params.tolerances, np.full(problem.extra, np.inf)])
-    judged, limited = noise_limited(matrix, kept, free, prior, share)
+    judged, limited = noise_limited(matrix, kept, free, prior, variance)
     if not limited:
         return identification
     names = identification.names
@@ -559,6 +555,20 @@ def noise_judged(
         condition_number=float(singular[0] / singular[-1]),
         observability=observability_indices(singular, len(problem.data)),
     )
+
+
+def noise_variance(problem: Problem, share: float = 1.0) -> float | None:
+    """The variance factor s^2 the levels' SDs are judged with (:func:`noise_judged`), or None: not judged.
+
+    Stated noise: 1 (the SDs are the user's; the fit test checks them)
+    times ``share`` (the data are this fraction of the poses the set will be
+    fitted on, a subsample: the SDs are those of every pose).  Unstated:
+    None.  The noise a fit of the whole set leaves (Mallows' C_p) was tried
+    and rejected: on the real UR10e data it carries what no geometric model
+    holds, the judged +geometry beats base and tool in 4 of 23 leave-one-out
+    calibrations, and the held-out error rises from 4.07 to 4.21 mm.
+    """
+    return share if problem.noise.stated else None
 
 
 @dataclass(frozen=True)

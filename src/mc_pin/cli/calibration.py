@@ -210,9 +210,10 @@ def _print_levels(result) -> None:
         levels.add_column(column)
     for level in result.levels:
         v = level.validation
-        mark = "chosen" if level.name == result.chosen_level else ""
+        marks = ["chosen"] if level.name == result.chosen_level else []
         if level.fit is not None and not level.fit.converged:
-            mark += "not converged"
+            marks.append("not converged")
+        mark = ", ".join(marks)
         if v.unreached:  # counted, never silently dropped: such a level is not chosen
             mark += f" ({v.unreached} held-out poses not predicted, left out of its figures)"
         levels.add_row(level.name, str(len(v.parameters)), f"{1e3 * v.rms:.4f}", f"{1e3 * v.max:.4f}", f"{1e3 * v.train_rms:.4f}", mark)
