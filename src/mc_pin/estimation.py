@@ -227,6 +227,10 @@ class Estimate:
         outliers: Pose ids left out after a robust fit.
         subsample: Poses of the first stage of a large data set (:func:`_two_stage`:
             the noise, the identification and the levels are its), 0 without one.
+        nominal_configurations: Per pose, the nominal's configuration solved from
+            home (:meth:`Problem.starts`; None where it failed).
+        configurations: Per pose, the calibrated model's configuration at the
+            estimate, on the branch the fit followed from the nominal's.
     """
 
     fit: Fit
@@ -244,6 +248,8 @@ class Estimate:
     iterations: int = 0
     outliers: list[str] = field(default_factory=list)
     subsample: int = 0
+    nominal_configurations: list | None = field(default=None, repr=False)
+    configurations: list | None = field(default=None, repr=False)
 
     @property
     def worst_poses(self) -> list[tuple[str, float]]:
@@ -471,11 +477,11 @@ def fit(
     # so the points the identification and the solver evaluate are found in Problem's memo.
     scales = np.exp2(np.round(np.log2(identification.scales[kept_all])))
     x_start = start[kept_all] / scales
-    try:
-        problem.follow(kept, x_start * scales)  # the fit's path starts on the branch at its start
-    except EstimationError:
-        pass  # said just below
+    if problem.following:  # the fit's path starts on the branch at its start
+        _follow(problem, kept, x_start * scales)
     first = problem.evaluate(kept, x_start * scales, trial=True)
+    if not problem.following:  # before any branch, a trial is solved as follow solves it: its configurations serve
+        _follow(problem, kept, x_start * scales)
     if not np.all(np.isfinite(first.weighted)):
         raise EstimationError(problem.data.source, "the model cannot reach the poses at the start of the fit", "check the data or the model")
     matrix, vector = first.compressed()  # J and r, or the streamed factor with their normal equations
@@ -508,6 +514,14 @@ def fit(
         message=solved.message,
         last_step=solved.last_step,
     )
+
+
+def _follow(problem: Problem, params: ParameterSet, vector: np.ndarray) -> None:
+    """:meth:`Problem.follow` at ``vector``; a pose it cannot reach is said by the fit's first evaluation."""
+    try:
+        problem.follow(params, vector)
+    except EstimationError:
+        pass
 
 
 def full_vector(params: ParameterSet, result: Fit, extra: int) -> np.ndarray:
@@ -669,7 +683,7 @@ def _start(
     noise = noise if noise is not None else _noise(data, sd_pos, sd_rot)
     problem = Problem(nominal, params, data, noise)
     zero = np.zeros(len(params) + problem.extra)
-    registration = register(nominal, data) if _registrable(params, method) else None
+    registration = _registration(problem) if _registrable(params, method) else None
     vector = zero.copy()
     if registration is not None:
         vector[: len(params)] = registration.start(params)
@@ -690,6 +704,14 @@ def _start(
         # frame on poses of little rotation, and start lm far off).
         vector = zero.copy()
     return Start(problem=problem, noise=noise, registration=registration, vector=vector, before_raw=before_raw, before=before)
+
+
+def _registration(problem: Problem) -> Registration:
+    """The closed-form base and tool of the problem's nominal, at its configurations from home (:meth:`Problem.starts`,
+    which every evaluation starts from: g solved from home once); where a pose fails there, :func:`register` names it."""
+    starts = problem.starts()
+    solved = [q for q in starts if q is not None]
+    return register(problem.nominal, problem.data, solved if len(solved) == len(starts) else None)
 
 
 def _two_stage(
@@ -731,7 +753,9 @@ def _two_stage(
     )  # fmt: skip
     report(f"all {len(data)} poses")
     start = _start(nominal, params, data, "lm", sd_pos, sd_rot, noise=first.noise)
-    _evaluation_progress(start.problem, progress)
+    stage = _evaluation_progress(start.problem, progress)
+    if stage is not None:
+        stage(f"all {len(data)} poses, from the estimate of {len(poses)}")
     index = {name: k for k, name in enumerate(params.names)}
     level = params.subset([index[name] for name in first.identification.names])  # the chosen level's parameters
     result = fit(start.problem, level, first.identification, full_vector(level, first.fit, start.problem.extra), "lm", "linear", max_evaluations)
@@ -874,13 +898,15 @@ def _finish(start: Start, chosen: Chosen, refit: OutlierRefit, method: str, loss
         after=result.evaluation,
         registration=start.registration,
         noise=start.noise,
-        test=fit_test(problem, result),
+        test=fit_test(problem, result, final.configurations),
         levels=chosen.levels,
         chosen_level=chosen.chosen_level,
         method=method,
         loss=loss,
         iterations=chosen.evaluations + refit.evaluations,
         outliers=refit.outliers,
+        nominal_configurations=problem.starts(),
+        configurations=final.configurations,
     )
 
 
