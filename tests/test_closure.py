@@ -2,21 +2,26 @@
 
 The Jacobian is checked against central differences taken along
 ``pin.integrate`` at configurations that are NOT assembled (the derivative
-must be exact everywhere, not only at closure), for 3d closures (MultiCraft),
+must be exact everywhere, not only at closure; a 3d closure's rows are 0 for a
+joint that turns frame 1 about its point), for 3d closures (MultiCraft),
 6d closures (the 5-bar, a free-flying body) and models with free-flyer and
 spherical joints.
 """
 
 from __future__ import annotations
 
+import shutil
+from pathlib import Path
+
 import numpy as np
 import pinocchio as pin
 import pytest
 
 import mc_pin
+from mc_pin import closure
 from mc_pin.closure import RESIDUAL_TOLERANCE, Closure, ClosureSystem, solve
-from mc_pin.description import parse
-from mc_pin.exceptions import ConvergenceError
+from mc_pin.description import parse, read
+from mc_pin.exceptions import ConvergenceError, OveractuatedError
 
 from conftest import write
 
@@ -46,12 +51,29 @@ def closure_points(system: ClosureSystem, q: np.ndarray) -> list[tuple[pin.SE3, 
     return [(data.oMi[c.joint1] * c.frame1_to_joint1, data.oMi[c.joint2] * c.frame2_to_joint2) for c in system.closures]
 
 
+def reference_jacobian(system: ClosureSystem, q: np.ndarray, h: float = 1e-6) -> np.ndarray:
+    """What the Jacobian is, by central differences of the residual; in a 3d closure's rows, 0 in the columns that
+    move neither of its points (found by forward kinematics alone): the world-axes error does not depend on them."""
+    reference = fd_jacobian(system, q, h)
+    model, rows = system.model, np.cumsum([0] + [c.size for c in system.closures])
+    for k, closure_ in enumerate(system.closures):
+        if closure_.kind != "3d":
+            continue
+        for v in range(model.nv):
+            step = np.zeros(model.nv)
+            step[v] = h
+            moved = [closure_points(system, pin.integrate(model, q, sign * step))[k] for sign in (1, -1)]
+            if max(np.linalg.norm(a.translation - b.translation) for a, b in zip(*moved)) < 1e-14:
+                reference[rows[k] : rows[k] + 3, v] = 0.0
+    return reference
+
+
 def assert_jacobian_exact(system: ClosureSystem, configurations: list[np.ndarray]) -> None:
     for q in configurations:
         residual, jacobian = system.residual_and_jacobian(q)
         assert np.abs(residual).max() > 1e-3  # not assembled: the derivative must hold away from closure
         np.testing.assert_allclose(residual, system.residual(q), atol=1e-15)
-        np.testing.assert_allclose(jacobian, fd_jacobian(system, q), atol=2e-7, rtol=0)
+        np.testing.assert_allclose(jacobian, reference_jacobian(system, q), atol=2e-7, rtol=0)
 
 
 # --- the residual is what the module says -------------------------------------------
@@ -308,3 +330,121 @@ def test_chord_steps_land_where_newton_does_with_fewer_jacobians(robot, monkeypa
     # MultiCraft's warm starts (1e-5 m, 1e-10, then a chord step to 1e-15) save a Jacobian each; the Digit-like
     # legs' one pose at home converges without a chord step: the same Jacobians, never more.
     assert chord_calls < newton_calls if robot == "multicraft" else chord_calls <= newton_calls
+
+
+# --- loops the file closes only to its precision -------------------------------------
+
+ROBOT_SIMPLE = Path(__file__).parent / "models" / "robot_simple"  # Gepetto's planar 5-bar, closed in 3d, rpy="1.5708"
+
+
+def _robot_simple_rewritten(tmp_path: Path, old: str, new: str) -> Path:
+    """A copy of robot_simple with ``old`` replaced by ``new`` in its URDF."""
+    folder = tmp_path / "robot_simple"
+    shutil.copytree(ROBOT_SIMPLE, folder)
+    urdf = folder / "robot.urdf"
+    text = urdf.read_text(encoding="utf-8")
+    assert old in text
+    urdf.write_text(text.replace(old, new), encoding="utf-8")
+    return folder
+
+
+def _robot_simple_exact(tmp_path: Path) -> Path:
+    """robot_simple with its motors' angles written in full (pi/2 to 17 digits, not 1.5708)."""
+    folder = _robot_simple_rewritten(tmp_path, 'rpy="1.5708 -0 1.5708"', f'rpy="{np.pi / 2!r} -0 {np.pi / 2!r}"')
+    urdf = folder / "robot.urdf"
+    urdf.write_text(urdf.read_text(encoding="utf-8").replace('rpy="-1.5708 -0 -1.5708"', f'rpy="{-np.pi / 2!r} -0 {-np.pi / 2!r}"'))
+    return folder
+
+
+def test_rounded_axes_close_in_least_squares() -> None:
+    """rpy="1.5708" tilts the planar 5-bar's axes by 3.7e-6 rad: its loop, redundant in 3d, stays open by ~1e-7 m.
+
+    g closes it in least squares: the residual left is what SciPy's least squares over the same passive joints
+    leaves too (nothing smaller exists), above the exact tolerance and within the loop's bound."""
+    from scipy.optimize import least_squares
+
+    mech = mc_pin.load(ROBOT_SIMPLE, tool="effecteur")
+    assert mech.mobility == 2 and mech.n_actuated == 2
+    bound = mech.system.bounds[0]
+    assert bound == pytest.approx(closure.CLOSURE_PRECISION * closure.loop_length(mech.model, mech.closures[0]))
+    rng, left = np.random.default_rng(0), []
+    for a_v in mech.actuator_values(mech.q_home) + rng.uniform(-0.3, 0.3, (5, 2)):
+        q = mech.configuration_from_actuators(a_v)
+        residual = mech.system.residual(q)
+        free = mech.nonactuated_v
+
+        def open_by(x, q=q, free=free):
+            trial = q.copy()
+            trial[free] = x  # revolute joints: configuration and velocity indices agree
+            return mech.system.residual(trial)
+
+        best = least_squares(open_by, q[free], xtol=1e-15, ftol=1e-15, gtol=1e-15)
+        assert np.linalg.norm(residual) <= np.linalg.norm(best.fun) * (1 + 1e-6) + 1e-15
+        assert np.abs(residual).max() <= bound
+        left.append(np.abs(residual).max())
+    assert max(left) > 1e3 * RESIDUAL_TOLERANCE  # really least squares: the rounding, not round-off
+
+
+def test_exact_axes_close_exactly(tmp_path) -> None:
+    """The same 5-bar with its angles written in full closes to round-off: the residual above is the rounding's."""
+    mech = mc_pin.load(_robot_simple_exact(tmp_path), tool="effecteur")
+    for a_v in mech.actuator_values(mech.q_home) + np.random.default_rng(0).uniform(-0.3, 0.3, (5, 2)):
+        assert np.abs(mech.system.residual(mech.configuration_from_actuators(a_v))).max() < RESIDUAL_TOLERANCE
+
+
+def test_a_loop_open_beyond_its_bound_is_refused(tmp_path) -> None:
+    """An axis off by 1e-2 rad (not a rounding) makes the loop a one-degree-of-freedom one: refused, the closure
+    named; and a solve that can only reach a least-squares point above the bound fails with its residual."""
+    folder = _robot_simple_rewritten(tmp_path, '"1.5708 -0 1.5708"', '"1.5808 -0 1.5708"')
+    with pytest.raises(OveractuatedError, match="closure 'loop1'"):
+        mc_pin.load(folder, tool="effecteur")
+    description = read(folder)
+    system = ClosureSystem(description.model, description.closures)
+    assembled = solve(system, pin.neutral(description.model), np.arange(description.model.nv)).q  # the 1-DoF loop closes
+    moved = assembled.copy()
+    moved[[0, 3]] += [0.2, -0.1]  # both motors moved: the loop can only be closed in least squares, far above its bound
+    with pytest.raises(ConvergenceError) as caught:
+        solve(system, moved, np.array([1, 2, 4, 5]))
+    assert caught.value.residual > system.bounds.max()
+
+
+def test_loop_length_is_the_sum_of_the_links_whatever_the_configuration() -> None:
+    """loop_length from the placements equals the sum of the distances between consecutive joint origins on the
+    loop (and the closure frames), measured by forward kinematics at random configurations."""
+    mech = mc_pin.load(ROBOT_SIMPLE, tool="effecteur")
+    model, data, closure_ = mech.model, mech.model.createData(), mech.closures[0]
+    for q in random_configurations(model, pin.neutral(model), 1.0, 3, seed=1):
+        pin.forwardKinematics(model, data, q)
+        one, two = list(model.supports[closure_.joint1])[1:], list(model.supports[closure_.joint2])[1:]
+        chain = [data.oMi[closure_.joint1] * closure_.frame1_to_joint1, *(data.oMi[j] for j in reversed(one))]
+        chain += [*(data.oMi[j] for j in two), data.oMi[closure_.joint2] * closure_.frame2_to_joint2]
+        measured = sum(np.linalg.norm(a.translation - b.translation) for a, b in zip(chain[:-1], chain[1:]))
+        assert closure.loop_length(model, closure_) == pytest.approx(measured, rel=1e-12)
+
+
+def test_the_joint_a_3d_loop_is_closed_at_does_not_spin() -> None:
+    """robot_simple's loop is closed at a revolute joint's origin: turning that joint moves nothing, and
+    Gauss-Newton must not use it (the exact derivative of R1^T (p2 - p1) made it spin by radians, and the
+    solve stray by turns).  g^-1 at arm poses keeps it at home."""
+    mech = mc_pin.load(ROBOT_SIMPLE, tool="effecteur")
+    spin = mech.model.joints[mech.closures[0].joint1].idx_q
+    # Home has the passive chain nearly straight (at its reach): about half the arm poses around it are out of reach.
+    draws = mech.arm_values(mech.q_home) + np.random.default_rng(3).uniform(-0.4, 0.4, (16, 2))
+    solved = mech.actuators_from_joints(draws, on_error="skip").configurations
+    assert len(solved) >= 5
+    for q in solved:
+        assert q[spin] == pytest.approx(mech.q_home[spin], abs=1e-9)
+
+
+def test_the_rounding_does_not_change_which_parameters_the_loops_absorb(tmp_path) -> None:
+    """closable on robot_simple as written and with its angles in full: the same parameters are calibrated (the
+    in-plane ones), the same are left out (those that tilt the plane: the loop, redundant in 3d, cannot absorb them)."""
+    from mc_pin.derivatives import closable
+    from mc_pin.parameters import ParameterSet
+
+    exact = _robot_simple_exact(tmp_path)
+    left_out = [set(closable(ParameterSet(mc_pin.load(folder, tool="effecteur")))[1]) for folder in (ROBOT_SIMPLE, exact)]
+    assert left_out[0] == left_out[1]
+    assert {"mot1.z", "mot1.rx", "libre2.ry"} <= left_out[0] and not {"mot1.x", "mot1.offset", "libre2.rz"} & left_out[0]
+    summary = mc_pin.load(ROBOT_SIMPLE, tool="effecteur").describe()["closures"][0]
+    assert summary["open_at_home"] <= summary["bound"]

@@ -63,14 +63,18 @@ def test_spherical_joints_let_the_loops_close() -> None:
 
 
 def test_without_the_spherical_joints_the_loops_stay_open(tmp_path) -> None:
-    """The same files without joint_name / joint_type: refused with the residual and the closure named."""
+    """The same files without joint_name / joint_type: the left leg's loops stay open, refused with the residual
+    and the closure named; the right leg's, revolute where spherical joints belong, close only at isolated
+    configurations (to 1e-7 m), so the loops let fewer actuators move than there are: refused, the closure named."""
     folder = _copy(tmp_path, "disney_robot", _yaml_without("disney_robot", "joint_name", "joint_type"))
     with pytest.raises(RobotFileError) as caught:
-        mc_pin.load(folder, tool="right_foot")
+        mc_pin.load(folder, tool="left_foot")
     message = str(caught.value)
     assert "cannot assemble" in message and "residual" in message
     assert "closure 'loop" in message and "closedloop" in message
     assert closure_check.closest(folder, 5).best > 1e-3  # an independent solver cannot close them either
+    with pytest.raises(OveractuatedError, match=r"only \d of these 6 actuators move independently.*opens closure 'loop"):
+        mc_pin.load(folder, tool="right_foot")
 
 
 def test_spherical_placement_is_the_joint_placement_times_the_rotation() -> None:

@@ -24,8 +24,27 @@ Jacobians, such as planar loops closed in 6d, are fine), backtracks along the
 step until the residual decreases, follows a step with a chord step (the same
 Jacobian) where Newton's quadratic convergence predicts that the chord step
 converges (it saves a Jacobian), and declares
-convergence only when every residual component is below ``tol`` (1e-12 m /
+convergence when every residual component is below ``tol`` (1e-12 m /
 1e-12 rad by default), with the Jacobian at the answer.
+
+Loops that close to the file's precision only.  A robot file writes its
+numbers to a few digits (URDF exporters write ``%g``: 6 significant digits,
+``rpy="1.5708"`` for pi/2), and a loop whose closure is redundant in the exact
+geometry (a planar loop closed in 3d or 6d, a parallelogram) is then
+overconstrained by the rounding: it stays open by a fraction of its size the
+rounding sets (2e-7 m on a 0.28 m planar 5-bar written with ``1.5708``).  Such
+a loop is solved in the least-squares sense: a solve also converges at a
+least-squares point, where the Gauss-Newton step can lower the residual by
+less than ``tol`` (|J dq| < tol: the loops cannot be closed further by the
+free coordinates), provided every residual component is within the system's
+:attr:`ClosureSystem.bounds`: :data:`CLOSURE_PRECISION` times the loop's
+length (the sum of its links' lengths) for position rows, :data:`CLOSURE_PRECISION`
+rad for rotation rows.  Above the bound the loop does not close (a wrong frame,
+a joint type written wrong) and the solve fails, the residual and the closure
+named.  The solution's Jacobian is the residual's at that point: the
+derivatives built on it (dq/da = -J_p^+ J_a) are those of the least-squares
+configuration up to the residual times the loop's curvature (second order,
+below the bound).
 """
 
 from __future__ import annotations
@@ -41,6 +60,12 @@ from .exceptions import ConvergenceError
 #: Convergence threshold of a closure solve: the largest |residual| of the loop
 #: constraints (m for position rows, rad for rotation rows).
 RESIDUAL_TOLERANCE = 1e-12
+#: The closing precision of a loop written to a file's precision (no unit): a least-squares point
+#: of the closures is accepted when every position residual is within this fraction of its loop's
+#: length and every rotation residual within this many rad.  A file's 6 significant digits round
+#: each number by up to 5e-6 of its leading digit; the loops' residual is a sum of such roundings
+#: times the links' lengths.
+CLOSURE_PRECISION = 1e-5
 #: A Newton step is followed by a chord step (the same Jacobian) when that step is predicted to
 #: converge with this safety factor: |r|^2 / |r_before| below CHORD_SAFETY * tol (:func:`_wants_jacobian`).
 CHORD_SAFETY = 0.1
@@ -122,6 +147,10 @@ class ClosureSystem:
                 )
             self._constraints.append((closure.kind, cmodel, cmodel.createData()))
         self.size = sum(c.size for c in self.closures)
+        #: Per residual row, how far a least-squares point of the closures may stay open (m or rad):
+        #: :data:`CLOSURE_PRECISION` times the loop's length (:func:`loop_length`), or rad.
+        self.bounds = np.concatenate([_row_bounds(model, c) for c in self.closures]) if self.closures else np.zeros(0)
+        self._bound2 = float(self.bounds @ self.bounds)  # |r|^2 above it: some row is out of its bound
         # The residual and Jacobian use generic copies of these constraints (the
         # datas in self._constraints are never updated), so that one call,
         # getConstraintsJacobian, gives every Jacobian; each copy's typed data is
@@ -152,6 +181,17 @@ class ClosureSystem:
             if kind == "6d"
         ]
         self._typed = typed  # the views above point into these datas
+        # Per 3d closure, its rows and the velocity coordinates that turn frame 1 about its own point (_spin_columns):
+        # what _jacobian zeroes.
+        self._spins = [
+            (slice(int(start), int(start) + 3), columns)
+            for c, start in zip(self.closures, rows[:-1])
+            if c.kind == "3d" and (columns := _spin_columns(model, c)).size
+        ]
+
+    def within_bounds(self, residual: np.ndarray) -> bool:
+        """Whether every component of ``residual`` is within its row's :attr:`bounds` (the 2-norm deciding where it can)."""
+        return bool(residual @ residual <= self._bound2 and np.all(np.abs(residual) <= self.bounds))
 
     @property
     def kinematics_model(self) -> pin.Model:
@@ -204,8 +244,24 @@ class ClosureSystem:
         return out
 
     def _jacobian(self) -> np.ndarray:
-        """Exact residual Jacobian; valid right after ``computeJointJacobians`` and ``_residual`` at one q."""
+        """Residual Jacobian; valid right after ``computeJointJacobians`` and ``_residual`` at one q.
+
+        6d rows: the exact derivative.  3d rows: the exact derivative of
+        R1^T (p2 - p1), except in the columns of the joints that turn frame 1
+        about its own point (the revolute joint a loop is closed at, whose axis
+        passes through the point: :func:`_spin_columns`), which are 0: such a
+        joint moves neither point, and the world-axes error p2 - p1 does not
+        depend on it.  The exact column, [r]x Omega_1 (frame 1's turn turning
+        the error vector), is of the size of the residual; it lets Gauss-Newton
+        seem to lower r by turning the vector, so the minimum-norm step spins
+        that joint by radians, the solve strays to other turns, and never
+        becomes stationary at a least-squares point (a loop the file closes
+        only to its precision).  Both are equal at closure (r = 0) and have the
+        same least-squares points (the column is orthogonal to r).
+        """
         jac = pin.getConstraintsJacobian(self._kinematics_model, self.data, self._generic_models, self._generic_datas)
+        for rows, columns in self._spins:
+            jac[rows, columns] = 0.0
         for start, c2_to_c1, rotation in self._six:
             stop = start + 6
             body = c2_to_c1.inverse().action @ jac[start:stop]
@@ -217,6 +273,102 @@ class ClosureSystem:
         """Residual at q, with the joint Jacobians computed too so ``_jacobian`` may follow."""
         pin.computeJointJacobians(self._kinematics_model, self.data, self._configuration(q))
         return self._residual()
+
+
+def _spin_columns(model: pin.Model, closure: Closure, tol: float = 1e-12) -> np.ndarray:
+    """The velocity coordinates that turn a 3d closure's frame 1 about its own point, whatever the configuration.
+
+    From frame 1's joint up: a joint's velocity coordinate whose motion leaves
+    the point where it is (a revolute axis through the point, a spherical
+    joint centred on it, or a ball's rotation about the axis through it; to
+    ``tol`` m per unit motion) turns frame 1 without moving the point.  When
+    all of a joint's coordinates do, the point sits at a fixed place on the
+    parent body and the walk goes on from there.  Joints that also carry
+    frame 2 are left out (they move the whole loop).
+    """
+    point, joint, columns = closure.frame1_to_joint1.translation.copy(), closure.joint1, []
+    carries_two = set(model.supports[closure.joint2])
+    while joint > 0 and joint not in carries_two:
+        fixed = _fixing_coordinates(model.joints[joint], point, tol)
+        columns += [model.joints[joint].idx_v + k for k in np.flatnonzero(fixed)]
+        if not fixed.all():
+            break
+        point, joint = model.jointPlacements[joint].act(point), model.parents[joint]
+    return np.array(columns, dtype=int)
+
+
+def _fixing_coordinates(joint: pin.JointModel, point: np.ndarray, tol: float) -> np.ndarray:
+    """Per velocity coordinate of ``joint``, whether its motion (the motion subspace's column at the neutral
+    configuration, [v; w] in the joint's frame) leaves ``point`` (in that frame, m) where it is: v + w x point = 0."""
+    try:
+        data = joint.createData()
+        joint.calc(data, pin.neutral(_one_joint_model(joint)))
+    except (RuntimeError, ValueError, TypeError):  # a joint Pinocchio cannot model alone (a mimic): it moves the point
+        return np.zeros(joint.nv, dtype=bool)
+    motions = np.asarray(data.S, dtype=float)
+    return np.abs(motions[:3] + np.cross(motions[3:].T, point).T).max(axis=0) <= tol
+
+
+def _one_joint_model(joint: pin.JointModel) -> pin.Model:
+    """A model of ``joint`` alone (for its neutral configuration)."""
+    model = pin.Model()
+    model.addJoint(0, joint, pin.SE3.Identity(), "joint")
+    return model
+
+
+def loop_length(model: pin.Model, closure: Closure) -> float:
+    """The length of a closure's loop (m), whatever the configuration: the sum of its links' lengths.
+
+    The links are the joint placements on the two paths from the closure's
+    joints up to their common ancestor (the two topmost ones as the distance
+    between them, both placed on that ancestor: a base far from the world
+    origin adds nothing) and the two frames' placements on their joints.
+    """
+    one, two = list(model.supports[closure.joint1]), list(model.supports[closure.joint2])
+    common = sum(1 for a, b in zip(one, two) if a == b)
+    sides = [one[common:], two[common:]]
+    tops = [model.jointPlacements[side[0]].translation if side else np.zeros(3) for side in sides]
+    links = float(np.linalg.norm(tops[0] - tops[1]))
+    links += sum(float(np.linalg.norm(model.jointPlacements[j].translation)) for side in sides for j in side[1:])
+    return links + float(np.linalg.norm(closure.frame1_to_joint1.translation) + np.linalg.norm(closure.frame2_to_joint2.translation))
+
+
+def _row_bounds(model: pin.Model, closure: Closure) -> np.ndarray:
+    """A closure's rows' bounds: :data:`CLOSURE_PRECISION` times its loop's length (m), then rad for a 6d closure."""
+    position = max(CLOSURE_PRECISION * loop_length(model, closure), RESIDUAL_TOLERANCE)
+    return np.array([position] * 3 + [CLOSURE_PRECISION] * (closure.size - 3))
+
+
+def precision_null_space(jacobian: np.ndarray, bounds: np.ndarray) -> tuple[int, np.ndarray]:
+    """Rank and right singular vectors of closure-Jacobian columns (rows x columns) to the loops' precision.
+
+    Each row is divided by its bound (:attr:`ClosureSystem.bounds`): a singular
+    value below 1 is then a motion of a radian (or a metre) that opens the
+    loops by less than they are closed to, the rounding of an exactly
+    redundant closure (a planar loop closed in 3d with axes written to 6
+    digits), no constraint.  Singular values below 1e3 eps max(shape) times
+    the largest are round-off, as before.
+
+    Returns:
+        (rank, vt): ``vt[rank:]`` spans the null space (columns x columns).
+    """
+    if not jacobian.size:
+        return 0, np.eye(jacobian.shape[1])
+    _, s, vt = np.linalg.svd(jacobian / bounds[:, None])
+    floor = max(1.0, max(jacobian.shape) * np.finfo(float).eps * 1e3 * s[0])
+    return int(np.sum(s > floor)), vt
+
+
+def _least_squares_gain(system: ClosureSystem, jacobian: np.ndarray, direction: np.ndarray, residual: np.ndarray, tol: float) -> float | None:
+    """What the Gauss-Newton ``direction`` (with ``jacobian``, its free columns) can take off |r|^2 to first
+    order, |J dq|^2 (the part of the residual the free coordinates can close; |r|^2 where the loops close
+    exactly), or None at a least-squares point the solve stops at: |J dq| < tol (max norm) with every residual
+    component within the system's bounds.  The line search asks for a part of this gain (Armijo), not of |r|^2,
+    which a loop that closes only in least squares cannot give."""
+    removable = jacobian @ direction if direction.size else np.zeros(0)
+    if (not removable.size or float(np.abs(removable).max()) < tol) and system.within_bounds(residual):
+        return None
+    return float(removable @ removable)
 
 
 @dataclass(frozen=True)
@@ -266,21 +418,27 @@ def solve(
         norm = residual @ residual if size else 0.0
         if _closed(norm, residual, size, tol, tol2):
             return Solution(q, residual, jacobian, iteration)
+        # Free columns gathered column-major: what LAPACK takes without a copy.
+        columns = jacobian.T[free].T
+        direction = _least_squares_step(columns, residual) if free.size else np.zeros(0)
+        gain = norm  # what the step can take off |r|^2: all of it, unless the loops close only in least squares
+        if norm <= system._bound2 and fresh:
+            gain = _least_squares_gain(system, columns, direction, residual, tol)
+            if gain is None:
+                return Solution(q, residual, jacobian, iteration)
         if iteration == max_iterations or free.size == 0:
             break
-        # Free columns gathered column-major: what LAPACK takes without a copy.
-        direction = _least_squares_step(jacobian.T[free].T, residual)
         alpha = 1.0
         while alpha > 1e-6:
             step[free] = direction if alpha == 1.0 else alpha * direction
             q_try = integrate(model, q, step)
             # Residual only; the Jacobian is computed once a trial is accepted.
             residual_try = trial(q_try)
-            if residual_try @ residual_try < (1.0 - 1e-4 * alpha) * norm:
+            if residual_try @ residual_try < norm - 1e-4 * alpha * gain:
                 break
             if not fresh:  # the chord step failed: Newton's, from the Jacobian at q
                 residual, jacobian = system.residual_and_jacobian(q)
-                direction, fresh = _least_squares_step(jacobian.T[free].T, residual), True
+                direction, fresh, gain = _least_squares_step(jacobian.T[free].T, residual), True, norm
                 continue
             alpha *= 0.5
         else:
@@ -352,16 +510,41 @@ def solve_many(
         for k in active[closed]:
             results[k] = Solution(qs[k], residuals[k], jacobians[k], iteration)
         active, norms = active[~closed], norms[~closed]
+        if not active.size:
+            break
+        directions = _least_squares_steps(jacobians[active][:, :, free], residuals[active]) if free.size else np.zeros((active.size, 0))
+        state = _State(qs, residuals, jacobians, fresh, results, wheres, tol)
+        active, directions, norms, gains = _least_squares_points(system, free, state, active, directions, norms, iteration)
         if iteration == max_iterations or free.size == 0:
-            for k in active:
+            for k in active.tolist():
                 results[k] = _failure(qs[k], residuals[k], iteration, wheres[k] if wheres else "")
             break
         if not active.size:
             break
-        directions = _least_squares_steps(jacobians[active][:, :, free], residuals[active])
-        state = _State(qs, residuals, jacobians, fresh, results, wheres, tol)
-        active = _line_searches(system, free, state, active, directions, norms, iteration)
+        active = _line_searches(system, free, state, active, directions, norms, gains, iteration)
     return results  # type: ignore[return-value]
+
+
+def _least_squares_points(
+    system: ClosureSystem, free: np.ndarray, state: _State, active: np.ndarray, directions: np.ndarray, norms: np.ndarray, iteration: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The poses of :func:`solve_many` at a least-squares point within the bounds (:func:`_least_squares_gain`)
+    get their Solution; returns the others' (active, directions, norms, gains)."""
+    near = np.flatnonzero(norms <= system._bound2)
+    if not near.size:
+        return active, directions, norms, norms
+    keep, gains = np.ones(active.size, dtype=bool), norms.copy()
+    for i in near:
+        k = active[i]
+        if not state.fresh[k]:
+            continue
+        gain = _least_squares_gain(system, state.jacobians[k][:, free], directions[i], state.residuals[k], state.tol)
+        if gain is None:
+            state.results[k] = Solution(state.qs[k], state.residuals[k], state.jacobians[k], iteration)
+            keep[i] = False
+        else:
+            gains[i] = gain
+    return active[keep], directions[keep], norms[keep], gains[keep]
 
 
 @dataclass
@@ -378,9 +561,18 @@ class _State:
 
 
 def _line_searches(
-    system: ClosureSystem, free: np.ndarray, state: _State, active: np.ndarray, directions: np.ndarray, norms: np.ndarray, iteration: int
+    system: ClosureSystem,
+    free: np.ndarray,
+    state: _State,
+    active: np.ndarray,
+    directions: np.ndarray,
+    norms: np.ndarray,
+    gains: np.ndarray,
+    iteration: int,
 ) -> np.ndarray:
-    """One step of :func:`solve` at each active pose (in place): the full step, else backtracking; the poses still going."""
+    """One step of :func:`solve` at each active pose (in place): the full step, else backtracking; the poses still going.
+
+    ``gains``: per pose, what its step can take off |r|^2 (:func:`_least_squares_gain`)."""
     model, size, tol = system.model, system.size, state.tol
     tol2 = tol * tol
     integrate, trial, jacobian = pin.integrate, system._trial_residual, system._jacobian
@@ -388,17 +580,17 @@ def _line_searches(
     steps = np.zeros((len(active), model.nv))
     steps[:, free] = directions
     going = np.ones(len(active), dtype=bool)
-    previous = norms.tolist()  # Python floats and ints: the loop below is per pose
+    previous, gain = norms.tolist(), gains.tolist()  # Python floats and ints: the loop below is per pose
     for i, k in enumerate(active.tolist()):
         q_try = integrate(model, qs[k], steps[i])
         residual_try = trial(q_try)
         norm, alpha = residual_try @ residual_try, 1.0
-        if not norm < (1.0 - 1e-4) * previous[i]:
+        if not norm < previous[i] - 1e-4 * gain[i]:
             direction, alpha = directions[i], 0.5
             if not fresh[k]:  # the chord step failed: Newton's, from the Jacobian at q
                 residuals[k], jacobians[k] = system.residual_and_jacobian(qs[k])
-                direction, fresh[k], alpha = _least_squares_step(jacobians[k].T[free].T, residuals[k]), True, 1.0
-            q_try, residual_try, alpha = _backtrack(system, qs[k], direction, free, previous[i], alpha)
+                direction, fresh[k], alpha, gain[i] = _least_squares_step(jacobians[k].T[free].T, residuals[k]), True, 1.0, previous[i]
+            q_try, residual_try, alpha = _backtrack(system, qs[k], direction, free, previous[i], alpha, gain[i])
             if q_try is None:
                 state.results[k] = _failure(qs[k], residuals[k], iteration, state.wheres[k] if state.wheres else "")
                 going[i] = False
@@ -411,15 +603,18 @@ def _line_searches(
     return active[going]
 
 
-def _backtrack(system: ClosureSystem, q: np.ndarray, direction: np.ndarray, free: np.ndarray, norm: float, alpha: float = 0.5) -> tuple:
+def _backtrack(
+    system: ClosureSystem, q: np.ndarray, direction: np.ndarray, free: np.ndarray, norm: float, alpha: float = 0.5, gain: float | None = None
+) -> tuple:
     """The line search of :func:`solve` from step ``alpha`` (its full step failed: 1/2, 1/4 ...): (q, residual, alpha),
-    or (None, None, 0)."""
+    or (None, None, 0).  ``gain``: what the full step can take off |r|^2 (default ``norm``, :func:`_least_squares_gain`)."""
+    gain = norm if gain is None else gain
     step = np.zeros(system.model.nv)
     while alpha > 1e-6:
         step[free] = direction if alpha == 1.0 else alpha * direction
         q_try = pin.integrate(system.model, q, step)
         residual_try = system._trial_residual(q_try)
-        if residual_try @ residual_try < (1.0 - 1e-4 * alpha) * norm:
+        if residual_try @ residual_try < norm - 1e-4 * alpha * gain:
             return q_try, residual_try, alpha
         alpha *= 0.5
     return None, None, 0.0

@@ -378,25 +378,35 @@ def _finite_diff(
     return blocks
 
 
+#: The parameter error (m or rad, ten times the manufacturing errors simulate draws) that may open the loops
+#: by no more than their bound (mc_pin.closure.ClosureSystem.bounds) for the parameter to be calibrated (closable).
+CLOSABLE_PROBE = 1e-2
+
+
 def closable(params: ParameterSet, q: np.ndarray | None = None, tol: float = 1e-9) -> tuple[ParameterSet, list[str]]:
     """The parameters whose errors the loops can absorb, and the names of the others.
 
     A loop whose closure rows are consistently redundant (a planar loop closed
-    in 6d) cannot be assembled once an error moves it out of its plane: the
-    error's effect on the closure residual has a component outside the range
-    of the closure Jacobian.  Such parameters are left out of calibration (a
+    in 6d, or in 3d with its axes written parallel to 6 digits only) cannot be
+    assembled once an error moves it out of its plane: the error's effect on
+    the closure residual has a component outside the range of the closure
+    Jacobian (to the loops' precision, :func:`mc_pin.closure.precision_null_space`).  Such parameters are left out of calibration (a
     real linkage absorbs them in joint play); they would make g undefined.
     """
     mech = params.mech
     lin = Linearization(mech, params, np.zeros(len(params)), mech.q_home if q is None else q)
-    jacobian = lin.closure_jacobian
-    if not jacobian.shape[0]:
+    if not lin.closure_jacobian.shape[0]:
         return params, []
+    # Rows in units of their bounds: a direction the loops close only to the file's precision (an axis written
+    # to 6 digits) is no direction of the range (mc_pin.closure.precision_null_space).
+    bounds = mech.system.bounds[:, None]
+    jacobian, effect = lin.closure_jacobian / bounds, lin.closure_effect / bounds
     u, s, _ = np.linalg.svd(jacobian, full_matrices=False)
-    basis = u[:, s > s[0] * 1e-10]
-    effect = lin.closure_effect
+    basis = u[:, s > max(s[0] * 1e-10, 1.0)]
     outside = np.linalg.norm(effect - basis @ (basis.T @ effect), axis=0)
-    bad = outside > tol * (1.0 + np.linalg.norm(effect, axis=0))
+    # Left out: the part the loops cannot take up is not round-off, and an error of CLOSABLE_PROBE opens the
+    # loops by more than they are closed to (rows in units of their bounds: 1).
+    bad = (outside > tol * (1.0 + np.linalg.norm(effect, axis=0))) & (outside * CLOSABLE_PROBE > 1.0)
     if basis.shape[1] < jacobian.shape[0] or jacobian.shape[1] - basis.shape[1] > mech.mobility:
         # Redundant rows or idle passive motions: an error can also change
         # their structure (a closure frame moved off its revolute axis turns

@@ -36,7 +36,7 @@ from functools import cached_property
 import numpy as np
 import pinocchio as pin
 
-from .closure import RCOND, Closure, ClosureSystem, solve
+from .closure import RCOND, Closure, ClosureSystem, precision_null_space, solve
 from .description import Description, is_finite_range
 from .exceptions import (
     ActuatorLimitError,
@@ -438,13 +438,11 @@ class Mechanism:
                 )
             return len(self.arm), len(self.arm) == len(self.actuated)
         jacobian = self._home_closure_jacobian
-        rank_all = _rank(jacobian)
+        rank_all = self._rank(jacobian)
         mobility = len(self._matter_v) - rank_all  # joints that cannot move the tool are no degree of freedom
         self._check_actuators_free(jacobian, rank_all)
-        nonact = jacobian[:, self._nonact_v]
-        _, s, vt = np.linalg.svd(nonact)
-        tol = max(nonact.shape) * np.finfo(float).eps * (s[0] if s.size else 1.0) * 1e3
-        null = vt[int(np.sum(s > tol)):]
+        rank, vt = precision_null_space(jacobian[:, self._nonact_v], self.system.bounds)
+        null = vt[rank:]
         arm_positions = [int(np.flatnonzero(self._nonact_v == v)[0]) for v in self._arm_v if v in self._nonact_v]
         if null.size and arm_positions:
             moved = np.abs(null[:, arm_positions]).max(axis=0) > 1e-6
@@ -470,10 +468,14 @@ class Mechanism:
         mobility -= self._internal_motions(jacobian)
         independent = (
             len(self.arm) == len(self.actuated)
-            and _rank(jacobian[:, self._nonarm_v]) == rank_all
+            and self._rank(jacobian[:, self._nonarm_v]) == rank_all
             and not self.internal_arm_joints
         )
         return mobility, independent
+
+    def _rank(self, columns: np.ndarray) -> int:
+        """Rank of closure-Jacobian columns to the loops' precision (:func:`mc_pin.closure.precision_null_space`)."""
+        return precision_null_space(columns, self.system.bounds)[0]
 
     def _check_actuators_free(self, jacobian: np.ndarray, rank_all: int) -> None:
         """OveractuatedError when the loops constrain the actuators themselves.
@@ -486,7 +488,7 @@ class Mechanism:
         commands cannot be drawn or set independently (a joint meant to be
         spherical written as revolute, a motor listed on a passive joint).
         """
-        lost = rank_all - _rank(jacobian[:, self._nonact_v])
+        lost = rank_all - self._rank(jacobian[:, self._nonact_v])
         if lost <= 0:
             return
         # First order: the part of an actuator move the other joints cannot take up opens the loops.
@@ -532,10 +534,8 @@ class Mechanism:
         spin moves the tool at second order (1e-6 of its scale) and stays
         internal: an absolute rank test counted each as a degree of freedom.
         """
-        closure = jacobian[:, self._matter_v]
-        _, s, vt = np.linalg.svd(closure)
-        tol = max(closure.shape) * np.finfo(float).eps * (s[0] if s.size and s[0] > 0 else 1.0) * 1e3
-        null = vt[int(np.sum(s > tol)) :]
+        rank, vt = precision_null_space(jacobian[:, self._matter_v], self.system.bounds)
+        null = vt[rank:]
         if not null.shape[0]:
             return 0
         tool = self._home_tool_jacobian()[:, self._matter_v]
@@ -872,7 +872,7 @@ class Mechanism:
             "arm_joints": [joint_row(j) for j in self.arm],
             "actuated_joints": [joint_row(j) for j in self.actuated],
             "passive_joints": [joint_row(j) for j in self.passive],
-            "closures": [{"name": c.name, "type": c.kind, "frame1": c.link1, "frame2": c.link2} for c in self.closures],
+            "closures": self._closure_rows(),
             "ignored_joints": [{"name": name, "reason": reason} for name, reason in self.ignored.items()],
             "mimic_joints": [
                 {"name": m.name, "leader": m.leader, "multiplier": m.multiplier, "offset": m.offset} for m in self.mimics
@@ -887,6 +887,24 @@ class Mechanism:
         }
 
 
+    def _closure_rows(self) -> list[dict]:
+        """Per closure, its name, type, frames, how far it stays open at home (``open_at_home``, max |residual|,
+        m or rad: 1e-12 or less when it closes exactly, up to ``bound`` for a loop the file closes only to its
+        precision, :mod:`mc_pin.closure`) and that bound (its position rows', m)."""
+        residual = np.abs(self.system.residual(self.q_home))
+        rows, start = [], 0
+        for closure in self.closures:
+            stop = start + closure.size
+            rows.append(
+                {
+                    "name": closure.name, "type": closure.kind, "frame1": closure.link1, "frame2": closure.link2,
+                    "open_at_home": float(residual[start:stop].max()), "bound": float(self.system.bounds[start]),
+                }
+            )
+            start = stop
+        return rows
+
+
 #: What a mechanism takes from its tree, its tool and its joint classes, not from
 #: the placements: shared by :meth:`Mechanism.derived` (never mutated after __init__).
 _TREE_ATTRIBUTES = (
@@ -895,13 +913,6 @@ _TREE_ATTRIBUTES = (
 )  # fmt: skip
 
 # --------------------------------------------------------------------- helpers
-
-
-def _rank(matrix: np.ndarray) -> int:
-    if matrix.size == 0:
-        return 0
-    s = np.linalg.svd(matrix, compute_uv=False)
-    return int(np.sum(s > max(matrix.shape) * np.finfo(float).eps * s[0] * 1e3)) if s[0] > 0 else 0
 
 
 class Scratch:

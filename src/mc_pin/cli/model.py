@@ -86,13 +86,25 @@ def _print_info_notes(summary: dict) -> None:
         console.print(f"note: {note}")
     if summary["rebuilt_joints"]:
         console.print("rebuilt joints: " + ", ".join(f"{n} ({k})" for n, k in summary["rebuilt_joints"].items()))
-    if summary["closures"]:
+    _print_closures(summary["closures"])
+
+
+def _print_closures(closures: list[dict]) -> None:
+    """``info``'s loop closures: frames, how far each stays open at home and its bound."""
+    from ..closure import RESIDUAL_TOLERANCE
+
+    if closures:
         table = Table(title="loop closures")
-        for column in ("name", "type", "frame1", "frame2"):
+        for column in ("name", "type", "frame1", "frame2", "open at home (m or rad)", "closing bound (m)"):
             table.add_column(column)
-        for row in summary["closures"]:
-            table.add_row(row["name"], row["type"], row["frame1"], row["frame2"])
+        for row in closures:
+            table.add_row(row["name"], row["type"], row["frame1"], row["frame2"], f"{row['open_at_home']:.2g}", f"{row['bound']:.2g}")
         console.print(table)
+        if any(row["open_at_home"] > RESIDUAL_TOLERANCE for row in closures):
+            console.print(
+                "note: the loops close only in least squares (the file's numbers are rounded: an exactly redundant closure, "
+                "such as a planar loop closed in 3d, is overconstrained by the rounding); residuals below their bound are accepted"
+            )
 
 
 def _fmt(value: float | None) -> str:
