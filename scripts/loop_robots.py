@@ -27,7 +27,7 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 MC_PIN = [str(Path(sys.executable).parent / "mc-pin")]
 
-#: The tool frames of the Gepetto folders in tests/models (their README), and which are planar.
+#: The tool frames of the loop robots in tests/models (Gepetto's folders, their README; MuJoCo files), and which are planar.
 DEFAULT = [
     "tests/models/5bar_linkage:effector:planar",
     "tests/models/5bar_linkage.xml:effector:planar",
@@ -37,6 +37,9 @@ DEFAULT = [
     "tests/models/disney_robot:right_foot",
     "tests/models/wl16_like:foot",
     "tests/models/kangaroo_like_2legs:foot_right",
+    "tests/models/robot_simple:effecteur:planar",
+    "tests/models/custom_1:bout_pied",
+    "tests/models/cassie_menagerie.xml:left-foot",
 ]
 
 

@@ -10,6 +10,7 @@ mechanism, the same Jacobians and the same calibration.
 from __future__ import annotations
 
 import numpy as np
+import pinocchio as pin
 import pytest
 
 import mc_pin
@@ -90,3 +91,27 @@ def test_an_actuator_on_an_unknown_joint_is_refused(tmp_path) -> None:
     with pytest.raises(MalformedXMLError) as caught:
         mc_pin.load(path, tool="effector")
     assert "no_such_joint" in str(caught.value) and "motor2" in str(caught.value)
+
+
+CASSIE = REPO / "tests" / "models" / "cassie_menagerie.xml"
+
+
+def test_mujoco_menageries_cassie_loads_with_its_springs_rigid() -> None:
+    """Menagerie's Cassie (connect constraints, ball joints, springs, a free joint, joints named as their bodies):
+    each leg's springs (stiffness, no actuator) are rigid, its two loops close, its 5 motors move the foot."""
+    mech = mc_pin.load(CASSIE, tool="left-foot")
+    assert {"left-shin", "left-heel-spring"} <= {n for n, k in mech.description.rebuilt.items() if k == "fixed"}
+    assert mech.description.rebuilt["left-achilles-rod"] == "spherical"
+    assert [j.name for j in mech.actuated] == ["left-hip-roll", "left-hip-yaw", "left-hip-pitch", "left-knee", "left-foot"]
+    assert mech.mobility == 5 and len(mech.closures) == 2
+    assert np.abs(mech.system.residual(mech.q_home)).max() < 1e-12
+    # The link and the joint of one name (a body and its joint) keep their names through the springs' reduction.
+    assert mech.model.existFrame("left-knee", pin.BODY) and mech.model.existJointName("left-knee")
+
+
+def test_mujoco_menageries_cassie_calibrates() -> None:
+    """Noise-free, the tool only: the left leg calibrated to its truth (> 99.9 % of the test-pose error removed)."""
+    from mc_pin.pipeline import round_trip
+
+    trip = round_trip(mc_pin.load(CASSIE, tool="left-foot"), np.random.default_rng(0), poses=35)
+    assert trip.validation.reduction_percent > 99.9

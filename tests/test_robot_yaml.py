@@ -406,3 +406,57 @@ def test_a_motor_listed_twice_in_name_mot_is_named(tmp_path) -> None:
     yaml_text = _yaml_without("5bar_linkage", "name_mot") + f"name_mot: [{first}, {first}]\n"
     with pytest.raises(MalformedXMLError, match=r"robot\.yaml: name_mot\[1\]: joint '.*' is listed twice"):
         read(_copy(tmp_path, "5bar_linkage", yaml_text))
+
+
+# --- a spherical joint on the tool's path ---------------------------------------
+
+
+def _ball_free_pose(mech: mc_pin.Mechanism, q: np.ndarray) -> pin.SE3:
+    """The tool pose at ``q`` computed on the file's model with the ball a Pinocchio spherical joint: the
+    three revolute angles (XYZ) turned into the ball's quaternion, every other joint copied by name."""
+    original = read(MODELS / "custom_1").model
+    q0, data = pin.neutral(original), original.createData()
+    for j in range(1, original.njoints):
+        name, joint = original.names[j], original.joints[j]
+        if name in mech.description.rebuilt and mech.description.rebuilt[name] == "spherical_xyz":
+            x, y, z = (q[mech.model.joints[mech.model.getJointId(n)].idx_q] for n in universal_names(name, "spherical_xyz"))
+            rotation = pin.utils.rotate("x", x) @ pin.utils.rotate("y", y) @ pin.utils.rotate("z", z)
+            q0[joint.idx_q : joint.idx_q + 4] = pin.Quaternion(rotation).coeffs()
+        elif joint.nq == 1:
+            q0[joint.idx_q] = q[mech.model.joints[mech.model.getJointId(name)].idx_q]
+        else:
+            source = mech.model.joints[mech.model.getJointId(name)]
+            q0[joint.idx_q : joint.idx_q + joint.nq] = q[source.idx_q : source.idx_q + source.nq]
+    pin.framesForwardKinematics(original, data, q0)
+    return data.oMf[original.getFrameId("bout_pied")]
+
+
+def test_a_spherical_joint_on_the_tool_path_is_three_revolute_joints() -> None:
+    """Gepetto's custom_1: its platform hangs on leg 1 by a ball (to_rotule_1), the other legs close on it.  On
+    the tool's path every joint is a 1-DoF coordinate: the ball is three revolute joints about its frame's axes,
+    and the tool pose at g(a) equals the one computed with Pinocchio's spherical joint at the same rotation."""
+    mech = mc_pin.load(MODELS / "custom_1", tool="bout_pied")
+    assert [j.name for j in mech.arm][-3:] == ["to_rotule_1_X", "to_rotule_1_Y", "to_rotule_1_Z"]
+    assert mech.mobility == 6 and mech.description.rebuilt["to_rotule_1"] == "spherical_xyz"
+    assert mech.description.rebuilt["to_rotule_2"] == "spherical"  # off the path: still Pinocchio's ball
+    for j_v in mech.arm_values(mech.q_home) + np.random.default_rng(4).uniform(-0.1, 0.1, (4, 6)):
+        q = mech.configuration_from_joints(j_v)
+        np.testing.assert_allclose(mech.tool_pose_at(q).homogeneous, _ball_free_pose(mech, q).homogeneous, atol=1e-12)
+    names = ParameterSet(mech).names
+    assert "to_rotule_1_X.x" in names and not any(n.startswith(("to_rotule_1_Y.", "to_rotule_1_Z.")) for n in names)
+
+
+def test_a_spherical_joint_on_the_tool_path_calibrates_and_exports() -> None:
+    """custom_1 noise-free, --tool only: calibrated to the truth (> 99.9 % of the test-pose error removed); the
+    calibrated file keeps the ball as SPHERICAL_XYZ and reloads to the same tool poses."""
+    from mc_pin.pipeline import round_trip
+
+    nominal = mc_pin.load(MODELS / "custom_1", tool="bout_pied")
+    trip = round_trip(nominal, np.random.default_rng(0), poses=35)
+    assert trip.validation.reduction_percent > 99.9
+    calibrated = trip.estimate.mechanism
+    text = to_urdf(calibrated)
+    assert re.search(r'<joint_type joint="to_rotule_1" type="SPHERICAL_XYZ"\s*/>', text)
+    back = mc_pin.Mechanism(parse(text, "exported"), tool="bout_pied", q_guess=calibrated.q_home)
+    for j_v in calibrated.arm_values(calibrated.q_home) + np.random.default_rng(5).uniform(-0.1, 0.1, (3, 6)):
+        np.testing.assert_allclose(back.tool_pose(j_v).homogeneous, calibrated.tool_pose(j_v).homogeneous, atol=1e-12)

@@ -36,7 +36,7 @@ from __future__ import annotations
 import difflib
 import math
 import re
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -56,7 +56,7 @@ from .exceptions import (
 )
 from .mimic import MimicSet, apply_mimics, read_mimics
 from .mjcf import is_mjcf, mjcf_to_urdf
-from .rebuild import REBUILD_ALIASES, REBUILD_TYPES, rebuild_joints, universal_names
+from .rebuild import REBUILD_ALIASES, REBUILD_TYPES, is_axis_chain, rebuild_joints, universal_names
 
 #: A decimal number as urdfdom reads it (no hex, underscores or non-ASCII digits).
 _NUMBER = re.compile(r"[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?|[+-]?(?:nan|inf|infinity)", re.ASCII | re.IGNORECASE)
@@ -200,6 +200,46 @@ def parse(text: str, source: str, sidecar: dict | None = None) -> Description:
     )
 
 
+def balls_as_revolutes(description: Description, names: list[str]) -> Description:
+    """The description with its spherical joints ``names`` rebuilt as three revolute joints each (SPHERICAL_XYZ,
+    :mod:`mc_pin.rebuild`): the closures and the assembly configuration follow (a ball's quaternion as its XYZ
+    Euler angles).  What a mechanism makes of spherical joints on the tool's path, whose joints are
+    one-degree-of-freedom coordinates."""
+    kinds = {name: "spherical_xyz" for name in names}
+    before = description.model
+    model = rebuild_joints(before, kinds)
+
+    def renamed(joint: int) -> int:
+        name = before.names[joint]
+        return model.getJointId(universal_names(name, kinds[name])[-1] if name in kinds else name)
+
+    closures = [replace(c, joint1=renamed(c.joint1), joint2=renamed(c.joint2)) for c in description.closures]
+    assembly = None if description.assembly is None else _balls_configuration(before, model, description.assembly, kinds)
+    return replace(description, model=model, closures=closures, rebuilt={**description.rebuilt, **kinds}, assembly=assembly)
+
+
+def _balls_configuration(before: pin.Model, model: pin.Model, q: np.ndarray, kinds: dict[str, str]) -> np.ndarray:
+    """Configuration ``q`` of ``before`` on ``model``, its balls rebuilt: each joint's coordinates by name, a ball's
+    rotation R = Rx(a) Ry(b) Rz(c) as (a, b, c)."""
+    out = pin.neutral(model)
+    for j in range(1, before.njoints):
+        joint, name = before.joints[j], before.names[j]
+        values = q[joint.idx_q : joint.idx_q + joint.nq]
+        if name in kinds:
+            rotation = pin.Quaternion(values[3], *values[:3]).normalized().matrix()
+            angles = (
+                np.arctan2(-rotation[1, 2], rotation[2, 2]),
+                np.arcsin(np.clip(rotation[0, 2], -1.0, 1.0)),
+                np.arctan2(-rotation[0, 1], rotation[0, 0]),
+            )
+            for axis_name, angle in zip(universal_names(name, kinds[name]), angles):
+                out[model.joints[model.getJointId(axis_name)].idx_q] = angle
+        else:
+            target = model.joints[model.getJointId(name)]
+            out[target.idx_q : target.idx_q + target.nq] = values
+    return out
+
+
 def _assembly(model: pin.Model, text: str, source: str) -> np.ndarray | None:
     """The file's assembly configuration (:func:`mc_pin.assembly.read_assembly`), its errors naming the element."""
     try:
@@ -314,8 +354,8 @@ def _rebuilds(name: str, kind: str, where: str, joints: dict[str, dict], rebuilt
         if kind == "fixed":
             return False  # already fixed in the URDF
         raise MalformedXMLError(where, f"joint '{name}' is fixed in the URDF, it cannot become {kind.upper()}")
-    if kind.startswith("ujoint_") and any(n in joints for n in universal_names(name, kind)):
-        raise MalformedXMLError(where, f"the universal joint's names {' and '.join(universal_names(name, kind))} are taken")
+    if is_axis_chain(kind) and any(n in joints for n in universal_names(name, kind)):
+        raise MalformedXMLError(where, f"the rebuilt joint's names {' and '.join(universal_names(name, kind))} are taken")
     return True
 
 

@@ -54,7 +54,7 @@ from .exceptions import McPinError, OutputError
 from .mechanism import Mechanism
 from .mimic import is_mimic
 from .outputs import check_not_input, write_text
-from .rebuild import universal_names
+from .rebuild import is_axis_chain, universal_names
 
 #: Largest accepted difference (homogeneous matrix entries, m or 1) between the
 #: calibrated mechanism and the model read back from the exported text.
@@ -110,7 +110,7 @@ def to_urdf(mech: Mechanism) -> str:
     targets, new_tool = _link_targets(mech, nominal, by_name)
     _write_base(mech, root, joints, targets)
     actuated = {j.name for j in mech.actuated}  # an encoder offset needs a <joint> of its own
-    driven = {n for n, k in mech.description.rebuilt.items() if k.startswith("ujoint_") and actuated & set(universal_names(n, k))}
+    driven = {n for n, k in mech.description.rebuilt.items() if is_axis_chain(k) and actuated & set(universal_names(n, k))}
     written_out = _rewrite_joint_origins(root, joints, nominal, calibrated, targets, mech.description.rebuilt, driven)
     kept = {name: kind for name, kind in mech.description.rebuilt.items() if name not in written_out}
     by_name = {e.get("name"): e for e in root.findall("joint") if e.get("name")}
@@ -364,8 +364,8 @@ def _rewrite_joint_origins(
                 child_placement = target
             else:
                 kind = rebuilt.get(name, "")
-                joint_id = calibrated.getJointId(universal_names(name, kind)[0] if kind.startswith("ujoint_") else name)
-                if kind.startswith("ujoint_"):
+                joint_id = calibrated.getJointId(universal_names(name, kind)[0] if is_axis_chain(kind) else name)
+                if kind.startswith("ujoint_"):  # a ball's (SPHERICAL_XYZ) inner placements are no parameters: identity
                     inner = calibrated.jointPlacements[calibrated.getJointId(universal_names(name, kind)[1])]
                     if name in driven or _distance(inner, pin.SE3.Identity()) > ROUND_OFF:
                         _write_out_universal(root, element, kind, inner)

@@ -37,7 +37,7 @@ import numpy as np
 import pinocchio as pin
 
 from .closure import RCOND, Closure, ClosureSystem, precision_null_space, solve
-from .description import Description, is_finite_range
+from .description import Description, balls_as_revolutes, is_finite_range
 from .exceptions import (
     ActuatorLimitError,
     ConvergenceError,
@@ -250,13 +250,17 @@ class Mechanism:
     def __init__(self, description: Description, tool: str = "tool", q_guess: np.ndarray | None = None) -> None:
         """``q_guess``: the configuration the loops are assembled from (default the file's assembly
         configuration, :mod:`mc_pin.assembly`, else the mid-range :meth:`home_guess`)."""
-        self.description = description
-        self.model = description.model
         self.source = description.source
-        model = self.model
         self.tool_name = tool
+        relevance = joints_that_matter(description.model, list(description.closures), tool_frame_id(description.model, tool, self.source))
+        balls = [description.model.names[j] for j in relevance.path if description.model.joints[j].shortname().startswith("JointModelSpherical")]
+        if balls:  # arm joints are 1-DoF coordinates (eqs. 1-4): a ball on the tool's path becomes three revolute joints
+            description = balls_as_revolutes(description, balls)
+            q_guess = None  # a configuration of the model before
+            relevance = joints_that_matter(description.model, list(description.closures), tool_frame_id(description.model, tool, self.source))
+        self.description = description
+        self.model = model = description.model
         self.tool_frame = tool_frame_id(model, tool, self.source)
-        relevance = joints_that_matter(model, list(description.closures), self.tool_frame)
         self.closures = list(relevance.closures)
         #: Movable joints that cannot move the tool -> why (see mc_pin.relevance):
         #: not in any joint class, never checked, kept at their neutral value.

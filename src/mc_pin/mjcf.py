@@ -10,6 +10,12 @@ body2 at ``relpose`` in body1, or at their relative pose in ``qpos0`` when
 carrying the bodies.  The actuated joints are those named by the ``joint``
 attribute of the children of ``<actuator>`` (``motor``, ``position``,
 ``general``...), in file order; that section is read here (Pinocchio does not).
+A joint with a ``stiffness`` and no actuator is a spring (Cassie's shin and
+heel springs): a kinematic calibration has no load to deflect it, so it is
+rigid at its reference pose, as written (rebuilt FIXED; its compliance is not
+calibrated).  A ``<freejoint>`` becomes a floating joint: a free body closed
+by the loops, or a floating base (fix it for a calibration: the tool's path
+must start at a fixed base).
 
 The mechanism is then written as URDF text with ``<loop_closure>`` and
 ``<transmission>`` elements (one link per joint, its frame the joint frame;
@@ -75,10 +81,32 @@ def mjcf_to_urdf(path: Path) -> str:
             ("frame2", constraint.joint2_id, constraint.joint2_placement),
         ):
             etree.SubElement(closure, tag, link=links[joint], **_origin(placement))
-    for joint in actuated_joints(path, model):
+    _actuators_and_springs(root, path, model)
+    return etree.tostring(root, pretty_print=True, encoding="unicode")
+
+
+def _actuators_and_springs(root: etree._Element, path: Path, model: pin.Model) -> None:
+    """A ``<transmission>`` per actuated joint, and the springs that are not actuated rebuilt FIXED."""
+    actuated = actuated_joints(path, model)
+    for joint in actuated:
         transmission = etree.SubElement(root, "transmission", name=f"{joint}_transmission")
         etree.SubElement(transmission, "joint", name=joint)
-    return etree.tostring(root, pretty_print=True, encoding="unicode")
+    for joint in spring_joints(path):
+        if joint not in actuated and model.existJointName(joint):
+            etree.SubElement(root, "joint_type", joint=joint, type="FIXED")
+
+
+def spring_joints(path: Path) -> list[str]:
+    """Names of the joints written with a positive ``stiffness`` (springs), in file order."""
+    springs = []
+    for element in etree.parse(str(path)).getroot().iter("joint"):
+        try:
+            stiffness = float(element.get("stiffness", "0").split()[0])
+        except (ValueError, IndexError):
+            raise MalformedXMLError(f"{path}: joint '{element.get('name', '')}'", f"stiffness '{element.get('stiffness')}' is not a number") from None
+        if stiffness > 0 and element.get("name"):
+            springs.append(str(element.get("name")))
+    return springs
 
 
 def actuated_joints(path: Path, model: pin.Model) -> list[str]:
@@ -133,12 +161,16 @@ def _joint(root: etree._Element, model: pin.Model, j: int, links: dict[int, str]
     elif short == "JointModelSpherical":
         kind, axis = "revolute", "0 0 1"  # rebuilt as spherical by <joint_type>
         etree.SubElement(root, "joint_type", joint=name, type="SPHERICAL")
+    elif short == "JointModelFreeFlyer":
+        kind, axis = "floating", None
     else:
         raise RobotFileError(f"{source}: joint '{name}'", f"a {short} joint cannot be written as a URDF joint")
     element = etree.SubElement(root, "joint", name=name, type=kind)
     etree.SubElement(element, "origin", **_origin(model.jointPlacements[j]))
     etree.SubElement(element, "parent", link=links[model.parents[j]])
     etree.SubElement(element, "child", link=links[j])
+    if axis is None:  # a floating joint: no axis, no limits
+        return
     etree.SubElement(element, "axis", xyz=axis)
     limits = {"effort": "1", "velocity": "1"}
     if kind in ("revolute", "prismatic") and joint.nq == 1:
@@ -160,4 +192,4 @@ def _origin(placement: pin.SE3) -> dict[str, str]:
     return {"xyz": " ".join(repr(float(v)) for v in placement.translation), "rpy": " ".join(repr(float(v)) for v in rpy)}
 
 
-__all__ = ["is_mjcf", "mjcf_to_urdf", "actuated_joints"]
+__all__ = ["is_mjcf", "mjcf_to_urdf", "actuated_joints", "spring_joints"]

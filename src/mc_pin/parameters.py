@@ -43,6 +43,7 @@ from .description import origin_placement
 from .exceptions import ParameterError
 from .mechanism import Joint, Mechanism
 from .mimic import MimicJoint, is_mimic, mimic_motion
+from .rebuild import inner_joints
 
 Kind = Literal["joint", "dh", "offset", "frame2", "base", "tool"]
 AXES_6D = ("x", "y", "z", "rx", "ry", "rz")
@@ -120,7 +121,9 @@ def all_parameters(mech: Mechanism, dh: bool = True) -> list[Parameter]:
     base, a_v (offsets), a_f (leg joints, closure frames), j_f (arm joints
     and mimic joints on the path: modified DH where the URDF origin decomposes
     and ``dh``, else 6D), tool.  A mimic joint has no offset parameter: its
-    value is its leader's (:mod:`mc_pin.mimic`).
+    value is its leader's (:mod:`mc_pin.mimic`).  A spherical joint on the
+    path, three revolute joints (:func:`mc_pin.rebuild.inner_joints`), has
+    the first one's placement only: its axes meet at its centre.
     """
     chain_ids = {j.id for j in mech.chain}
     params = [Parameter(f"base.{a}", "base", 0, k, _unit6(k), "base") for k, a in enumerate(AXES_6D)]
@@ -136,7 +139,10 @@ def all_parameters(mech: Mechanism, dh: bool = True) -> list[Parameter]:
     for index, closure in enumerate([] if mech.description.named_closures else mech.closures):
         axes = AXES_6D if closure.kind == "6d" else AXES_6D[:3]
         params += [Parameter(f"{closure.name}.frame2.{a}", "frame2", index, k, _unit6(k), "a_f") for k, a in enumerate(axes)]
+    inner = inner_joints(mech.description.rebuilt)  # a ball's second and third axes: on its centre by construction
     for joint in mech.chain:  # arm joints and the mimic joints on the path
+        if joint.name in inner:
+            continue
         if joint.id in dh_frames:
             params += [
                 Parameter(f"{joint.name}.{a}", "dh", joint.id, k, "m" if a in ("a", "d") else "rad", "j_f")

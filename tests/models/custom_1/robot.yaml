@@ -1,0 +1,5 @@
+closed_loop: [['fermeture1_B', 'fermeture1_A'], ['fermeture2_B', 'fermeture2_A']]
+type: ['6d', '6d']
+name_mot: ['mot_1', 'mot_2', 'mot_3', 'mot_6', 'mot_4', 'mot_5']
+joint_name: ['to_rotule_1', 'to_rotule_2', 'to_rotule_3']
+joint_type: ['SPHERICAL', 'SPHERICAL', 'SPHERICAL']
