@@ -54,10 +54,11 @@ def test_signed_rank_p_values_are_scipys(seed: int) -> None:
 
 @pytest.fixture(scope="module")
 def noisy_fit():
-    """MultiCraft, 35 full poses at 0.1 mm and 0.01 deg, the default calibration's +geometry fit and its problem."""
+    """MultiCraft, 35 full poses at 0.1 mm and 0.01 deg, the fit of every identifiable parameter and its problem
+    (``select="all"``: the 57 of the rank test, none left out for its SD under the noise as the levels do)."""
     nominal, params, data = noisy_multicraft(35, 7, SD_POS, SD_ROT)
-    result = estimate(nominal, params, data, "lm", sd_pos=SD_POS, sd_rot=SD_ROT, structural=None)
-    geometry = next(level.fit for level in result.levels if level.name == "+geometry")
+    geometry = estimate(nominal, params, data, "lm", sd_pos=SD_POS, sd_rot=SD_ROT, structural=None, select="all").fit
+    assert len(geometry.params) == 57
     problem = _start(nominal, params, data, "lm", SD_POS, SD_ROT).problem
     return params, problem, geometry
 
@@ -100,8 +101,7 @@ def test_poses_above_the_leverage_bound_are_left_out_by_chord_steps(monkeypatch)
     steps); every pose's held-out error is then within HAT_AGREEMENT SDs of the refit without it."""
     nominal, params, data = noisy_multicraft(22, 5, 0.0, 0.0)
     problem = _start(nominal, params, data, "lm", SD_POS, SD_ROT).problem
-    result = estimate(nominal, params, data, "lm", sd_pos=SD_POS, sd_rot=SD_ROT, structural=None)
-    geometry = next(level.fit for level in result.levels if level.name == "+geometry")
+    geometry = estimate(nominal, params, data, "lm", sd_pos=SD_POS, sd_rot=SD_ROT, structural=None, select="all").fit  # no SD judged
     leverages = np.linalg.eigvalsh(problem.pose_leverages(geometry.params, geometry.vector, LEVERAGE_TOLERANCE))[:, -1]
     above = np.flatnonzero(leverages > LEVERAGE_REFIT)
     assert above.size >= 1
@@ -128,6 +128,25 @@ def test_lm_stops_within_its_step_test_of_the_optimum(noisy_fit, monkeypatch) ->
     distance = float(np.linalg.norm(jacobian @ (default.vector - tight.vector)))
     assert default.converged and distance < 1e-2, distance
     assert default.evaluations < tight.evaluations
+
+
+def test_a_fit_evaluates_each_point_once(noisy_fit, monkeypatch) -> None:
+    """From a fresh start (half the estimated errors) every point the fit reaches is evaluated once: its
+    start's branch, the one-shot step and least_squares' points are the problem's memo, not evaluated again."""
+    params, problem, geometry = noisy_fit
+    start = full_vector(params, geometry, problem.extra)
+    start[: len(params)] *= 0.5
+    points: list[bytes] = []
+    evaluate = Problem._evaluate
+
+    def spy(self, fitted, vector, *args, **kwargs):
+        points.append(np.asarray(vector).tobytes())
+        return evaluate(self, fitted, vector, *args, **kwargs)
+
+    monkeypatch.setattr(Problem, "_evaluate", spy)
+    result = fit(problem, params, geometry.identification, start, "lm", "linear", 200)
+    assert result.converged and len(points) >= 3
+    assert len(set(points)) == len(points), f"{len(points) - len(set(points))} points evaluated twice"
 
 
 def test_problem_with_other_noise_reuses_its_evaluations_rescaled(noisy_fit) -> None:
