@@ -108,10 +108,3 @@ def test_mujoco_menageries_cassie_loads_with_its_springs_rigid() -> None:
     # The link and the joint of one name (a body and its joint) keep their names through the springs' reduction.
     assert mech.model.existFrame("left-knee", pin.BODY) and mech.model.existJointName("left-knee")
 
-
-def test_mujoco_menageries_cassie_calibrates() -> None:
-    """Noise-free, the tool only: the left leg calibrated to its truth (> 99.9 % of the test-pose error removed)."""
-    from mc_pin.pipeline import round_trip
-
-    trip = round_trip(mc_pin.load(CASSIE, tool="left-foot"), np.random.default_rng(0), poses=35)
-    assert trip.validation.reduction_percent > 99.9

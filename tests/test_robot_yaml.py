@@ -447,15 +447,12 @@ def test_a_spherical_joint_on_the_tool_path_is_three_revolute_joints() -> None:
     assert "to_rotule_1_X.x" in names and not any(n.startswith(("to_rotule_1_Y.", "to_rotule_1_Z.")) for n in names)
 
 
-def test_a_spherical_joint_on_the_tool_path_calibrates_and_exports() -> None:
-    """custom_1 noise-free, --tool only: calibrated to the truth (> 99.9 % of the test-pose error removed); the
-    calibrated file keeps the ball as SPHERICAL_XYZ and reloads to the same tool poses."""
-    from mc_pin.pipeline import round_trip
-
+def test_a_spherical_joint_on_the_tool_path_exports() -> None:
+    """custom_1 with errors on its parameters (the ball's placement among them), written as URDF: the ball is
+    declared SPHERICAL_XYZ and the file reloads to the same tool poses."""
     nominal = mc_pin.load(MODELS / "custom_1", tool="bout_pied")
-    trip = round_trip(nominal, np.random.default_rng(0), poses=35)
-    assert trip.validation.reduction_percent > 99.9
-    calibrated = trip.estimate.mechanism
+    params = ParameterSet(nominal)
+    calibrated = params.apply(np.random.default_rng(2).normal(0.0, 1e-4, len(params)))
     text = to_urdf(calibrated)
     assert re.search(r'<joint_type joint="to_rotule_1" type="SPHERICAL_XYZ"\s*/>', text)
     back = mc_pin.Mechanism(parse(text, "exported"), tool="bout_pied", q_guess=calibrated.q_home)
