@@ -36,8 +36,8 @@ from functools import cached_property
 import numpy as np
 import pinocchio as pin
 
-from .closure import RCOND, Closure, ClosureSystem, solve
-from .description import Description, is_finite_range
+from .closure import RCOND, Closure, ClosureSystem, precision_null_space, solve
+from .description import Description, balls_as_revolutes, is_finite_range
 from .exceptions import (
     ActuatorLimitError,
     ConvergenceError,
@@ -250,13 +250,17 @@ class Mechanism:
     def __init__(self, description: Description, tool: str = "tool", q_guess: np.ndarray | None = None) -> None:
         """``q_guess``: the configuration the loops are assembled from (default the file's assembly
         configuration, :mod:`mc_pin.assembly`, else the mid-range :meth:`home_guess`)."""
-        self.description = description
-        self.model = description.model
         self.source = description.source
-        model = self.model
         self.tool_name = tool
+        relevance = joints_that_matter(description.model, list(description.closures), tool_frame_id(description.model, tool, self.source))
+        balls = [description.model.names[j] for j in relevance.path if description.model.joints[j].shortname().startswith("JointModelSpherical")]
+        if balls:  # arm joints are 1-DoF coordinates (eqs. 1-4): a ball on the tool's path becomes three revolute joints
+            description = balls_as_revolutes(description, balls)
+            q_guess = None  # a configuration of the model before
+            relevance = joints_that_matter(description.model, list(description.closures), tool_frame_id(description.model, tool, self.source))
+        self.description = description
+        self.model = model = description.model
         self.tool_frame = tool_frame_id(model, tool, self.source)
-        relevance = joints_that_matter(model, list(description.closures), self.tool_frame)
         self.closures = list(relevance.closures)
         #: Movable joints that cannot move the tool -> why (see mc_pin.relevance):
         #: not in any joint class, never checked, kept at their neutral value.
@@ -439,13 +443,11 @@ class Mechanism:
                 )
             return len(self.arm), len(self.arm) == len(self.actuated)
         jacobian = self._home_closure_jacobian
-        rank_all = _rank(jacobian)
+        rank_all = self._rank(jacobian)
         mobility = len(self._matter_v) - rank_all  # joints that cannot move the tool are no degree of freedom
         self._check_actuators_free(jacobian, rank_all)
-        nonact = jacobian[:, self._nonact_v]
-        _, s, vt = np.linalg.svd(nonact)
-        tol = max(nonact.shape) * np.finfo(float).eps * (s[0] if s.size else 1.0) * 1e3
-        null = vt[int(np.sum(s > tol)):]
+        rank, vt = precision_null_space(jacobian[:, self._nonact_v], self.system.bounds)
+        null = vt[rank:]
         arm_positions = [int(np.flatnonzero(self._nonact_v == v)[0]) for v in self._arm_v if v in self._nonact_v]
         if null.size and arm_positions:
             moved = np.abs(null[:, arm_positions]).max(axis=0) > 1e-6
@@ -471,10 +473,14 @@ class Mechanism:
         mobility -= self._internal_motions(jacobian)
         independent = (
             len(self.arm) == len(self.actuated)
-            and _rank(jacobian[:, self._nonarm_v]) == rank_all
+            and self._rank(jacobian[:, self._nonarm_v]) == rank_all
             and not self.internal_arm_joints
         )
         return mobility, independent
+
+    def _rank(self, columns: np.ndarray) -> int:
+        """Rank of closure-Jacobian columns to the loops' precision (:func:`mc_pin.closure.precision_null_space`)."""
+        return precision_null_space(columns, self.system.bounds)[0]
 
     def _check_actuators_free(self, jacobian: np.ndarray, rank_all: int) -> None:
         """OveractuatedError when the loops constrain the actuators themselves.
@@ -487,7 +493,7 @@ class Mechanism:
         commands cannot be drawn or set independently (a joint meant to be
         spherical written as revolute, a motor listed on a passive joint).
         """
-        lost = rank_all - _rank(jacobian[:, self._nonact_v])
+        lost = rank_all - self._rank(jacobian[:, self._nonact_v])
         if lost <= 0:
             return
         # First order: the part of an actuator move the other joints cannot take up opens the loops.
@@ -537,10 +543,8 @@ class Mechanism:
 
     def _internal_directions(self, jacobian: np.ndarray) -> np.ndarray:
         """(k, len(matter_v)) orthonormal internal motions at home (see :meth:`_internal_motions`), from its closure Jacobian."""
-        closure = jacobian[:, self._matter_v]
-        _, s, vt = np.linalg.svd(closure)
-        tol = max(closure.shape) * np.finfo(float).eps * (s[0] if s.size and s[0] > 0 else 1.0) * 1e3
-        null = vt[int(np.sum(s > tol)) :]
+        rank, vt = precision_null_space(jacobian[:, self._matter_v], self.system.bounds)
+        null = vt[rank:]
         if not null.shape[0]:
             return null
         tool = self._home_tool_jacobian()[:, self._matter_v]
@@ -890,7 +894,7 @@ class Mechanism:
             "arm_joints": [joint_row(j) for j in self.arm],
             "actuated_joints": [joint_row(j) for j in self.actuated],
             "passive_joints": [joint_row(j) for j in self.passive],
-            "closures": [{"name": c.name, "type": c.kind, "frame1": c.link1, "frame2": c.link2} for c in self.closures],
+            "closures": self._closure_rows(),
             "ignored_joints": [{"name": name, "reason": reason} for name, reason in self.ignored.items()],
             "mimic_joints": [
                 {"name": m.name, "leader": m.leader, "multiplier": m.multiplier, "offset": m.offset} for m in self.mimics
@@ -904,6 +908,23 @@ class Mechanism:
             "notes": list(self.description.notes),
         }
 
+    def _closure_rows(self) -> list[dict]:
+        """Per closure, its name, type, frames, how far it stays open at home (``open_at_home``, max |residual|,
+        m or rad: 1e-12 or less when it closes exactly, up to ``bound`` for a loop the file closes only to its
+        precision, :mod:`mc_pin.closure`) and that bound (its position rows', m)."""
+        residual = np.abs(self.system.residual(self.q_home))
+        rows, start = [], 0
+        for closure in self.closures:
+            stop = start + closure.size
+            rows.append(
+                {
+                    "name": closure.name, "type": closure.kind, "frame1": closure.link1, "frame2": closure.link2,
+                    "open_at_home": float(residual[start:stop].max()), "bound": float(self.system.bounds[start]),
+                }
+            )
+            start = stop
+        return rows
+
 
 #: What a mechanism takes from its tree, its tool and its joint classes, not from
 #: the placements: shared by :meth:`Mechanism.derived` (never mutated after __init__).
@@ -914,13 +935,6 @@ _TREE_ATTRIBUTES = (
 )  # fmt: skip
 
 # --------------------------------------------------------------------- helpers
-
-
-def _rank(matrix: np.ndarray) -> int:
-    if matrix.size == 0:
-        return 0
-    s = np.linalg.svd(matrix, compute_uv=False)
-    return int(np.sum(s > max(matrix.shape) * np.finfo(float).eps * s[0] * 1e3)) if s[0] > 0 else 0
 
 
 class Workspaces:
