@@ -162,7 +162,7 @@ OUTPUTS: dict[str, Command] = {
 }
 
 #: Path options that name inputs, not outputs.
-INPUT_OPTIONS = {("validate", "--truth"), ("validate", "--data"), ("validate", "--training")}
+INPUT_OPTIONS = {("validate", "--truth"), ("validate", "--data"), ("validate", "--training"), ("compensate", "--data")}
 
 SUFFIX = {"json": ".json", "csv": ".csv", "urdf": ".urdf", "plot": ".png", "html": ".html"}
 #: Commands that read no robot (their outputs cannot be aimed at one of its files).
