@@ -38,3 +38,21 @@ def test_the_delta_reference_is_what_its_simulated_data_identify() -> None:
     problem = Problem(mech, params, data, _noise(data, None, None))
     identified = identify_set(problem, params, np.zeros(len(params) + problem.extra))
     assert len(reference.kept) == len(identified.kept)
+
+
+def test_the_reference_is_linearised_where_its_draws_were_assembled() -> None:
+    """custom_1 draws arm joints (its ball on the tool path among them) and assembles them by g^-1; g from
+    those readings alone, along the actuators' straight path from home, fails at some of them.  The reference is
+    linearised at the drawn configurations (g from each keeps it), so it exists and identifies parameters."""
+    from mc_pin.simulation import draw_poses
+
+    mech = load(REPO / "tests/models/custom_1", tool="bout_pied")
+    params = parameters(mech, None)
+    drawn = draw_poses(mech, workspace(mech, None), np.random.default_rng(0), 60)
+    _, blind = mech.solver.solutions_from_actuators(drawn.readings + mech.offsets, None)
+    assert blind, "g from the readings alone solves every draw: this test no longer exercises the two rules"
+    solutions, errors = mech.solver.solutions_from_actuators(drawn.readings + mech.offsets, list(drawn.configurations))
+    assert not errors
+    assert max(float(np.abs(s.q - q).max()) for s, q in zip(solutions, drawn.configurations)) < 1e-9
+    reference = structural_identification(mech, params, position_only=False)
+    assert reference is not None and 0 < len(reference.kept) <= len(params)

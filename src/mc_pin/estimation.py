@@ -38,7 +38,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 import scipy.optimize
 
-from .derivatives import observation_jacobian, stacked_jacobians
+from .derivatives import stacked_jacobians
 from .exceptions import EstimationError
 from .goodness import FitTest, fit_test
 from .identification import RANK_TOLERANCE, Identification, check_coverage, identify, priority_groups, reference_tolerance
@@ -966,15 +966,21 @@ def structural_identification(
     ``ranges`` (nothing to draw poses from).
     """
     from .exceptions import ParameterError
-    from .simulation import reachable_poses, workspace
+    from .simulation import draw_poses, workspace
 
     try:
         space = workspace(mech, ranges)
     except ParameterError:
         return None
-    _, readings = reachable_poses(mech, space, np.random.default_rng(seed), poses)
+    drawn = draw_poses(mech, space, np.random.default_rng(seed), poses)
+    # Linearised at the configurations drawn (each is where its readings were taken): a draw of arm joints is
+    # assembled by g^-1, whose branch rule (a straight path of the arm joints) g's (of the actuators) need not meet.
+    wheres = [f"structural reference pose {k}" for k in range(poses)]
+    solutions, errors = mech.solver.solutions_from_actuators(drawn.readings + mech.offsets, list(drawn.configurations), wheres, first_error=True)
+    if errors:
+        raise errors[min(errors)]
     rows = 3 if position_only else 6
-    blocks = observation_jacobian(mech, params, readings).reshape(poses, 6, len(params))[:, :rows]
+    blocks = stacked_jacobians(mech, params, np.zeros(len(params)), solutions)[:, :rows]
     reference = identify(blocks.reshape(-1, len(params)), params.names, poses, pairs=0, reasons=False, tolerances=params.tolerances)
     alone = _carried_alone(blocks, reference.kept)
     if 0 < alone.size <= poses // 20:

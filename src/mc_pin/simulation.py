@@ -534,6 +534,9 @@ class PoseDraws:
     Attributes:
         draws: (K, n) kept draws, in the workspace's coordinates (arm joints or actuators).
         readings: (K, m) their nominal encoder readings.
+        configurations: (K, nq) the nominal's configuration at each kept draw (the
+            one its readings were taken at: a draw of arm joints is assembled by
+            g^-1 from them, which g from the readings alone need not find again).
         drawn: How many draws were looked at: the kept ones and the refused ones.
         refused: Filter -> how many draws it refused: ``unreached`` (the nominal cannot
             assemble them), ``beyond`` (an actuator outside its limits),
@@ -543,6 +546,7 @@ class PoseDraws:
 
     draws: np.ndarray
     readings: np.ndarray
+    configurations: np.ndarray
     drawn: int
     refused: dict[str, int]
 
@@ -598,6 +602,7 @@ def draw_poses(
     """
     draws: list[np.ndarray] = []
     readings: list[np.ndarray] = []
+    configurations: list[np.ndarray] = []
     refused = dict.fromkeys(("unreached", "beyond", "ill_conditioned", "near_singular", "beyond_actual"), 0)
     low, high = _actuator_bounds(mech, space.margin)
     params = ParameterSet(mech) if max_condition is not None and mech.closures else None
@@ -620,9 +625,10 @@ def draw_poses(
             else:
                 draws.append(batch_draws[k])
                 readings.append(mech.actuator_values(assembled[k]) - mech.offsets)
+                configurations.append(assembled[k])
         if len(draws) == count:
-            return PoseDraws(np.array(draws), np.array(readings), drawn, refused)
-    filters = "; ".join(PoseDraws(np.array(draws), np.array(readings), drawn, refused).left_out())
+            return PoseDraws(np.array(draws), np.array(readings), np.array(configurations), drawn, refused)
+    filters = "; ".join(PoseDraws(np.array(draws), np.array(readings), np.array(configurations), drawn, refused).left_out())
     raise KinematicsError(mech.source, f"only {len(draws)} of {count} random poses could be reached: {filters}", "check --range")
 
 
